@@ -1,0 +1,47 @@
+# The README's two commands: `make run` and `make test`. Both create or update .venv first.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# DDS stays on this machine unless the caller deliberately says otherwise.
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+PYTEST_WORKERS ?= 2
+DURATION ?= 12
+
+.PHONY: run test lint unit bench bench-smoke experiments soak venv clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements-dev.txt
+	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/bringup --demo --duration $(DURATION)
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+
+unit: $(STAMP)
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) test
+
+test: lint unit
+
+bench: $(STAMP)
+	$(BIN)/python -m bench.run_all
+
+bench-smoke: $(STAMP)
+	$(BIN)/python -m bench.run_all --smoke --output $(VENV)/bench-smoke.json
+
+experiments: $(STAMP)
+	$(BIN)/jointctl-experiment all --output docs/experiments
+
+soak: $(STAMP)
+	$(BIN)/python -m bench.soak
+
+clean:
+	rm -rf $(VENV) build install log *.egg-info

@@ -1,0 +1,45 @@
+"""The desired motion handed to a control law: q_d, q̇_d, q̈_d."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+
+@dataclass(slots=True)
+class Reference:
+    """Desired joint motion at one instant, arrays of shape (n,).
+
+    Attributes:
+        q: desired position q_d [rad] or [m].
+        dq: desired velocity q̇_d [rad/s].
+        ddq: desired acceleration q̈_d [rad/s²].
+
+    The arrays are mutable on purpose: the trajectory sampler writes into one Reference
+    per control cycle instead of allocating a new one.
+    """
+
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+
+    @classmethod
+    def hold(cls, q: npt.ArrayLike) -> Reference:
+        """A stationary reference at ``q`` (q̇_d = q̈_d = 0)."""
+        q_arr = np.array(q, dtype=float)
+        return cls(q_arr, np.zeros_like(q_arr), np.zeros_like(q_arr))
+
+    @classmethod
+    def zeros(cls, n: int) -> Reference:
+        return cls(np.zeros(n), np.zeros(n), np.zeros(n))
+
+    def copy(self) -> Reference:
+        return Reference(self.q.copy(), self.dq.copy(), self.ddq.copy())
+
+    def assign(self, other: Reference) -> None:
+        """Copy ``other`` into this reference's arrays (no allocation)."""
+        self.q[:] = other.q
+        self.dq[:] = other.dq
+        self.ddq[:] = other.ddq
