@@ -7,7 +7,7 @@ arm is torque-controlled.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +16,11 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from jointctl_ros.exceptions import ModelError
+
+#: f(q, q̇, y, out) -> out: B(q) y + C(q, q̇) q̇ [+ g(q)] written into out [Nm]
+RneaInto = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+#: f(q, out) -> out: g(q) written into out [Nm]
+GravityInto = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -77,6 +82,8 @@ class RobotModel:
         perm = [model.joints[model.getJointId(name)].idx_v for name in self.joint_names]
         self._perm = np.array(perm, dtype=np.intp)
         self._identity = bool(np.array_equal(self._perm, np.arange(self.n)))
+        # Inverse of _perm: x_pin = x_user[_inv_perm] (a gather, cheaper than a scatter).
+        self._inv_perm = np.argsort(self._perm).astype(np.intp)
         self.position_lower = _read_only(self._from_pin(model.lowerPositionLimit))
         self.position_upper = _read_only(self._from_pin(model.upperPositionLimit))
         self.velocity_limit = _read_only(self._from_pin(model.velocityLimit))
@@ -174,7 +181,7 @@ class RobotModel:
         if self._identity:
             return np.asarray(x, dtype=float)
         out = np.empty(self.n) if buf is None else buf
-        out[self._perm] = x
+        np.take(np.asarray(x, dtype=float), self._inv_perm, out=out)
         return out
 
     def _from_pin(self, x: npt.ArrayLike) -> np.ndarray:
@@ -231,25 +238,65 @@ class RobotModel:
         gravity: bool = True,
     ) -> np.ndarray:
         """Like :meth:`rnea`, writing into ``out`` (shape (n,)); returns ``out``."""
-        model, data = (self._model, self._data) if gravity else (self._model_ng, self._data_ng)
-        if self._identity:
-            out[:] = pin.rnea(model, data, q, dq, y)
-        else:
-            tau = pin.rnea(
-                model,
-                data,
-                self._to_pin(q, self._q),
-                self._to_pin(dq, self._dq),
-                self._to_pin(y, self._y),
-            )
-            out[:] = tau[self._perm]
-        return out
+        return self.rnea_function(gravity)(q, dq, y, out)
 
     def gravity_into(self, q: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Like :meth:`g`, writing into ``out``; returns ``out``."""
-        tau = pin.computeGeneralizedGravity(self._model, self._data, self._to_pin(q, self._q))
-        out[:] = tau if self._identity else tau[self._perm]
-        return out
+        return self.gravity_function()(q, out)
+
+    def rnea_function(self, gravity: bool = True) -> RneaInto:
+        """``f(q, q̇, y, out) -> out`` computing :meth:`rnea_into` with ``gravity`` fixed.
+
+        For the control loop: everything that does not change per call is bound once, so a
+        call costs one pinocchio RNEA plus one copy (measured in bench/law_compute.py).
+        Arrays must be float64 of shape (n,).
+        """
+        model, data = (self._model, self._data) if gravity else (self._model_ng, self._data_ng)
+        rnea, copyto, take = pin.rnea, np.copyto, np.take
+        if self._identity:
+
+            def rnea_identity(
+                q: np.ndarray, dq: np.ndarray, y: np.ndarray, out: np.ndarray
+            ) -> np.ndarray:
+                copyto(out, rnea(model, data, q, dq, y))
+                return out
+
+            return rnea_identity
+        inv, perm = self._inv_perm, self._perm
+        bq, bdq, by = np.empty(self.n), np.empty(self.n), np.empty(self.n)
+
+        def rnea_permuted(
+            q: np.ndarray, dq: np.ndarray, y: np.ndarray, out: np.ndarray
+        ) -> np.ndarray:
+            take(q, inv, out=bq)
+            take(dq, inv, out=bdq)
+            take(y, inv, out=by)
+            take(rnea(model, data, bq, bdq, by), perm, out=out)
+            return out
+
+        return rnea_permuted
+
+    def gravity_function(self) -> GravityInto:
+        """``f(q, out) -> out`` computing g(q) into ``out``, bound once like
+        :meth:`rnea_function`."""
+        model, data = self._model, self._data
+        gravity, copyto, take = pin.computeGeneralizedGravity, np.copyto, np.take
+        if self._identity:
+
+            def gravity_identity(q: np.ndarray, out: np.ndarray) -> np.ndarray:
+                copyto(out, gravity(model, data, q))
+                return out
+
+            return gravity_identity
+        inv, perm = self._inv_perm, self._perm
+        bq = np.empty(self.n)
+
+        def gravity_permuted(q: np.ndarray, out: np.ndarray) -> np.ndarray:
+            take(q, inv, out=bq)
+            take(gravity(model, data, bq), perm, out=out)
+            return out
+
+        return gravity_permuted
 
     def forward_dynamics(
         self, q: npt.ArrayLike, dq: npt.ArrayLike, tau: npt.ArrayLike

@@ -1,8 +1,19 @@
 """PyBullet bridge for jointctl_ros: a simulated arm behind a ros2_control-like contract.
 
 ``sim_bridge.simulator`` is plain Python (no ROS); ``sim_bridge.node`` is the rclpy node.
+``Simulator`` is imported lazily so that ``sim_bridge.config`` works without pybullet.
 """
 
-from sim_bridge.simulator import Simulator, SimulatorError
+from __future__ import annotations
+
+from typing import Any
 
 __all__ = ["Simulator", "SimulatorError"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in __all__:
+        from sim_bridge import simulator
+
+        return getattr(simulator, name)
+    raise AttributeError(f"module 'sim_bridge' has no attribute {name!r}")

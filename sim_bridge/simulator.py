@@ -21,8 +21,9 @@ Deliberate model mismatches (the controller does not know them):
   velocity motor with target 0 and maximum force f. It is solved implicitly by the
   constraint solver, so it is stable for every link inertia and gives true stiction
   (an explicit −f·tanh(q̇/ε) at 1 kHz chatters on light wrist links).
-* ``joint_damping`` d [Nm·s/rad]: viscous −d·q̇ added to the motor torque (explicit,
-  evaluated with the velocity at the start of the step).
+* ``joint_damping`` d [Nm·s/rad]: viscous −d·q̇ added to the motor torque, evaluated
+  with the velocity at the start of the step and divided by (1 + d·Δt/B_ii(q)) so that a
+  large d on a light link cannot make the explicit step unstable (see damping_torque).
 * ``payload_mass`` / ``payload_offset``: an extra link with that mass (tiny inertia) on a
   fixed joint at ``payload_offset`` in the frame of the last link of the controlled chain
   (the child link of the deepest controlled joint), written into the URDF before loading.
@@ -33,6 +34,7 @@ including friction or damping.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import tempfile
 from collections.abc import Mapping, Sequence
@@ -181,7 +183,7 @@ class Simulator:
         if payload_mass > 0:
             urdf_tools.add_payload(root, self.tip_link, payload_mass, payload_offset)
         dirs = [Path(d) for d in mesh_dirs] + ([folder] if folder else [])
-        urdf_tools.absolutize_meshes(root, [*dirs, pybullet_data_path()])
+        self.dropped_meshes = urdf_tools.absolutize_meshes(root, [*dirs, pybullet_data_path()])
         self.loaded_urdf_text = urdf_tools.to_text(root)
 
         self.time_step = float(time_step)
@@ -225,7 +227,9 @@ class Simulator:
         self._movable_idx = movable_idx
         self._mm_perm = [movable_idx.index(j) for j in self._idx]
         if sorted(self._idx) != movable_idx:  # pragma: no cover - locked joints are welded
-            raise SimulatorError("internal: pybullet reports movable joints that are not controlled")
+            raise SimulatorError(
+                "internal: pybullet reports movable joints that are not controlled"
+            )
         self.effort_limit = np.array([limits[n] for n in self.joint_names])
         self.effort_limit.flags.writeable = False
         for link in range(-1, p.getNumJoints(body, physicsClientId=cid)):
@@ -249,10 +253,8 @@ class Simulator:
     def close(self) -> None:
         """Disconnect the physics client (idempotent)."""
         if self._client is not None and self._client >= 0:
-            try:
+            with contextlib.suppress(p.error):
                 p.disconnect(physicsClientId=self._client)
-            except p.error:
-                pass
         self._client = None
 
     def __enter__(self) -> Simulator:
@@ -262,10 +264,8 @@ class Simulator:
         self.close()
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):  # interpreter shutdown
             self.close()
-        except Exception:  # interpreter shutdown
-            pass
 
     @property
     def _cid(self) -> int:
@@ -327,7 +327,7 @@ class Simulator:
         if self._braked:
             self._release()
         cid = self._cid
-        total = applied - self._damping * self.state()[1] if np.any(self._damping) else applied
+        total = applied + self.damping_torque(self._damping) if np.any(self._damping) else applied
         p.setJointMotorControlArray(
             self._body, self._idx, p.TORQUE_CONTROL, forces=total.tolist(), physicsClientId=cid
         )
@@ -368,6 +368,29 @@ class Simulator:
         self._applied = np.fromiter((s[3] for s in states), float, self.n)
         return self._applied.copy()
 
+    def damping_torque(self, d: npt.ArrayLike) -> np.ndarray:
+        """Viscous torque −d·q̇, made unconditionally stable for the explicit step.
+
+        Each joint gets −d/(1 + d·Δt/B_ii(q))·q̇: for d·Δt ≪ B_ii (the usual case) this is
+        −d·q̇; for a damping too stiff for a light link at this step it saturates at the
+        largest damping the step can integrate (≈ B_ii/Δt) instead of blowing up.
+        """
+        q, dq, _ = self.state()
+        d = np.asarray(d, dtype=float)
+        b = np.diag(self.mass_matrix(q))
+        return -d / (1.0 + d * self.time_step / b) * dq
+
+    def idle_step(self) -> None:
+        """Advance the clock by one step without integrating the physics.
+
+        The arm stays exactly where it is (an ideal hold, applied torque 0). The bridge
+        uses it before the first command ever arrived, so that however long a controller
+        takes to start, its trajectory begins from exactly the initial state.
+        """
+        self._applied = np.zeros(self.n)
+        self.step_count += 1
+        self.sim_time = self.step_count * self.time_step
+
     def step_timeout(self, policy: str, damping: float = 0.0) -> np.ndarray:
         """One step under a watchdog timeout policy: ``brake``, ``zero`` or ``damp``."""
         if policy == "brake":
@@ -375,7 +398,7 @@ class Simulator:
         if policy == "zero":
             return self.step(np.zeros(self.n))
         if policy == "damp":
-            return self.step(-float(damping) * self.state()[1])
+            return self.step(self.damping_torque(np.full(self.n, float(damping))))
         raise SimulatorError(f"unknown timeout policy {policy!r}; known: {TIMEOUT_POLICIES}")
 
     def _release(self) -> None:
@@ -460,9 +483,7 @@ class Simulator:
         qq = self.state()[0] if q is None else np.asarray(q, dtype=float)
         full = np.zeros(len(self._movable_idx))
         full[self._mm_perm] = qq
-        M = np.asarray(
-            p.calculateMassMatrix(self._body, full.tolist(), physicsClientId=self._cid)
-        )
+        M = np.asarray(p.calculateMassMatrix(self._body, full.tolist(), physicsClientId=self._cid))
         return M[np.ix_(self._mm_perm, self._mm_perm)]
 
     def link_position(self, link_name: str) -> np.ndarray:

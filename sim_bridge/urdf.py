@@ -106,7 +106,7 @@ def chain_tip(root: ET.Element, controlled: Sequence[str]) -> str:
 
 
 # ---------------------------------------------------------------------- rotations
-def _rpy_to_matrix(rpy: Sequence[float]) -> np.ndarray:
+def _rpy_to_matrix(rpy: Sequence[float] | np.ndarray) -> np.ndarray:
     r, p, y = rpy
     cr, sr, cp, sp, cy, sy = (
         math.cos(r),
@@ -149,7 +149,7 @@ def _floats(text: str | None, default: Sequence[float]) -> np.ndarray:
     return np.array([float(v) for v in text.split()], dtype=float)
 
 
-def _fmt(values: Sequence[float]) -> str:
+def _fmt(values: Sequence[float] | np.ndarray) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
@@ -179,9 +179,7 @@ def lock_joints(root: ET.Element, positions: Mapping[str, float]) -> None:
                 j.remove(el)
 
 
-def add_payload(
-    root: ET.Element, parent_link: str, mass: float, offset: Sequence[float]
-) -> None:
+def add_payload(root: ET.Element, parent_link: str, mass: float, offset: Sequence[float]) -> None:
     """Attach a point-ish mass (tiny inertia) to ``parent_link`` at ``offset`` (in place)."""
     link = ET.SubElement(root, "link", name=PAYLOAD_LINK)
     inertial = ET.SubElement(link, "inertial")
@@ -196,27 +194,42 @@ def add_payload(
     ET.SubElement(joint, "origin", xyz=_fmt(offset), rpy="0 0 0")
 
 
-def absolutize_meshes(root: ET.Element, base_dirs: Sequence[Path]) -> None:
+def absolutize_meshes(root: ET.Element, base_dirs: Sequence[Path]) -> list[str]:
     """Resolve relative / ``package://`` mesh file names against ``base_dirs`` (in place).
 
-    A name that cannot be found is left as it is (pybullet then warns and draws nothing;
-    the dynamics come from the <inertial> tags and are unaffected).
+    pybullet refuses a URDF whose mesh it cannot open, so a <visual>/<collision> whose
+    mesh is nowhere to be found is removed (the dynamics come from <inertial> and do not
+    change; the robot just is not drawn there). Returns the names of the dropped meshes.
     """
-    for mesh in root.iter("mesh"):
-        name = mesh.get("filename", "")
-        if not name or name.startswith("/"):
-            continue
-        rel = name[len("package://") :] if name.startswith("package://") else name
-        if rel.startswith("file://"):
-            continue
-        candidates = [Path(rel)]
-        if name.startswith("package://") and "/" in rel:
-            candidates.append(Path(rel.split("/", 1)[1]))  # package://<pkg>/<rest>
-        for base in base_dirs:
-            hit = next((base / c for c in candidates if (base / c).is_file()), None)
-            if hit is not None:
-                mesh.set("filename", str(hit.resolve()))
-                break
+    dropped = []
+    for link in root.findall("link"):
+        for tag in ("visual", "collision"):
+            for element in link.findall(tag):
+                for mesh in element.iter("mesh"):
+                    name = mesh.get("filename", "")
+                    hit = _find_mesh(name, base_dirs)
+                    if hit is None:
+                        dropped.append(name)
+                        link.remove(element)
+                        break
+                    mesh.set("filename", hit)
+    return dropped
+
+
+def _find_mesh(name: str, base_dirs: Sequence[Path]) -> str | None:
+    if name.startswith("file://"):
+        name = name[len("file://") :]
+    if name.startswith("/"):
+        return name if Path(name).is_file() else None
+    rel = name[len("package://") :] if name.startswith("package://") else name
+    candidates = [Path(rel)]
+    if name.startswith("package://") and "/" in rel:
+        candidates.append(Path(rel.split("/", 1)[1]))  # package://<pkg>/<rest>
+    for base in base_dirs:
+        for c in candidates:
+            if (base / c).is_file():
+                return str((base / c).resolve())
+    return None
 
 
 def to_text(root: ET.Element) -> str:

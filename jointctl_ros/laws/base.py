@@ -36,9 +36,25 @@ class ControlLaw(ABC):
         self.n = model.n
         self.gravity_compensated_by_driver = gravity_compensated_by_driver
         self._set_gains(gains)
-        # Scratch space reused every cycle (the hot path allocates nothing).
+        # Scratch space reused every cycle (the hot path allocates nothing). The position
+        # and velocity errors are the two halves of one flat array so that one ufunc
+        # scales both by their gains: on 7-element arrays a numpy call costs far more than
+        # its arithmetic, so fewer calls is what makes a law cheap (bench/law_compute.py).
+        # Flat, not (2, n): a 2-D ufunc costs almost as much as two 1-D ones.
+        self._err = np.zeros(2 * self.n)
+        self._e, self._de = self._err[: self.n], self._err[self.n :]
         self._y = np.zeros(self.n)
-        self._tmp = np.zeros(self.n)
+
+    @property
+    def gravity_compensated_by_driver(self) -> bool:
+        return self._gravity_by_driver
+
+    @gravity_compensated_by_driver.setter
+    def gravity_compensated_by_driver(self, value: bool) -> None:
+        self._gravity_by_driver = bool(value)
+        # Bound once here, not looked up per cycle.
+        self._rnea = self.model.rnea_function(gravity=not self._gravity_by_driver)
+        self._gravity = self.model.gravity_function()
 
     @abstractmethod
     def _set_gains(self, gains: Mapping[str, Any]) -> None:

@@ -19,6 +19,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
+from numpy import add, multiply, subtract
 
 from jointctl_ros.gains import joint_vector
 from jointctl_ros.laws.base import ControlLaw
@@ -41,6 +42,7 @@ class Impedance(ControlLaw):
         # Diagonal M_d: M_d⁻¹ K_d and M_d⁻¹ D_d are elementwise, precomputed once.
         self._k_over_m = self.stiffness / self.inertia
         self._d_over_m = self.damping / self.inertia
+        self._gain_rows = np.concatenate([self._k_over_m, self._d_over_m])
 
     def gains(self) -> dict[str, np.ndarray]:
         return {"stiffness": self.stiffness, "damping": self.damping, "inertia": self.inertia}
@@ -48,14 +50,13 @@ class Impedance(ControlLaw):
     def compute_into(
         self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
     ) -> np.ndarray:
-        y = self._y
-        np.subtract(ref.q, q, out=y)
-        y *= self._k_over_m
-        np.subtract(ref.dq, dq, out=self._tmp)
-        self._tmp *= self._d_over_m
-        y += self._tmp
-        y += ref.ddq
-        return self.model.rnea_into(q, dq, y, out, not self.gravity_compensated_by_driver)
+        e, de, y = self._e, self._de, self._y
+        subtract(ref.q, q, e)
+        subtract(ref.dq, dq, de)
+        multiply(self._err, self._gain_rows, self._err)  # [M_d⁻¹K_d e; M_d⁻¹D_d ė]
+        add(e, de, y)
+        add(y, ref.ddq, y)
+        return self._rnea(q, dq, y, out)
 
 
 def static_deflection(

@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy import add, multiply, subtract
 
 from jointctl_ros.gains import joint_vector, kp_kd_from_frequency
 from jointctl_ros.laws.base import ControlLaw
@@ -30,6 +31,7 @@ class InverseDynamics(ControlLaw):
         self.omega = joint_vector(self._param("omega"), gains["omega"], self.n)
         self.zeta = joint_vector(self._param("zeta"), gains["zeta"], self.n)
         self.kp, self.kd = kp_kd_from_frequency(self.omega, self.zeta)
+        self._gain_rows = np.concatenate([self.kp, self.kd])
 
     def gains(self) -> dict[str, np.ndarray]:
         return {"omega": self.omega, "zeta": self.zeta}
@@ -37,11 +39,10 @@ class InverseDynamics(ControlLaw):
     def compute_into(
         self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
     ) -> np.ndarray:
-        y = self._y
-        np.subtract(ref.q, q, out=y)
-        y *= self.kp
-        np.subtract(ref.dq, dq, out=self._tmp)
-        self._tmp *= self.kd
-        y += self._tmp
-        y += ref.ddq
-        return self.model.rnea_into(q, dq, y, out, not self.gravity_compensated_by_driver)
+        e, de, y = self._e, self._de, self._y
+        subtract(ref.q, q, e)
+        subtract(ref.dq, dq, de)
+        multiply(self._err, self._gain_rows, self._err)  # [K_P e; K_D ė]
+        add(e, de, y)
+        add(y, ref.ddq, y)
+        return self._rnea(q, dq, y, out)

@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy import add, multiply, subtract
 
 from jointctl_ros.gains import joint_vector
 from jointctl_ros.laws.base import ControlLaw
@@ -31,6 +32,7 @@ class PDGravity(ControlLaw):
     def _set_gains(self, gains: Mapping[str, Any]) -> None:
         self.kp = joint_vector(self._param("kp"), gains["kp"], self.n)
         self.kd = joint_vector(self._param("kd"), gains["kd"], self.n)
+        self._gain_rows = np.concatenate([self.kp, self.kd])
 
     def gains(self) -> dict[str, np.ndarray]:
         return {"kp": self.kp, "kd": self.kd}
@@ -38,16 +40,16 @@ class PDGravity(ControlLaw):
     def compute_into(
         self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
     ) -> np.ndarray:
-        if self.gravity_compensated_by_driver:
-            out.fill(0.0)
+        e, de = self._e, self._de
+        subtract(ref.q, q, e)
+        subtract(ref.dq, dq, de)
+        multiply(self._err, self._gain_rows, self._err)  # [K_P e; K_D ė]
+        if self._gravity_by_driver:
+            add(e, de, out)
         else:
-            self.model.gravity_into(q, out)
-        np.subtract(ref.q, q, out=self._tmp)
-        self._tmp *= self.kp
-        out += self._tmp
-        np.subtract(ref.dq, dq, out=self._tmp)
-        self._tmp *= self.kd
-        out += self._tmp
+            self._gravity(q, out)
+            add(out, e, out)
+            add(out, de, out)
         return out
 
     def lyapunov(self, q: np.ndarray, dq: np.ndarray, q_d: np.ndarray) -> float:

@@ -1,0 +1,125 @@
+"""State -> command age measured from outside, by DDS timestamps.
+
+The probe subscribes to a pair's ``joint_states``, ``effort_controller/commands`` and the
+controller's ``~/controller_state`` in raw (serialised) form, so it costs the machine
+little, and keeps per message the *source* timestamp (set by the publisher's DDS layer,
+system clock) and the publication sequence number. All publishers run on this machine,
+so the times compare directly and the probe's own scheduling delays do not enter.
+
+Which state a command answers: with ``state_decimation: 1`` (the shipped config) the
+controller publishes, per cycle, the command and then controller_state whose
+header.stamp is the answered state's stamp; both publishers start together, so command
+number i and controller_state number i belong to the same cycle. Stamps are read from
+the CDR bytes (the header is the first field), no deserialisation.
+
+Age of a command = its publish time − the publish time of the state it answers.
+A bridge period k -> k+1 is *late* when the newest command published before state k+1
+answers a state older than k (the bridge then applied a command computed from a state
+more than one period old). Publish-side times are optimistic by the transport delay
+(~0.1 ms); the bridge's own ``late_commands`` counter is the ground truth for "no fresh
+command".
+"""
+
+from __future__ import annotations
+
+import bisect
+import itertools
+import struct
+from collections.abc import Callable
+from typing import Any
+
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from bench.ros_io import Probe, io_qos
+from bench.stats import summary
+
+_STAMP = struct.Struct("<iI")  # header.stamp after the 4-byte CDR encapsulation header
+
+
+def _with_info(callback: Callable[[bytes, dict[str, int]], None]) -> Any:
+    """rclpy passes the message info to two-argument callbacks; its type hints do not
+    know that form."""
+    return callback
+
+
+def _stamp_ns(raw: bytes) -> int:
+    sec, nanosec = _STAMP.unpack_from(raw, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+class AgeRecorder:
+    def __init__(self, pr: Probe, ns: str, period: float) -> None:
+        self.pr = pr
+        self.period = period
+        self.states: list[tuple[int, int]] = []  # (stamp ns, source ns)
+        self.commands: list[tuple[int, int]] = []  # (publication seq, source ns)
+        self.answered: dict[int, int] = {}  # controller_state seq -> answered stamp ns
+        qos = io_qos()
+        prefix = ns.rstrip("/")
+        node = pr.node
+        self._subs = [
+            node.create_subscription(
+                JointState, f"{prefix}/joint_states", _with_info(self._on_state), qos, raw=True
+            ),
+            node.create_subscription(
+                Float64MultiArray,
+                f"{prefix}/effort_controller/commands",
+                _with_info(self._on_command),
+                qos,
+                raw=True,
+            ),
+            node.create_subscription(
+                JointTrajectory,
+                f"{prefix}/joint_space_controller/controller_state",
+                _with_info(self._on_controller_state),
+                10,
+                raw=True,
+            ),
+        ]
+
+    def _on_state(self, raw: bytes, info: dict[str, int]) -> None:
+        self.states.append((_stamp_ns(raw), info["source_timestamp"]))
+
+    def _on_command(self, _raw: bytes, info: dict[str, int]) -> None:
+        self.commands.append((info["publication_sequence_number"], info["source_timestamp"]))
+
+    def _on_controller_state(self, raw: bytes, info: dict[str, int]) -> None:
+        self.answered[info["publication_sequence_number"]] = _stamp_ns(raw)
+
+    def stop(self) -> None:
+        for sub in self._subs:
+            self.pr.node.destroy_subscription(sub)
+        self._subs = []
+
+    def result(self) -> dict[str, Any]:
+        states = sorted(self.states)
+        published = dict(states)  # state stamp -> its publish time
+        # (publish time, answered stamp) of every command whose cycle is known
+        cmds = sorted((t, self.answered[seq]) for seq, t in self.commands if seq in self.answered)
+        ages = [(t - published[s]) * 1e-9 for t, s in cmds if s in published]
+        if len(states) < 3 or len(ages) < 3:
+            return {
+                "error": f"too few pairs ({len(states)} states, {len(self.commands)} commands, "
+                f"{len(self.answered)} controller states, {len(ages)} pairs)"
+            }
+        # Late periods: the newest command published before state k+1 answers a state < k.
+        cmd_times = [t for t, _ in cmds]
+        late = periods = 0
+        for (k_stamp, _), (_, t_next) in itertools.pairwise(states):
+            j = bisect.bisect_left(cmd_times, t_next) - 1
+            if j < 0:
+                continue
+            periods += 1
+            if cmds[j][1] < k_stamp:
+                late += 1
+        return {
+            "states": len(states),
+            "commands": len(self.commands),
+            "pairs": len(ages),
+            "age_ms": summary(ages, 1e3),
+            "age_over_one_period": sum(a > self.period for a in ages) / len(ages),
+            "late_fraction": late / periods if periods else float("nan"),
+            "periods": periods,
+        }

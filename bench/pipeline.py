@@ -1,0 +1,93 @@
+"""Where the controller's state callback spends its time, stage by stage, in process.
+
+The stages of ``JointSpaceController._on_joint_state`` are timed on the real objects
+(JointStateReader, Controller and its parts, the message helpers, rclpy's serialiser),
+interleaved in rounds like every benchmark here. What it cannot see is rclpy's executor
+and the DDS write; the node-latency benchmark measures those against the echo node.
+"""
+
+from __future__ import annotations
+
+import time
+from array import array
+from collections.abc import Callable
+from typing import Any
+
+from builtin_interfaces.msg import Time
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from bench.stats import interleaved, summary
+from jointctl_ros.config import load
+from jointctl_ros.controller import Controller
+from jointctl_ros.messages import ControllerStateMessage, JointStateReader, doubles
+
+
+def _batch(fn: Callable[[], Any], calls: int) -> Callable[[], float]:
+    clock = time.perf_counter_ns
+
+    def measure() -> float:
+        t0 = clock()
+        for _ in range(calls):
+            fn()
+        return (clock() - t0) / calls
+
+    return measure
+
+
+def measure(robot: str, rounds: int, calls: int = 50) -> dict[str, Any]:
+    """Per-call cost [µs] of each stage for the shipped config of ``robot``."""
+    from bench.ros_io import config_params
+
+    config, model = load(config_params(robot, "joint_space_controller"))
+    ctl = Controller(config, model)
+    reader = JointStateReader(config.joints)
+    msg = JointState()
+    msg.name = list(config.joints)
+    middle = 0.5 * (model.position_lower + model.position_upper)
+    msg.position = array("d", middle.tobytes())
+    msg.velocity = array("d", bytes(8 * model.n))
+    wire = serialize_message(msg)
+    received = deserialize_message(wire, JointState)
+    q, dq = reader.read(received)
+    stamp = [0.0]
+
+    def update() -> None:
+        stamp[0] += 1e-3
+        ctl.update(stamp[0], q, dq, 0.0)
+
+    update()
+    command = Float64MultiArray()
+    state_msg = ControllerStateMessage(config.joints)
+    ros_stamp = Time()
+    ref = ctl.ref
+
+    def fill_state() -> None:
+        state_msg.fill(ros_stamp, ref.q, ref.dq, ref.ddq, ctl.q, ctl.dq, ctl.e, ctl.de, ctl.command)
+
+    def assign_command() -> None:
+        command.data = doubles(ctl.command)
+
+    assign_command()
+    fill_state()
+    stages: dict[str, Callable[[], Any]] = {
+        "deserialize JointState": lambda: deserialize_message(wire, JointState),
+        "reader.read": lambda: reader.read(received),
+        "Controller.update (all)": update,
+        "  sampler.sample": lambda: ctl.sampler.sample(stamp[0], ctl.ref),
+        "  monitor.check": lambda: ctl.monitor.check(ctl.e),
+        "  law.compute_into": lambda: ctl.law.compute_into(ctl.q, ctl.dq, ctl.ref, ctl._tau),
+        "  filter.apply": lambda: ctl.filter.apply(ctl._tau, 1e-3, out=ctl.command),
+        "command.data = doubles(τ)": assign_command,
+        "serialize command": lambda: serialize_message(command),
+        "controller_state fill": fill_state,
+        "serialize controller_state": lambda: serialize_message(state_msg.msg),
+        "lyapunov (pd_gravity only)": lambda: ctl.lyapunov(),
+    }
+    samples = interleaved({k: _batch(fn, calls) for k, fn in stages.items()}, rounds)
+    return {
+        "robot": robot,
+        "law": config.law,
+        "us": {k: summary(v, 1e-3) for k, v in samples.items()},
+    }

@@ -1,0 +1,168 @@
+"""Run every benchmark, write bench/results.json and docs/performance.md.
+
+    python -m bench.run_all                      # full run (~5 min), `make bench`
+    python -m bench.run_all --smoke --output x.json   # seconds; no docs written
+
+All children run in one private ROS domain (``--domain``, default $ROS_DOMAIN_ID or 97),
+each benchmark in its own namespaces, loopback-only discovery.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from bench import closed_loop, law_compute, machine, node_latency, report
+from bench.events_executor_check import check as check_events_executor
+from bench.ros_io import REPO
+from bench.stats import rounded
+from bench.subjects import SCALING
+
+
+@dataclass(frozen=True)
+class Plan:
+    """How long each benchmark runs."""
+
+    compute_subjects: tuple[str, ...]
+    compute_rounds: int
+    latency_subjects: tuple[str, ...]
+    latency_rounds: int
+    latency_burst: int
+    lockstep_rounds: int
+    lockstep_segment: float
+    realtime_rates: tuple[float, ...]
+    realtime_counted: float
+    realtime_recorded: float
+    pair_counts: tuple[int, ...]
+    pair_segment: float
+    events_executor: bool
+
+
+FULL = Plan(
+    compute_subjects=("iiwa", "panda", *(s for s in SCALING if s != "iiwa")),
+    compute_rounds=300,
+    latency_subjects=("iiwa", "panda", *(s for s in SCALING if s != "iiwa")),
+    latency_rounds=30,
+    latency_burst=20,
+    lockstep_rounds=4,
+    lockstep_segment=3.0,
+    realtime_rates=(1000.0, 500.0),
+    realtime_counted=15.0,
+    realtime_recorded=5.0,
+    pair_counts=(1, 2, 4),
+    pair_segment=5.0,
+    events_executor=True,
+)
+SMOKE = Plan(
+    compute_subjects=("iiwa", "chain-30"),
+    compute_rounds=10,
+    latency_subjects=("iiwa",),
+    latency_rounds=3,
+    latency_burst=5,
+    lockstep_rounds=1,
+    lockstep_segment=1.0,
+    realtime_rates=(1000.0,),
+    realtime_counted=1.0,
+    realtime_recorded=1.0,
+    pair_counts=(1,),
+    pair_segment=1.0,
+    events_executor=False,
+)
+
+
+def _timed(
+    results: dict[str, Any], key: str, fn: Any, *args: Any, into: dict[str, Any] | None = None
+) -> None:
+    """results[key] (or into[key]) = fn(*args), with its wall time in durations_s."""
+    t0 = time.monotonic()
+    print(f"[bench] {key} ...", flush=True)
+    (results if into is None else into)[key] = fn(*args)
+    results["durations_s"][key] = round(time.monotonic() - t0, 1)
+    print(f"[bench] {key} done in {results['durations_s'][key]} s", flush=True)
+
+
+def run(plan: Plan, domain: int) -> dict[str, Any]:
+    results: dict[str, Any] = {"machine": machine.info(), "durations_s": {}}
+    _timed(results, "law_compute", law_compute.run, plan.compute_subjects, plan.compute_rounds)
+    _timed(
+        results,
+        "node_latency",
+        node_latency.measure,
+        plan.latency_subjects,
+        domain,
+        plan.latency_rounds,
+        plan.latency_burst,
+    )
+    _timed(
+        results,
+        "lockstep",
+        closed_loop.lockstep,
+        domain,
+        plan.lockstep_rounds,
+        plan.lockstep_segment,
+    )
+    results["realtime"] = {}
+    for rate in plan.realtime_rates:
+        _timed(
+            results,
+            f"{rate:g}hz",
+            closed_loop.realtime,
+            domain,
+            rate,
+            plan.realtime_counted,
+            plan.realtime_recorded,
+            into=results["realtime"],
+        )
+    _timed(results, "pairs", closed_loop.pairs, domain, plan.pair_counts, plan.pair_segment)
+    if plan.events_executor:
+        _timed(results, "events_executor", check_events_executor, domain, 15.0, 2.0, 200)
+    results["machine"]["load_average_at_end"] = machine.load_average()
+    results["targets"] = report.targets(results)
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Run the benchmarks (docs/performance.md).")
+    parser.add_argument("--smoke", action="store_true", help="seconds-long version, for CI")
+    parser.add_argument("--output", help="results JSON (default: bench/results.json)")
+    parser.add_argument(
+        "--docs", help="Markdown report (default: docs/performance.md; smoke: none)"
+    )
+    parser.add_argument(
+        "--domain",
+        type=int,
+        default=int(os.environ.get("ROS_DOMAIN_ID", "97")),
+        help="private ROS_DOMAIN_ID for every node of the run",
+    )
+    args = parser.parse_args(argv)
+    if not 0 <= args.domain <= 232:
+        parser.error(f"--domain must be in 0..232, got {args.domain}")
+    plan = SMOKE if args.smoke else FULL
+    output = Path(args.output) if args.output else REPO / "bench" / "results.json"
+    docs = (
+        Path(args.docs) if args.docs else (None if args.smoke else REPO / "docs" / "performance.md")
+    )
+    t0 = time.monotonic()
+    results = rounded(run(plan, args.domain))
+    results["smoke"] = args.smoke
+    results["total_s"] = round(time.monotonic() - t0, 1)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    output.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"[bench] results: {output}")
+    if docs is not None:
+        report.write(results, docs)
+        print(f"[bench] report: {docs}")
+    for t in results["targets"]:
+        mark = "met" if t["met"] else "NOT met"
+        print(f"[bench] {t['name']}: {t['value']} (target {t['target']}) {mark}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

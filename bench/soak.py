@@ -1,0 +1,104 @@
+"""Soak: bridge + controller in real time at 1 kHz for minutes; memory growth and misses.
+
+Resident memory (VmRSS from /proc/<pid>/status) of each node is sampled after a warm-up
+and then every ``--every`` seconds; the bridge's counters (/diagnostics) give the steps
+without a fresh command (late), the stepping overruns and the watchdog steps.
+Target: growth < 5 MB per node over 10 minutes.
+
+    make soak                      # 10 minutes
+    python -m bench.soak --minutes 2 --output soak.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+from bench.bridge_watch import BridgeWatch
+from bench.closed_loop import bridge_params, controller_params
+from bench.ros_io import Fleet, bridge_command, controller_command, probe
+from bench.stats import rounded
+
+GROWTH_TARGET_MB = 5.0
+
+
+def rss_mb(pid: int) -> float:
+    """Resident set size of a process [MB] from /proc/<pid>/status."""
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    raise RuntimeError(f"no VmRSS in /proc/{pid}/status")
+
+
+def soak(domain: int, minutes: float, every: float, warmup: float = 5.0) -> dict[str, Any]:
+    ns = "/soak"
+    with Fleet(domain) as fleet, probe(domain, "soak_probe") as pr:
+        watch = BridgeWatch(pr, [ns])
+        bridge = fleet.start(bridge_command(bridge_params("realtime"), ns), "bridge_soak")
+        ctl = fleet.start(controller_command(controller_params(), ns), "controller_soak")
+        watch.wait_running(ns, 60.0, fleet)
+        pr.spin_for(warmup)
+        mark = time.monotonic()
+        samples: list[dict[str, float]] = []
+        end = mark + 60.0 * minutes
+        while True:
+            fleet.check_alive()
+            samples.append(
+                {
+                    "t_s": time.monotonic() - mark,
+                    "bridge_mb": rss_mb(bridge.pid),
+                    "controller_mb": rss_mb(ctl.pid),
+                }
+            )
+            left = end - time.monotonic()
+            if left <= 0:
+                break
+            pr.spin_for(min(every, left))
+        counters = watch.delta(ns, mark)
+    first, last = samples[0], samples[-1]
+    growth = {
+        "bridge": last["bridge_mb"] - first["bridge_mb"],
+        "controller": last["controller_mb"] - first["controller_mb"],
+    }
+    steps = counters["steps"]
+    return {
+        "minutes": minutes,
+        "rate_hz": 1.0 / bridge_params("realtime")["time_step"],
+        "rss_start_mb": {"bridge": first["bridge_mb"], "controller": first["controller_mb"]},
+        "rss_end_mb": {"bridge": last["bridge_mb"], "controller": last["controller_mb"]},
+        "growth_mb": growth,
+        "growth_target_met": all(g < GROWTH_TARGET_MB for g in growth.values()),
+        "steps": steps,
+        "late_steps": counters["late_commands"],
+        "late_fraction": counters["late_commands"] / steps if steps else float("nan"),
+        "overruns": counters["overruns"],
+        "timeout_steps": counters["timeout_steps"],
+        "samples": samples,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--every", type=float, default=30.0, help="RSS sample period [s]")
+    parser.add_argument("--domain", type=int, default=98, help="private ROS_DOMAIN_ID")
+    parser.add_argument("--output", help="write the result as JSON here")
+    args = parser.parse_args(argv)
+    if args.minutes <= 0 or args.every <= 0:
+        parser.error("--minutes and --every must be > 0")
+    result = rounded(soak(args.domain, args.minutes, args.every))
+    text = json.dumps(result, indent=1)
+    if args.output:
+        with open(args.output, "w") as f:
+            f.write(text + "\n")
+    summary = {k: v for k, v in result.items() if k != "samples"}
+    print(json.dumps(summary, indent=1))
+    return 0 if result["growth_target_met"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,333 @@
+"""ROS 2 node ``joint_space_controller``: a thin shell around :class:`Controller`.
+
+One command per accepted joint state, computed in the state callback (no timer); the
+state's header.stamp is the time base. See docs/controller.md for topics, parameters and
+the fault behaviour.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+import time
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray, String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
+
+from jointctl_ros.config import NODE_NAME, PARAMETERS, READ_ONLY, load, usage
+from jointctl_ros.controller import FAULT, STALE, Controller
+from jointctl_ros.exceptions import ConfigError, JointCtlError, StateError, TrajectoryError
+from jointctl_ros.messages import (
+    ControllerStateMessage,
+    JointStateReader,
+    doubles,
+    trajectory_from_msg,
+)
+
+_TYPES = {
+    "str": ParameterType.PARAMETER_STRING,
+    "bool": ParameterType.PARAMETER_BOOL,
+    "int": ParameterType.PARAMETER_INTEGER,
+}
+_LEVELS = {
+    "running": DiagnosticStatus.OK,
+    "waiting": DiagnosticStatus.WARN,
+    "stale": DiagnosticStatus.WARN,
+    "fault": DiagnosticStatus.ERROR,
+}
+STALE_CHECK_PERIOD = 0.05  # [s] wall clock
+STATUS_PERIOD = 1.0  # [s] wall clock; also the diagnostics period
+LOG_THROTTLE = 2.0  # [s] between repeats of the same kind of rejection
+
+
+class JointSpaceController(Node):
+    """The controller node. Raises ConfigError from the constructor on a bad config."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.config, self.model = load(self._declare_parameters())
+        cfg = self.config
+        self.controller = Controller(cfg, self.model)
+        self.reader = JointStateReader(cfg.joints)
+        self._state_msg = ControllerStateMessage(cfg.joints)
+        self._command_msg = Float64MultiArray()
+        self._lyapunov_msg = Float64()
+        self._decimation_count = 0
+        self._last_status: tuple[Any, ...] = ()
+        self._last_state = ""
+        self._logged_kinds: dict[str, float] = {}
+        self._cycle_times: list[float] = []  # [s] callback durations since the last report
+
+        if cfg.qos_best_effort:
+            io_qos = QoSProfile(
+                depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT
+            )
+        else:
+            io_qos = QoSProfile(
+                depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE
+            )
+        latched = QoSProfile(
+            depth=1,
+            history=HistoryPolicy.KEEP_LAST,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        self._command_pub = self.create_publisher(
+            Float64MultiArray, "effort_controller/commands", io_qos
+        )
+        self._controller_state_pub = self.create_publisher(
+            JointTrajectoryMsg, "~/controller_state", 10
+        )
+        self._lyapunov_pub = self.create_publisher(Float64, "~/lyapunov", 10)
+        self._status_pub = self.create_publisher(String, "~/status", latched)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._state_sub = self.create_subscription(
+            JointState, "joint_states", self._on_joint_state, io_qos
+        )
+        self.create_subscription(JointTrajectoryMsg, "~/joint_trajectory", self._on_trajectory, 10)
+        self.create_service(Trigger, "~/hold", self._on_hold)
+        # Staleness and status are judged on the wall clock, whatever the node's ROS time.
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(STALE_CHECK_PERIOD, self._on_stale_check, clock=wall)
+        self.create_timer(STATUS_PERIOD, self._on_status_timer, clock=wall)
+        # Registered after declaring, so the declarations themselves are not "changes".
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.get_logger().info(
+            f"controlling {', '.join(cfg.joints)} of {cfg.urdf_source} with law {cfg.law}; "
+            f"waiting for {self._state_sub.topic_name}, commands on "
+            f"{self._command_pub.topic_name}"
+        )
+        self._publish_status(force=True)
+
+    # ------------------------------------------------------------------ parameters
+    def _declare_parameters(self) -> dict[str, Any]:
+        values: dict[str, Any] = {}
+        for name, spec in PARAMETERS.items():
+            descriptor = ParameterDescriptor(
+                description=f"[{spec.kind}] {spec.description}", read_only=name in READ_ONLY
+            )
+            if spec.kind in _TYPES:
+                descriptor.type = _TYPES[spec.kind]
+            else:  # numbers and lists: a scalar or a list, ints accepted where floats meant
+                descriptor.dynamic_typing = True
+            values[name] = self.declare_parameter(name, spec.default, descriptor).value
+        overrides = getattr(self, "_parameter_overrides", {}) or {}
+        for name in sorted(set(overrides) - set(PARAMETERS) - {"use_sim_time"}):
+            self.get_logger().warning(f"parameter {name!r} is not a controller parameter; ignored")
+        return values
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate the whole change first; adopt it atomically or refuse with the reason."""
+        changes = {p.name: p.value for p in params if p.name in PARAMETERS}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            config = self.config.with_changes(changes, self.model)
+            self.controller.apply_config(config)
+        except JointCtlError as exc:
+            reason = str(exc)
+            self.get_logger().warning(f"parameter change refused: {reason}")
+            return SetParametersResult(successful=False, reason=reason)
+        previous_law = self.config.law
+        self.config = config
+        if config.law != previous_law:
+            self.get_logger().info(f"law switched from {previous_law} to {config.law}")
+        self.get_logger().info(
+            "parameters changed: " + ", ".join(f"{k}={v!r}" for k, v in changes.items())
+        )
+        self._publish_status()
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ cycle
+    def _on_joint_state(self, msg: JointState) -> None:
+        start = time.perf_counter()
+        try:
+            q, dq = self.reader.read(msg)
+        except StateError as exc:
+            self.controller.reject_state(str(exc))
+            self._reject(str(exc))
+            return
+        ctrl = self.controller
+        stamp = msg.header.stamp
+        command = ctrl.update(stamp.sec + stamp.nanosec * 1e-9, q, dq, time.monotonic())
+        if command is None:
+            self._reject(ctrl.last_rejection)
+            return
+        self._command_msg.data = doubles(command)
+        self._command_pub.publish(self._command_msg)
+        decimation = self.config.state_decimation
+        if decimation:
+            self._decimation_count += 1
+            if self._decimation_count >= decimation:
+                self._decimation_count = 0
+                self._publish_controller_state(stamp)
+        if ctrl.state != self._last_state:
+            self._publish_status()
+        self._cycle_times.append(time.perf_counter() - start)
+
+    def _publish_controller_state(self, stamp: Any) -> None:
+        c = self.controller
+        ref = c.ref
+        self._controller_state_pub.publish(
+            self._state_msg.fill(stamp, ref.q, ref.dq, ref.ddq, c.q, c.dq, c.e, c.de, c.command)
+        )
+        v = c.lyapunov()
+        if v is not None:
+            self._lyapunov_msg.data = v
+            self._lyapunov_pub.publish(self._lyapunov_msg)
+
+    def _reject(self, reason: str) -> None:
+        """Log a rejection: at once for a new kind of problem, throttled for repeats."""
+        kind = _kind(reason)
+        now = time.monotonic()
+        if now - self._logged_kinds.get(kind, -1e9) >= LOG_THROTTLE:
+            self._logged_kinds[kind] = now
+            self.get_logger().error(f"joint state rejected, no command: {reason}")
+        self._publish_status()
+
+    # ------------------------------------------------------------------ commands
+    def _on_trajectory(self, msg: JointTrajectoryMsg) -> None:
+        try:
+            traj = trajectory_from_msg(msg)
+            self.controller.set_trajectory(traj)
+        except TrajectoryError as exc:
+            self.get_logger().warning(
+                f"trajectory rejected, motion unchanged: {exc}", throttle_duration_sec=0.5
+            )
+            self._publish_status()
+            return
+        end = self.controller.sampler.end_time
+        self.get_logger().info(
+            f"trajectory accepted: {len(traj.points)} point(s) for {', '.join(traj.joint_names)}"
+            + (f", ends at t={end:.3f} s" if end is not None else "")
+        )
+        self._publish_status()
+
+    def _on_hold(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        try:
+            response.message = self.controller.hold()
+            response.success = True
+            self.get_logger().info(f"hold: {response.message}")
+        except TrajectoryError as exc:
+            response.success, response.message = False, str(exc)
+        self._publish_status()
+        return response
+
+    # ------------------------------------------------------------------ timers
+    def _on_stale_check(self) -> None:
+        if self.controller.check_stale():
+            self.get_logger().warning(
+                f"no joint state for {self.config.state_timeout} s: stale, no commands; "
+                "the next state resumes by holding its measured position"
+            )
+            self._publish_status()
+
+    def _on_status_timer(self) -> None:
+        self._publish_status(force=True)
+        self._publish_diagnostics()
+
+    def _publish_status(self, force: bool = False) -> None:
+        """Publish ~/status when something but a counter changed (or when forced)."""
+        status = self.controller.status()
+        key = (
+            status["law"],
+            status["state"],
+            status["fault_reason"],
+            status["rejected_trajectories"],
+            _kind(status["last_rejection"]),
+        )
+        if not force and key == self._last_status:
+            return
+        self._last_status = key
+        self._last_state = status["state"]
+        self._status_pub.publish(String(data=json.dumps(status)))
+
+    def _publish_diagnostics(self) -> None:
+        c = self.controller
+        status = DiagnosticStatus(name=f"{self.get_name()}: joint space controller")
+        status.hardware_id = self.config.urdf_source
+        state = c.state
+        status.level = _LEVELS[state]
+        status.message = c.fault_reason if state == FAULT else state
+        if state == STALE:
+            status.message = f"stale: no joint state for > {self.config.state_timeout} s"
+        times = self._cycle_times
+        self._cycle_times = []
+        values = {
+            **c.status(),
+            "torque_clamped": c.filter.clamped,
+            "torque_rate_limited": c.filter.rate_limited,
+            "nonfinite_torques": c.filter.nonfinite_count,
+            "cycles_in_period": len(times),
+            "cycle_time_mean_us": round(1e6 * sum(times) / len(times), 1) if times else 0.0,
+            "cycle_time_max_us": round(1e6 * max(times), 1) if times else 0.0,
+        }
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        array = DiagnosticArray()
+        array.header.stamp = self.get_clock().now().to_msg()
+        array.status = [status]
+        self._diag_pub.publish(array)
+
+
+def _kind(reason: str) -> str:
+    """A rejection reason without its numbers: repeats of one problem share a kind."""
+    return re.sub(r"[-+]?\d[\d.e+-]*", "#", reason)
+
+
+def _print_help() -> None:
+    print(
+        "usage: controller [--ros-args -p NAME:=VALUE ... | --params-file FILE]\n\n"
+        f"ROS 2 node '{NODE_NAME}': joint-space torque control (PD + gravity, inverse\n"
+        "dynamics, impedance). Subscribes joint_states and ~/joint_trajectory; publishes\n"
+        "effort_controller/commands, ~/controller_state, ~/lyapunov, ~/status.\n\n"
+        "parameters:\n" + usage()
+    )
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``controller`` / ``python -m jointctl_ros.controller_node``."""
+    from rclpy.exceptions import InvalidParameterTypeException, ParameterException
+
+    argv = list(sys.argv if args is None else args)
+    own = argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    if "-h" in own or "--help" in own:
+        _print_help()
+        return 0
+    rclpy.init(args=argv)
+    node: JointSpaceController | None = None
+    code = 0
+    try:
+        node = JointSpaceController()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ConfigError as exc:
+        print(f"[{NODE_NAME}] invalid parameter {exc}", file=sys.stderr)
+        code = 2
+    except (InvalidParameterTypeException, ParameterException) as exc:
+        print(f"[{NODE_NAME}] invalid parameter: {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,109 @@
+"""Options shared by every scenario, the robot model, and progress reporting."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import IO, Any
+
+from jointctl_ros import robots
+from jointctl_ros.experiments.params import NodeParams, law_gains, load_params
+from jointctl_ros.experiments.session import Session
+from jointctl_ros.laws import LAWS
+from jointctl_ros.model import RobotModel
+
+#: the control period of every experiment [s] (the bridge's time_step, lockstep)
+DT = 0.001
+
+
+def default_domain_id() -> int:
+    """A domain from the pid, in 201-230: the test fixtures use 1-200."""
+    return 201 + os.getpid() % 30
+
+
+@dataclass
+class ExperimentContext:
+    """What a scenario needs besides its own logic."""
+
+    output: Path
+    robot: str = "iiwa"
+    config: Path | None = None
+    overrides: dict[str, Any] = field(default_factory=dict)
+    laws: tuple[str, ...] = tuple(LAWS)
+    fast: bool = False
+    domain_id: int = field(default_factory=default_domain_id)
+    stream: IO[str] | None = field(default_factory=lambda: sys.stdout)
+    _t0: float = field(default_factory=time.monotonic)
+    _sessions: int = 0
+
+    def __post_init__(self) -> None:
+        self.output = Path(self.output)
+        self.output.mkdir(parents=True, exist_ok=True)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+
+    @property
+    def log_dir(self) -> Path:
+        """Node logs and params files of the sessions (not meant to be committed)."""
+        return self.output / "logs"
+
+    @cached_property
+    def base_params(self) -> NodeParams:
+        return load_params(self.robot, self.config)
+
+    @cached_property
+    def model(self) -> RobotModel:
+        """The controller's model of the robot (joints and locked joints as configured)."""
+        c = self.base_params.controller
+        locked = dict(
+            zip(c.get("locked_joint_names", []), c.get("locked_joint_positions", []), strict=True)
+        )
+        urdf = c["urdf_path"]
+        if urdf in robots.robot_names():
+            urdf = str(robots.urdf_path(urdf))
+        return RobotModel.from_urdf(urdf, c["joints"], locked_positions=locked)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self.model.joint_names
+
+    @property
+    def end_effector(self) -> str:
+        """The last link of the controlled chain (where pushes are applied)."""
+        return {"iiwa": "lbr_iiwa_link_7", "panda": "panda_link8"}.get(self.robot, "")
+
+    def gains(self, law: str, chosen: Mapping[str, Any]) -> dict[str, Any]:
+        """The scenario's gains for ``law`` with the user's ``--set`` overrides on top."""
+        return {**dict(chosen), **law_gains(self.overrides, law)}
+
+    def wants(self, law: str) -> bool:
+        return law in self.laws
+
+    def session(self, params: NodeParams, name: str) -> Session:
+        self._sessions += 1
+        return Session(
+            params,
+            self.domain_id,
+            work_dir=self.log_dir,
+            name=f"{name}-{self._sessions}",
+        )
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self._t0
+
+    def progress(self, scenario: str, law: str, step: str) -> None:
+        """One line per run: scenario, law, step, elapsed wall time."""
+        if self.stream is not None:
+            print(
+                f"[{self.elapsed():7.1f} s] {scenario:<11} {law:<17} {step}",
+                file=self.stream,
+                flush=True,
+            )
+
+
+def robot_choices() -> tuple[str, ...]:
+    return robots.robot_names()

@@ -1,0 +1,151 @@
+"""Steps shared by the scenarios: switch law, move, step, push — all over the topics."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from jointctl_ros.experiments import motions
+from jointctl_ros.experiments.context import DT
+from jointctl_ros.experiments.recording import Recording
+from jointctl_ros.experiments.session import ExperimentError, Session
+from jointctl_ros.model import RobotModel
+from jointctl_ros.reference import Reference
+from jointctl_ros.trajectory import JointTrajectory, TrajectorySampler
+
+#: simulated lead time [s] between sending a trajectory and its start: the message must
+#: arrive before its start_time, whatever the load of the machine.
+LEAD = 0.15
+
+#: a bent, singularity-free iiwa pose [rad]: the goal of the regulation and damping runs
+IIWA_HOME = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
+PANDA_HOME = np.array([0.0, -0.5, 0.0, -2.0, 0.0, 1.6, 0.8])
+
+
+def home(robot: str) -> np.ndarray:
+    return (PANDA_HOME if robot == "panda" else IIWA_HOME).copy()
+
+
+def set_law(session: Session, law: str, gains: Mapping[str, Any]) -> None:
+    """Gains first (they are validated even for an inactive law), then the switch."""
+    values: dict[str, Any] = {}
+    for gain, value in gains.items():
+        values[f"{law}.{gain}"] = value.tolist() if isinstance(value, np.ndarray) else value
+    values["law"] = law
+    session.set_parameters(values)
+
+
+def start_time(session: Session, lead: float = LEAD) -> float:
+    """The first control sample at least ``lead`` after now [s]."""
+    return motions.on_grid(session.now + lead, DT)
+
+
+def send_and_check(session: Session, traj: JointTrajectory, until: float) -> None:
+    """Send ``traj`` and wait until simulated time ``until``; fail if it was refused."""
+    rejected = session.rejected_trajectories()
+    session.send_trajectory(traj)
+    session.wait_until(until)
+    if session.rejected_trajectories() != rejected:
+        raise ExperimentError(
+            "the controller refused a trajectory (see its log for the reason); "
+            f"status: {session.rec.status}"
+        )
+
+
+def move_to(session: Session, q_target: npt.ArrayLike, duration: float, settle: float) -> float:
+    """Rest-to-rest move to ``q_target``, then hold it ``settle`` s; returns the end time."""
+    t0 = start_time(session)
+    traj = motions.move(session.joint_names, q_target, t0, duration)
+    end = t0 + duration + settle
+    send_and_check(session, traj, end)
+    return end
+
+
+def step_response(
+    session: Session, q_target: npt.ArrayLike, duration: float, attempts: int = 3
+) -> tuple[Recording, float]:
+    """Step the reference to ``q_target`` and record ``duration`` s of the response.
+
+    Returns the recording (from a little before the step) and t0, the stamp of the first
+    sample that sees the new reference. A step that arrives after its instant is refused
+    by the controller (it lies in the past) and changes nothing, so it is simply resent
+    with a longer lead.
+    """
+    lead = LEAD
+    for _ in range(attempts):
+        t_k = start_time(session, lead)
+        traj = motions.step(session.joint_names, q_target, t_k, DT)
+        t0 = t_k + DT
+        rejected = session.rejected_trajectories()
+        session.rec.start_recording()
+        session.send_trajectory(traj)
+        session.wait_until(t0 + duration)
+        rec = session.rec.stop_recording()
+        if session.rejected_trajectories() == rejected:
+            return rec.window(t0 - 0.02, t0 + duration), t0
+        lead *= 3.0
+    raise ExperimentError(f"the controller refused the step trajectory {attempts} times")
+
+
+def expected_reference(
+    model: RobotModel, traj: JointTrajectory, q_hold: np.ndarray, t: np.ndarray
+) -> np.ndarray:
+    """q_d(t) the controller must produce for ``traj`` received in time, shape (m, n)."""
+    sampler = TrajectorySampler(
+        model.joint_names, model.position_lower, model.position_upper, model.velocity_limit
+    )
+    sampler.hold(q_hold)
+    sampler.set_trajectory(traj, traj.start_time - DT, q_hold)
+    out = Reference.zeros(model.n)
+    return np.array([sampler.sample(float(tk), out).q.copy() for tk in t])
+
+
+def record_trajectory(
+    session: Session,
+    build: Callable[[float], JointTrajectory],
+    tail: float,
+    model: RobotModel,
+    lead: float = LEAD,
+    attempts: int = 3,
+) -> tuple[Recording, float, float]:
+    """Send ``build(start)`` and record it plus ``tail`` s; returns (rec, t0, t_end).
+
+    The recorded reference is compared with the one the trajectory defines; if the
+    message arrived after its start (the controller then joins it late, from wherever the
+    reference was), the run is repeated with a longer lead.
+    """
+    for _ in range(attempts):
+        traj = build(start_time(session, lead))
+        t0 = traj.start_time
+        t_end = t0 + traj.points[-1].time_from_start
+        rejected = session.rejected_trajectories()
+        session.rec.start_recording()
+        session.send_trajectory(traj)
+        session.wait_until(t_end + tail)
+        rec = session.rec.stop_recording()
+        if session.rejected_trajectories() != rejected:
+            raise ExperimentError("the controller refused the trajectory")
+        before = np.flatnonzero(rec.t_c < t0)
+        if before.size == 0:
+            raise ExperimentError("nothing recorded before the trajectory started")
+        run = rec.window(t0, t_end + tail)
+        expected = expected_reference(model, traj, rec.q_d[before[-1]], run.t_c)
+        if float(np.max(np.abs(run.q_d - expected))) < 1e-6:
+            return run, t0, t_end
+        # Late: let the joined-late motion end at rest, then try again.
+        session.wait_until(session.now + 0.5)
+        lead *= 3.0
+    raise ExperimentError(f"the trajectory reached the controller too late {attempts} times")
+
+
+def check_reference(rec: Recording, t0: float, q_target: np.ndarray) -> None:
+    """The recorded reference must hold ``q_target`` from t0 on (the step really happened)."""
+    after = rec.t_c >= t0 - 1e-9
+    if not np.any(after):
+        raise ExperimentError(f"no controller_state recorded after t0 = {t0:.3f} s")
+    err = np.max(np.abs(rec.q_d[after] - q_target))
+    if err > 1e-9:
+        raise ExperimentError(f"the reference does not hold the step target (off by {err:.3g} rad)")

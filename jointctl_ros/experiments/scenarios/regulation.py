@@ -1,0 +1,158 @@
+"""Regulation: a step to a stationary goal q_d from several starting poses, all laws.
+
+What it shows: every law converges to a stationary goal (the seed's first claim, proven
+for PD + gravity with the Lyapunov function V = ½q̇ᵀBq̇ + ½eᵀK_P e, which must never rise).
+Each run moves to q0, holds it, then steps the reference to q_d (see motions.step).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jointctl_ros.experiments import metrics, plots
+from jointctl_ros.experiments.context import ExperimentContext
+from jointctl_ros.experiments.recording import Recording
+from jointctl_ros.experiments.results import ScenarioResult, Table
+from jointctl_ros.experiments.scenarios import common, gain_sets
+from jointctl_ros.laws import LAWS
+from jointctl_ros.laws.pd_gravity import lyapunov
+from jointctl_ros.model import RobotModel
+
+NAME = "regulation"
+#: offsets q0 − q_d [rad] of the starting poses (alternating signs: every joint moves)
+OFFSETS = (
+    np.array([0.2, -0.2, 0.2, -0.2, 0.2, -0.2, 0.2]),
+    np.array([-0.3, 0.25, -0.2, 0.3, -0.3, 0.25, -0.3]),
+    np.array([0.1, 0.3, -0.1, 0.15, 0.3, -0.2, 0.1]),
+)
+
+
+def lyapunov_series(model: RobotModel, rec: Recording, kp: np.ndarray) -> np.ndarray:
+    """V recomputed from the recorded feedback and error with the model, shape (k,)."""
+    q_d = rec.q_fb + rec.e
+    return np.array(
+        [lyapunov(model, rec.q_fb[i], rec.dq_fb[i], q_d[i], kp) for i in range(rec.t_c.size)]
+    )
+
+
+def topic_lyapunov(rec: Recording, t0: float, v_model: np.ndarray) -> tuple[np.ndarray, float]:
+    """The ~/lyapunov samples paired with the controller_state samples from t0 on.
+
+    Float64 carries no stamp and the two topics' callbacks may be served in either order,
+    so the pairing is the index shift (at most a few samples) that makes the two copies
+    agree best. Returns (V from the topic, shape of ``v_model``; max difference / V(0)).
+    """
+    if rec.V.size == 0:
+        return np.full_like(v_model, np.nan), np.inf
+    start = int(np.searchsorted(rec.t_v, t0 - 1e-9))
+    shift, diff = metrics.best_shift(rec.V[start:], v_model)
+    idx = np.clip(np.arange(v_model.size) + start + shift, 0, rec.V.size - 1)
+    return rec.V[idx], diff / float(v_model[0])
+
+
+def run(ctx: ExperimentContext) -> ScenarioResult:
+    result = ScenarioResult(NAME)
+    q_d = common.home(ctx.robot)
+    offsets = OFFSETS[:1] if ctx.fast else OFFSETS
+    duration = 1.0 if ctx.fast else 3.0
+    gains = gain_sets.comparable(ctx.model, q_d)
+    gains["impedance"] = dict(gain_sets.SEED_IMPEDANCE)
+    laws = [law for law in LAWS if ctx.wants(law)]
+    table = Table(
+        NAME,
+        "Regulation: step to a stationary q_d",
+        [
+            "q0",
+            "law",
+            "max |e0| [rad]",
+            "settling 2% [s]",
+            "overshoot [%]",
+            "final max |e| [rad]",
+            "peak |τ| [Nm]",
+        ],
+        note="Settling time and overshoot: the slowest / largest joint. Final error: mean of "
+        "the last 0.1 s.",
+    )
+    params = ctx.base_params.with_bridge(initial_positions=(q_d + offsets[0]).tolist())
+    runs: dict[tuple[int, str], tuple[Recording, float]] = {}
+    lyap_checks: list[tuple[float, float]] = []
+    count, total = 0, len(offsets) * len(laws)
+    with ctx.session(params, NAME) as session:
+        for i, offset in enumerate(offsets):
+            q0 = q_d + offset
+            for law in laws:
+                count += 1
+                ctx.progress(NAME, law, f"run {count}/{total}: from q0 #{i + 1}")
+                law_gains = ctx.gains(law, gains[law])
+                common.set_law(session, law, law_gains)
+                if count > 1 or not np.allclose(q0, q_d + offsets[0]):
+                    # The bridge starts at the first q0; later runs move there first.
+                    common.move_to(session, q0, 0.8, 0.6 if law != "pd_gravity" else 1.0)
+                rec, t0 = common.step_response(session, q_d, duration)
+                common.check_reference(rec, t0, q_d)
+                result.values[f"e0/{law}/{i}"] = float(np.max(np.abs(rec.window(t0).e[0])))
+                runs[(i, law)] = (rec, t0)
+                resp = rec.window(t0)
+                e0 = resp.e[0]
+                settle = metrics.settling_time(resp.t_c, resp.e, 0.02, e0)
+                over = metrics.overshoot(resp.e, e0)
+                final = metrics.final_value(resp.t_c, np.abs(resp.e), 0.1)
+                peak = metrics.max_abs(resp.tau_cmd)
+                table.add(
+                    f"#{i + 1}",
+                    law,
+                    float(np.max(np.abs(e0))),
+                    float(np.nanmax(settle)),
+                    100 * float(np.nanmax(over)),
+                    float(np.max(final)),
+                    float(np.max(peak)),
+                )
+                result.values[f"final_error/{law}/{i}"] = float(np.max(final))
+                result.values[f"settling/{law}/{i}"] = float(np.nanmax(settle))
+                if law == "pd_gravity":
+                    kp = np.asarray(law_gains["kp"], dtype=float)
+                    v_model = lyapunov_series(ctx.model, resp, kp)
+                    v_topic, agree = topic_lyapunov(rec, t0, v_model)
+                    rise = metrics.largest_increase(v_model) / v_model[0]
+                    lyap_checks.append((rise, agree))
+                    result.values[f"lyapunov/{i}"] = (resp.t_c - t0, v_model, v_topic)
+    for law in laws:
+        # Converged = inside the 2% band of the step at the end of the window.
+        worst = max(
+            result.values[f"final_error/{law}/{i}"] / result.values[f"e0/{law}/{i}"]
+            for i in range(len(offsets))
+        )
+        result.check(
+            f"{law} converges to the stationary goal: final max |e| / max |e0|", worst, 0.02
+        )
+    if lyap_checks:
+        result.check(
+            "PD+g: V never rises (largest rise / V(0))", max(r for r, _ in lyap_checks), 1e-3
+        )
+        result.check(
+            "PD+g: V from ~/lyapunov agrees with V recomputed from q, q̇ (max diff / V(0))",
+            max(a for _, a in lyap_checks),
+            1e-3,
+        )
+    result.tables.append(table)
+    for law in laws:
+        rec, t0 = runs[(0, law)]
+        result.figures.append(
+            plots.step_response(
+                ctx.output / f"regulation_{law}.png",
+                rec,
+                t0,
+                f"Regulation, {law}: step from q0 #1 to q_d",
+            )
+        )
+    if "lyapunov/0" in result.values:
+        series = [result.values[f"lyapunov/{i}"] for i in range(len(offsets))]
+        result.figures.append(plots.lyapunov(ctx.output / "regulation_lyapunov.png", series))
+    slowest = {
+        law: max(result.values[f"settling/{law}/{i}"] for i in range(len(offsets))) for law in laws
+    }
+    result.summary.append(
+        "every law reaches the stationary goal; 2% settling: "
+        + ", ".join(f"{law} {t:.2f} s" for law, t in slowest.items())
+    )
+    return result

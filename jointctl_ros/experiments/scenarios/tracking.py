@@ -1,0 +1,126 @@
+"""Tracking: a quintic multi-point trajectory and a sinusoid, every law.
+
+What it shows: the seed's case against PD + gravity for a moving goal. With gains of
+comparable stiffness (PD gains inertia-scaled with the same ω, ζ as inverse dynamics) PD
+has no feedforward of B(q)q̈_d + C q̇_d, so it lags; inverse dynamics (and impedance with
+the feedforward of NOTES.md item 2) carry q̈_d and track it closely.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from jointctl_ros.experiments import metrics, motions, plots
+from jointctl_ros.experiments.context import ExperimentContext
+from jointctl_ros.experiments.recording import Recording
+from jointctl_ros.experiments.results import ScenarioResult, Table
+from jointctl_ros.experiments.scenarios import common, gain_sets
+from jointctl_ros.laws import LAWS
+from jointctl_ros.trajectory import JointTrajectory
+
+NAME = "tracking"
+Builder = Callable[[float], JointTrajectory]
+#: time between the sinusoid's points [s]: quintic segments through exact samples of the
+#: sine reproduce it to ~1e-7 rad, and the message stays small enough to arrive promptly
+SPACING = 0.02
+#: per-joint amplitude [rad] of the sinusoid q0 + A(1 − cos 2πft)
+AMPLITUDE = np.array([0.3, 0.25, 0.3, 0.25, 0.3, 0.25, 0.3])
+#: offsets from the home pose [rad] of the via points of the quintic trajectory
+VIA_OFFSETS = np.array(
+    [
+        [0.3, 0.2, -0.2, 0.3, 0.3, -0.3, 0.4],
+        [-0.2, 0.35, 0.2, -0.1, -0.3, 0.2, -0.3],
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    ]
+)
+
+
+def trajectories(ctx: ExperimentContext, q0: np.ndarray) -> dict[str, Builder]:
+    """Builders start_time -> JointTrajectory, by trajectory name."""
+    names = ctx.joint_names
+    via_times = [1.0, 2.0, 3.0]
+    frequency, periods = (1.0, 1) if ctx.fast else (0.5, 2)
+
+    def via(start: float) -> JointTrajectory:
+        return motions.via_points(names, q0, q0 + VIA_OFFSETS, via_times, start)
+
+    def sine(start: float) -> JointTrajectory:
+        return motions.sinusoid(names, q0, AMPLITUDE, frequency, periods, start, SPACING)
+
+    if ctx.fast:  # the tests: one short trajectory
+        return {f"sinusoid {frequency:g} Hz": sine}
+    return {"quintic via points": via, f"sinusoid {frequency:g} Hz": sine}
+
+
+def run(ctx: ExperimentContext) -> ScenarioResult:
+    result = ScenarioResult(NAME)
+    q0 = common.home(ctx.robot)
+    gains = gain_sets.comparable(ctx.model, q0)
+    gains = {law: ctx.gains(law, g) for law, g in gains.items()}
+    omega, zeta = gain_sets.omega_zeta(gains)
+    if "pd_gravity" not in ctx.overrides and not any(
+        k.startswith("pd_gravity.") for k in ctx.overrides
+    ):
+        # Keep PD comparable to the (possibly overridden) inverse dynamics gains.
+        gains["pd_gravity"] = gain_sets.comparable(ctx.model, q0, omega, zeta)["pd_gravity"]
+    laws = [law for law in LAWS if ctx.wants(law)]
+    table = Table(
+        NAME,
+        "Tracking: RMS and max error per law",
+        [
+            "trajectory",
+            "law",
+            "RMS ‖e‖ [rad]",
+            "max |e| [rad]",
+            "worst joint RMS [rad]",
+            "peak |τ| [Nm]",
+        ],
+        note=f"Gains of comparable stiffness: inverse dynamics ω = {omega:g} rad/s, ζ = {zeta:g}; "
+        "PD + gravity kp_i = B_ii(q0)ω², kd_i = 2ζωB_ii(q0) (inertia-scaled at the home pose); "
+        "impedance K_d = M_dω², D_d = 2ζωM_d with M_d = 1 kg m².",
+    )
+    builders = trajectories(ctx, q0)
+    rms: dict[tuple[str, str], float] = {}
+    figures_data: dict[str, dict[str, tuple[Recording, float]]] = {k: {} for k in builders}
+    total, count = len(builders) * len(laws), 0
+    params = ctx.base_params.with_bridge(initial_positions=q0.tolist())
+    with ctx.session(params, NAME) as session:
+        for law in laws:
+            common.set_law(session, law, gains[law])
+            for traj_name, build in builders.items():
+                count += 1
+                ctx.progress(NAME, law, f"run {count}/{total}: {traj_name}")
+                rec, t0, t_end = common.record_trajectory(session, build, 0.0, ctx.model, lead=0.4)
+                motion = rec.window(t0, t_end)
+                norm_rms = metrics.rms_norm(motion.e)
+                rms[(traj_name, law)] = norm_rms
+                table.add(
+                    traj_name,
+                    law,
+                    norm_rms,
+                    float(np.max(metrics.max_abs(motion.e))),
+                    float(np.max(metrics.rms(motion.e))),
+                    float(np.max(metrics.max_abs(motion.tau_cmd))),
+                )
+                figures_data[traj_name][law] = (motion, t0)
+                # Both trajectories end at rest at the home pose: let the arm settle there.
+                session.wait_until(session.now + (0.2 if ctx.fast else 0.5))
+    if "pd_gravity" in laws and "inverse_dynamics" in laws:
+        for traj_name in builders:
+            ratio = rms[(traj_name, "inverse_dynamics")] / rms[(traj_name, "pd_gravity")]
+            result.values[f"ratio/{traj_name}"] = ratio
+            result.check(
+                f"{traj_name}: RMS error inverse dynamics / PD+g (comparable stiffness)", ratio, 0.1
+            )
+            result.summary.append(f"{traj_name}: inverse dynamics RMS error = {ratio:.3f} × PD+g's")
+    result.values["rms"] = rms
+    result.tables.append(table)
+    for i, (traj_name, runs) in enumerate(figures_data.items()):
+        result.figures.append(
+            plots.tracking(
+                ctx.output / f"tracking_{i + 1}.png", f"Tracking a {traj_name} trajectory", runs
+            )
+        )
+    return result

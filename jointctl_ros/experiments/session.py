@@ -1,0 +1,459 @@
+"""One experiment session: the bridge and the controller as child processes, driven and
+recorded only through their topics and services by an rclpy node in its own Context.
+
+The recorder spins in a background thread; the scenario code waits on conditions (a
+simulated time reached, a status change) with wall-clock timeouts, never on sleeps.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
+from trajectory_msgs.msg import JointTrajectoryPoint
+
+from jointctl_ros.experiments.params import BRIDGE, CONTROLLER, NodeParams
+from jointctl_ros.experiments.recording import Recording
+from jointctl_ros.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.trajectory import JointTrajectory
+
+T = TypeVar("T")
+
+
+class ExperimentError(RuntimeError):
+    """A run could not be carried out (a node died, a call failed, a wait timed out)."""
+
+
+def stamp_seconds(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def to_time(seconds: float) -> Time:
+    ns = round(seconds * 1e9)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def to_duration(seconds: float) -> Duration:
+    ns = round(seconds * 1e9)
+    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def parameter_msg(name: str, value: Any) -> Parameter:
+    """An rcl_interfaces Parameter for a bool, number, string or list of numbers/strings."""
+    v = ParameterValue()
+    if isinstance(value, bool):
+        v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
+    elif isinstance(value, int):
+        v.type, v.integer_value = ParameterType.PARAMETER_INTEGER, value
+    elif isinstance(value, float):
+        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
+    elif isinstance(value, str):
+        v.type, v.string_value = ParameterType.PARAMETER_STRING, value
+    elif all(isinstance(x, str) for x in value):
+        v.type, v.string_array_value = ParameterType.PARAMETER_STRING_ARRAY, list(value)
+    else:
+        v.type = ParameterType.PARAMETER_DOUBLE_ARRAY
+        v.double_array_value = [float(x) for x in value]
+    return Parameter(name=name, value=v)
+
+
+class _Streams:
+    """Append-only buffers filled by the subscription callbacks while recording."""
+
+    def __init__(self) -> None:
+        self.state: list[tuple[float, Any, Any, Any]] = []
+        self.control: list[tuple[float, Any, Any, Any, Any, Any, Any, Any, Any]] = []
+        self.lyapunov: list[tuple[float, float]] = []
+
+
+class Recorder:
+    """The experiment's own rclpy node: subscriptions, publishers, service clients."""
+
+    def __init__(self, domain_id: int, joint_names: Sequence[str]) -> None:
+        self.joint_names = tuple(joint_names)
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node("jointctl_experiment", context=self.context)
+        self._cond = threading.Condition()
+        self._recording = False
+        self._streams = _Streams()
+        self._state_order: tuple[list[str], np.ndarray] | None = None
+        self.last_stamp = -math.inf  # latest joint_states stamp [s]
+        self.last_q: np.ndarray | None = None
+        self.last_dq: np.ndarray | None = None
+        self.last_control_stamp = -math.inf
+        self.last_error: np.ndarray | None = None
+        self.status: dict[str, Any] = {}
+        self.states_seen = 0
+
+        deep = QoSProfile(
+            depth=2000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE
+        )
+        latched = QoSProfile(
+            depth=1,
+            history=HistoryPolicy.KEEP_LAST,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        node = self.node
+        node.create_subscription(JointState, "/joint_states", self._on_state, deep)
+        node.create_subscription(
+            JointTrajectoryMsg, f"/{CONTROLLER}/controller_state", self._on_control, deep
+        )
+        node.create_subscription(Float64, f"/{CONTROLLER}/lyapunov", self._on_lyapunov, deep)
+        node.create_subscription(String, f"/{CONTROLLER}/status", self._on_status, latched)
+        self.trajectory_pub = node.create_publisher(
+            JointTrajectoryMsg, f"/{CONTROLLER}/joint_trajectory", 10
+        )
+        self.wrench_pub = node.create_publisher(WrenchStamped, f"/{BRIDGE}/apply_wrench", 10)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(node)
+        self._thread = threading.Thread(target=self._spin, name="recorder", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ spinning
+    def _spin(self) -> None:
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # the context was shut down under us
+                if self.context.ok():
+                    raise
+                return
+            with self._cond:
+                self._cond.notify_all()
+
+    def wait_for(self, predicate: Callable[[], T], timeout: float, what: str) -> T:
+        """Wait until ``predicate()`` is truthy (wall ``timeout`` [s]); ExperimentError else."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                value = predicate()
+                if value:
+                    return value
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise ExperimentError(f"timed out after {timeout:.0f} s waiting for {what}")
+                self._cond.wait(min(left, 0.1))
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self._thread.join(2.0)
+
+    # ------------------------------------------------------------------ callbacks
+    def _index(self, names: Sequence[str]) -> np.ndarray:
+        """Columns of the experiment's joints in an incoming name list (cached)."""
+        cached = self._state_order
+        if cached is not None and cached[0] == list(names):
+            return cached[1]
+        lookup = {name: i for i, name in enumerate(names)}
+        missing = [n for n in self.joint_names if n not in lookup]
+        if missing:
+            raise ExperimentError(f"a message lacks joint(s) {', '.join(missing)}")
+        idx = np.array([lookup[n] for n in self.joint_names], dtype=np.intp)
+        self._state_order = (list(names), idx)
+        return idx
+
+    def _on_state(self, msg: JointState) -> None:
+        idx = self._index(msg.name)
+        stamp = stamp_seconds(msg.header.stamp)
+        q = np.asarray(msg.position)[idx]
+        dq = np.asarray(msg.velocity)[idx]
+        self.last_stamp, self.last_q, self.last_dq = stamp, q, dq
+        self.states_seen += 1
+        if self._recording:
+            effort = np.asarray(msg.effort)[idx] if len(msg.effort) else np.full(len(idx), np.nan)
+            self._streams.state.append((stamp, q, dq, effort))
+
+    def _on_control(self, msg: JointTrajectoryMsg) -> None:
+        if len(msg.points) < 4:
+            return
+        idx = self._index(msg.joint_names)
+        stamp = stamp_seconds(msg.header.stamp)
+        ref, fb, err, out = msg.points[:4]
+        self.last_control_stamp = stamp
+        self.last_error = np.asarray(err.positions)[idx]
+        if self._recording:
+            self._streams.control.append(
+                (
+                    stamp,
+                    np.asarray(ref.positions)[idx],
+                    np.asarray(ref.velocities)[idx],
+                    np.asarray(ref.accelerations)[idx],
+                    np.asarray(fb.positions)[idx],
+                    np.asarray(fb.velocities)[idx],
+                    self.last_error,
+                    np.asarray(err.velocities)[idx],
+                    np.asarray(out.effort)[idx],
+                )
+            )
+
+    def _on_lyapunov(self, msg: Float64) -> None:
+        # Float64 has no stamp: it is published right after its controller_state.
+        if self._recording:
+            self._streams.lyapunov.append((self.last_control_stamp, float(msg.data)))
+
+    def _on_status(self, msg: String) -> None:
+        try:
+            self.status = json.loads(msg.data)
+        except (ValueError, TypeError):
+            self.status = {"unparsed": msg.data}
+
+    # ------------------------------------------------------------------ recording
+    def start_recording(self) -> None:
+        self._streams = _Streams()
+        self._recording = True
+
+    def stop_recording(self) -> Recording:
+        self._recording = False
+        s = self._streams
+        n = len(self.joint_names)
+
+        def stack(rows: list[Any], col: int) -> np.ndarray:
+            if not rows:
+                return np.zeros((0, n))
+            return np.array([r[col] for r in rows], dtype=float)
+
+        def times(rows: list[Any]) -> np.ndarray:
+            return np.array([r[0] for r in rows], dtype=float)
+
+        state = _dedupe(s.state)
+        control = _dedupe(s.control)
+        lyap = np.array(s.lyapunov, dtype=float).reshape(-1, 2)
+        return Recording(
+            joint_names=self.joint_names,
+            t=times(state),
+            q=stack(state, 1),
+            dq=stack(state, 2),
+            tau_applied=stack(state, 3),
+            t_c=times(control),
+            q_d=stack(control, 1),
+            dq_d=stack(control, 2),
+            ddq_d=stack(control, 3),
+            q_fb=stack(control, 4),
+            dq_fb=stack(control, 5),
+            e=stack(control, 6),
+            de=stack(control, 7),
+            tau_cmd=stack(control, 8),
+            t_v=lyap[:, 0].copy(),
+            V=lyap[:, 1].copy(),
+        )
+
+
+def _dedupe(rows: list[Any]) -> list[Any]:
+    """Rows sorted by stamp, a repeated stamp kept once (its last occurrence)."""
+    by_stamp = {r[0]: r for r in rows}
+    return [by_stamp[k] for k in sorted(by_stamp)]
+
+
+class Session:
+    """Bridge + controller + recorder for one set of startup parameters.
+
+    Use as a context manager: the processes are stopped (SIGINT, then SIGKILL) and the
+    recorder closed on exit, also after an error.
+    """
+
+    def __init__(
+        self,
+        params: NodeParams,
+        domain_id: int,
+        work_dir: str | Path | None = None,
+        name: str = "session",
+        startup_timeout: float = 60.0,
+    ) -> None:
+        self.params = params
+        self.domain_id = domain_id
+        self.name = name
+        self.startup_timeout = startup_timeout
+        self._tmp: tempfile.TemporaryDirectory[str] | None = None
+        if work_dir is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="jointctl-exp-")
+            work_dir = self._tmp.name
+        self.work_dir = Path(work_dir)
+        self.work_dir.mkdir(parents=True, exist_ok=True)
+        self.joint_names: tuple[str, ...] = tuple(params.controller["joints"])
+        self.bridge: NodeProcess | None = None
+        self.controller: NodeProcess | None = None
+        self.recorder: Recorder | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    def __enter__(self) -> Session:
+        try:
+            self.start()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def start(self) -> None:
+        params_file = self.params.write(self.work_dir / f"{self.name}.params.yaml")
+        env = ros_env(self.domain_id)
+        self.bridge = NodeProcess(
+            node_command("sim_bridge", params_file=params_file),
+            env,
+            f"{self.name}-bridge",
+            log_dir=self.work_dir,
+        )
+        self.controller = NodeProcess(
+            node_command("controller", params_file=params_file),
+            env,
+            f"{self.name}-controller",
+            log_dir=self.work_dir,
+        )
+        self.recorder = Recorder(self.domain_id, self.joint_names)
+        # Running = the loop is closed: states arrive and the controller answers them.
+        self.wait_for(
+            lambda: self.rec.status.get("state") == "running" and self.rec.states_seen > 2,
+            self.startup_timeout,
+            "the controller to report state 'running'",
+        )
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+            self.recorder = None
+        for proc in (self.controller, self.bridge):
+            if proc is not None:
+                proc.stop()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+    @property
+    def rec(self) -> Recorder:
+        if self.recorder is None:
+            raise ExperimentError("the session is not running")
+        return self.recorder
+
+    def _check_alive(self) -> None:
+        for proc in (self.bridge, self.controller):
+            if proc is not None and not proc.alive():
+                tail = "\n".join(proc.output().splitlines()[-15:])
+                raise ExperimentError(f"{proc.name} exited (code {proc.proc.returncode}):\n{tail}")
+
+    def wait_for(self, predicate: Callable[[], T], timeout: float, what: str) -> T:
+        """Wait for a condition, failing early (with the node's output) if a node died."""
+
+        def check() -> T:
+            self._check_alive()
+            return predicate()
+
+        try:
+            return self.rec.wait_for(check, timeout, what)
+        except ExperimentError as exc:
+            self._check_alive()
+            logs = [
+                f"--- {p.name} (last lines)\n" + "\n".join(p.output().splitlines()[-8:])
+                for p in (self.bridge, self.controller)
+                if p is not None
+            ]
+            raise ExperimentError(f"{exc}\n" + "\n".join(logs)) from None
+
+    # ------------------------------------------------------------------ time
+    @property
+    def now(self) -> float:
+        """Latest simulated time seen on joint_states [s]."""
+        return self.rec.last_stamp
+
+    def wait_until(self, t: float, what: str = "") -> None:
+        """Wait until the simulated clock reaches ``t`` [s]."""
+        span = max(t - self.now, 0.0)
+        # Generous: a loaded machine may run the lockstep loop well below real time.
+        self.wait_for(
+            lambda: self.rec.last_stamp >= t - 1e-9,
+            30.0 + 20.0 * span,
+            what or f"simulated time {t:.3f} s",
+        )
+
+    def run_for(self, duration: float) -> Recording:
+        """Record ``duration`` [s] of simulated time from now."""
+        self.rec.start_recording()
+        self.wait_until(self.now + duration)
+        return self.rec.stop_recording()
+
+    # ------------------------------------------------------------------ commands
+    def send_trajectory(self, traj: JointTrajectory) -> None:
+        msg = JointTrajectoryMsg()
+        msg.header.stamp = to_time(traj.start_time)
+        msg.joint_names = list(traj.joint_names)
+        for p in traj.points:
+            point = JointTrajectoryPoint()
+            point.positions = [float(x) for x in p.positions]
+            point.velocities = [float(x) for x in p.velocities]
+            point.accelerations = [float(x) for x in p.accelerations]
+            point.time_from_start = to_duration(p.time_from_start)
+            msg.points.append(point)
+        self.rec.trajectory_pub.publish(msg)
+
+    def rejected_trajectories(self) -> int:
+        return int(self.rec.status.get("rejected_trajectories", 0))
+
+    def set_parameters(self, values: Mapping[str, Any], timeout: float = 20.0) -> None:
+        """Set controller parameters one by one, in order; ExperimentError on a refusal."""
+        request = SetParameters.Request()
+        request.parameters = [parameter_msg(k, v) for k, v in values.items()]
+        response = self._call(SetParameters, f"/{CONTROLLER}/set_parameters", request, timeout)
+        for name, result in zip(values, response.results, strict=True):
+            if not result.successful:
+                raise ExperimentError(f"controller refused {name}={values[name]}: {result.reason}")
+
+    def pause(self, paused: bool) -> None:
+        self._call(SetBool, f"/{BRIDGE}/pause", SetBool.Request(data=paused))
+
+    def reset_bridge(self) -> None:
+        response = self._call(Trigger, f"/{BRIDGE}/reset", Trigger.Request())
+        if not response.success:
+            raise ExperimentError(f"bridge reset failed: {response.message}")
+
+    def hold(self) -> None:
+        response = self._call(Trigger, f"/{CONTROLLER}/hold", Trigger.Request())
+        if not response.success:
+            raise ExperimentError(f"controller hold failed: {response.message}")
+
+    def apply_wrench(
+        self, link: str, force: Sequence[float], torque: Sequence[float] = (0.0, 0.0, 0.0)
+    ) -> None:
+        msg = WrenchStamped()
+        msg.header.frame_id = link
+        msg.header.stamp = to_time(max(self.now, 0.0))
+        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(f) for f in force)
+        msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(t) for t in torque)
+        self.rec.wrench_pub.publish(msg)
+
+    def _call(self, srv_type: Any, name: str, request: Any, timeout: float = 20.0) -> Any:
+        client = self.rec.node.create_client(srv_type, name)
+        try:
+            self.wait_for(client.service_is_ready, timeout, f"service {name}")
+            future = client.call_async(request)
+            self.wait_for(future.done, timeout, f"the reply of {name}")
+            result = future.result()
+            if result is None:
+                raise ExperimentError(f"service {name} returned no result")
+            return result
+        finally:
+            self.rec.node.destroy_client(client)

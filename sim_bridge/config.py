@@ -1,0 +1,373 @@
+"""The bridge's parameters: one table of names/defaults/descriptions, one frozen config.
+
+:data:`PARAMETERS` is what the node declares; :meth:`BridgeConfig.from_params` turns a dict
+of parameter values (from ROS or from plain Python) into a validated, frozen
+:class:`BridgeConfig`. Every refusal is a :class:`~jointctl_ros.exceptions.ConfigError`
+naming the parameter, the value and the rule. No ROS and no pybullet in here: the URDF
+is read and its joints checked with the standard library.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from jointctl_ros import robots
+from jointctl_ros.exceptions import ConfigError, ModelError
+from sim_bridge import urdf as urdf_tools
+
+MODES = ("lockstep", "realtime")
+TIMEOUT_POLICIES = ("brake", "zero", "damp")
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    default: Any
+    kind: str  # str | bool | float | str_list | float_list | float_or_list
+    description: str
+
+
+PARAMETERS: dict[str, ParamSpec] = {
+    "urdf_path": ParamSpec(
+        "",
+        "str",
+        "URDF file to simulate, or a known robot name ('iiwa', 'panda') from pybullet_data. "
+        "Empty: iiwa. Ignored when robot_description is not empty.",
+    ),
+    "robot_description": ParamSpec("", "str", "URDF XML text; wins over urdf_path when not empty."),
+    "joints": ParamSpec(
+        [],
+        "str_list",
+        "Controlled joints, in command/state order. Empty: the robot's default joints for "
+        "a named robot, else every movable joint in URDF order.",
+    ),
+    "initial_positions": ParamSpec(
+        [], "float_list", "Initial/reset position per joint [rad or m]. Empty: zeros."
+    ),
+    "locked_joints": ParamSpec(
+        [],
+        "str_list",
+        "Movable joints that are not controlled and whose locked position is given in "
+        "locked_positions; other uncontrolled joints are locked at 0 clipped to limits.",
+    ),
+    "locked_positions": ParamSpec(
+        [], "float_list", "Locked position per entry of locked_joints [rad or m]."
+    ),
+    "time_step": ParamSpec(0.001, "float", "Physics step [s], > 0 and <= 0.1."),
+    "mode": ParamSpec(
+        "lockstep",
+        "str",
+        "lockstep: one step per controller answer; realtime: steps paced to the wall clock.",
+    ),
+    "real_time_factor": ParamSpec(
+        1.0, "float", "Realtime mode: simulated seconds per wall second, > 0."
+    ),
+    "lockstep_timeout": ParamSpec(
+        0.05,
+        "float",
+        "Lockstep mode: wall time [s] to wait for the answer to a state before stepping "
+        "with the previous command (a miss), > 0.",
+    ),
+    "command_timeout": ParamSpec(
+        0.1,
+        "float",
+        "Watchdog: wall time [s] without a valid command before timeout_policy applies, > 0.",
+    ),
+    "timeout_policy": ParamSpec(
+        "brake",
+        "str",
+        "On command timeout: brake (hold the joints), zero (zero torque), damp (-d*dq).",
+    ),
+    "timeout_damping": ParamSpec(
+        5.0, "float", "Damping d of the damp timeout policy [Nm*s/rad], >= 0."
+    ),
+    "gui": ParamSpec(False, "bool", "Open the pybullet GUI (needs a display); else DIRECT."),
+    "gravity": ParamSpec(-9.81, "float", "Gravity along world z [m/s^2]."),
+    "joint_friction": ParamSpec(
+        0.0,
+        "float_or_list",
+        "Unmodelled Coulomb friction [Nm]: one value for all joints or one per joint, >= 0.",
+    ),
+    "joint_damping": ParamSpec(
+        0.0,
+        "float_or_list",
+        "Unmodelled viscous damping [Nm*s/rad]: one value or one per joint, >= 0.",
+    ),
+    "payload_mass": ParamSpec(
+        0.0, "float", "Unmodelled point mass [kg] on the last link of the chain, >= 0."
+    ),
+    "payload_offset": ParamSpec(
+        [0.0, 0.0, 0.0], "float_list", "Payload position in the last link's frame [m] (3)."
+    ),
+    "qos_best_effort": ParamSpec(
+        False,
+        "bool",
+        "joint_states and commands best-effort, keep-last 1 (default: reliable, depth 10).",
+    ),
+    "diagnostics_period": ParamSpec(1.0, "float", "Wall period [s] of /diagnostics messages, > 0."),
+    "log_period": ParamSpec(5.0, "float", "Wall period [s] of the status log line, > 0."),
+}
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """Validated bridge configuration (build it with :meth:`from_params`)."""
+
+    urdf_text: str
+    urdf_source: str  # file path, or "robot_description"
+    mesh_dirs: tuple[str, ...]
+    joints: tuple[str, ...]
+    initial_positions: tuple[float, ...]
+    locked_positions: tuple[tuple[str, float], ...]
+    time_step: float = 0.001
+    mode: str = "lockstep"
+    real_time_factor: float = 1.0
+    lockstep_timeout: float = 0.05
+    command_timeout: float = 0.1
+    timeout_policy: str = "brake"
+    timeout_damping: float = 5.0
+    gui: bool = False
+    gravity: float = -9.81
+    joint_friction: tuple[float, ...] = ()
+    joint_damping: tuple[float, ...] = ()
+    payload_mass: float = 0.0
+    payload_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    qos_best_effort: bool = False
+    diagnostics_period: float = 1.0
+    log_period: float = 5.0
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any] | None = None) -> BridgeConfig:
+        """Validate a dict of parameter values; missing ones take their defaults."""
+        params = dict(params or {})
+        unknown = sorted(set(params) - set(PARAMETERS))
+        if unknown:
+            raise ConfigError(unknown[0], params[unknown[0]], "is not a sim_bridge parameter")
+        v: dict[str, Any] = {}
+        for name, spec in PARAMETERS.items():
+            v[name] = _typed(name, params.get(name, spec.default), spec.kind)
+
+        text, source, mesh_dirs, robot = _urdf(v["urdf_path"], v["robot_description"])
+        try:
+            root = urdf_tools.parse(text)
+        except urdf_tools.UrdfError as exc:
+            raise ConfigError(
+                "robot_description" if v["robot_description"] else "urdf_path",
+                source,
+                f"must be a parseable URDF ({exc})",
+            ) from exc
+        specs = {j.name: j for j in urdf_tools.movable_joints(root)}
+        movable = list(specs)
+        joints = v["joints"]
+        if not joints:
+            joints = list(robots.default_joints(robot)) if robot else movable
+        if not joints:
+            raise ConfigError("joints", joints, "the URDF has no movable joint to control")
+        for name in joints:
+            if name not in specs:
+                raise ConfigError(
+                    "joints",
+                    name,
+                    f"every entry must be a movable joint of the URDF ({', '.join(movable)})",
+                )
+        if len(set(joints)) != len(joints):
+            raise ConfigError("joints", joints, "no joint may be listed twice")
+        n = len(joints)
+
+        q0 = v["initial_positions"] or [0.0] * n
+        if len(q0) != n:
+            raise ConfigError("initial_positions", q0, f"needs one value per joint ({n}) or none")
+        for name, q in zip(joints, q0, strict=True):
+            s = specs[name]
+            if not (s.lower - 1e-9 <= q <= s.upper + 1e-9):
+                raise ConfigError(
+                    "initial_positions",
+                    q,
+                    f"{name} must be within its URDF limits [{s.lower}, {s.upper}]",
+                )
+
+        locked_names, locked_values = v["locked_joints"], v["locked_positions"]
+        if len(locked_names) != len(locked_values):
+            raise ConfigError(
+                "locked_positions",
+                locked_values,
+                f"needs one value per entry of locked_joints ({len(locked_names)})",
+            )
+        for name in locked_names:
+            if name not in specs:
+                raise ConfigError(
+                    "locked_joints",
+                    name,
+                    f"every entry must be a movable joint of the URDF ({', '.join(movable)})",
+                )
+            if name in joints:
+                raise ConfigError("locked_joints", name, "a joint cannot be controlled and locked")
+
+        _positive("time_step", v["time_step"], upper=0.1)
+        _choice("mode", v["mode"], MODES)
+        _positive("real_time_factor", v["real_time_factor"], upper=100.0)
+        _positive("lockstep_timeout", v["lockstep_timeout"], upper=60.0)
+        _positive("command_timeout", v["command_timeout"], upper=3600.0)
+        _choice("timeout_policy", v["timeout_policy"], TIMEOUT_POLICIES)
+        _non_negative("timeout_damping", v["timeout_damping"])
+        _positive("diagnostics_period", v["diagnostics_period"], upper=3600.0)
+        _positive("log_period", v["log_period"], upper=3600.0)
+        if not math.isfinite(v["gravity"]):
+            raise ConfigError("gravity", v["gravity"], "must be finite")
+        friction = _per_joint("joint_friction", v["joint_friction"], n)
+        damping = _per_joint("joint_damping", v["joint_damping"], n)
+        _non_negative("payload_mass", v["payload_mass"])
+        offset = v["payload_offset"]
+        if len(offset) != 3 or not all(math.isfinite(x) for x in offset):
+            raise ConfigError("payload_offset", offset, "needs 3 finite values [m]")
+
+        return cls(
+            urdf_text=text,
+            urdf_source=source,
+            mesh_dirs=mesh_dirs,
+            joints=tuple(joints),
+            initial_positions=tuple(float(x) for x in q0),
+            locked_positions=tuple(
+                (name, float(x)) for name, x in zip(locked_names, locked_values, strict=True)
+            ),
+            time_step=v["time_step"],
+            mode=v["mode"],
+            real_time_factor=v["real_time_factor"],
+            lockstep_timeout=v["lockstep_timeout"],
+            command_timeout=v["command_timeout"],
+            timeout_policy=v["timeout_policy"],
+            timeout_damping=v["timeout_damping"],
+            gui=v["gui"],
+            gravity=v["gravity"],
+            joint_friction=friction,
+            joint_damping=damping,
+            payload_mass=v["payload_mass"],
+            payload_offset=(float(offset[0]), float(offset[1]), float(offset[2])),
+            qos_best_effort=v["qos_best_effort"],
+            diagnostics_period=v["diagnostics_period"],
+            log_period=v["log_period"],
+        )
+
+    # ------------------------------------------------------------------ use
+    @property
+    def n(self) -> int:
+        return len(self.joints)
+
+    def simulator_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :class:`sim_bridge.simulator.Simulator`."""
+        return {
+            "urdf": self.urdf_text,
+            "joints": self.joints,
+            "initial_positions": self.initial_positions,
+            "time_step": self.time_step,
+            "gravity": self.gravity,
+            "gui": self.gui,
+            "joint_friction": self.joint_friction,
+            "joint_damping": self.joint_damping,
+            "payload_mass": self.payload_mass,
+            "payload_offset": self.payload_offset,
+            "locked_positions": dict(self.locked_positions),
+            "mesh_dirs": self.mesh_dirs,
+        }
+
+
+# ---------------------------------------------------------------------- helpers
+def _urdf(path_param: str, description: str) -> tuple[str, str, tuple[str, ...], str | None]:
+    """(text, source, mesh folders, named robot or None)."""
+    robot: str | None = None
+    path: Path | None = None
+    if path_param == "" or path_param in robots.robot_names():
+        robot = path_param or "iiwa"
+        try:
+            path = robots.urdf_path(robot)
+        except ModelError as exc:
+            raise ConfigError("urdf_path", path_param, str(exc)) from exc
+    elif path_param:
+        path = Path(path_param).expanduser()
+    mesh_dirs = (str(path.resolve().parent),) if path is not None and path.is_file() else ()
+    if description.strip():
+        if not description.lstrip().startswith("<"):
+            raise ConfigError(
+                "robot_description", description[:40] + "...", "must be URDF XML text"
+            )
+        return description, "robot_description", mesh_dirs, None
+    assert path is not None
+    if not path.is_file():
+        raise ConfigError(
+            "urdf_path",
+            path_param,
+            "must be an existing URDF file or one of: " + ", ".join(robots.robot_names()),
+        )
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError("urdf_path", path_param, f"must be readable ({exc})") from exc
+    return text, str(path), mesh_dirs, robot
+
+
+def _typed(name: str, value: Any, kind: str) -> Any:
+    """Coerce a ROS/py parameter value to the parameter's kind (ints count as floats)."""
+
+    def number(x: Any) -> float:
+        if isinstance(x, bool) or not isinstance(x, int | float):
+            raise ConfigError(name, value, "must be a number")
+        return float(x)
+
+    if kind == "str":
+        if not isinstance(value, str):
+            raise ConfigError(name, value, "must be a string")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(name, value, "must be true or false")
+        return value
+    if kind == "float":
+        return number(value)
+    if isinstance(value, bytes | bytearray) and len(value) == 0:
+        value = []  # rclpy types an undeclared empty list as a byte array
+    if kind == "str_list":
+        if isinstance(value, str) or not isinstance(value, Sequence):
+            raise ConfigError(name, value, "must be a list of strings")
+        if not all(isinstance(x, str) for x in value):
+            raise ConfigError(name, value, "must be a list of strings")
+        return list(value)
+    if kind == "float_or_list" and not isinstance(value, Sequence):
+        return number(value)
+    if isinstance(value, str) or not isinstance(value, Sequence):
+        raise ConfigError(name, value, "must be a list of numbers")
+    out = [number(x) for x in value]
+    if not all(math.isfinite(x) for x in out):
+        raise ConfigError(name, value, "every value must be finite")
+    return out
+
+
+def _positive(name: str, value: float, upper: float) -> None:
+    if not (math.isfinite(value) and 0 < value <= upper):
+        raise ConfigError(name, value, f"must be > 0 and <= {upper}")
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value >= 0):
+        raise ConfigError(name, value, "must be finite and >= 0")
+
+
+def _choice(name: str, value: str, allowed: Sequence[str]) -> None:
+    if value not in allowed:
+        raise ConfigError(name, value, f"must be one of: {', '.join(allowed)}")
+
+
+def _per_joint(name: str, value: float | list[float], n: int) -> tuple[float, ...]:
+    values = [value] * n if isinstance(value, float) else list(value)
+    if not values:
+        values = [0.0] * n
+    if len(values) == 1:
+        values = values * n
+    if len(values) != n:
+        raise ConfigError(name, value, f"needs one value or one per joint ({n})")
+    for x in values:
+        _non_negative(name, x)
+    return tuple(values)
