@@ -54,9 +54,17 @@ LOCKSTEP = {
 }
 
 
-def lockstep(domain: int, rounds: int, segment: float, settle: float = 0.3) -> dict[str, Any]:
+def lockstep(
+    domain: int,
+    rounds: int,
+    segment: float,
+    candidates: Sequence[str] = tuple(LOCKSTEP),
+    settle: float = 0.3,
+) -> dict[str, Any]:
     """Steps/s per candidate (summary over segments) and the ratios to echo per round."""
-    names = list(LOCKSTEP)
+    names = list(candidates)
+    if "echo" not in names:
+        raise ValueError("the lockstep benchmark needs the echo baseline among its candidates")
     spaces = {name: f"/ls_{name}" for name in names}
     with Fleet(domain) as fleet, probe(domain, "lockstep_probe") as pr:
         watch = BridgeWatch(pr, list(spaces.values()))
@@ -89,7 +97,7 @@ def lockstep(domain: int, rounds: int, segment: float, settle: float = 0.3) -> d
             "real_time_factor_median": summary(rates[name])["median"] * dt,
             "lockstep_misses": misses[name],
         }
-    for name in ("controller", "controller_no_state"):
+    for name in (n for n in names if n != "echo"):
         per_round = [a / b for a, b in zip(rates[name], rates["echo"], strict=True)]
         out[name]["ratio_to_echo"] = summary(per_round)["median"]
     return out

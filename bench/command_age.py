@@ -6,11 +6,12 @@ little, and keeps per message the *source* timestamp (set by the publisher's DDS
 system clock) and the publication sequence number. All publishers run on this machine,
 so the times compare directly and the probe's own scheduling delays do not enter.
 
-Which state a command answers: with ``state_decimation: 1`` (the shipped config) the
-controller publishes, per cycle, the command and then controller_state whose
-header.stamp is the answered state's stamp; both publishers start together, so command
-number i and controller_state number i belong to the same cycle. Stamps are read from
-the CDR bytes (the header is the first field), no deserialisation.
+Which state a command answers: the controller labels each command's layout dimension
+with the answered state's stamp (jointctl_ros.lockstep.answer_tag). For a node that does
+not, with ``state_decimation: 1`` the controller publishes per cycle the command and then
+controller_state whose header.stamp is the answered state's stamp; both publishers start
+together, so command number i and controller_state number i belong to the same cycle.
+Stamps and labels are read from the CDR bytes, no deserialisation.
 
 Age of a command = its publish time − the publish time of the state it answers.
 A bridge period k -> k+1 is *late* when the newest command published before state k+1
@@ -34,8 +35,11 @@ from trajectory_msgs.msg import JointTrajectory
 
 from bench.ros_io import Probe, io_qos
 from bench.stats import summary
+from jointctl_ros.lockstep import PREFIX as ANSWER_PREFIX
 
 _STAMP = struct.Struct("<iI")  # header.stamp after the 4-byte CDR encapsulation header
+_U32 = struct.Struct("<I")
+PREFIX = ANSWER_PREFIX.encode()
 
 
 def _with_info(callback: Callable[[bytes, dict[str, int]], None]) -> Any:
@@ -49,12 +53,26 @@ def _stamp_ns(raw: bytes) -> int:
     return sec * 1_000_000_000 + nanosec
 
 
+def _answer_tag_ns(raw: bytes) -> int | None:
+    """Stamp [ns] named by a command's ``answers:<sec>.<nanosec>`` label, if it has one."""
+    (dims,) = _U32.unpack_from(raw, 4)
+    if dims == 0:
+        return None
+    (length,) = _U32.unpack_from(raw, 8)
+    label = raw[12 : 12 + length - 1]
+    if not label.startswith(PREFIX):
+        return None
+    sec, _, nanosec = label[len(PREFIX) :].partition(b".")
+    return int(sec) * 1_000_000_000 + int(nanosec)
+
+
 class AgeRecorder:
     def __init__(self, pr: Probe, ns: str, period: float) -> None:
         self.pr = pr
         self.period = period
         self.states: list[tuple[int, int]] = []  # (stamp ns, source ns)
         self.commands: list[tuple[int, int]] = []  # (publication seq, source ns)
+        self.tagged: list[tuple[int, int]] = []  # (source ns, answered stamp ns)
         self.answered: dict[int, int] = {}  # controller_state seq -> answered stamp ns
         qos = io_qos()
         prefix = ns.rstrip("/")
@@ -82,8 +100,12 @@ class AgeRecorder:
     def _on_state(self, raw: bytes, info: dict[str, int]) -> None:
         self.states.append((_stamp_ns(raw), info["source_timestamp"]))
 
-    def _on_command(self, _raw: bytes, info: dict[str, int]) -> None:
-        self.commands.append((info["publication_sequence_number"], info["source_timestamp"]))
+    def _on_command(self, raw: bytes, info: dict[str, int]) -> None:
+        tag = _answer_tag_ns(raw)
+        if tag is None:
+            self.commands.append((info["publication_sequence_number"], info["source_timestamp"]))
+        else:
+            self.tagged.append((info["source_timestamp"], tag))
 
     def _on_controller_state(self, raw: bytes, info: dict[str, int]) -> None:
         self.answered[info["publication_sequence_number"]] = _stamp_ns(raw)
@@ -101,7 +123,8 @@ class AgeRecorder:
         ages = [(t - published[s]) * 1e-9 for t, s in cmds if s in published]
         if len(states) < 3 or len(ages) < 3:
             return {
-                "error": f"too few pairs ({len(states)} states, {len(self.commands)} commands, "
+                "error": f"too few pairs ({len(states)} states, "
+                f"{len(self.commands) + len(self.tagged)} commands, "
                 f"{len(self.answered)} controller states, {len(ages)} pairs)"
             }
         # Late periods: the newest command published before state k+1 answers a state < k.
@@ -116,7 +139,8 @@ class AgeRecorder:
                 late += 1
         return {
             "states": len(states),
-            "commands": len(self.commands),
+            "commands": len(self.commands) + len(self.tagged),
+            "tagged_commands": len(self.tagged),
             "pairs": len(ages),
             "age_ms": summary(ages, 1e3),
             "age_over_one_period": sum(a > self.period for a in ages) / len(ages),

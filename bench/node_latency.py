@@ -31,7 +31,9 @@ def namespace(subject: str) -> str:
 class Target:
     """One node to ping with one subject's joint state."""
 
-    def __init__(self, pr: Probe, ns: str, subject: str, clock: list[int]) -> None:
+    def __init__(
+        self, pr: Probe, ns: str, subject: str, clock: list[int], best_effort: bool = False
+    ) -> None:
         model = SUBJECTS[subject].model()
         self.msg = JointState()
         self.msg.name = list(model.joint_names)
@@ -46,7 +48,7 @@ class Target:
         self.bad_size = 0
         self._clock = clock  # shared, strictly increasing stamp counter [ms]
         self._pr = pr
-        qos = io_qos()
+        qos = io_qos(best_effort)
         self.pub = pr.node.create_publisher(JointState, f"{ns}/joint_states", qos)
         pr.node.create_subscription(
             Float64MultiArray, f"{ns}/effort_controller/commands", self._on_command, qos
@@ -86,9 +88,18 @@ class Target:
 
 
 def measure(
-    subjects: Sequence[str], domain: int, rounds: int, burst: int, warmup: int = 50
+    subjects: Sequence[str],
+    domain: int,
+    rounds: int,
+    burst: int,
+    warmup: int = 50,
+    best_effort_variant: bool = False,
 ) -> dict[str, Any]:
-    """Round-trip summaries [µs] per candidate and the controller/echo ratios per subject."""
+    """Round-trip summaries [µs] per candidate and the controller/echo ratios per subject.
+
+    With ``best_effort_variant`` the first subject is also measured with best-effort,
+    depth-1 QoS on both nodes (``qos_best_effort``) as the extra subject ``<name>/be``.
+    """
     with Fleet(domain) as fleet, probe(domain, "latency_probe") as pr:
         fleet.start(echo_command("/echo"), "echo")
         for subject in subjects:
@@ -99,6 +110,20 @@ def measure(
         for subject in subjects:
             targets[f"controller:{subject}"] = Target(pr, namespace(subject), subject, clock)
             targets[f"echo:{subject}"] = Target(pr, "/echo", subject, clock)
+        labels = {subject: subject for subject in subjects}
+        if best_effort_variant:
+            subject = subjects[0]
+            params = {
+                **SUBJECTS[subject].controller_params(),
+                "law": "inverse_dynamics",
+                "qos_best_effort": True,
+            }
+            fleet.start(controller_command(params, "/ctl_be"), "controller_be")
+            fleet.start(echo_command("/echo_be", best_effort=True), "echo_be")
+            label = f"{subject}/be"
+            labels[label] = subject
+            targets[f"controller:{label}"] = Target(pr, "/ctl_be", subject, clock, True)
+            targets[f"echo:{label}"] = Target(pr, "/echo_be", subject, clock, True)
         for target in targets.values():
             target.wait_ready(60.0, fleet)
         for target in targets.values():
@@ -117,7 +142,7 @@ def measure(
     # Per-round medians give the round-by-round ratio of the two candidates.
     round_medians = {name: [float(np.nanmedian(b)) for b in bs] for name, bs in raw.items()}
     result: dict[str, Any] = {"rounds": rounds, "burst": burst, "subjects": {}}
-    for subject in subjects:
+    for subject in labels:
         ctl = np.asarray(samples[f"controller:{subject}"])
         echo = np.asarray(samples[f"echo:{subject}"])
         s_ctl, s_echo = summary(ctl[np.isfinite(ctl)], 1e-3), summary(echo[np.isfinite(echo)], 1e-3)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bench import closed_loop, law_compute, machine, node_latency, report
+from bench import closed_loop, law_compute, machine, node_latency, pipeline, report
 from bench.events_executor_check import check as check_events_executor
 from bench.ros_io import REPO
 from bench.stats import rounded
@@ -31,10 +31,12 @@ class Plan:
 
     compute_subjects: tuple[str, ...]
     compute_rounds: int
+    pipeline_rounds: int
     latency_subjects: tuple[str, ...]
     latency_rounds: int
     latency_burst: int
     lockstep_rounds: int
+    lockstep_candidates: tuple[str, ...]
     lockstep_segment: float
     realtime_rates: tuple[float, ...]
     realtime_counted: float
@@ -42,15 +44,18 @@ class Plan:
     pair_counts: tuple[int, ...]
     pair_segment: float
     events_executor: bool
+    best_effort_variant: bool
 
 
 FULL = Plan(
     compute_subjects=("iiwa", "panda", *(s for s in SCALING if s != "iiwa")),
     compute_rounds=300,
+    pipeline_rounds=40,
     latency_subjects=("iiwa", "panda", *(s for s in SCALING if s != "iiwa")),
     latency_rounds=30,
     latency_burst=20,
     lockstep_rounds=4,
+    lockstep_candidates=("controller", "controller_no_state", "echo"),
     lockstep_segment=3.0,
     realtime_rates=(1000.0, 500.0),
     realtime_counted=15.0,
@@ -58,14 +63,17 @@ FULL = Plan(
     pair_counts=(1, 2, 4),
     pair_segment=5.0,
     events_executor=True,
+    best_effort_variant=True,
 )
 SMOKE = Plan(
     compute_subjects=("iiwa", "chain-30"),
     compute_rounds=10,
+    pipeline_rounds=3,
     latency_subjects=("iiwa",),
     latency_rounds=3,
     latency_burst=5,
     lockstep_rounds=1,
+    lockstep_candidates=("controller", "echo"),
     lockstep_segment=1.0,
     realtime_rates=(1000.0,),
     realtime_counted=1.0,
@@ -73,6 +81,7 @@ SMOKE = Plan(
     pair_counts=(1,),
     pair_segment=1.0,
     events_executor=False,
+    best_effort_variant=False,
 )
 
 
@@ -82,14 +91,21 @@ def _timed(
     """results[key] (or into[key]) = fn(*args), with its wall time in durations_s."""
     t0 = time.monotonic()
     print(f"[bench] {key} ...", flush=True)
-    (results if into is None else into)[key] = fn(*args)
+    try:
+        value = fn(*args)
+    except Exception as exc:  # one failing benchmark must not lose the others' numbers
+        value = {"error": f"{type(exc).__name__}: {exc}"[-3000:]}
+        print(f"[bench] {key} FAILED: {value['error']}", flush=True)
+        results["failed"].append(key)
+    (results if into is None else into)[key] = value
     results["durations_s"][key] = round(time.monotonic() - t0, 1)
     print(f"[bench] {key} done in {results['durations_s'][key]} s", flush=True)
 
 
 def run(plan: Plan, domain: int) -> dict[str, Any]:
-    results: dict[str, Any] = {"machine": machine.info(), "durations_s": {}}
+    results: dict[str, Any] = {"machine": machine.info(), "durations_s": {}, "failed": []}
     _timed(results, "law_compute", law_compute.run, plan.compute_subjects, plan.compute_rounds)
+    _timed(results, "pipeline", pipeline.measure, "iiwa", plan.pipeline_rounds)
     _timed(
         results,
         "node_latency",
@@ -98,6 +114,8 @@ def run(plan: Plan, domain: int) -> dict[str, Any]:
         domain,
         plan.latency_rounds,
         plan.latency_burst,
+        50,
+        plan.best_effort_variant,
     )
     _timed(
         results,
@@ -161,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
     for t in results["targets"]:
         mark = "met" if t["met"] else "NOT met"
         print(f"[bench] {t['name']}: {t['value']} (target {t['target']}) {mark}")
+    if results["failed"]:
+        print(f"[bench] FAILED: {', '.join(results['failed'])}", file=sys.stderr)
+        return 1
     return 0
 
 

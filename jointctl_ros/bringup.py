@@ -42,6 +42,7 @@ CONTROLLER = "/joint_space_controller"
 #: grace period between SIGINT and SIGKILL for each child [s]
 STOP_TIMEOUT = 10.0
 SUMMARY_PREFIX = "[demo]"
+DEMO_PERIOD = 4.0  # [s] simulated, one swing of the demo trajectory
 
 
 class BringupError(Exception):
@@ -79,7 +80,8 @@ def resolve_config(value: str) -> Path:
     try:
         data = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
-        raise BringupError(f"--config {value}: cannot read {path} as YAML ({exc})") from exc
+        detail = " ".join(str(exc).split())  # YAML errors span lines; keep one
+        raise BringupError(f"--config {value}: cannot read {path} as YAML ({detail})") from exc
     if not isinstance(data, dict):
         raise BringupError(f"--config {value}: {path} is not a ROS params file (no node sections)")
     for node in ("sim_bridge", "joint_space_controller"):
@@ -170,31 +172,34 @@ class LogEcho:
 # ---------------------------------------------------------------------- demo node
 def demo_waypoints(
     q_start: Sequence[float], lower: Sequence[float], upper: Sequence[float]
-) -> tuple[list[float], list[list[float]], list[list[float]]]:
-    """A there-and-back swing of every joint around ``q_start`` [rad].
+) -> tuple[list[float], list[list[float]], list[list[float]], list[list[float]]]:
+    """A smooth swing of every joint around ``q_start`` [rad], at rest at both ends.
 
-    Returns (times [s], positions, velocities): cubic segments through the waypoints with
-    finite-difference velocities, at rest at both ends, kept 0.1 rad inside the limits.
+    q(t) = q_start + A f(2πt/T) with f(θ) = sin θ (1 − cos θ) / 2: out one way, then the
+    other, back to the start, with continuous acceleration (so the feedforward torque of
+    the model-based laws is continuous too). Sampled every 0.1 s with exact velocities
+    and accelerations (quintic segments). The amplitude is shrunk per joint to stay
+    0.1 rad inside its limits. Returns (times [s], positions, velocities, accelerations).
     """
-    swing = (0.25, 0.0, -0.25, 0.0)
-    times = [1.0, 2.0, 3.0, 4.0]
-    positions = []
-    for s in swing:
-        point = []
-        for q, lo, hi in zip(q_start, lower, upper, strict=True):
-            lo, hi = (lo + 0.1, hi - 0.1) if hi - lo > 0.2 else (q, q)
-            point.append(min(max(q + s, lo), hi))
-        positions.append(point)
-    stops = [list(q_start), *positions]
-    velocities = []
-    for i in range(1, len(stops)):
-        if i == len(stops) - 1:
-            velocities.append([0.0] * len(q_start))
-        else:  # central difference over the two neighbouring 1-s segments
-            velocities.append(
-                [(b - a) / 2.0 for a, b in zip(stops[i - 1], stops[i + 1], strict=True)]
-            )
-    return times, positions, velocities
+    period, spacing, amplitude = DEMO_PERIOD, 0.1, 0.35
+    peak = 0.65  # max |f|, at θ = ±2π/3
+    amps = []
+    for q, lo, hi in zip(q_start, lower, upper, strict=True):
+        room = min(q - lo, hi - q) - 0.1
+        amps.append(max(0.0, min(amplitude, room / peak)))
+    w = 2 * math.pi / period
+    times, positions, velocities, accelerations = [], [], [], []
+    for k in range(1, round(period / spacing) + 1):
+        t = k * spacing
+        th = w * t
+        f = math.sin(th) * (1 - math.cos(th)) / 2
+        df = (math.cos(th) - math.cos(2 * th)) / 2
+        ddf = (2 * math.sin(2 * th) - math.sin(th)) / 2
+        times.append(t)
+        positions.append([q + a * f for q, a in zip(q_start, amps, strict=True)])
+        velocities.append([a * w * df for a in amps])
+        accelerations.append([a * w * w * ddf for a in amps])
+    return times, positions, velocities, accelerations
 
 
 class Demo:
@@ -306,11 +311,11 @@ class Demo:
 
         if self._q_ref is None:
             return
-        times, positions, velocities = demo_waypoints(self._q_ref, *self._joint_limits())
+        times, positions, velocities, accels = demo_waypoints(self._q_ref, *self._joint_limits())
         msg = JointTrajectory()
         msg.joint_names = self._joints
-        for t, p, v in zip(times, positions, velocities, strict=True):
-            point = JointTrajectoryPoint(positions=p, velocities=v)
+        for t, p, v, a in zip(times, positions, velocities, accels, strict=True):
+            point = JointTrajectoryPoint(positions=p, velocities=v, accelerations=a)
             point.time_from_start.sec = int(t)
             point.time_from_start.nanosec = round((t - int(t)) * 1e9)
             msg.points.append(point)
@@ -437,7 +442,9 @@ class Bringup:
     def report(self, codes: dict[str, int | None]) -> int:
         if self.failed is not None:
             proc = self.failed
-            tail = "\n".join(proc.output().splitlines()[-25:])
+            # Read the file itself: NodeProcess.output() fails once stop() closed the log.
+            text = proc.log_path.read_text(errors="replace") if proc.log_path else ""
+            tail = "\n".join(text.splitlines()[-25:])
             print(
                 f"bringup: FAILED: {self.reason}; last lines of {proc.log_path}:\n{tail}",
                 file=sys.stderr,

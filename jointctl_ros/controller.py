@@ -27,6 +27,7 @@ from jointctl_ros.safety import TorqueFilter, TrackingMonitor, check_finite
 from jointctl_ros.trajectory import JointTrajectory, TrajectorySampler
 
 WAITING, RUNNING, STALE, FAULT = "waiting", "running", "stale", "fault"
+_add = np.add.reduce
 
 
 class Controller:
@@ -147,8 +148,11 @@ class Controller:
             raise StateError(
                 f"state needs {self.n} positions and velocities, got {q.shape} and {dq.shape}"
             )
-        check_finite("position", q, self.joint_names)
-        check_finite("velocity", dq, self.joint_names)
+        # One reduction per array: a sum is finite only if every entry is; the slower
+        # per-joint search runs only to name the culprit.
+        if not math.isfinite(_add(q) + _add(dq)):
+            check_finite("position", q, self.joint_names)
+            check_finite("velocity", dq, self.joint_names)
         if not math.isfinite(stamp):
             raise StateError(f"stamp is not finite ({stamp})")
         if not self._restart and self.last_stamp is not None and stamp <= self.last_stamp:

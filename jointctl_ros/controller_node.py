@@ -18,17 +18,19 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray, String
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
 from jointctl_ros.config import NODE_NAME, PARAMETERS, READ_ONLY, load, usage
 from jointctl_ros.controller import FAULT, STALE, Controller
 from jointctl_ros.exceptions import ConfigError, JointCtlError, StateError, TrajectoryError
+from jointctl_ros.lockstep import answer_tag
 from jointctl_ros.messages import (
     ControllerStateMessage,
     JointStateReader,
@@ -63,6 +65,10 @@ class JointSpaceController(Node):
         self.reader = JointStateReader(cfg.joints)
         self._state_msg = ControllerStateMessage(cfg.joints)
         self._command_msg = Float64MultiArray()
+        self._command_dim = MultiArrayDimension(
+            label="", size=len(cfg.joints), stride=len(cfg.joints)
+        )
+        self._command_msg.layout.dim = [self._command_dim]
         self._lyapunov_msg = Float64()
         self._decimation_count = 0
         self._last_status: tuple[Any, ...] = ()
@@ -167,6 +173,7 @@ class JointSpaceController(Node):
             self._reject(ctrl.last_rejection)
             return
         self._command_msg.data = doubles(command)
+        self._command_dim.label = answer_tag(stamp.sec, stamp.nanosec)
         self._command_pub.publish(self._command_msg)
         decimation = self.config.state_decimation
         if decimation:
@@ -316,6 +323,11 @@ def main(args: list[str] | None = None) -> int:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        # A SIGTERM/SIGINT can shut the context down while the executor builds its wait
+        # set; that is a normal shutdown, anything else is not.
+        if rclpy.ok():
+            raise
     except ConfigError as exc:
         print(f"[{NODE_NAME}] invalid parameter {exc}", file=sys.stderr)
         code = 2

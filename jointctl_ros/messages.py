@@ -7,6 +7,7 @@ cycle. Outgoing messages are built once and filled in place.
 
 from __future__ import annotations
 
+import math
 from array import array
 from collections.abc import Sequence
 
@@ -18,6 +19,8 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.exceptions import StateError
 from jointctl_ros.trajectory import JointTrajectory, TrajectoryPoint
+
+_add = np.add.reduce
 
 #: indices of the points of ``~/controller_state``
 REFERENCE, FEEDBACK, ERROR, OUTPUT = 0, 1, 2, 3
@@ -76,6 +79,8 @@ class JointStateReader:
             )
         np.take(position, self._index, out=self.q)
         np.take(velocity, self._index, out=self.dq)
+        if math.isfinite(_add(self.q) + _add(self.dq)):  # one reduction each, usually
+            return self.q, self.dq
         for field, values in (("position", self.q), ("velocity", self.dq)):
             if not np.all(np.isfinite(values)):
                 i = int(np.flatnonzero(~np.isfinite(values))[0])

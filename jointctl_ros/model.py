@@ -91,6 +91,9 @@ class RobotModel:
         self._q = np.zeros(self.n)
         self._dq = np.zeros(self.n)
         self._y = np.zeros(self.n)
+        self._rnea_g = self.rnea_function(gravity=True)
+        self._rnea_ng = self.rnea_function(gravity=False)
+        self._gravity = self.gravity_function()
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -238,11 +241,11 @@ class RobotModel:
         gravity: bool = True,
     ) -> np.ndarray:
         """Like :meth:`rnea`, writing into ``out`` (shape (n,)); returns ``out``."""
-        return self.rnea_function(gravity)(q, dq, y, out)
+        return (self._rnea_g if gravity else self._rnea_ng)(q, dq, y, out)
 
     def gravity_into(self, q: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Like :meth:`g`, writing into ``out``; returns ``out``."""
-        return self.gravity_function()(q, out)
+        return self._gravity(q, out)
 
     def rnea_function(self, gravity: bool = True) -> RneaInto:
         """``f(q, q̇, y, out) -> out`` computing :meth:`rnea_into` with ``gravity`` fixed.

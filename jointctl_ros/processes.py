@@ -117,7 +117,7 @@ class NodeProcess:
         return self.proc.poll() is None
 
     def output(self) -> str:
-        if self._log is not None:
+        if self._log is not None and not self._log.closed:
             self._log.flush()
         if self.log_path is None or not self.log_path.exists():
             return ""

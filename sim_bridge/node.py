@@ -40,6 +40,8 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 from jointctl_ros.exceptions import ConfigError
+from jointctl_ros.lockstep import PREFIX as LOCKSTEP_PREFIX
+from jointctl_ros.lockstep import answer_tag
 from sim_bridge.config import PARAMETERS, BridgeConfig
 
 if TYPE_CHECKING:
@@ -69,6 +71,7 @@ class SimBridge(Node):
         self._command = np.zeros(cfg.n)
         self._last_command_wall: float | None = None  # None: never commanded
         self._fresh = False  # a command arrived since the previous step
+        self._expected_tag = ""  # answer_tag of the last published state (lockstep)
         self._timed_out = False
         self._paused = False
         self._closing = False
@@ -76,6 +79,7 @@ class SimBridge(Node):
             "commands_received": 0,
             "commands_rejected": 0,
             "lockstep_misses": 0,
+            "late_answers": 0,
             "late_commands": 0,
             "timeout_steps": 0,
             "timeouts": 0,
@@ -194,6 +198,7 @@ class SimBridge(Node):
         q, dq, tau = self.sim.state()
         msg = self._state_msg
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        self._expected_tag = answer_tag(sec, nanosec)
         msg.position = array("d", q.tobytes())
         msg.velocity = array("d", dq.tobytes())
         msg.effort = array("d", tau.tobytes())
@@ -266,8 +271,24 @@ class SimBridge(Node):
                 self._timed_out = False
                 self.get_logger().info("valid command received: torque control resumed")
             if self._lockstep_timer is not None and not self._paused and not self._closing:
+                if not self._answers_last_state(msg):
+                    # A late answer to an earlier state: it becomes the held command,
+                    # but the step waits for the answer to the state just published.
+                    self.stats["late_answers"] += 1
+                    return
                 self._step("command")
                 self._lockstep_timer.reset()
+
+    def _answers_last_state(self, msg: Float64MultiArray) -> bool:
+        """True if ``msg`` answers the last published state (see jointctl_ros.lockstep).
+
+        An untagged command (a controller that does not label its answers) counts as the
+        answer to the last state, the plain "first command after the state" rule.
+        """
+        dims = msg.layout.dim
+        if not dims or not dims[0].label.startswith(LOCKSTEP_PREFIX):
+            return True
+        return bool(dims[0].label == self._expected_tag)
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         f, t = msg.wrench.force, msg.wrench.torque

@@ -40,7 +40,7 @@ IIWA_JOINTS = robots.default_joints("iiwa")
 Q0 = (0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0)
 #: lockstep runs at a fraction of real time on this machine; waits on simulated time
 #: allow this many wall seconds per simulated second (plus a fixed margin).
-WALL_PER_SIM = float(os.environ.get("JOINTCTL_TEST_WALL_PER_SIM", "20"))
+WALL_PER_SIM = float(os.environ.get("JOINTCTL_TEST_WALL_PER_SIM", "40"))
 
 
 _fixture_counter = itertools.count()
@@ -150,7 +150,9 @@ class Recorder:
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )
         node.create_subscription(String, f"{self.controller}/status", self._on_status, latched)
-        node.create_subscription(JointState, "joint_states", self._on_joint_state, 100)
+        # Best effort matches both a reliable and a best-effort driver.
+        sensor = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+        node.create_subscription(JointState, "joint_states", self._on_joint_state, sensor)
         self.trajectory_pub = node.create_publisher(
             JointTrajectory, f"{self.controller}/joint_trajectory", 10
         )

@@ -8,6 +8,8 @@ conditions with timeouts, never on sleeps.
 
 from __future__ import annotations
 
+import fcntl
+import os
 import sys
 import threading
 import time
@@ -48,6 +50,47 @@ def managed(cmd: Sequence[str], domain: int, name: str, **env: str) -> Iterator[
         raise
     else:
         proc.stop()
+
+
+# Fast DDS accepts domain ids 0-232 with the default port mapping; 0 is left to users.
+_FIRST_DOMAIN, _LAST_DOMAIN = 1, 200
+_LOCK_DIR = Path(os.environ.get("JOINTCTL_DOMAIN_LOCKS", "/tmp/jointctl-domain-locks"))
+_next = 0
+
+
+def _worker_index() -> int:
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    return int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else 0
+
+
+@contextmanager
+def claim_domain() -> Iterator[int]:
+    """Hold an exclusive lock file for one domain id while the test runs.
+
+    Locks work across xdist workers and across concurrent pytest sessions on this
+    machine, so two tests never share a domain; the kernel drops a lock when its holder
+    dies, so a crashed run leaves nothing claimed.
+    """
+    global _next
+    _LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    span = _LAST_DOMAIN - _FIRST_DOMAIN + 1
+    start = _worker_index() * 50 + _next
+    for k in range(span):
+        domain = _FIRST_DOMAIN + (start + k) % span
+        handle = open(_LOCK_DIR / f"{domain}.lock", "w")  # noqa: SIM115 - held until the test ends
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        _next = (start + k + 1) % span - _worker_index() * 50
+        try:
+            yield domain
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+            handle.close()
+        return
+    raise RuntimeError(f"all ROS domain ids {_FIRST_DOMAIN}-{_LAST_DOMAIN} are in use")
 
 
 class RosClient:

@@ -76,8 +76,9 @@ def test_smoke_run_measures_every_section(ros_domain: int, tmp_path: Path) -> No
     assert lat["lost"] == {"controller": 0, "echo": 0}
     assert lat["wrong_size_replies"] == 0
     assert lat["echo_us"]["median"] > 0 and lat["controller_us"]["median"] > 0
-    for name in ("controller", "controller_no_state", "echo"):
+    for name in ("controller", "echo"):
         assert r["lockstep"][name]["steps_per_s"]["median"] > 0
+    assert r["lockstep"]["controller"]["ratio_to_echo"] > 0
     rt = r["realtime"]["1000hz"]
     assert rt["steps"] > 0 and 0.0 <= rt["late_fraction_bridge"] <= 1.0
     assert rt["outside"]["age_ms"]["median"] >= 0.0, rt["outside"]

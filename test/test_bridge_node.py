@@ -25,10 +25,11 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import SetBool, Trigger
 
 from jointctl_ros.exceptions import ConfigError
+from jointctl_ros.lockstep import answer_tag
 from jointctl_ros.model import RobotModel
 from jointctl_ros.processes import NodeProcess as ManagedProcess
 from jointctl_ros.robots import default_joints, urdf_path
@@ -318,6 +319,44 @@ def test_lockstep_misses_are_counted(ros_domain: int) -> None:
         d = probe.wait_diag(lambda d: int(d["lockstep_misses"]) >= 5)
         assert d["timeout_active"] == "False"
         probe.controller = None
+
+
+def test_a_late_answer_does_not_shift_later_commands(ros_domain: int) -> None:
+    """Commands tagged with the state they answer stay paired after a lockstep miss."""
+    model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
+    answers: dict[str, np.ndarray] = {}
+    efforts: list[tuple[str, np.ndarray]] = []
+    held: list[Float64MultiArray] = []
+    late_state = 30
+    with (
+        running(ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.05", "command_timeout:=5.0"),
+        ros_client(ros_domain, "tagged") as client,
+    ):
+        pub = client.node.create_publisher(Float64MultiArray, "effort_controller/commands", 100)
+
+        def answer(msg: JointState) -> None:
+            tag = answer_tag(msg.header.stamp.sec, msg.header.stamp.nanosec)
+            efforts.append((tag, np.array(msg.effort)))
+            tau = model.g(np.array(msg.position))
+            tau[0] += 1e-3 * (len(efforts) % 50)  # a marker that tells the answers apart
+            answers[tag] = tau
+            cmd = Float64MultiArray(data=[float(x) for x in tau])
+            cmd.layout.dim = [MultiArrayDimension(label=tag, size=len(tau), stride=len(tau))]
+            if len(efforts) == late_state:
+                held.append(cmd)  # answered only after the bridge has stepped without it
+                return
+            if held:
+                pub.publish(held.pop())
+            pub.publish(cmd)
+
+        client.node.create_subscription(JointState, "joint_states", answer, 100)
+        client.wait_for(lambda: len(efforts) >= late_state + 50, 60, "states after the miss")
+    tags = [tag for tag, _ in efforts]
+    # The state after the late one was stepped with the previous command (the miss)...
+    np.testing.assert_array_equal(efforts[late_state][1], answers[tags[late_state - 2]])
+    # ...and from then on every step applies the answer to its own state.
+    for k in range(late_state, late_state + 45):
+        np.testing.assert_array_equal(efforts[k + 1][1], answers[tags[k]], err_msg=f"state {k}")
 
 
 # ---------------------------------------------------------------------- realtime, watchdog

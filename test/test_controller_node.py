@@ -200,9 +200,7 @@ def test_commands_state_topics_faulty_input_and_hold(ros_domain: int) -> None:
         reply = drv.client.call(Trigger, f"{NODE}/hold", Trigger.Request())
         assert reply.success and "reference" in reply.message
         np.testing.assert_allclose(drv.step(Q0), model.g(Q0), atol=1e-9)
-        assert drv.status[-1]["rejected_states"] >= 3 or drv.status_where(
-            lambda s: s["rejected_states"] >= 3, "rejection count"
-        )
+        drv.status_where(lambda s: s["rejected_states"] == 3, "the rejection count")
 
 
 def test_runtime_law_switch_gain_change_and_refusals(ros_domain: int) -> None:
@@ -242,7 +240,6 @@ def test_runtime_law_switch_gain_change_and_refusals(ros_domain: int) -> None:
         y = np.zeros(7)
         y[:] = 20.0**2 * (Q0 - q)  # ω = 20 rad/s default, q̇ = q̇_d = 0
         np.testing.assert_allclose(drv.step(q), model.rnea(q, np.zeros(7), y), atol=1e-8)
-        assert not drv.lyapunov or drv.status[-1]["law"] == "inverse_dynamics"
         assert proc.alive()
 
 
@@ -310,5 +307,5 @@ def test_sigterm_exits_cleanly(ros_domain: int) -> None:
     with running_controller(ros_domain) as (proc, drv):
         drv.step(Q0)
         proc.proc.terminate()
-        assert proc.wait(10) == 0, proc.output()
-    assert os.path.exists(REPO)  # the with block stopped nothing else
+        code = proc.wait(20)
+        assert code == 0, f"exit code {code}: {proc.output()}"

@@ -85,7 +85,9 @@ def test_sinusoid_trajectory_is_accepted_and_sampled_as_the_sine() -> None:
     s.hold(Q_HOME)
     traj = motions.sinusoid(NAMES, Q_HOME, tracking.AMPLITUDE, 1.0, 1, 1.0, tracking.SPACING)
     s.set_trajectory(traj, now=0.5, measured_q=Q_HOME)
-    t = 1.0 + np.linspace(0.0, 1.0, 101)
+    # After the first segment (which blends from the resting reference, q̈_d = 0, into the
+    # sine's initial acceleration) the quintic pieces reproduce the sine.
+    t = 1.0 + tracking.SPACING + np.linspace(0.0, 1.0 - tracking.SPACING, 101)
     got = np.array([s.sample(tk, Reference.zeros(7)).q.copy() for tk in t])
     expected, _, _ = motions.sinusoid_samples(Q_HOME, tracking.AMPLITUDE, 1.0, t - 1.0)
     np.testing.assert_allclose(got, expected, atol=1e-6)
@@ -99,7 +101,7 @@ def test_via_points_pass_the_controllers_validation_and_reach_each_point() -> No
     s.set_trajectory(traj, now=9.0, measured_q=Q_HOME)
     for time, point in zip([11.0, 12.0, 13.0], waypoints, strict=True):
         np.testing.assert_allclose(s.sample(time, Reference.zeros(7)).q, point, atol=1e-12)
-    np.testing.assert_array_equal(s.sample(13.0, Reference.zeros(7)).dq, np.zeros(7))
+    np.testing.assert_allclose(s.sample(13.0, Reference.zeros(7)).dq, np.zeros(7), atol=1e-12)
 
 
 def test_expected_reference_matches_the_sampler_used_by_the_controller() -> None:
@@ -161,7 +163,7 @@ def test_overrides_are_parsed_and_bad_ones_named() -> None:
         parse_overrides(["inverse_dynamics.omgea=15"])
     with pytest.raises(ConfigError, match="positive number"):
         parse_overrides(["pd_gravity.kp=-1"])
-    with pytest.raises(ConfigError, match="law.gain=value"):
+    with pytest.raises(ConfigError, match=r"law\.gain=value"):
         parse_overrides(["pd_gravity.kp"])
 
 
@@ -169,7 +171,7 @@ def test_cli_refuses_bad_options_with_a_clear_message(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     assert cli.main(["damping", "--set", "zeta=2", "--output", str(tmp_path)]) == 2
-    assert "law.gain=value" in capsys.readouterr().err or True
+    assert "unknown gain" in capsys.readouterr().err
     assert cli.main(["damping", "--config", str(tmp_path / "none.yaml"),
                      "--output", str(tmp_path)]) == 2  # fmt: skip
     assert "must be an existing params YAML file" in capsys.readouterr().err
@@ -209,7 +211,7 @@ def test_regulation_pd_gravity_converges_and_v_never_rises(tmp_path: Path, ros_d
     result = regulation.run(context(tmp_path, ros_domain, "pd_gravity"))
     assert_checks(result)
     assert result.values["final_error/pd_gravity/0"] < 0.02 * result.values["e0/pd_gravity/0"]
-    t, v_model, v_topic = result.values["lyapunov/0"]
+    _t, v_model, v_topic = result.values["lyapunov/0"]
     assert v_model[-1] < 0.05 * v_model[0]  # it converged, V fell by far
     assert metrics.largest_increase(v_model) <= 1e-3 * v_model[0]
     np.testing.assert_allclose(v_topic, v_model, rtol=0, atol=1e-3 * v_model[0])
@@ -249,10 +251,11 @@ def test_compliance_deflection_matches_the_prediction(tmp_path: Path, ros_domain
     soft = result.values["deflection/K_d = 100"]
     stiff = result.values["deflection/K_d = 400"]
     assert soft > 1e-3  # the push really bent the arm
-    assert stiff == pytest.approx(soft / 4.0, rel=0.05)  # static deflection ∝ 1/K_d
+    # ∝ 1/K_d up to the change of B(q) and J(q) with the (larger) soft deflection
+    assert stiff == pytest.approx(soft / 4.0, rel=0.1)
 
 
 def test_mismatch_payload_grows_the_error(tmp_path: Path, ros_domain: int) -> None:
     result = mismatch.run(context(tmp_path, ros_domain, "inverse_dynamics"))
     assert_checks(result)
-    assert result.values["growth/payload 2 kg/inverse_dynamics"] > 2.0
+    assert result.values["growth/payload 0.5 kg/inverse_dynamics"] > 2.0

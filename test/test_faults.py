@@ -13,6 +13,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import WrenchStamped
@@ -84,6 +86,7 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
             "the arm in motion",
         )
         last_stamp_before = rec.controller_states[-1].stamp
+        killed_at = time.monotonic()
         bridge1.kill()  # SIGKILL: no goodbye message
         status = rec.wait_status(lambda s: s["state"] == "stale", 5.0, "stale")
         stale_at = rec.statuses[-1][0]
@@ -93,13 +96,14 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
         client.wait_for(lambda: len(rec.statuses) > heartbeats, 5.0, "a status heartbeat")
         assert len(rec.commands) == commands_at_stale, "commands while stale"
         assert rec.status()["state"] == "stale"
+        assert stale_at - killed_at < timeout + 0.5, "stale reported late"
         stale_lines = lines_matching(ctl.output(), r"stale")
         assert len(stale_lines) == 1, f"stale must be logged once: {stale_lines}"
         last_command_wall = rec.commands[-1][0]
         assert last_command_wall <= stale_at
 
         first = len(rec.controller_states)
-        bridge2_cmd = bridge_cmd(initial_positions=list(RESTART_POSE))
+        bridge2_cmd = bridge_cmd(initial_positions=RESTART_POSE.tolist())
         with supervised(bridge2_cmd, ros_domain, "bridge2") as bridge2:
             rec.wait_status(lambda s: s["state"] == "running", 30.0, "running again")
             client.wait_for(
@@ -120,9 +124,9 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
             dt = np.diff([s.stamp for s in after])
             assert np.all(np.abs(np.diff(tau, axis=0)) <= RATE * dt[:, None] + TOL)
             assert_no_traceback(bridge2)
-        detect = stale_at - (last_command_wall if last_command_wall else stale_at)
+        detect = stale_at - killed_at
         print(
-            f"\nstale reported {detect * 1e3:.0f} ms after the last command "
+            f"\nstale reported {detect * 1e3:.0f} ms after the kill "
             f"(state_timeout {timeout * 1e3:.0f} ms); status {status['state']}; "
             f"first command after restart − g(q): max {jump.max():.2e} Nm; "
             f"drift while holding {drift:.2e} rad"
@@ -145,7 +149,7 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
         rec.wait_commands(300, 30.0)
         ctl1.kill()
         killed = len(rec.states)
-        t_last_command, last_command = rec.commands[-1]
+        last_command = rec.commands[-1][1]
         q_kill = rec.states[killed - 1].q
         stamp_kill = rec.states[killed - 1].stamp
         client.wait_for(
@@ -153,11 +157,18 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
         )
         wait_output(br, r"timeout policy 'brake'", 5.0)
         window = [s for s in rec.states[killed:] if s.stamp <= stamp_kill + 2.0]
-        # Until the watchdog fires the bridge applies the last command; then the brake.
-        onset = next(s for s in window if not np.allclose(s.effort, last_command, atol=1e-9))
-        reaction = onset.wall - t_last_command
+        # Until the watchdog fires the bridge keeps applying the last command (the effort
+        # stays constant); then the brake takes over. Timed on the bridge's own clock.
+        efforts = [s.effort for s in rec.states]
+        onset = next(
+            i for i in range(killed, len(efforts)) if not np.allclose(efforts[i], last_command)
+        )
+        held_from = next(
+            i for i in range(onset - 1, 0, -1) if not np.allclose(efforts[i - 1], efforts[i])
+        )
+        reaction = rec.states[onset].stamp - rec.states[held_from].stamp
         drift = float(np.max(np.abs(np.array([s.q for s in window]) - q_kill)))
-        assert reaction <= command_timeout + 0.15, f"brake after {reaction:.3f} s"
+        assert reaction <= command_timeout + 0.02, f"brake after {reaction:.3f} s (sim)"
         assert drift < 0.01, f"drift {drift} rad over 2 s with the brake"
         ctl1.stop()
 
@@ -177,7 +188,8 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
             assert_no_traceback(ctl2)
         print(
             f"\nbrake engaged {reaction * 1e3:.0f} ms after the last command "
-            f"(command_timeout {command_timeout * 1e3:.0f} ms); drift over 2 s {drift:.2e} rad; "
+            f"(sim time; command_timeout {command_timeout * 1e3:.0f} ms wall); "
+            f"drift over 2 s {drift:.2e} rad; "
             f"new controller's first command − g(q): max {jump.max():.3f} Nm; "
             f"drift after the restart {drift_after:.2e} rad"
         )
@@ -247,8 +259,9 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
             else:
                 traj.publish(trajectory(last.q + 0.02, 0.5))
             rec.wait_status(lambda s: s["state"] == "running", 10.0, f"recovery by {recovery}")
+            recovered = len(rec.controller_states)
             client.wait_for(
-                lambda n=len(rec.controller_states): len(rec.controller_states) > n + 100,
+                lambda n=recovered: len(rec.controller_states) > n + 100,
                 30.0,
                 "cycles after recovery",
             )
@@ -308,3 +321,44 @@ def test_reference_jump_is_rate_and_torque_limited(ros_domain: int) -> None:
         )
         assert br.alive() and ctl.alive()
         assert_no_traceback(ctl)
+
+
+# ---------------------------------------------------------------------- lockstep sync
+def test_lockstep_applies_each_answer_to_the_next_step(ros_domain: int) -> None:
+    """A late answer must not leave the loop running on old states: the torque the bridge
+    applies in step k (the effort it reports with state k+1) is the controller's answer to
+    state k. Every multi-step lag is a delay in the loop (10 steps = 10 ms with keep-last
+    10 queues), which destabilises stiff damping on the light wrist joints."""
+    with (
+        supervised(bridge_cmd(), ros_domain, "bridge") as br,
+        supervised(controller_cmd(), ros_domain, "controller") as ctl,
+        ros_client(ros_domain) as client,
+    ):
+        rec = Recorder(client).listen_states().listen_status().listen_controller_state()
+        rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
+        trajectory_publisher(client).publish(trajectory(np.array(HOME) + 0.3, 2.0))
+        client.wait_for(lambda: len(rec.controller_states) > 1200, 90.0, "1200 cycles")
+        answers = {round(s.stamp / STEP): s.tau for s in rec.controller_states}
+        lags = []
+        for state in rec.states[-1000:]:
+            k = round(state.stamp / STEP)
+            lag = next(
+                (
+                    d
+                    for d in range(0, 30)
+                    if k - d in answers and np.array_equal(answers[k - d], state.effort)
+                ),
+                None,
+            )
+            lags.append(lag)
+        in_step = lags.count(1) / len(lags)
+        worst = max((x for x in lags if x is not None), default=None)
+        print(
+            f"\nlockstep: {in_step:.1%} of steps apply the answer to the previous state; "
+            f"largest lag {worst} steps"
+        )
+        assert in_step >= 0.9, (
+            f"only {in_step:.1%} of steps applied the answer to the state before; "
+            f"lags seen: { {x: lags.count(x) for x in set(lags)} }"
+        )
+        assert br.alive() and ctl.alive()

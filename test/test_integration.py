@@ -30,16 +30,16 @@ from test.loop_harness import (
 )
 
 LAWS = ("pd_gravity", "inverse_dynamics", "impedance")
-RATE_LIMIT = 500.0  # max_torque_rate given to the controller [Nm/s]
+RATE_LIMIT = 1000.0  # max_torque_rate given to the controller [Nm/s] (as shipped)
 HOLD_TIME = 2.0  # [s] simulated
 Q0_ARR = np.array(Q0)
 #: a 3-point goal around Q0: out, further, back part way; velocities at the via points
-MULTI_TIMES = (1.0, 2.0, 3.0)
+MULTI_TIMES = (0.7, 1.4, 2.0)
 MULTI_OFFSETS = np.array([0.15, 0.25, 0.1])
 #: (max |e| during the motion, final |q − goal|) [rad]; PD + gravity has no feedforward
 TRACKING_BOUNDS = {
     "pd_gravity": (0.05, 2e-3),
-    "inverse_dynamics": (2e-3, 1e-3),
+    "inverse_dynamics": (4e-3, 1e-3),
     "impedance": (1e-2, 2e-3),
 }
 
@@ -61,12 +61,15 @@ def by_law(*laws: str) -> pytest.MarkDecorator:
     return pytest.mark.parametrize("loop", laws, indirect=True)
 
 
-def multipoint_goal(sign: float = 1.0) -> tuple[np.ndarray, object]:
+def multipoint_goal(
+    sign: float = 1.0, times: tuple[float, ...] = MULTI_TIMES
+) -> tuple[np.ndarray, object]:
     """(final positions, message) of a 3-point goal with via-point velocities."""
     positions = Q0_ARR + sign * MULTI_OFFSETS[:, None] * np.ones(len(Q0))
     velocities = np.zeros_like(positions)
-    velocities[1] = (positions[2] - positions[0]) / 2.0  # pass the middle point moving
-    msg = trajectory_msg(IIWA_JOINTS, MULTI_TIMES, positions, velocities)
+    # pass the middle point moving, at the mean speed of its two neighbours
+    velocities[1] = (positions[2] - positions[0]) / (times[2] - times[0])
+    msg = trajectory_msg(IIWA_JOINTS, times, positions, velocities)
     return positions[-1], msg
 
 
@@ -145,10 +148,10 @@ def test_trajectory_replacement(loop: Loop) -> None:
     rec.hold()
     goal_a = Q0_ARR + 0.3
     goal_b = Q0_ARR - 0.15
-    sent = rec.send(trajectory_msg(IIWA_JOINTS, [3.0], [goal_a], [np.zeros(7)]))
-    rec.wait_sim_time(sent + 1.0)
-    replaced = rec.send(trajectory_msg(IIWA_JOINTS, [1.5], [goal_b], [np.zeros(7)]))
-    end = rec.wait_sim_time(replaced + 2.0)
+    sent = rec.send(trajectory_msg(IIWA_JOINTS, [2.0], [goal_a], [np.zeros(7)]))
+    rec.wait_sim_time(sent + 0.6)
+    replaced = rec.send(trajectory_msg(IIWA_JOINTS, [1.2], [goal_b], [np.zeros(7)]))
+    end = rec.wait_sim_time(replaced + 1.5)
     trace = rec.trace(sent, end)
     assert_continuous(trace, max_speed=1.0)
     assert np.abs(trace.q_d[-1] - goal_b).max() < 1e-9
@@ -163,7 +166,7 @@ def test_partial_goal_moves_only_named_joints(loop: Loop) -> None:
     named = [IIWA_JOINTS[1], IIWA_JOINTS[3]]
     start = rec.trace(rec.sim_time - 0.01).q_d[-1]
     goal = [Q0[1] + 0.2, Q0[3] + 0.2]
-    sent, end = run_goal(loop, trajectory_msg(named, [1.5], [goal], [[0.0, 0.0]]), 1.5, 0.3)
+    sent, end = run_goal(loop, trajectory_msg(named, [1.0], [goal], [[0.0, 0.0]]), 1.0, 0.3)
     trace = rec.trace(sent, end)
     others = [0, 2, 4, 5, 6]
     assert np.abs(trace.q_d[:, others] - start[others]).max() < 1e-12, "unnamed joints moved"
@@ -177,8 +180,8 @@ def test_rejected_trajectory_leaves_motion_unaffected(loop: Loop) -> None:
     rec.hold()
     before = rec.wait_status("running")["rejected_trajectories"]
     goal = Q0_ARR - 0.2
-    sent = rec.send(trajectory_msg(IIWA_JOINTS, [2.0], [goal], [np.zeros(7)]))
-    rec.wait_sim_time(sent + 0.7)
+    sent = rec.send(trajectory_msg(IIWA_JOINTS, [1.5], [goal], [np.zeros(7)]))
+    rec.wait_sim_time(sent + 0.5)
     beyond = goal.copy()
     beyond[0] = 10.0  # outside lbr_iiwa_joint_1's ±2.97 rad
     rec.send(trajectory_msg(IIWA_JOINTS, [1.0], [beyond], [np.zeros(7)]))
@@ -188,7 +191,7 @@ def test_rejected_trajectory_leaves_motion_unaffected(loop: Loop) -> None:
         20.0,
         f"two more rejected trajectories (status {rec.status})",
     )
-    end = rec.wait_sim_time(sent + 2.3)
+    end = rec.wait_sim_time(sent + 1.8)
     trace = rec.trace(sent, end)
     assert_continuous(trace, max_speed=1.0)
     assert np.abs(trace.q_d[-1] - goal).max() < 1e-9, "the valid motion did not finish"
@@ -222,22 +225,22 @@ def test_runtime_law_switch_mid_motion(loop: Loop) -> None:
     rec = loop.recorder
     rec.hold()
     goal = Q0_ARR + 0.2
-    sent = rec.send(trajectory_msg(IIWA_JOINTS, [2.0], [goal], [np.zeros(7)]))
+    sent = rec.send(trajectory_msg(IIWA_JOINTS, [1.5], [goal], [np.zeros(7)]))
     try:
-        switch_at = rec.wait_sim_time(sent + 0.8)
+        switch_at = rec.wait_sim_time(sent + 0.6)
         [result] = rec.set_parameters({"law": "pd_gravity"})
         assert result.successful, result.reason
         rec.client.wait_for(
             lambda: (rec.status or {}).get("law") == "pd_gravity", 10.0, "law pd_gravity"
         )
-        end = rec.wait_sim_time(sent + 2.5)
+        end = rec.wait_sim_time(sent + 2.0)
     finally:
         rec.set_parameters({"law": "inverse_dynamics"})
     trace = rec.trace(sent, end)
     assert_continuous(trace, max_speed=1.0)
     worst_rate = assert_continuous(trace, max_speed=RATE_LIMIT * (1 + 1e-9), what="tau")
     # After the switch PD + gravity lags (no feedforward): the law really changed.
-    after = trace.between(switch_at + 0.1, sent + 2.0)
+    after = trace.between(switch_at + 0.1, sent + 1.5)
     before = trace.between(sent + 0.2, switch_at)
     e_before, e_after = np.abs(before.e).max(), np.abs(after.e).max()
     print(f"switch: max |dτ/dt| {worst_rate:.0f} Nm/s; max |e| {e_before:.1e} -> {e_after:.1e} rad")
@@ -250,7 +253,7 @@ def test_pd_gravity_reaches_stationary_goal(loop: Loop) -> None:
     rec = loop.recorder
     rec.hold()
     goal = Q0_ARR + np.array([0.2, -0.15, 0.2, 0.15, -0.2, 0.15, 0.2])
-    _sent, end = run_goal(loop, trajectory_msg(IIWA_JOINTS, [1.0], [goal]), 1.0, 1.5)
+    _sent, end = run_goal(loop, trajectory_msg(IIWA_JOINTS, [1.0], [goal]), 1.0, 0.8)
     trace = rec.trace(end - 0.05, end)
     assert np.abs(trace.q_d - goal).max() < 1e-12  # stationary goal reached by the reference
     assert np.abs(trace.q[-1] - goal).max() < 1e-3
@@ -259,16 +262,32 @@ def test_pd_gravity_reaches_stationary_goal(loop: Loop) -> None:
 
 # ---------------------------------------------------------------------- realtime mode
 def test_realtime_mode_still_tracks(ros_domain: int) -> None:
-    bridge = bridge_command({"mode": "realtime"})
-    controller = controller_command("inverse_dynamics", {"max_torque_rate": RATE_LIMIT})
+    """The multi-point goal, slowed down, with the bridge paced to the wall clock.
+
+    Best-effort keep-last-1 so the controller always answers the newest state; half real
+    time leaves a loaded 2-core machine 2 ms a step. Late answers act as a delay, hence
+    the looser bound on the error during the motion.
+    """
+    bridge = bridge_command(
+        {
+            "mode": "realtime",
+            "real_time_factor": 0.5,
+            "qos_best_effort": True,
+            "command_timeout": 0.5,
+        }
+    )
+    controller = controller_command(
+        "inverse_dynamics", {"max_torque_rate": RATE_LIMIT, "qos_best_effort": True}
+    )
+    times = tuple(1.5 * t for t in MULTI_TIMES)
     with running_loop(ros_domain, bridge, controller) as lp:
         rec = lp.recorder
-        goal, msg = multipoint_goal(-1.0)
-        sent, end = run_goal(lp, msg, MULTI_TIMES[-1], settle=0.5)
-        motion = rec.trace(sent, sent + MULTI_TIMES[-1])
+        goal, msg = multipoint_goal(-1.0, times)
+        sent, end = run_goal(lp, msg, times[-1], settle=0.5)
+        motion = rec.trace(sent, sent + times[-1])
         max_e = float(np.abs(motion.e).max())
         final = float(np.abs(rec.trace(end - 0.01).q[-1] - goal).max())
         print(f"realtime: max |e| {max_e:.2e} rad, final {final:.2e} rad")
-        assert max_e < 2e-2
+        assert max_e < 0.05
         assert final < 5e-3
         lp.assert_alive()

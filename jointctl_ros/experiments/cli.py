@@ -14,6 +14,7 @@ import datetime
 import shlex
 import sys
 import time
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -109,6 +110,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             res = SCENARIOS[name](ctx)
         except (ExperimentError, JointCtlError) as exc:
             print(f"jointctl-experiment: {name} failed: {exc}", file=sys.stderr)
+            code = 1
+            continue
+        except Exception:  # a bug: say where, and still run the other scenarios
+            print(f"jointctl-experiment: {name} crashed:", file=sys.stderr)
+            traceback.print_exc()
             code = 1
             continue
         res.wall_time = time.monotonic() - start

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
 import sys
 import time
@@ -21,9 +22,30 @@ from jointctl_ros.model import RobotModel
 DT = 0.001
 
 
+#: the lock files the test fixtures also use, so concurrent runs never share a domain
+LOCK_DIR = Path(os.environ.get("JOINTCTL_DOMAIN_LOCKS", "/tmp/jointctl-domain-locks"))
+_held: list[IO[str]] = []
+
+
 def default_domain_id() -> int:
-    """A domain from the pid, in 201-230: the test fixtures use 1-200."""
-    return 201 + os.getpid() % 30
+    """A free domain in 201-232 (the test fixtures use 1-200), starting from the pid.
+
+    The id is claimed with an exclusive lock file held until this process exits, so two
+    experiment runs on the machine never share a domain.
+    """
+    LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    first, count = 201, 32
+    for k in range(count):
+        domain = first + (os.getpid() + k) % count
+        handle = open(LOCK_DIR / f"{domain}.lock", "w")  # noqa: SIM115 - held for the run
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        _held.append(handle)
+        return domain
+    raise RuntimeError(f"every ROS domain id {first}-{first + count - 1} is in use")
 
 
 @dataclass

@@ -38,6 +38,9 @@ from jointctl_ros.processes import NodeProcess, node_command, ros_env
 from jointctl_ros.trajectory import JointTrajectory
 
 T = TypeVar("T")
+#: the source tree: ``python -m sim_bridge.node`` must find the package even when the
+#: command is started from elsewhere and the install predates the package
+SOURCE_ROOT = Path(__file__).resolve().parents[2]
 
 
 class ExperimentError(RuntimeError):
@@ -313,17 +316,20 @@ class Session:
     def start(self) -> None:
         params_file = self.params.write(self.work_dir / f"{self.name}.params.yaml")
         env = ros_env(self.domain_id)
+        cwd = SOURCE_ROOT if (SOURCE_ROOT / "sim_bridge").is_dir() else None
         self.bridge = NodeProcess(
             node_command("sim_bridge", params_file=params_file),
             env,
             f"{self.name}-bridge",
             log_dir=self.work_dir,
+            cwd=cwd,
         )
         self.controller = NodeProcess(
             node_command("controller", params_file=params_file),
             env,
             f"{self.name}-controller",
             log_dir=self.work_dir,
+            cwd=cwd,
         )
         self.recorder = Recorder(self.domain_id, self.joint_names)
         # Running = the loop is closed: states arrive and the controller answers them.

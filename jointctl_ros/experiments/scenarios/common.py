@@ -38,6 +38,24 @@ def set_law(session: Session, law: str, gains: Mapping[str, Any]) -> None:
     session.set_parameters(values)
 
 
+def wait_at_rest(session: Session, tol: float = 1e-4, limit: float = 10.0) -> None:
+    """Wait until max |e| < ``tol`` [rad] (the previous motion died out), at most
+    ``limit`` s of simulated time; a law that leaves a steady offset (an unmodelled load)
+    simply uses the whole limit."""
+    t_max = session.now + limit
+    session.wait_for(
+        lambda: (
+            session.now >= t_max
+            or (
+                session.rec.last_error is not None
+                and float(np.max(np.abs(session.rec.last_error))) < tol
+            )
+        ),
+        60.0 + 20.0 * limit,
+        f"the arm to come to rest (|e| < {tol:g} rad)",
+    )
+
+
 def start_time(session: Session, lead: float = LEAD) -> float:
     """The first control sample at least ``lead`` after now [s]."""
     return motions.on_grid(session.now + lead, DT)

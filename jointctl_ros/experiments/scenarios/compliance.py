@@ -50,25 +50,13 @@ def uniform(label: str, k: float, zeta: float, n: int) -> Push:
     return Push(label, K, damping_for(K, M, zeta), M)
 
 
-def wait_at_rest(session: Session, tol: float = 1e-5) -> None:
-    """Wait until the tracking error is below ``tol`` [rad] (the previous push died out)."""
-    session.wait_for(
-        lambda: (
-            session.rec.last_error is not None
-            and float(np.max(np.abs(session.rec.last_error))) < tol
-        ),
-        120.0,
-        f"the arm to come to rest (|e| < {tol:g} rad)",
-    )
-
-
 def push(session: Session, link: str, hold: float, release: float) -> tuple[Recording, float]:
     """Push with FORCE for ``hold`` s, release, wait ``release`` s; returns (rec, onset).
 
     The wrench takes effect when the bridge receives it, so the onset is read from the
     record: the last sample before the error leaves its resting value.
     """
-    wait_at_rest(session)
+    common.wait_at_rest(session, 1e-5)
     session.rec.start_recording()
     session.wait_until(session.now + 0.05)
     t_sent = session.now

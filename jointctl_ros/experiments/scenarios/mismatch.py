@@ -25,7 +25,9 @@ from jointctl_ros.trajectory import JointTrajectory
 NAME = "mismatch"
 ZETA_BASE = 0.7
 ZETA_HIGH = 2.0
-PAYLOAD = {"payload_mass": 2.0, "payload_offset": [0.0, 0.0, 0.1]}  # [kg], [m]
+#: small on purpose: the wrist joints are light, and gains scaled by their inertia make them
+#: soft (B_66 ω² ≈ 0.9 Nm/rad at ω = 10 rad/s), so even 0.5 kg bends the wrist visibly
+PAYLOAD = {"payload_mass": 0.5, "payload_offset": [0.0, 0.0, 0.05]}  # [kg], [m]
 #: Coulomb friction per joint [Nm], roughly in proportion to the joints' size
 FRICTION = {"joint_friction": [1.0, 1.0, 0.5, 0.5, 0.2, 0.2, 0.1]}
 
@@ -38,7 +40,7 @@ class Condition:
 
 CONDITIONS = (
     Condition("exact model", {}),
-    Condition("payload 2 kg", PAYLOAD),
+    Condition("payload 0.5 kg", PAYLOAD),
     Condition("friction", FRICTION),
 )
 
@@ -85,6 +87,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
                     ctx.progress(NAME, law, f"run {count}/{total}: {cond.label}, ζ = {zeta:g}")
                     gains = gain_sets.comparable(ctx.model, q0, gain_sets.OMEGA, zeta)[law]
                     common.set_law(session, law, ctx.gains(law, gains))
+                    common.wait_at_rest(session, limit=1.0)
                     rec, t0, t_end = common.record_trajectory(
                         session, partial(via, via_times=via_times), hold, ctx.model
                     )

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jointctl_ros.experiments import metrics, plots
+from jointctl_ros.experiments import metrics, plots, render
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.recording import Recording
 from jointctl_ros.experiments.results import ScenarioResult, Table
@@ -145,6 +145,21 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
                 f"Regulation, {law}: step from q0 #1 to q_d",
             )
         )
+    if not ctx.fast and "pd_gravity" in laws:
+        rec, t0 = runs[(0, "pd_gravity")]
+        try:
+            result.figures.append(
+                render.strip(
+                    ctx.output / "regulation_strip.png",
+                    ctx.robot,
+                    rec,
+                    t0,
+                    (0.0, 0.1, 0.25, 0.5, 2.0),
+                    "PD + gravity compensation: the arm at key instants after the step",
+                )
+            )
+        except Exception as exc:  # optional picture: never lose the measurements for it
+            result.summary.append(f"image strip skipped: {exc}")
     if "lyapunov/0" in result.values:
         series = [result.values[f"lyapunov/{i}"] for i in range(len(offsets))]
         result.figures.append(plots.lyapunov(ctx.output / "regulation_lyapunov.png", series))

@@ -92,6 +92,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
             for traj_name, build in builders.items():
                 count += 1
                 ctx.progress(NAME, law, f"run {count}/{total}: {traj_name}")
+                common.wait_at_rest(session, limit=2.0)
                 rec, t0, t_end = common.record_trajectory(session, build, 0.0, ctx.model, lead=0.4)
                 motion = rec.window(t0, t_end)
                 norm_rms = metrics.rms_norm(motion.e)
@@ -105,8 +106,6 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
                     float(np.max(metrics.max_abs(motion.tau_cmd))),
                 )
                 figures_data[traj_name][law] = (motion, t0)
-                # Both trajectories end at rest at the home pose: let the arm settle there.
-                session.wait_until(session.now + (0.2 if ctx.fast else 0.5))
     if "pd_gravity" in laws and "inverse_dynamics" in laws:
         for traj_name in builders:
             ratio = rms[(traj_name, "inverse_dynamics")] / rms[(traj_name, "pd_gravity")]
