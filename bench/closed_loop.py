@@ -123,6 +123,7 @@ def realtime(domain: int, rate_hz: float, counted: float, recorded: float) -> di
         pr.spin_for(counted)
         counters = watch.delta(ns, mark)
         recorder = AgeRecorder(pr, ns, 1.0 / rate_hz)
+        recorder.start()
         pr.spin_for(recorded)
         recorder.stop()
         fleet.check_alive()

@@ -26,14 +26,16 @@ from __future__ import annotations
 import bisect
 import itertools
 import struct
+import time
 from collections.abc import Callable
 from typing import Any
 
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from bench.ros_io import Probe, io_qos
+from bench.ros_io import Probe
 from bench.stats import summary
 from jointctl_ros.lockstep import PREFIX as ANSWER_PREFIX
 
@@ -74,7 +76,10 @@ class AgeRecorder:
         self.commands: list[tuple[int, int]] = []  # (publication seq, source ns)
         self.tagged: list[tuple[int, int]] = []  # (source ns, answered stamp ns)
         self.answered: dict[int, int] = {}  # controller_state seq -> answered stamp ns
-        qos = io_qos()
+        self.window_end: int | None = None  # [ns] system clock
+        # Deep reader history: the probe may lag behind 2-3 kHz of messages, but the times
+        # it keeps are the publishers', so a backlog delays nothing it measures.
+        qos = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)
         prefix = ns.rstrip("/")
         node = pr.node
         self._subs = [
@@ -92,7 +97,7 @@ class AgeRecorder:
                 JointTrajectory,
                 f"{prefix}/joint_space_controller/controller_state",
                 _with_info(self._on_controller_state),
-                10,
+                qos,
                 raw=True,
             ),
         ]
@@ -110,7 +115,28 @@ class AgeRecorder:
     def _on_controller_state(self, raw: bytes, info: dict[str, int]) -> None:
         self.answered[info["publication_sequence_number"]] = _stamp_ns(raw)
 
-    def stop(self) -> None:
+    def _counts(self) -> tuple[int, int]:
+        return len(self.states), len(self.commands) + len(self.tagged)
+
+    def start(self, timeout: float = 15.0) -> None:
+        """Wait until states and commands both arrive (discovery), then start afresh."""
+        if not self.pr.spin_until(lambda: min(self._counts()) > 0, timeout):
+            raise RuntimeError(f"no joint states or commands within {timeout} s")
+        self.states.clear()
+        self.commands.clear()
+        self.tagged.clear()
+        self.answered.clear()
+
+    def stop(self, drain: float = 10.0) -> None:
+        """End the window now; stop listening once the backlog is taken (nothing new for
+        0.3 s). Messages published after the window are left out of the result."""
+        self.window_end = time.time_ns()  # the clock of DDS source timestamps
+        deadline = time.monotonic() + drain
+        last, quiet_since = self._counts(), time.monotonic()
+        while time.monotonic() < deadline and time.monotonic() - quiet_since < 0.3:
+            self.pr.executor.spin_once(timeout_sec=0.05)
+            if self._counts() != last:
+                last, quiet_since = self._counts(), time.monotonic()
         for sub in self._subs:
             self.pr.node.destroy_subscription(sub)
         self._subs = []
@@ -119,7 +145,15 @@ class AgeRecorder:
         states = sorted(self.states)
         published = dict(states)  # state stamp -> its publish time
         # (publish time, answered stamp) of every command whose cycle is known
-        cmds = sorted((t, self.answered[seq]) for seq, t in self.commands if seq in self.answered)
+        cmds = sorted(
+            [(t, self.answered[seq]) for seq, t in self.commands if seq in self.answered]
+            + self.tagged
+        )
+        if self.window_end is not None:  # drop what the drain took after the window
+            end = self.window_end
+            states = [(k, t) for k, t in states if t <= end]
+            cmds = [(t, k) for t, k in cmds if t <= end]
+            published = dict(states)
         ages = [(t - published[s]) * 1e-9 for t, s in cmds if s in published]
         if len(states) < 3 or len(ages) < 3:
             return {
@@ -139,7 +173,7 @@ class AgeRecorder:
                 late += 1
         return {
             "states": len(states),
-            "commands": len(self.commands) + len(self.tagged),
+            "commands": len(cmds),
             "tagged_commands": len(self.tagged),
             "pairs": len(ages),
             "age_ms": summary(ages, 1e3),

@@ -58,6 +58,8 @@ class _Client:
     """Publishers and counters in a private context, spun in a background thread."""
 
     def __init__(self, domain: int) -> None:
+        # This process is a DDS participant too: keep it on this machine by default.
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain)
         self.node = Node("flood", context=self.context)
@@ -248,7 +250,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID to use")
     parser.add_argument("--json", default=None, help="also write the result here")
     args = parser.parse_args(argv)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     result = run(args.duration, args.rate, args.trajectory_rate, args.domain)
     text = json.dumps(result, indent=2)
     print(text)

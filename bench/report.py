@@ -158,6 +158,18 @@ def _pipeline(pl: dict[str, Any]) -> list[str]:
     )
 
 
+def _proposals(pr: dict[str, Any]) -> list[str]:
+    L = [
+        "The current node parts vs. the drop-in replacements in bench/proposals.py (same "
+        "results, checked in test/test_bench_smoke.py), bench/proposals_ab.py:",
+        "",
+    ]
+    return L + _table(
+        ["current vs proposed", "current µs", "proposed µs", "speed-up"],
+        [[k, v["current_us"], v["proposed_us"], v["speedup"]] for k, v in pr.items()],
+    )
+
+
 def _latency(lat: dict[str, Any]) -> list[str]:
     L = [
         f"One probe process pings each node ({lat['rounds']} rounds × {lat['burst']} pings, "
@@ -320,6 +332,7 @@ def _executors(ev: dict[str, Any]) -> list[str]:
 SECTIONS = (
     ("law_compute", "1. Control-law compute (in process, per call, µs)", _law_compute),
     ("pipeline", "Where the controller's state callback spends its time (µs)", _pipeline),
+    ("proposals", "Proposed node hot-path changes (in process, µs)", _proposals),
     ("node_latency", "2. Node latency: joint state in → command out (round trip, µs)", _latency),
     ("lockstep", "3. Closed loop, lockstep (steps per second)", _lockstep),
     ("realtime", "4. Closed loop, real time", _realtime),

@@ -18,7 +18,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bench import closed_loop, law_compute, machine, node_latency, pipeline, report
+from bench import (
+    closed_loop,
+    law_compute,
+    machine,
+    node_latency,
+    pipeline,
+    proposals_ab,
+    report,
+)
 from bench.events_executor_check import check as check_events_executor
 from bench.ros_io import REPO
 from bench.stats import rounded
@@ -106,6 +114,7 @@ def run(plan: Plan, domain: int) -> dict[str, Any]:
     results: dict[str, Any] = {"machine": machine.info(), "durations_s": {}, "failed": []}
     _timed(results, "law_compute", law_compute.run, plan.compute_subjects, plan.compute_rounds)
     _timed(results, "pipeline", pipeline.measure, "iiwa", plan.pipeline_rounds)
+    _timed(results, "proposals", proposals_ab.measure, plan.pipeline_rounds)
     _timed(
         results,
         "node_latency",

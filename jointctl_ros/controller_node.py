@@ -197,13 +197,21 @@ class JointSpaceController(Node):
             self._lyapunov_pub.publish(self._lyapunov_msg)
 
     def _reject(self, reason: str) -> None:
-        """Log a rejection: at once for a new kind of problem, throttled for repeats."""
-        kind = _kind(reason)
+        """Log a refused joint state: at once for a new kind of problem, throttled after."""
+        self._log_throttled(f"joint state rejected, no command: {reason}", error=True)
+        self._publish_status()
+
+    def _log_throttled(self, line: str, error: bool = False) -> None:
+        """Log ``line`` unless the same kind of line (numbers aside) was logged recently.
+
+        rclpy throttles per call site, which would hide a second, different problem.
+        """
+        kind = _kind(line)
         now = time.monotonic()
         if now - self._logged_kinds.get(kind, -1e9) >= LOG_THROTTLE:
             self._logged_kinds[kind] = now
-            self.get_logger().error(f"joint state rejected, no command: {reason}")
-        self._publish_status()
+            logger = self.get_logger()
+            (logger.error if error else logger.warning)(line)
 
     # ------------------------------------------------------------------ commands
     def _on_trajectory(self, msg: JointTrajectoryMsg) -> None:
@@ -211,13 +219,12 @@ class JointSpaceController(Node):
             traj = trajectory_from_msg(msg)
             self.controller.set_trajectory(traj)
         except TrajectoryError as exc:
-            self.get_logger().warning(
-                f"trajectory rejected, motion unchanged: {exc}", throttle_duration_sec=0.5
-            )
+            self._log_throttled(f"trajectory rejected, motion unchanged: {exc}")
             self._publish_status()
             return
         end = self.controller.sampler.end_time
-        self.get_logger().info(
+        # Debug, not info: a flood of goals must not spend the executor on logging.
+        self.get_logger().debug(
             f"trajectory accepted: {len(traj.points)} point(s) for {', '.join(traj.joint_names)}"
             + (f", ends at t={end:.3f} s" if end is not None else "")
         )

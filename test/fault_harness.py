@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import json
 import re
-import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from typing import Any
@@ -270,22 +268,6 @@ class FakeDriver:
 
 
 # ---------------------------------------------------------------------- processes
-@contextmanager
-def supervised(cmd: Sequence[str], domain: int, name: str) -> Iterator[NodeProcess]:
-    """Like ros_harness.managed, but reads the output BEFORE stopping the process:
-    ``NodeProcess.output()`` raises on a closed log, which would hide the real failure."""
-    proc = start(cmd, domain, name)
-    try:
-        yield proc
-    except BaseException:
-        text = proc.output()
-        proc.stop()
-        sys.stderr.write(f"\n----- output of {name} -----\n{text}\n")
-        raise
-    finally:
-        proc.stop()
-
-
 def start(cmd: Sequence[str], domain: int, name: str) -> NodeProcess:
     return NodeProcess(cmd, ros_env(domain), name, cwd=REPO)
 

@@ -328,9 +328,10 @@ def controller_command(law: str, extra: Mapping[str, Any] | None = None) -> list
 
 
 #: wall time the lockstep bridge waits for an answer before stepping anyway [s]. Long on
-#: purpose: after such a miss the late answer is taken as the answer to the NEXT state and
-#: every later command lags one more step; on a loaded machine a few misses make the loop
-#: a multi-step delay line, which destabilises stiff PD gains (measured: 5 steps diverge).
+#: purpose: a miss steps with the previous command (one step of delay, and before the
+#: answer tags of jointctl_ros.lockstep every later command stayed one step late, which
+#: after ~5 misses destabilised the stiff PD gains). On a loaded test machine answers can
+#: take well over the shipped 50 ms; with 2 s the tests see no misses, so runs repeat.
 LOCKSTEP_TIMEOUT = 2.0
 
 

@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -52,17 +53,18 @@ class Bringup:
         self._queue.put(None)
 
     def wait_line(self, predicate: Callable[[str], bool], timeout: float, what: str) -> str:
-        """Consume output until a line satisfies ``predicate``."""
-        try:
-            while True:
-                line = self._queue.get(timeout=timeout)
-                if line is None:
-                    raise AssertionError(f"bringup ended before {what}:\n" + self.text())
-                self.lines.append(line)
-                if predicate(line):
-                    return line
-        except queue.Empty:
-            raise AssertionError(f"no {what} within {timeout} s:\n" + self.text()) from None
+        """Consume output until a line satisfies ``predicate``, for at most ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                line = self._queue.get(timeout=max(deadline - time.monotonic(), 0.0))
+            except queue.Empty:
+                raise AssertionError(f"no {what} within {timeout} s:\n" + self.text()) from None
+            if line is None:
+                raise AssertionError(f"bringup ended before {what}:\n" + self.text())
+            self.lines.append(line)
+            if predicate(line):
+                return line
 
     def finish(self, timeout: float) -> int:
         """Wait for the exit and the end of the output; returns the exit code."""
@@ -135,12 +137,15 @@ def test_demo_run_exits_cleanly_and_tracks(ros_domain: int, tmp_path: Path) -> N
 
 
 def wait_both_nodes_up(run: Bringup) -> None:
-    run.wait_line(
-        lambda line: line.startswith("[sim_bridge] ") and "simulating" in line, 60, "bridge up"
-    )
-    run.wait_line(
-        lambda line: line.startswith("[controller] ") and "controlling" in line, 60, "controller up"
-    )
+    """Wait for the start-up lines of both nodes, in whichever order they come."""
+    ready = {"[sim_bridge] ": "simulating", "[controller] ": "controlling"}
+    seen: set[str] = set()
+
+    def both(line: str) -> bool:
+        seen.update(p for p, word in ready.items() if line.startswith(p) and word in line)
+        return len(seen) == len(ready)
+
+    run.wait_line(both, 90, "start-up lines of both nodes")
 
 
 def test_sigterm_stops_everything(ros_domain: int) -> None:

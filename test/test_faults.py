@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 
 import numpy as np
@@ -34,10 +35,9 @@ from test.fault_harness import (
     gravity,
     lines_matching,
     model,
-    supervised,
     wait_output,
 )
-from test.ros_harness import ros_client
+from test.ros_harness import managed, ros_client
 
 RATE = 1000.0  # [Nm/s] max_torque_rate used below (the controller's default)
 STEP = 0.001  # [s] bridge time step = control period
@@ -71,8 +71,8 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
     timeout = 0.2
     ctl_cmd = controller_cmd(state_timeout=timeout, max_torque_rate=RATE)
     with (
-        supervised(ctl_cmd, ros_domain, "controller") as ctl,
-        supervised(bridge_cmd(), ros_domain, "bridge1") as bridge1,
+        managed(ctl_cmd, ros_domain, "controller") as ctl,
+        managed(bridge_cmd(), ros_domain, "bridge1") as bridge1,
         ros_client(ros_domain) as client,
     ):
         rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
@@ -104,7 +104,7 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
 
         first = len(rec.controller_states)
         bridge2_cmd = bridge_cmd(initial_positions=RESTART_POSE.tolist())
-        with supervised(bridge2_cmd, ros_domain, "bridge2") as bridge2:
+        with managed(bridge2_cmd, ros_domain, "bridge2") as bridge2:
             rec.wait_status(lambda s: s["state"] == "running", 30.0, "running again")
             client.wait_for(
                 lambda: len(rec.controller_states) >= first + 300, 60.0, "300 cycles after restart"
@@ -140,8 +140,8 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
     command_timeout = 0.1
     bridge = bridge_cmd(mode="realtime", command_timeout=command_timeout, timeout_policy="brake")
     with (
-        supervised(bridge, ros_domain, "bridge") as br,
-        supervised(controller_cmd(max_torque_rate=RATE), ros_domain, "controller1") as ctl1,
+        managed(bridge, ros_domain, "bridge") as br,
+        managed(controller_cmd(max_torque_rate=RATE), ros_domain, "controller1") as ctl1,
         ros_client(ros_domain) as client,
     ):
         rec = Recorder(client).listen_commands().listen_states().listen_status()
@@ -149,31 +149,27 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
         rec.wait_commands(300, 30.0)
         ctl1.kill()
         killed = len(rec.states)
-        last_command = rec.commands[-1][1]
+        t_last_command = rec.commands[-1][0]
         q_kill = rec.states[killed - 1].q
         stamp_kill = rec.states[killed - 1].stamp
         client.wait_for(
             lambda: rec.states[-1].stamp >= stamp_kill + 2.0, 30.0, "2 s of braked simulation"
         )
-        wait_output(br, r"timeout policy 'brake'", 5.0)
+        # The watchdog runs on the bridge's wall clock: compare the time stamp of its
+        # warning with the arrival of the last command here (same system clock).
+        text = wait_output(br, r"no valid command for", 5.0)
+        line = lines_matching(text, r"no valid command for")[0]
+        logged = float(re.search(r"\[(\d+\.\d+)\]", line).group(1))  # type: ignore[union-attr]
+        reaction = logged - (t_last_command + time.time() - time.monotonic())
+        assert "brake" in line, line
         window = [s for s in rec.states[killed:] if s.stamp <= stamp_kill + 2.0]
-        # Until the watchdog fires the bridge keeps applying the last command (the effort
-        # stays constant); then the brake takes over. Timed on the bridge's own clock.
-        efforts = [s.effort for s in rec.states]
-        onset = next(
-            i for i in range(killed, len(efforts)) if not np.allclose(efforts[i], last_command)
-        )
-        held_from = next(
-            i for i in range(onset - 1, 0, -1) if not np.allclose(efforts[i - 1], efforts[i])
-        )
-        reaction = rec.states[onset].stamp - rec.states[held_from].stamp
         drift = float(np.max(np.abs(np.array([s.q for s in window]) - q_kill)))
-        assert reaction <= command_timeout + 0.02, f"brake after {reaction:.3f} s (sim)"
+        assert reaction <= command_timeout + 0.1, f"brake {reaction:.3f} s after the last command"
         assert drift < 0.01, f"drift {drift} rad over 2 s with the brake"
         ctl1.stop()
 
         first_state = len(rec.states)
-        with supervised(controller_cmd(max_torque_rate=RATE), ros_domain, "controller2") as ctl2:
+        with managed(controller_cmd(max_torque_rate=RATE), ros_domain, "controller2") as ctl2:
             rec.listen_controller_state()
             rec.wait_status(
                 lambda s: s["state"] == "running" and s["commands"] > 0, 30.0, "new controller"
@@ -188,7 +184,7 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
             assert_no_traceback(ctl2)
         print(
             f"\nbrake engaged {reaction * 1e3:.0f} ms after the last command "
-            f"(sim time; command_timeout {command_timeout * 1e3:.0f} ms wall); "
+            f"(command_timeout {command_timeout * 1e3:.0f} ms); "
             f"drift over 2 s {drift:.2e} rad; "
             f"new controller's first command − g(q): max {jump.max():.3f} Nm; "
             f"drift after the restart {drift_after:.2e} rad"
@@ -216,8 +212,8 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
         max_tracking_error=MAX_ERROR, fault_damping=FAULT_DAMPING, max_torque_rate=RATE
     )
     with (
-        supervised(bridge_cmd(), ros_domain, "bridge") as br,
-        supervised(ctl_cmd, ros_domain, "controller") as ctl,
+        managed(bridge_cmd(), ros_domain, "bridge") as br,
+        managed(ctl_cmd, ros_domain, "controller") as ctl,
         ros_client(ros_domain) as client,
     ):
         rec = Recorder(client).listen_status().listen_controller_state()
@@ -288,8 +284,8 @@ def test_reference_jump_is_rate_and_torque_limited(ros_domain: int) -> None:
         max_torque_rate=rate, torque_limits=limits, max_tracking_error=10.0, state_decimation=1
     )
     with (
-        supervised(bridge_cmd(), ros_domain, "bridge") as br,
-        supervised(ctl_cmd, ros_domain, "controller") as ctl,
+        managed(bridge_cmd(), ros_domain, "bridge") as br,
+        managed(ctl_cmd, ros_domain, "controller") as ctl,
         ros_client(ros_domain) as client,
     ):
         rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
@@ -330,8 +326,8 @@ def test_lockstep_applies_each_answer_to_the_next_step(ros_domain: int) -> None:
     state k. Every multi-step lag is a delay in the loop (10 steps = 10 ms with keep-last
     10 queues), which destabilises stiff damping on the light wrist joints."""
     with (
-        supervised(bridge_cmd(), ros_domain, "bridge") as br,
-        supervised(controller_cmd(), ros_domain, "controller") as ctl,
+        managed(bridge_cmd(), ros_domain, "bridge") as br,
+        managed(controller_cmd(), ros_domain, "controller") as ctl,
         ros_client(ros_domain) as client,
     ):
         rec = Recorder(client).listen_states().listen_status().listen_controller_state()

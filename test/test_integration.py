@@ -58,7 +58,10 @@ def loop(request: pytest.FixtureRequest) -> Iterator[Loop]:
 
 
 def by_law(*laws: str) -> pytest.MarkDecorator:
-    return pytest.mark.parametrize("loop", laws, indirect=True)
+    """Run the test on the shared loop of each law; with ``pytest -n N --dist loadgroup``
+    all tests of one law go to one worker, so each pair starts once."""
+    params = [pytest.param(law, marks=pytest.mark.xdist_group(f"loop-{law}")) for law in laws]
+    return pytest.mark.parametrize("loop", params, indirect=True)
 
 
 def multipoint_goal(
@@ -97,7 +100,7 @@ def test_tracks_multipoint_trajectory(loop: Loop, request: pytest.FixtureRequest
     sent, end = run_goal(loop, msg, MULTI_TIMES[-1], settle=0.5)
     motion = rec.trace(sent, sent + MULTI_TIMES[-1])
     max_e = float(np.abs(motion.e).max())
-    _t, q_driver = rec.joint_states(end - 0.01, end)
+    _t, q_driver = rec.joint_states(end - 0.2, end)  # best effort: some may be dropped
     final = float(np.abs(q_driver[-1] - goal).max())
     bound_e, bound_final = TRACKING_BOUNDS[law]
     print(f"{law}: max |e| {max_e:.2e} rad during the motion, final |q − goal| {final:.2e} rad")

@@ -6,7 +6,9 @@ does not skip, without them) capture every frame on every interface that is up e
 ``lo``. A positive control proves the capture works: the test sends one UDP datagram
 whose payload starts with b"RTPS" out of each such interface (to a multicast group,
 TTL 1, on the discard port 9, so no DDS participant receives it) and requires the
-sniffer to see it, while it must see no other RTPS datagram.
+sniffer to see it, while it must see no other RTPS datagram. An outgoing datagram whose
+socket belongs to a process outside this pytest session (someone else's ROS program on a
+shared machine) is printed but not held against the test.
 """
 
 from __future__ import annotations
@@ -23,8 +25,8 @@ from pathlib import Path
 
 import pytest
 
-from test.fault_harness import Recorder, bridge_cmd, controller_cmd, supervised
-from test.ros_harness import ros_client
+from test.fault_harness import Recorder, bridge_cmd, controller_cmd
+from test.ros_harness import managed, ros_client
 
 ETH_P_ALL = 0x0003
 SIOCGIFADDR = 0x8915
@@ -52,8 +54,9 @@ def ipv4_address(ifname: str) -> str | None:
     return socket.inet_ntoa(packed[20:24])
 
 
-def udp_payload(frame: bytes) -> bytes | None:
-    """The UDP payload of an Ethernet frame carrying IPv4 or IPv6 (VLAN tags skipped)."""
+def udp_datagram(frame: bytes) -> tuple[int, str, int, bytes] | None:
+    """(source port, destination address, destination port, payload) of a UDP datagram in an
+    Ethernet frame carrying IPv4 or IPv6 (VLAN tags skipped); None for anything else."""
     offset = 12
     ethertype = struct.unpack_from("!H", frame, offset)[0]
     while ethertype in (0x8100, 0x88A8) and len(frame) >= offset + 6:
@@ -64,12 +67,22 @@ def udp_payload(frame: bytes) -> bytes | None:
         header = (frame[ip] & 0x0F) * 4
         if frame[ip + 9] != 17:
             return None
-        return frame[ip + header + 8 :]
-    if ethertype == 0x86DD and len(frame) >= ip + 40:
+        udp = ip + header
+        dst = socket.inet_ntop(socket.AF_INET, frame[ip + 16 : ip + 20])
+    elif ethertype == 0x86DD and len(frame) >= ip + 40:
         if frame[ip + 6] != 17:  # extension headers: not used by DDS here
             return None
-        return frame[ip + 40 + 8 :]
-    return None
+        udp = ip + 40
+        dst = socket.inet_ntop(socket.AF_INET6, frame[ip + 24 : ip + 40])
+    else:
+        return None
+    sport, dport = struct.unpack_from("!HH", frame, udp)
+    return sport, dst, dport, frame[udp + 8 :]
+
+
+def rtps_domain(port: int) -> int:
+    """The DDS domain of an RTPS port (default port mapping: 7400 + 250·domain + offset)."""
+    return (port - 7400) // 250
 
 
 @dataclass
@@ -79,7 +92,8 @@ class Sniffer:
     ifname: str
     probe: bytes
     frames: int = 0
-    rtps: list[bytes] = field(default_factory=list)
+    rtps: list[str] = field(default_factory=list)  # "in|out dst:port domain d"
+    foreign: list[str] = field(default_factory=list)
     probe_seen: bool = False
     _stop: threading.Event = field(default_factory=threading.Event)
 
@@ -99,19 +113,28 @@ class Sniffer:
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                frame = self.sock.recv(65535)
+                frame, (_name, _proto, pkttype, *_rest) = self.sock.recvfrom(65535)
             except TimeoutError:
                 continue
             except OSError:
                 return
             self.frames += 1
-            payload = udp_payload(frame)
-            if payload is None or not payload.startswith(b"RTPS"):
+            datagram = udp_datagram(frame)
+            if datagram is None or not datagram[3].startswith(b"RTPS"):
                 continue
+            sport, dst, port, payload = datagram
             if self.probe in payload:
                 self.probe_seen = True
+                continue
+            outgoing = pkttype == socket.PACKET_OUTGOING
+            what = f"{'out' if outgoing else 'in'} {dst}:{port} (domain {rtps_domain(port)})"
+            owner = port_owner(sport) if outgoing else None
+            if owner is not None and not in_session(owner):
+                # Sent by a process outside this test session (another user of a shared
+                # machine): not ours to judge, but shown.
+                self.foreign.append(f"{what} from pid {owner} {command_line(owner)}")
             else:
-                self.rtps.append(payload[:64])
+                self.rtps.append(f"{what} from pid {owner}")
 
     def close(self) -> None:
         self._stop.set()
@@ -129,14 +152,57 @@ def send_probe(ifname: str, address: str, probe: bytes) -> None:
         s.sendto(b"RTPS" + probe, (PROBE_GROUP, PROBE_PORT))
 
 
+def socket_inodes(pid: int) -> set[str]:
+    inodes = set()
+    with contextlib.suppress(OSError):
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            with contextlib.suppress(OSError):
+                target = os.readlink(fd)
+                if target.startswith("socket:["):
+                    inodes.add(target[8:-1])
+    return inodes
+
+
+def port_owner(port: int) -> int | None:
+    """The pid holding the UDP socket bound to local ``port`` (IPv4 or IPv6), if any."""
+    inodes = set()
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            fields = line.split()
+            if int(fields[1].rsplit(":", 1)[1], 16) == port:
+                inodes.add(fields[9])
+    if not inodes:
+        return None
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit() and socket_inodes(int(proc.name)) & inodes:
+            return int(proc.name)
+    return None
+
+
+def in_session(pid: int) -> bool:
+    """True if ``pid`` descends from this pytest session (the xdist controller when run
+    with -n, else this process): then its traffic is the tests' own."""
+    root = os.getppid() if os.environ.get("PYTEST_XDIST_WORKER") else os.getpid()
+    while pid > 1:
+        if pid == root:
+            return True
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+        except OSError:
+            return False
+        pid = int(stat.rsplit(")", 1)[1].split()[1])
+    return False
+
+
+def command_line(pid: int) -> str:
+    with contextlib.suppress(OSError):
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()[:120]
+    return "?"
+
+
 def udp_sockets(pid: int) -> list[str]:
     """Local addresses of the UDP (IPv4) sockets a process holds, from /proc."""
-    inodes = set()
-    for fd in Path(f"/proc/{pid}/fd").iterdir():
-        with contextlib.suppress(OSError):
-            target = os.readlink(fd)
-            if target.startswith("socket:["):
-                inodes.add(target[8:-1])
+    inodes = socket_inodes(pid)
     found = []
     for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
         fields = line.split()
@@ -154,8 +220,8 @@ def test_dds_traffic_stays_on_loopback(ros_domain: int) -> None:
     sniffers = [Sniffer(name, probe) for name in names]
     try:
         with (
-            supervised(bridge_cmd(), ros_domain, "bridge") as bridge,
-            supervised(controller_cmd(), ros_domain, "controller") as ctl,
+            managed(bridge_cmd(), ros_domain, "bridge") as bridge,
+            managed(controller_cmd(), ros_domain, "controller") as ctl,
             ros_client(ros_domain) as client,
         ):
             rec = Recorder(client).listen_commands().listen_status()
@@ -183,6 +249,8 @@ def test_dds_traffic_stays_on_loopback(ros_domain: int) -> None:
             f"  {sniffer.ifname}: {sniffer.frames} frames, {len(sniffer.rtps)} RTPS, "
             f"probe {'seen' if sniffer.probe_seen else 'not sent/seen'}"
         )
+        for line in sorted(set(sniffer.foreign)):
+            print(f"    NOT FROM THIS TEST SESSION: {line}")
     for sniffer in probed:
         assert sniffer.probe_seen, f"the capture on {sniffer.ifname} missed its own probe"
     leaks = {s.ifname: s.rtps[:3] for s in sniffers if s.rtps}

@@ -66,7 +66,7 @@ def test_controller_holds_and_tracks_on_a_non_pybullet_driver(ros_domain: int) -
         sent = rec.send(msg)
         end = rec.wait_sim_time(sent + 2.3)
         motion = rec.trace(sent, sent + 2.0)
-        _t, q = rec.joint_states(end - 0.01, end)
+        _t, q = rec.joint_states(end - 0.2, end)  # best effort: some may be dropped
         max_e = float(np.abs(motion.e).max())
         final = float(np.abs(q[-1] - goal).max())
         print(f"fake driver, inverse dynamics: max |e| {max_e:.2e} rad, final {final:.2e} rad")

@@ -1,0 +1,143 @@
+"""Current node parts vs. the proposals in bench/proposals.py, in process, A/B per round.
+
+Each pair does the same work on the same input; a sample is the mean over a batch, the
+two alternate in order round by round, and the speed-up is the median of the per-round
+ratios.
+"""
+
+from __future__ import annotations
+
+import time
+from array import array
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+import jointctl_ros.controller as controller_module
+from bench.proposals import (
+    LeanTorqueFilter,
+    RawCommandEncoder,
+    RawJointStateReader,
+    fast_check_finite,
+)
+from bench.ros_io import config_params
+from bench.stats import interleaved, per_round_ratio, summary
+from jointctl_ros.config import load
+from jointctl_ros.controller import Controller
+from jointctl_ros.lockstep import answer_tag
+from jointctl_ros.messages import JointStateReader, doubles
+from jointctl_ros.safety import TorqueFilter, check_finite
+
+Pair = tuple[Callable[[], Any], Callable[[], Any]]
+
+
+def sample_state(names: list[str]) -> JointState:
+    """A JointState in another order than ``names``, with one extra joint."""
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 5, 1000
+    msg.header.frame_id = "world"
+    msg.name = ["extra_joint", *reversed(names)]
+    msg.position = array("d", np.linspace(-0.5, 0.5, len(names) + 1))
+    msg.velocity = array("d", np.linspace(0.2, -0.2, len(names) + 1))
+    return msg
+
+
+def pairs(robot: str = "iiwa") -> dict[str, Pair]:
+    config, model = load(config_params(robot, "joint_space_controller"))
+    names = list(config.joints)
+    n = len(names)
+    wire = serialize_message(sample_state(names))
+    reader, raw_reader = JointStateReader(names), RawJointStateReader(names)
+
+    def read_now() -> None:
+        msg = deserialize_message(wire, JointState)
+        reader.read(msg)
+
+    tau = np.linspace(-5.0, 5.0, n)
+    command = Float64MultiArray()
+    dim = MultiArrayDimension(size=n, stride=n)
+    command.layout.dim = [dim]
+    encoder = RawCommandEncoder(n)
+    label = answer_tag(5, 1000)
+
+    def encode_now() -> None:
+        command.data = doubles(tau)
+        dim.label = label
+        serialize_message(command)
+
+    out = np.empty(n)
+    now, lean = (
+        TorqueFilter(config.torque_limits, config.max_torque_rate),
+        LeanTorqueFilter(config.torque_limits, config.max_torque_rate),
+    )
+    now.reset(tau)
+    lean.reset(tau)
+    q = 0.5 * (model.position_lower + model.position_upper)
+    dq = np.zeros(n)
+    ctl_now, ctl_lean = Controller(config, model), Controller(config, model)
+    ctl_lean.filter = LeanTorqueFilter(config.torque_limits, config.max_torque_rate)
+    stamp = [0.0]
+
+    def update(ctl: Controller, check: Callable) -> Callable[[], None]:
+        def run() -> None:
+            controller_module.check_finite = check  # the name Controller._check calls
+            stamp[0] += 1e-3
+            ctl.update(stamp[0], q, dq, 0.0)
+
+        return run
+
+    return {
+        "joint state in: deserialize + JointStateReader.read vs raw CDR reader": (
+            read_now,
+            lambda: raw_reader.read(wire),
+        ),
+        "command out: message fields + serialise vs raw CDR bytes": (
+            encode_now,
+            lambda: encoder.encode(tau, label),
+        ),
+        "TorqueFilter.apply vs LeanTorqueFilter.apply": (
+            lambda: now.apply(tau, 1e-3, out),
+            lambda: lean.apply(tau, 1e-3, out),
+        ),
+        "safety.check_finite vs fast_check_finite": (
+            lambda: check_finite("position", q, names),
+            lambda: fast_check_finite("position", q, names),
+        ),
+        "Controller.update vs with LeanTorqueFilter + fast_check_finite": (
+            update(ctl_now, check_finite),
+            update(ctl_lean, fast_check_finite),
+        ),
+    }
+
+
+def _batch(fn: Callable[[], Any], calls: int) -> Callable[[], float]:
+    clock = time.perf_counter_ns
+
+    def measure() -> float:
+        t0 = clock()
+        for _ in range(calls):
+            fn()
+        return (clock() - t0) / calls
+
+    return measure
+
+
+def measure(rounds: int, calls: int = 200) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    try:
+        for label, (current, proposed) in pairs().items():
+            samples = interleaved(
+                {"current": _batch(current, calls), "proposed": _batch(proposed, calls)}, rounds
+            )
+            out[label] = {
+                "current_us": summary(samples["current"], 1e-3)["median"],
+                "proposed_us": summary(samples["proposed"], 1e-3)["median"],
+                "speedup": per_round_ratio(samples, "current", "proposed"),
+            }
+    finally:
+        controller_module.check_finite = check_finite
+    return out
