@@ -27,7 +27,7 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 unit: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) test
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadgroup test
 
 test: lint unit
 

@@ -22,7 +22,6 @@ setup(
     description="Model-based joint-space torque control (PD+gravity, inverse dynamics, "
     "impedance) for ROS 2 arms, with a PyBullet bridge.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "controller = jointctl_ros.controller_node:main",

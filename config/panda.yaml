@@ -16,8 +16,8 @@ sim_bridge:
     time_step: 0.001             # [s]
     mode: lockstep               # lockstep | realtime
     real_time_factor: 1.0        # realtime mode only
-    lockstep_timeout: 0.05       # [s wall] wait for the answer to a state, then step anyway
-    command_timeout: 0.1         # [s wall] watchdog
+    lockstep_timeout: 0.1        # [s wall] wait for the answer to a state, then step anyway
+    command_timeout: 0.5         # [s wall] watchdog (generous: lockstep on a busy 2-core machine)
     timeout_policy: brake        # brake | zero | damp
     timeout_damping: 2.0         # [Nm s/rad] for damp
     gravity: -9.81               # [m/s^2] along world z

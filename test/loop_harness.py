@@ -8,7 +8,6 @@ controller's). Waits are on simulated time (the stamps) with wall-clock timeouts
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
 import threading
@@ -41,22 +40,6 @@ Q0 = (0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0)
 #: lockstep runs at a fraction of real time on this machine; waits on simulated time
 #: allow this many wall seconds per simulated second (plus a fixed margin).
 WALL_PER_SIM = float(os.environ.get("JOINTCTL_TEST_WALL_PER_SIM", "40"))
-
-
-_fixture_counter = itertools.count()
-
-
-def fixture_domain() -> int:
-    """A ROS_DOMAIN_ID for a module-scoped loop fixture.
-
-    The per-test ``ros_domain`` fixture (test/conftest.py) hands out ids 1-200; fixtures
-    that outlive one test take theirs from 201-232 instead, four per xdist worker, so they
-    can never meet a test's domain. Within a worker pytest keeps at most one
-    module-scoped fixture of a module alive at a time.
-    """
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
-    index = int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else 0
-    return 201 + (index * 4 + next(_fixture_counter) % 4) % 32
 
 
 def assert_continuous(trace: LoopTrace, max_speed: float, what: str = "q_d") -> float:

@@ -22,12 +22,12 @@ from test.loop_harness import (
     assert_continuous,
     bridge_command,
     controller_command,
-    fixture_domain,
     running_loop,
     sinusoid_points,
     sinusoid_reference,
     trajectory_msg,
 )
+from test.ros_harness import claim_domain
 
 LAWS = ("pd_gravity", "inverse_dynamics", "impedance")
 RATE_LIMIT = 1000.0  # max_torque_rate given to the controller [Nm/s] (as shipped)
@@ -49,7 +49,10 @@ def loop(request: pytest.FixtureRequest) -> Iterator[Loop]:
     """Bridge + controller with law ``request.param``; the start-up hold is measured here."""
     law = request.param
     extra = {"max_torque_rate": RATE_LIMIT}
-    with running_loop(fixture_domain(), bridge_command(), controller_command(law, extra)) as lp:
+    with (
+        claim_domain() as domain,
+        running_loop(domain, bridge_command(), controller_command(law, extra)) as lp,
+    ):
         t0 = lp.recorder.sim_time
         lp.recorder.wait_sim_time(t0 + HOLD_TIME)
         _t, q = lp.recorder.joint_states(t0, t0 + HOLD_TIME)
