@@ -103,13 +103,21 @@ def lockstep(
     return out
 
 
-def realtime(domain: int, rate_hz: float, counted: float, recorded: float) -> dict[str, Any]:
-    """Late fraction from the bridge's counters (probe idle), then ages from outside."""
-    ns = "/rt"
+def realtime(
+    domain: int, rate_hz: float, counted: float, recorded: float, best_effort: bool = False
+) -> dict[str, Any]:
+    """Late fraction from the bridge's counters (probe idle), then ages from outside.
+
+    ``best_effort``: bridge and controller with ``qos_best_effort`` (keep-last 1), so a
+    slow cycle drops states instead of queueing them.
+    """
+    ns = "/rt_be" if best_effort else "/rt"
+    qos = {"qos_best_effort": best_effort}
     with Fleet(domain) as fleet, probe(domain, "realtime_probe") as pr:
         watch = BridgeWatch(pr, [ns])
-        fleet.start(bridge_command(bridge_params("realtime", 1.0 / rate_hz), ns), "bridge_rt")
-        fleet.start(controller_command(controller_params(), ns), "controller_rt")
+        params = {**bridge_params("realtime", 1.0 / rate_hz), **qos}
+        fleet.start(bridge_command(params, ns), "bridge_rt")
+        fleet.start(controller_command(controller_params(**qos), ns), "controller_rt")
         watch.wait_running(ns, 60.0, fleet)
         # Until the controller's first command the bridge idles; wait for commands.
         if not pr.spin_until(
@@ -122,7 +130,7 @@ def realtime(domain: int, rate_hz: float, counted: float, recorded: float) -> di
         mark = time.monotonic()
         pr.spin_for(counted)
         counters = watch.delta(ns, mark)
-        recorder = AgeRecorder(pr, ns, 1.0 / rate_hz)
+        recorder = AgeRecorder(pr, ns, 1.0 / rate_hz, best_effort)
         recorder.start()
         pr.spin_for(recorded)
         recorder.stop()
@@ -130,6 +138,7 @@ def realtime(domain: int, rate_hz: float, counted: float, recorded: float) -> di
     steps = counters["steps"]
     return {
         "rate_hz": rate_hz,
+        "qos": "best effort, depth 1" if best_effort else "reliable, depth 10",
         "counted_s": counters["wall"],
         "steps": steps,
         "achieved_rate_hz": counters["rate"],

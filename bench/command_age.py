@@ -69,7 +69,7 @@ def _answer_tag_ns(raw: bytes) -> int | None:
 
 
 class AgeRecorder:
-    def __init__(self, pr: Probe, ns: str, period: float) -> None:
+    def __init__(self, pr: Probe, ns: str, period: float, best_effort: bool = False) -> None:
         self.pr = pr
         self.period = period
         self.states: list[tuple[int, int]] = []  # (stamp ns, source ns)
@@ -79,7 +79,9 @@ class AgeRecorder:
         self.window_end: int | None = None  # [ns] system clock
         # Deep reader history: the probe may lag behind 2-3 kHz of messages, but the times
         # it keeps are the publishers', so a backlog delays nothing it measures.
-        qos = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)
+        # (A reliable reader would not match best-effort writers.)
+        reliability = ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
+        qos = QoSProfile(depth=20000, reliability=reliability)
         prefix = ns.rstrip("/")
         node = pr.node
         self._subs = [

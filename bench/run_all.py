@@ -47,6 +47,7 @@ class Plan:
     lockstep_candidates: tuple[str, ...]
     lockstep_segment: float
     realtime_rates: tuple[float, ...]
+    realtime_best_effort: bool
     realtime_counted: float
     realtime_recorded: float
     pair_counts: tuple[int, ...]
@@ -66,6 +67,7 @@ FULL = Plan(
     lockstep_candidates=("controller", "controller_no_state", "echo"),
     lockstep_segment=3.0,
     realtime_rates=(1000.0, 500.0),
+    realtime_best_effort=True,
     realtime_counted=15.0,
     realtime_recorded=5.0,
     pair_counts=(1, 2, 4),
@@ -84,6 +86,7 @@ SMOKE = Plan(
     lockstep_candidates=("controller", "echo"),
     lockstep_segment=1.0,
     realtime_rates=(1000.0,),
+    realtime_best_effort=False,
     realtime_counted=1.0,
     realtime_recorded=1.0,
     pair_counts=(1,),
@@ -135,17 +138,20 @@ def run(plan: Plan, domain: int) -> dict[str, Any]:
         plan.lockstep_segment,
     )
     results["realtime"] = {}
-    for rate in plan.realtime_rates:
-        _timed(
-            results,
-            f"{rate:g}hz",
-            closed_loop.realtime,
-            domain,
-            rate,
-            plan.realtime_counted,
-            plan.realtime_recorded,
-            into=results["realtime"],
-        )
+    variants = (False, True) if plan.realtime_best_effort else (False,)
+    for best_effort in variants:
+        for rate in plan.realtime_rates:
+            _timed(
+                results,
+                f"{rate:g}hz" + ("/be" if best_effort else ""),
+                closed_loop.realtime,
+                domain,
+                rate,
+                plan.realtime_counted,
+                plan.realtime_recorded,
+                best_effort,
+                into=results["realtime"],
+            )
     _timed(results, "pairs", closed_loop.pairs, domain, plan.pair_counts, plan.pair_segment)
     if plan.events_executor:
         _timed(results, "events_executor", check_events_executor, domain, 15.0, 2.0, 200)

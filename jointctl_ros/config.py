@@ -10,7 +10,7 @@ the value and the rule. No ROS in here.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -23,23 +23,10 @@ from jointctl_ros.exceptions import ConfigError, ModelError
 from jointctl_ros.gains import joint_vector
 from jointctl_ros.laws import LAWS, law_class, make_law
 from jointctl_ros.model import RobotModel
+from jointctl_ros.param_types import ParamSpec, typed
 
 NODE_NAME = "joint_space_controller"
 DEFAULT_LAW = "inverse_dynamics"
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """One declared parameter.
-
-    ``kind``: str | bool | int | float | str_list | float_list | float_or_list
-    (float_or_list: a scalar broadcast to every joint, or one value per joint).
-    """
-
-    default: Any
-    kind: str
-    description: str
-    runtime: bool = False  # may change through the parameter services while running
 
 
 def _gain_specs() -> dict[str, ParamSpec]:
@@ -158,7 +145,7 @@ class ControllerConfig:
                 raise ConfigError(name, value, "cannot change at runtime; restart the node")
         merged = dict(self.values)
         for name, value in changes.items():
-            merged[name] = _typed(name, value, PARAMETERS[name].kind)
+            merged[name] = typed(name, value, PARAMETERS[name].kind)
         return _build(merged, model)
 
 
@@ -173,7 +160,7 @@ def load(params: Mapping[str, Any] | None = None) -> tuple[ControllerConfig, Rob
     if unknown:
         raise ConfigError(unknown[0], params[unknown[0]], "is not a parameter of the controller")
     values = {
-        name: _typed(name, params.get(name, spec.default), spec.kind)
+        name: typed(name, params.get(name, spec.default), spec.kind)
         for name, spec in PARAMETERS.items()
     }
     model = _model(values)
@@ -301,39 +288,3 @@ def _urdf(path_param: str, description: str) -> tuple[str, str | None]:
             f"must be an existing URDF file or one of: {', '.join(robots.robot_names())}",
         )
     return str(path), None
-
-
-def _typed(name: str, value: Any, kind: str) -> Any:
-    """Coerce a ROS/Python parameter value to its kind (ints count as floats)."""
-
-    def number(x: Any) -> float:
-        if isinstance(x, bool) or not isinstance(x, int | float):
-            raise ConfigError(name, value, "must be a number")
-        return float(x)
-
-    if isinstance(value, bytes | bytearray) and len(value) == 0:
-        value = []  # rclpy types an empty list without a declared type as a byte array
-    if kind == "str":
-        if not isinstance(value, str):
-            raise ConfigError(name, value, "must be a string")
-        return value
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise ConfigError(name, value, "must be true or false")
-        return value
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(name, value, "must be an integer")
-        return value
-    if kind == "float":
-        return number(value)
-    if kind == "float_or_list" and not isinstance(value, Sequence | np.ndarray):
-        return number(value)
-    if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray):
-        what = {"str_list": "a list of strings", "float_or_list": "a number or a list of numbers"}
-        raise ConfigError(name, value, f"must be {what.get(kind, 'a list of numbers')}")
-    if kind == "str_list":
-        if not all(isinstance(x, str) for x in value):
-            raise ConfigError(name, value, "must be a list of strings")
-        return list(value)
-    return [number(x) for x in value]

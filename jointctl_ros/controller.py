@@ -207,6 +207,10 @@ class Controller:
         try:
             if self.last_stamp is None:
                 raise TrajectoryError("no joint state received yet")
+            if self._restart:
+                # Resuming holds the measured position (and the driver's clock may have
+                # restarted), which would silently discard an accepted goal.
+                raise TrajectoryError("no current joint state (stale); send the goal again later")
             now = self.last_stamp if now is None else now
             self.sampler.validate(traj, now)
             if self.monitor.fault:
@@ -226,6 +230,8 @@ class Controller:
         """
         if self.last_stamp is None:
             raise TrajectoryError("no joint state received yet")
+        if self._restart:
+            return "no current joint state (stale): the next state will be held"
         if self.monitor.fault:
             self.sampler.hold(self.q)
             self.monitor.clear()

@@ -13,12 +13,9 @@ import sys
 import time
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -29,7 +26,7 @@ from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
 from jointctl_ros.config import NODE_NAME, PARAMETERS, READ_ONLY, load, usage
 from jointctl_ros.controller import FAULT, STALE, Controller
-from jointctl_ros.exceptions import ConfigError, JointCtlError, StateError, TrajectoryError
+from jointctl_ros.exceptions import JointCtlError, StateError, TrajectoryError
 from jointctl_ros.lockstep import answer_tag
 from jointctl_ros.messages import (
     ControllerStateMessage,
@@ -37,12 +34,8 @@ from jointctl_ros.messages import (
     doubles,
     trajectory_from_msg,
 )
+from jointctl_ros.node_runner import declare_from_table, run_node
 
-_TYPES = {
-    "str": ParameterType.PARAMETER_STRING,
-    "bool": ParameterType.PARAMETER_BOOL,
-    "int": ParameterType.PARAMETER_INTEGER,
-}
 _LEVELS = {
     "running": DiagnosticStatus.OK,
     "waiting": DiagnosticStatus.WARN,
@@ -59,7 +52,8 @@ class JointSpaceController(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        self.config, self.model = load(self._declare_parameters())
+        values = declare_from_table(self, PARAMETERS, "controller", READ_ONLY)
+        self.config, self.model = load(values)
         cfg = self.config
         self.controller = Controller(cfg, self.model)
         self.reader = JointStateReader(cfg.joints)
@@ -119,22 +113,6 @@ class JointSpaceController(Node):
         self._publish_status(force=True)
 
     # ------------------------------------------------------------------ parameters
-    def _declare_parameters(self) -> dict[str, Any]:
-        values: dict[str, Any] = {}
-        for name, spec in PARAMETERS.items():
-            descriptor = ParameterDescriptor(
-                description=f"[{spec.kind}] {spec.description}", read_only=name in READ_ONLY
-            )
-            if spec.kind in _TYPES:
-                descriptor.type = _TYPES[spec.kind]
-            else:  # numbers and lists: a scalar or a list, ints accepted where floats meant
-                descriptor.dynamic_typing = True
-            values[name] = self.declare_parameter(name, spec.default, descriptor).value
-        overrides = getattr(self, "_parameter_overrides", {}) or {}
-        for name in sorted(set(overrides) - set(PARAMETERS) - {"use_sim_time"}):
-            self.get_logger().warning(f"parameter {name!r} is not a controller parameter; ignored")
-        return values
-
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate the whole change first; adopt it atomically or refuse with the reason."""
         changes = {p.name: p.value for p in params if p.name in PARAMETERS}
@@ -313,39 +291,12 @@ def _print_help() -> None:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``controller`` / ``python -m jointctl_ros.controller_node``."""
-    from rclpy.exceptions import InvalidParameterTypeException, ParameterException
-
     argv = list(sys.argv if args is None else args)
     own = argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
     if "-h" in own or "--help" in own:
         _print_help()
         return 0
-    rclpy.init(args=argv)
-    node: JointSpaceController | None = None
-    code = 0
-    try:
-        node = JointSpaceController()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except _rclpy.RCLError:
-        # A SIGTERM/SIGINT can shut the context down while the executor builds its wait
-        # set; that is a normal shutdown, anything else is not.
-        if rclpy.ok():
-            raise
-    except ConfigError as exc:
-        print(f"[{NODE_NAME}] invalid parameter {exc}", file=sys.stderr)
-        code = 2
-    except (InvalidParameterTypeException, ParameterException) as exc:
-        print(f"[{NODE_NAME}] invalid parameter: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(JointSpaceController, NODE_NAME, argv)
 
 
 if __name__ == "__main__":

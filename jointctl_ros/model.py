@@ -148,9 +148,22 @@ class RobotModel:
         q_ref = pin.neutral(full)
         for name in locked:
             jid = full.getJointId(name)
-            if full.joints[jid].nq != 1:
-                continue  # a locked multi-coordinate joint stays at its neutral position
-            idx = full.joints[jid].idx_q
+            joint = full.joints[jid]
+            if joint.nq == 2 and joint.nv == 1:
+                # A continuous joint stores its angle as (cos θ, sin θ).
+                theta = float(locked_positions.get(name, 0.0))
+                if not np.isfinite(theta):
+                    raise ModelError(f"locked position of {name!r} is not finite: {theta}")
+                q_ref[joint.idx_q : joint.idx_q + 2] = (np.cos(theta), np.sin(theta))
+                continue
+            if joint.nq != 1:
+                if name in locked_positions:
+                    raise ModelError(
+                        f"locked joint {name!r} has {joint.nq} position coordinates; only "
+                        "1-DoF and continuous joints can be locked at a given position"
+                    )
+                continue  # e.g. a floating joint: locked at its neutral placement
+            idx = joint.idx_q
             lo, hi = full.lowerPositionLimit[idx], full.upperPositionLimit[idx]
             value = float(locked_positions.get(name, np.clip(0.0, lo, hi)))
             if not np.isfinite(value):
@@ -255,13 +268,14 @@ class RobotModel:
         Arrays must be float64 of shape (n,).
         """
         model, data = (self._model, self._data) if gravity else (self._model_ng, self._data_ng)
-        rnea, copyto, take = pin.rnea, np.copyto, np.take
+        rnea, take = pin.rnea, np.take
         if self._identity:
 
             def rnea_identity(
                 q: np.ndarray, dq: np.ndarray, y: np.ndarray, out: np.ndarray
             ) -> np.ndarray:
-                copyto(out, rnea(model, data, q, dq, y))
+                # out[...] = x: numpy's same-shape copy fast path, ~2.5x cheaper than copyto
+                out[...] = rnea(model, data, q, dq, y)
                 return out
 
             return rnea_identity
@@ -283,11 +297,11 @@ class RobotModel:
         """``f(q, out) -> out`` computing g(q) into ``out``, bound once like
         :meth:`rnea_function`."""
         model, data = self._model, self._data
-        gravity, copyto, take = pin.computeGeneralizedGravity, np.copyto, np.take
+        gravity, take = pin.computeGeneralizedGravity, np.take
         if self._identity:
 
             def gravity_identity(q: np.ndarray, out: np.ndarray) -> np.ndarray:
-                copyto(out, gravity(model, data, q))
+                out[...] = gravity(model, data, q)
                 return out
 
             return gravity_identity

@@ -17,17 +17,11 @@ from typing import Any
 
 from jointctl_ros import robots
 from jointctl_ros.exceptions import ConfigError, ModelError
+from jointctl_ros.param_types import FLOAT_LIST_KINDS, ParamSpec, typed
 from sim_bridge import urdf as urdf_tools
 
 MODES = ("lockstep", "realtime")
 TIMEOUT_POLICIES = ("brake", "zero", "damp")
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    default: Any
-    kind: str  # str | bool | float | str_list | float_list | float_or_list
-    description: str
 
 
 PARAMETERS: dict[str, ParamSpec] = {
@@ -310,37 +304,11 @@ def _urdf(path_param: str, description: str) -> tuple[str, str, tuple[str, ...],
 
 
 def _typed(name: str, value: Any, kind: str) -> Any:
-    """Coerce a ROS/py parameter value to the parameter's kind (ints count as floats)."""
-
-    def number(x: Any) -> float:
-        if isinstance(x, bool) or not isinstance(x, int | float):
-            raise ConfigError(name, value, "must be a number")
-        return float(x)
-
-    if kind == "str":
-        if not isinstance(value, str):
-            raise ConfigError(name, value, "must be a string")
-        return value
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise ConfigError(name, value, "must be true or false")
-        return value
-    if kind == "float":
-        return number(value)
-    if isinstance(value, bytes | bytearray) and len(value) == 0:
-        value = []  # rclpy types an undeclared empty list as a byte array
-    if kind == "str_list":
-        if isinstance(value, str) or not isinstance(value, Sequence):
-            raise ConfigError(name, value, "must be a list of strings")
-        if not all(isinstance(x, str) for x in value):
-            raise ConfigError(name, value, "must be a list of strings")
-        return list(value)
-    if kind == "float_or_list" and not isinstance(value, Sequence):
-        return number(value)
-    if isinstance(value, str) or not isinstance(value, Sequence):
+    """The shared coercion, plus the bridge's rule that listed numbers are finite."""
+    if kind == "float_or_list" and isinstance(value, str):  # the bridge's wording
         raise ConfigError(name, value, "must be a list of numbers")
-    out = [number(x) for x in value]
-    if not all(math.isfinite(x) for x in out):
+    out = typed(name, value, kind)
+    if kind in FLOAT_LIST_KINDS and isinstance(out, list) and not all(map(math.isfinite, out)):
         raise ConfigError(name, value, "every value must be finite")
     return out
 

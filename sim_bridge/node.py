@@ -12,7 +12,6 @@ simulator and the command with the callbacks under one lock.
 
 from __future__ import annotations
 
-import contextlib
 import sys
 import threading
 import time
@@ -20,13 +19,10 @@ from array import array
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -39,19 +35,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
-from jointctl_ros.exceptions import ConfigError
 from jointctl_ros.lockstep import PREFIX as LOCKSTEP_PREFIX
 from jointctl_ros.lockstep import answer_tag
+from jointctl_ros.node_runner import declare_from_table, run_node
 from sim_bridge.config import PARAMETERS, BridgeConfig
 
 if TYPE_CHECKING:
     from sim_bridge.simulator import Simulator
 
 NODE_NAME = "sim_bridge"
-_TYPES = {
-    "str": ParameterType.PARAMETER_STRING,
-    "bool": ParameterType.PARAMETER_BOOL,
-}
 
 
 class SimBridge(Node):
@@ -59,7 +51,7 @@ class SimBridge(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        self.config = BridgeConfig.from_params(self._declare_parameters())
+        self.config = BridgeConfig.from_params(declare_from_table(self, PARAMETERS, "sim_bridge"))
         cfg = self.config
         # pybullet is imported only once the parameters are known to be good.
         from sim_bridge.simulator import Simulator
@@ -72,6 +64,7 @@ class SimBridge(Node):
         self._last_command_wall: float | None = None  # None: never commanded
         self._fresh = False  # a command arrived since the previous step
         self._expected_tag = ""  # answer_tag of the last published state (lockstep)
+        self._answer_waiting = False  # lockstep: that answer arrived while paused
         self._timed_out = False
         self._paused = False
         self._closing = False
@@ -138,24 +131,6 @@ class SimBridge(Node):
             self._thread = threading.Thread(target=self._realtime_loop, name="stepper", daemon=True)
             self._thread.start()
 
-    # ------------------------------------------------------------------ parameters
-    def _declare_parameters(self) -> dict[str, Any]:
-        values: dict[str, Any] = {}
-        for name, spec in PARAMETERS.items():
-            if spec.kind in _TYPES:
-                descriptor = ParameterDescriptor(
-                    description=spec.description, type=_TYPES[spec.kind]
-                )
-            else:  # numbers and lists: ints are accepted where floats are meant
-                descriptor = ParameterDescriptor(
-                    description=f"[{spec.kind}] {spec.description}", dynamic_typing=True
-                )
-            values[name] = self.declare_parameter(name, spec.default, descriptor).value
-        overrides = getattr(self, "_parameter_overrides", {}) or {}
-        for name in sorted(set(overrides) - set(PARAMETERS) - {"use_sim_time"}):
-            self.get_logger().warning(f"parameter {name!r} is not a sim_bridge parameter; ignored")
-        return values
-
     # ------------------------------------------------------------------ stepping
     def _now(self) -> float:
         return time.monotonic()
@@ -186,6 +161,7 @@ class SimBridge(Node):
         else:
             sim.step(self._command)
         self._fresh = False
+        self._answer_waiting = False
         self._publish_state()
 
     def _publish_state(self) -> None:
@@ -270,11 +246,14 @@ class SimBridge(Node):
             if self._timed_out:
                 self._timed_out = False
                 self.get_logger().info("valid command received: torque control resumed")
-            if self._lockstep_timer is not None and not self._paused and not self._closing:
+            if self._lockstep_timer is not None and not self._closing:
                 if not self._answers_last_state(msg):
                     # A late answer to an earlier state: it becomes the held command,
                     # but the step waits for the answer to the state just published.
                     self.stats["late_answers"] += 1
+                    return
+                if self._paused:
+                    self._answer_waiting = True  # step with it as soon as we resume
                     return
                 self._step("command")
                 self._lockstep_timer.reset()
@@ -317,6 +296,11 @@ class SimBridge(Node):
         with self._lock:
             self.sim.reset()
             if self._lockstep_timer is not None and not self._paused:
+                # The reset state gets a stamp of its own: the controller refuses a
+                # repeated stamp, and an answer in flight for the old pose must count
+                # as late, not as the answer to the new one.
+                self.sim.idle_step()
+                self._answer_waiting = False
                 self._publish_state()  # answer this one next
                 self._lockstep_timer.reset()
         response.success = True
@@ -332,7 +316,10 @@ class SimBridge(Node):
                 if self._last_command_wall is not None:  # the pause is not a timeout
                     self._last_command_wall = self._now()
                 if self._lockstep_timer is not None:
-                    self._publish_state()
+                    # The last state is still the one to answer: step at once if its
+                    # answer came during the pause, else keep waiting for it.
+                    if self._answer_waiting:
+                        self._step("command")
                     self._lockstep_timer.reset()
         response.success = True
         response.message = "paused" if self._paused else "running"
@@ -401,39 +388,11 @@ class SimBridge(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``sim_bridge`` / ``python -m sim_bridge.node``; returns the exit code."""
-    from rclpy.exceptions import InvalidParameterTypeException, ParameterException
-
     from sim_bridge.urdf import UrdfError
 
-    rclpy.init(args=args)
-    node: SimBridge | None = None
-    code = 0
-    try:
-        node = SimBridge()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as exc:
-        print(f"[sim_bridge] invalid parameter {exc}", file=sys.stderr)
-        code = 2
-    except (InvalidParameterTypeException, ParameterException) as exc:
-        print(f"[sim_bridge] invalid parameter: {exc}", file=sys.stderr)
-        code = 2
-    except (ValueError, UrdfError) as exc:  # SimulatorError is a ValueError
-        print(f"[sim_bridge] cannot start the simulation: {exc}", file=sys.stderr)
-        code = 2
-    except Exception:
-        if rclpy.ok():
-            raise
-        # SIGINT/SIGTERM arrived while the node was still being built: a clean stop.
-    finally:
-        if node is not None:
-            with contextlib.suppress(Exception):  # the context may already be gone
-                node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    # SimulatorError is a ValueError
+    cannot_start = ((ValueError, UrdfError), "cannot start the simulation: ")
+    return run_node(SimBridge, NODE_NAME, args, startup_errors=[cannot_start])
 
 
 if __name__ == "__main__":

@@ -488,6 +488,45 @@ def test_reset_and_pause_services(ros_domain: int) -> None:
         assert int(d3["steps"]) > int(d2["steps"])
 
 
+def test_lockstep_reset_and_pause_keep_the_loop_in_step(ros_domain: int) -> None:
+    """After ~/reset the state has a fresh stamp; a pause loses no step and no answer."""
+    model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
+    stamps: list[int] = []
+    with (
+        running(
+            ros_domain,
+            q_param(Q_IIWA),
+            "lockstep_timeout:=5.0",
+            "command_timeout:=30.0",
+            "diagnostics_period:=0.2",
+        ),
+        ros_client(ros_domain, "tagged") as client,
+    ):
+        probe = Probe(client)
+        pub = client.node.create_publisher(Float64MultiArray, "effort_controller/commands", 100)
+
+        def answer(msg: JointState) -> None:
+            sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
+            stamps.append(sec * 1_000_000_000 + nanosec)
+            tau = model.g(np.array(msg.position))
+            cmd = Float64MultiArray(data=[float(x) for x in tau])
+            cmd.layout.dim = [MultiArrayDimension(label=answer_tag(sec, nanosec), size=7, stride=7)]
+            pub.publish(cmd)
+
+        client.node.create_subscription(JointState, "joint_states", answer, 100)
+        client.wait_for(lambda: len(stamps) >= 50, 60, "50 lockstep steps")
+        assert client.call(Trigger, "/sim_bridge/reset", Trigger.Request()).success
+        assert client.call(SetBool, "/sim_bridge/pause", SetBool.Request(data=True)).success
+        assert client.call(SetBool, "/sim_bridge/pause", SetBool.Request(data=False)).success
+        count = len(stamps)
+        client.wait_for(lambda: len(stamps) >= count + 50, 60, "50 steps after reset and pause")
+        d = probe.wait_diag(lambda d: int(d["steps"]) >= 100)
+    # Every state has a newer stamp than the one before: the reset state included.
+    assert all(b > a for a, b in itertools.pairwise(stamps)), "a stamp repeated"
+    # With a 5 s lockstep timeout, a lost or mis-paired answer would show as a miss.
+    assert d["lockstep_misses"] == "0"
+
+
 def test_two_namespaced_bridges_in_one_domain(ros_domain: int) -> None:
     with (
         running(

@@ -219,6 +219,22 @@ def test_stale_then_resume_holds_the_new_measured_position_within_the_rate_limit
     assert np.all(np.abs(second - c.model.g(q)) <= 2 * 500.0 * DT + 1e-9)
 
 
+def test_a_goal_sent_while_stale_is_refused_not_silently_dropped() -> None:
+    c = make(state_timeout=0.2)
+    c.update(10.0, Q0, np.zeros(7), wall_time=100.0)
+    assert c.check_stale(100.3)
+    goal = JointTrajectory(c.joint_names, (TrajectoryPoint(1.0, tuple(Q0 + 0.1)),))
+    with pytest.raises(TrajectoryError, match=r"no current joint state \(stale\)"):
+        c.set_trajectory(goal)
+    assert c.rejected_trajectories == 1
+    assert "stale" in c.hold()
+    # Once states flow again, the same goal is accepted and runs.
+    c.update(0.0, Q0, np.zeros(7), wall_time=101.0)
+    c.set_trajectory(goal)
+    c.update(1.0, Q0, np.zeros(7), wall_time=101.5)
+    np.testing.assert_allclose(c.ref.q, Q0 + 0.1)
+
+
 def test_commands_stay_finite_and_within_limits_for_wild_states() -> None:
     c = make(torque_limits=50.0)
     rng = np.random.default_rng(7)

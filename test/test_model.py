@@ -111,6 +111,28 @@ def test_locked_fingers_position_changes_dynamics_slightly() -> None:
     assert 0 < np.abs(open_.g(q) - closed.g(q)).max() < 0.1
 
 
+_TWO_LINK = """<robot name="two_link">
+<link name="base"/>
+<link name="l1"><inertial><origin xyz="0.5 0 0"/><mass value="1"/>
+  <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+<link name="l2"><inertial><origin xyz="0.5 0 0"/><mass value="1"/>
+  <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+<joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 1 0"/>
+  <limit lower="-3" upper="3" effort="10" velocity="5"/></joint>
+<joint name="j2" type="continuous"><parent link="l1"/><child link="l2"/>
+  <origin xyz="1 0 0"/><axis xyz="0 1 0"/></joint>
+</robot>"""
+
+
+@pytest.mark.parametrize("theta", [0.0, 1.0, np.pi / 2])
+def test_a_locked_continuous_joint_is_locked_at_its_angle(theta: float) -> None:
+    # Two 1 kg links, COMs 0.5 m from their joints, arm horizontal (q1 = 0). The second
+    # link's COM sits at x = 1 + 0.5 cos θ (rotation about y tips it out of the plane).
+    m = RobotModel.from_urdf(_TWO_LINK, ["j1"], {"j2": theta})
+    expected = -9.81 * (0.5 + 1.0 + 0.5 * np.cos(theta))
+    np.testing.assert_allclose(m.g([0.0]), [expected], atol=1e-12)
+
+
 def test_payload_adds_the_point_mass_weight() -> None:
     base = ROBOTS["iiwa"]()
     mass, frame = 2.0, "lbr_iiwa_link_7"

@@ -129,6 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         path = report.write(results, ctx.output, header)
         print(report.terminal_summary(results))
         print(f"report: {path}")
+    print(f"node logs and params files: {ctx.log_dir}")
     if code == 0 and any(not c.passed for r in results for c in r.checks):
         code = 3
     return code

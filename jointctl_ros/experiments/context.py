@@ -5,6 +5,7 @@ from __future__ import annotations
 import fcntl
 import os
 import sys
+import tempfile
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -66,12 +67,12 @@ class ExperimentContext:
     def __post_init__(self) -> None:
         self.output = Path(self.output)
         self.output.mkdir(parents=True, exist_ok=True)
-        self.log_dir.mkdir(parents=True, exist_ok=True)
 
-    @property
+    @cached_property
     def log_dir(self) -> Path:
-        """Node logs and params files of the sessions (not meant to be committed)."""
-        return self.output / "logs"
+        """Node logs and params files of the sessions: a temporary folder, so that an
+        output folder under docs/ holds only what is meant to be committed."""
+        return Path(tempfile.mkdtemp(prefix="jointctl-experiment-logs-"))
 
     @cached_property
     def base_params(self) -> NodeParams:

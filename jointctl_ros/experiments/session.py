@@ -106,6 +106,7 @@ class Recorder:
         self.last_dq: np.ndarray | None = None
         self.last_control_stamp = -math.inf
         self.last_error: np.ndarray | None = None
+        self.last_error_rate: np.ndarray | None = None
         self.status: dict[str, Any] = {}
         self.states_seen = 0
 
@@ -198,6 +199,7 @@ class Recorder:
         ref, fb, err, out = msg.points[:4]
         self.last_control_stamp = stamp
         self.last_error = np.asarray(err.positions)[idx]
+        self.last_error_rate = np.asarray(err.velocities)[idx]
         if self._recording:
             self._streams.control.append(
                 (

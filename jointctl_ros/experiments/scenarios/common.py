@@ -38,19 +38,22 @@ def set_law(session: Session, law: str, gains: Mapping[str, Any]) -> None:
     session.set_parameters(values)
 
 
+def at_rest(session: Session, tol: float) -> bool:
+    """max |e| < tol [rad] and max |ė| < 10·tol [rad/s]: an oscillation passing through
+    zero (every joint at once, in a decoupled closed loop) does not count."""
+    e, de = session.rec.last_error, session.rec.last_error_rate
+    if e is None or de is None:
+        return False
+    return float(np.max(np.abs(e))) < tol and float(np.max(np.abs(de))) < 10.0 * tol
+
+
 def wait_at_rest(session: Session, tol: float = 1e-4, limit: float = 10.0) -> None:
-    """Wait until max |e| < ``tol`` [rad] (the previous motion died out), at most
-    ``limit`` s of simulated time; a law that leaves a steady offset (an unmodelled load)
-    simply uses the whole limit."""
+    """Wait until the previous motion died out (see :func:`at_rest`), at most ``limit`` s
+    of simulated time; a law that leaves a steady offset (an unmodelled load) simply uses
+    the whole limit."""
     t_max = session.now + limit
     session.wait_for(
-        lambda: (
-            session.now >= t_max
-            or (
-                session.rec.last_error is not None
-                and float(np.max(np.abs(session.rec.last_error))) < tol
-            )
-        ),
+        lambda: session.now >= t_max or at_rest(session, tol),
         60.0 + 20.0 * limit,
         f"the arm to come to rest (|e| < {tol:g} rad)",
     )

@@ -65,8 +65,9 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
             "law",
             "ζ",
             "RMS ‖e‖ moving [rad]",
-            "max |e| moving [rad]",
-            "final max |e| [rad]",
+            "max |e_i| moving [rad]",
+            "final max |e_i| [rad]",
+            "worst joint",
         ],
         note=f"Gains of comparable stiffness, ω = {gain_sets.OMEGA:g} rad/s, ζ as listed (PD "
         "inertia-scaled, impedance M_d = 1 kg m²). Payload: "
@@ -95,7 +96,9 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
                     rest = rec.window(t_end + hold - 0.3)
                     key = (cond.label, law, zeta)
                     rms[key] = metrics.rms_norm(moving.e)
-                    final[key] = float(np.max(np.abs(rest.e.mean(axis=0))))
+                    offset = np.abs(rest.e.mean(axis=0))
+                    final[key] = float(np.max(offset))
+                    worst = ctx.joint_names[int(np.argmax(offset))]
                     table.add(
                         cond.label,
                         law,
@@ -103,6 +106,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
                         rms[key],
                         float(np.max(metrics.max_abs(moving.e))),
                         final[key],
+                        worst,
                     )
     result.tables.append(table)
     nominal = conditions[0].label

@@ -72,8 +72,8 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
         [
             "trajectory",
             "law",
-            "RMS ‖e‖ [rad]",
-            "max |e| [rad]",
+            "RMS ‖e‖ (all joints) [rad]",
+            "max |e_i| [rad]",
             "worst joint RMS [rad]",
             "peak |τ| [Nm]",
         ],
