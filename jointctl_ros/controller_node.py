@@ -188,8 +188,11 @@ class JointSpaceController(Node):
         now = time.monotonic()
         if now - self._logged_kinds.get(kind, -1e9) >= LOG_THROTTLE:
             self._logged_kinds[kind] = now
-            logger = self.get_logger()
-            (logger.error if error else logger.warning)(line)
+            # Two call sites: rclpy refuses one site logging at two severities.
+            if error:
+                self.get_logger().error(line)
+            else:
+                self.get_logger().warning(line)
 
     # ------------------------------------------------------------------ commands
     def _on_trajectory(self, msg: JointTrajectoryMsg) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -57,6 +58,13 @@ def joint_vector(
     return arr
 
 
+def finite_products(parameter: str, value: Any, *arrays: np.ndarray) -> None:
+    """Raise ConfigError if a gain derived from ``value`` overflowed (e.g. ω² of ω = 1e200)."""
+    for arr in arrays:
+        if not np.all(np.isfinite(arr)):
+            raise ConfigError(parameter, value, "is out of range: a gain derived from it overflows")
+
+
 def kp_kd_from_frequency(
     omega: npt.ArrayLike, zeta: npt.ArrayLike
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -68,7 +76,8 @@ def kp_kd_from_frequency(
     """
     w = np.asarray(omega, dtype=float)
     z = np.asarray(zeta, dtype=float)
-    return w * w, 2.0 * z * w
+    with np.errstate(over="ignore"):  # overflow is reported by the caller's check
+        return w * w, 2.0 * z * w
 
 
 def inertia_scaled_pd_gains(

@@ -60,13 +60,13 @@ PARAMETERS: dict[str, ParamSpec] = {
         1.0, "float", "Realtime mode: simulated seconds per wall second, > 0."
     ),
     "lockstep_timeout": ParamSpec(
-        0.05,
+        0.1,
         "float",
         "Lockstep mode: wall time [s] to wait for the answer to a state before stepping "
         "with the previous command (a miss), > 0.",
     ),
     "command_timeout": ParamSpec(
-        0.1,
+        0.5,
         "float",
         "Watchdog: wall time [s] without a valid command before timeout_policy applies, > 0.",
     ),
@@ -119,8 +119,8 @@ class BridgeConfig:
     time_step: float = 0.001
     mode: str = "lockstep"
     real_time_factor: float = 1.0
-    lockstep_timeout: float = 0.05
-    command_timeout: float = 0.1
+    lockstep_timeout: float = 0.1
+    command_timeout: float = 0.5
     timeout_policy: str = "brake"
     timeout_damping: float = 5.0
     gui: bool = False

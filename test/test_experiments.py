@@ -26,6 +26,7 @@ from jointctl_ros.experiments.scenarios import (
     regulation,
     tracking,
 )
+from jointctl_ros.experiments.session import ExperimentError
 from jointctl_ros.laws import make_law
 from jointctl_ros.numeric_sim import simulate
 from jointctl_ros.reference import Reference
@@ -55,20 +56,20 @@ def recording_from_trace(trace, ref) -> Recording:  # type: ignore[no-untyped-de
 
 
 # ---------------------------------------------------------------------- pure pieces
-def test_step_jumps_between_two_samples_with_a_resting_reference() -> None:
-    s = sampler()
-    s.hold(Q_HOME)
-    t_k = 2.0
-    target = Q_HOME + 0.2
-    traj = motions.step(NAMES, target, t_k, DT)
-    s.set_trajectory(traj, now=1.5, measured_q=Q_HOME)
-    before = s.sample(t_k, Reference.zeros(7))
-    np.testing.assert_array_equal(before.q, Q_HOME)
-    np.testing.assert_array_equal(before.dq, np.zeros(7))
-    after = s.sample(t_k + DT, Reference.zeros(7))
-    np.testing.assert_allclose(after.q, target, atol=1e-12)
-    np.testing.assert_array_equal(after.dq, np.zeros(7))
-    np.testing.assert_array_equal(after.ddq, np.zeros(7))
+def test_step_onset_is_the_first_state_at_the_reset_pose_at_rest() -> None:
+    z = np.zeros((0, 7))
+    t = 1.0 + 0.001 * np.arange(5)
+    q = np.tile(Q_HOME, (5, 1))
+    dq = np.full((5, 7), 0.01)
+    q[3:] = Q_HOME + 0.2  # the reset state at t = 1.003 s: at q0, zero velocity
+    dq[3] = 0.0
+    e = np.zeros((5, 7))
+    rec = Recording(
+        NAMES, np.zeros(0), z, z, z, t, e, e, e, q, dq, e, e, e, np.zeros(0), np.zeros(0)
+    )
+    assert common.step_onset(rec, 1.0, Q_HOME + 0.2) == pytest.approx(1.003)
+    with pytest.raises(ExperimentError, match="initial pose"):
+        common.step_onset(rec, 1.003, Q_HOME + 0.2)
 
 
 def test_sinusoid_points_are_consistent_derivatives() -> None:

@@ -230,10 +230,19 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
             status = rec.wait_status(lambda s: s["state"] == "fault", 30.0, "fault")
             push(wrench, 0.0)  # the obstacle is gone; the fault stays latched
             assert "tracking error" in status["fault_reason"], status
-            over = next(
-                s
-                for s in rec.controller_states
-                if s.stamp > pushed_at and np.max(np.abs(s.e)) > MAX_ERROR
+            # The status and the controller_state of one cycle arrive on two topics, in
+            # either order: wait for the state that shows the error beyond the limit.
+            over = client.wait_for(
+                lambda t0=pushed_at: next(
+                    (
+                        s
+                        for s in rec.controller_states
+                        if s.stamp > t0 and np.max(np.abs(s.e)) > MAX_ERROR
+                    ),
+                    None,
+                ),
+                10.0,
+                "a controller_state beyond max_tracking_error",
             )
             latencies.append(over.stamp - pushed_at)
             # Hold with damping: a while later the arm is at rest and τ = g(q) − d·q̇.

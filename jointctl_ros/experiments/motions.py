@@ -21,20 +21,6 @@ def on_grid(t: float, dt: float) -> float:
     return math.ceil(t / dt - 1e-6) * dt
 
 
-def step(
-    joint_names: Sequence[str], q_target: npt.ArrayLike, t_k: float, dt: float
-) -> JointTrajectory:
-    """A reference step that happens between the samples t_k and t_k + dt.
-
-    The trajectory cannot have a point at time 0, so its only segment lasts dt/2 and lies
-    strictly between two samples: the state at t_k still sees the old reference (at rest),
-    the state at t_k + dt sees q_target with q̇_d = q̈_d = 0. The error dynamics therefore
-    start from e(0) = q_target − q(t_k + dt), ė(0) = −q̇ ≈ 0 — a clean step.
-    """
-    point = TrajectoryPoint(dt / 2.0, tuple(float(x) for x in np.asarray(q_target)))
-    return JointTrajectory(tuple(joint_names), (point,), start_time=t_k + dt / 4.0)
-
-
 def move(
     joint_names: Sequence[str], q_target: npt.ArrayLike, start: float, duration: float
 ) -> JointTrajectory:

@@ -107,6 +107,7 @@ class Recorder:
         self.last_control_stamp = -math.inf
         self.last_error: np.ndarray | None = None
         self.last_error_rate: np.ndarray | None = None
+        self.last_reference: np.ndarray | None = None
         self.status: dict[str, Any] = {}
         self.states_seen = 0
 
@@ -200,6 +201,7 @@ class Recorder:
         self.last_control_stamp = stamp
         self.last_error = np.asarray(err.positions)[idx]
         self.last_error_rate = np.asarray(err.velocities)[idx]
+        self.last_reference = np.asarray(ref.positions)[idx]
         if self._recording:
             self._streams.control.append(
                 (

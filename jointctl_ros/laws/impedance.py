@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 from numpy import add, multiply, subtract
 
-from jointctl_ros.gains import joint_vector
+from jointctl_ros.gains import finite_products, joint_vector
 from jointctl_ros.laws.base import ControlLaw
 from jointctl_ros.model import RobotModel
 from jointctl_ros.reference import Reference
@@ -40,8 +40,10 @@ class Impedance(ControlLaw):
         self.damping = joint_vector(self._param("damping"), gains["damping"], self.n)
         self.inertia = joint_vector(self._param("inertia"), gains["inertia"], self.n)
         # Diagonal M_d: M_d⁻¹ K_d and M_d⁻¹ D_d are elementwise, precomputed once.
-        self._k_over_m = self.stiffness / self.inertia
-        self._d_over_m = self.damping / self.inertia
+        with np.errstate(over="ignore"):
+            self._k_over_m = self.stiffness / self.inertia
+            self._d_over_m = self.damping / self.inertia
+        finite_products(self._param("inertia"), gains["inertia"], self._k_over_m, self._d_over_m)
         self._gain_rows = np.concatenate([self._k_over_m, self._d_over_m])
 
     def gains(self) -> dict[str, np.ndarray]:

@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy import add, multiply, subtract
 
-from jointctl_ros.gains import joint_vector, kp_kd_from_frequency
+from jointctl_ros.gains import finite_products, joint_vector, kp_kd_from_frequency
 from jointctl_ros.laws.base import ControlLaw
 from jointctl_ros.reference import Reference
 
@@ -31,6 +31,7 @@ class InverseDynamics(ControlLaw):
         self.omega = joint_vector(self._param("omega"), gains["omega"], self.n)
         self.zeta = joint_vector(self._param("zeta"), gains["zeta"], self.n)
         self.kp, self.kd = kp_kd_from_frequency(self.omega, self.zeta)
+        finite_products(self._param("omega"), gains["omega"], self.kp, self.kd)
         self._gain_rows = np.concatenate([self.kp, self.kd])
 
     def gains(self) -> dict[str, np.ndarray]:

@@ -86,29 +86,46 @@ def move_to(session: Session, q_target: npt.ArrayLike, duration: float, settle: 
 
 
 def step_response(
-    session: Session, q_target: npt.ArrayLike, duration: float, attempts: int = 3
+    session: Session, q_target: npt.ArrayLike, duration: float, move: tuple[float, float]
 ) -> tuple[Recording, float]:
-    """Step the reference to ``q_target`` and record ``duration`` s of the response.
+    """A step of the reference from the bridge's initial pose q0 to ``q_target``.
 
-    Returns the recording (from a little before the step) and t0, the stamp of the first
-    sample that sees the new reference. A step that arrives after its instant is refused
-    by the controller (it lies in the past) and changes nothing, so it is simply resent
-    with a longer lead.
+    The controller refuses a trajectory that jumps (its segments must respect the velocity
+    limits), so the step is made the other way round: the reference is moved to
+    ``q_target`` and the arm follows and comes to rest there; then the bridge's ``~/reset``
+    puts the arm back at q0, at zero velocity, while the controller keeps holding
+    ``q_target``. The first state after the reset therefore starts the error dynamics
+    from e(0) = q_target − q0, ė(0) = 0. ``move`` = (duration, settle) [s] of the move.
+
+    Returns the recording (from a little before the reset) and t0, the stamp of the reset
+    state.
     """
-    lead = LEAD
-    for _ in range(attempts):
-        t_k = start_time(session, lead)
-        traj = motions.step(session.joint_names, q_target, t_k, DT)
-        t0 = t_k + DT
-        rejected = session.rejected_trajectories()
-        session.rec.start_recording()
-        session.send_trajectory(traj)
-        session.wait_until(t0 + duration)
-        rec = session.rec.stop_recording()
-        if session.rejected_trajectories() == rejected:
-            return rec.window(t0 - 0.02, t0 + duration), t0
-        lead *= 3.0
-    raise ExperimentError(f"the controller refused the step trajectory {attempts} times")
+    target = np.asarray(q_target, dtype=float)
+    ref = session.rec.last_reference
+    if ref is None or float(np.max(np.abs(ref - target))) > 1e-9:
+        # Only the reference must be at rest on the target: the reset puts the arm at
+        # q0 with zero velocity wherever it was.
+        move_to(session, target, *move)
+    session.rec.start_recording()
+    session.wait_until(session.now + 0.01)
+    t_before = session.now
+    session.reset_bridge()
+    session.wait_until(session.now + duration + 0.01)
+    rec = session.rec.stop_recording()
+    t0 = step_onset(rec, t_before, session.params.bridge["initial_positions"])
+    return rec.window(t0 - 0.01, t0 + duration), t0
+
+
+def step_onset(rec: Recording, after: float, q0: npt.ArrayLike) -> float:
+    """Stamp of the first controller_state after ``after`` [s] that shows the arm exactly
+    at the reset pose ``q0`` at rest: the state the bridge's reset produced."""
+    q_reset = np.asarray(q0, dtype=float)
+    at_q0 = np.max(np.abs(rec.q_fb - q_reset), axis=1) < 1e-9
+    still = np.max(np.abs(rec.dq_fb), axis=1) == 0.0
+    found = np.flatnonzero((rec.t_c > after) & at_q0 & still)
+    if found.size == 0:
+        raise ExperimentError("no state after the bridge reset shows the arm at its initial pose")
+    return float(rec.t_c[found[0]])
 
 
 def expected_reference(

@@ -4,9 +4,10 @@ What it shows: inverse dynamics control turns every joint into the mass-spring-d
 ë + 2ζω ė + ω² e = 0. The measured step responses are laid over
 second_order.msd_response; the overshoot is compared with exp(−πζ/√(1−ζ²)).
 
-The step: the arm rests at q0 held by the controller, then the reference jumps to q_d
-between two control samples (motions.step), so the error dynamics start from
-e(0) = q_d − q0 and ė(0) = 0 exactly as the analytic solution assumes.
+The step: the controller holds q_d with the arm at rest on it, then the bridge's
+``~/reset`` puts the arm back at its initial pose q0 at zero velocity (see
+common.step_response), so the error dynamics start from e(0) = q_d − q0 and ė(0) = 0
+exactly as the analytic solution assumes.
 """
 
 from __future__ import annotations
@@ -56,9 +57,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
         for i, zeta in enumerate(ZETAS):
             ctx.progress(NAME, LAW, f"run {i + 1}/{len(ZETAS)}: ζ = {zeta:g}")
             common.set_law(session, LAW, {**base, "zeta": zeta})
-            if i > 0:
-                common.move_to(session, q0, *((0.6, 0.4) if ctx.fast else (0.8, 0.6)))
-            rec, t0 = common.step_response(session, q_d, duration)
+            rec, t0 = common.step_response(session, q_d, duration, (0.8, 0.1))
             common.check_reference(rec, t0, q_d)
             resp = rec.window(t0)
             t = resp.t_c - t0

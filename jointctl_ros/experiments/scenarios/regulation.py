@@ -2,7 +2,8 @@
 
 What it shows: every law converges to a stationary goal (the seed's first claim, proven
 for PD + gravity with the Lyapunov function V = ½q̇ᵀBq̇ + ½eᵀK_P e, which must never rise).
-Each run moves to q0, holds it, then steps the reference to q_d (see motions.step).
+One bridge per start pose q0 (its initial position); each run makes a step from q0 to
+q_d by moving to q_d and resetting the bridge (see common.step_response).
 """
 
 from __future__ import annotations
@@ -73,27 +74,23 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
         note="Settling time and overshoot: the slowest / largest joint. Final error: mean of "
         "the last 0.1 s.",
     )
-    params = ctx.base_params.with_bridge(initial_positions=(q_d + offsets[0]).tolist())
     runs: dict[tuple[int, str], tuple[Recording, float]] = {}
     lyap_checks: list[tuple[float, float]] = []
     count, total = 0, len(offsets) * len(laws)
-    with ctx.session(params, NAME) as session:
-        for i, offset in enumerate(offsets):
-            q0 = q_d + offset
+    for i, offset in enumerate(offsets):
+        params = ctx.base_params.with_bridge(initial_positions=(q_d + offset).tolist())
+        with ctx.session(params, NAME) as session:
             for law in laws:
                 count += 1
                 ctx.progress(NAME, law, f"run {count}/{total}: from q0 #{i + 1}")
                 law_gains = ctx.gains(law, gains[law])
                 common.set_law(session, law, law_gains)
-                if count > 1 or not np.allclose(q0, q_d + offsets[0]):
-                    # The bridge starts at the first q0; later runs move there first.
-                    common.move_to(session, q0, 0.8, 0.6 if law != "pd_gravity" else 1.0)
-                rec, t0 = common.step_response(session, q_d, duration)
+                rec, t0 = common.step_response(session, q_d, duration, (0.8, 0.1))
                 common.check_reference(rec, t0, q_d)
-                result.values[f"e0/{law}/{i}"] = float(np.max(np.abs(rec.window(t0).e[0])))
-                runs[(i, law)] = (rec, t0)
                 resp = rec.window(t0)
                 e0 = resp.e[0]
+                result.values[f"e0/{law}/{i}"] = float(np.max(np.abs(e0)))
+                runs[(i, law)] = (rec, t0)
                 settle = metrics.settling_time(resp.t_c, resp.e, 0.02, e0)
                 over = metrics.overshoot(resp.e, e0)
                 final = metrics.final_value(resp.t_c, np.abs(resp.e), 0.1)
