@@ -154,6 +154,12 @@ def test_static_deflection_formula() -> None:
             "impedance.stifness: unknown gain; known: stiffness, damping, inertia (got 3.0)",
         ),
         (
+            "inverse_dynamics",
+            {"omega": 1e200},
+            "inverse_dynamics.omega: is out of range: a gain derived from it overflows (got 1e+200)",
+        ),
+        ("impedance", {"inertia": 1e-320}, "impedance.inertia: is out of range"),
+        (
             "computed_torque",
             {},
             "law: must be one of pd_gravity, inverse_dynamics, impedance (got 'computed_torque')",
