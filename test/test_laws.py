@@ -156,7 +156,8 @@ def test_static_deflection_formula() -> None:
         (
             "inverse_dynamics",
             {"omega": 1e200},
-            "inverse_dynamics.omega: is out of range: a gain derived from it overflows (got 1e+200)",
+            "inverse_dynamics.omega: is out of range: a gain derived from it overflows"
+            " (got 1e+200)",
         ),
         ("impedance", {"inertia": 1e-320}, "impedance.inertia: is out of range"),
         (
