@@ -10,22 +10,19 @@ each class is a drop-in for the part named in its docstring, with the same resul
   The name block is compared as bytes: the index is rebuilt only when it changes.
 * :class:`RawCommandEncoder`: the Float64MultiArray command (with its answer-tag label)
   as CDR bytes for ``Publisher.publish(bytes)``, skipping the Python message conversion.
-* :class:`LeanTorqueFilter`: TorqueFilter.apply with 7 numpy calls instead of ~17; the
-  diagnostic flags are evaluated when read (once per second), not every cycle.
-* :func:`fast_check_finite`: safety.check_finite with a one-call fast path.
+
+(The former LeanTorqueFilter and fast_check_finite proposals are now the implementation
+of jointctl_ros.safety.TorqueFilter and check_finite.)
 """
 
 from __future__ import annotations
 
-import math
 import struct
 from collections.abc import Sequence
 
 import numpy as np
-import numpy.typing as npt
 
 from jointctl_ros.exceptions import StateError
-from jointctl_ros.safety import TorqueFilter
 
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
@@ -120,79 +117,3 @@ class RawCommandEncoder:
             self._prefix = head + b"\x00" * ((-(len(head) - 4)) % 8)
             self._label = label
         return self._prefix + np.ascontiguousarray(tau, dtype="<f8").tobytes()
-
-
-class LeanTorqueFilter(TorqueFilter):
-    """TorqueFilter with the same outputs, counters and flags, cheaper per cycle.
-
-    One clip against precomputed ±limits, the rate bounds from a step cached per Δt,
-    one clip against them; ``clamped`` and ``rate_limited`` are computed from the last
-    cycle's buffers when read.
-    """
-
-    def __init__(
-        self,
-        effort_limit: npt.ArrayLike,
-        max_torque_rate: npt.ArrayLike = np.inf,
-        max_step_dt: float = 0.01,
-    ) -> None:
-        super().__init__(effort_limit, max_torque_rate, max_step_dt)
-        n = self.n
-        self._neg_limit = -self.effort_limit
-        self._lo, self._hi = np.empty(n), np.empty(n)
-        self._pre, self._post = np.empty(n), np.empty(n)  # before/after the rate clip
-        self._dt_key: float | None = None
-        self._applied = self._rate_applied = False
-
-    @property
-    def clamped(self) -> bool:
-        return self._applied and bool(np.any(np.abs(self._pre) >= self.effort_limit))
-
-    @clamped.setter
-    def clamped(self, value: bool) -> None:
-        pass  # derived from the buffers; the base class's assignments are ignored
-
-    @property
-    def rate_limited(self) -> bool:
-        return self._rate_applied and not np.array_equal(self._pre, self._post)
-
-    @rate_limited.setter
-    def rate_limited(self, value: bool) -> None:
-        pass
-
-    def apply(self, tau: np.ndarray, dt: float, out: np.ndarray | None = None) -> np.ndarray:
-        if out is None:
-            out = np.empty(self.n)
-        if not math.isfinite(tau @ tau):  # NaN/Inf (or |τ| > 1e154): the exact check
-            finite = np.isfinite(tau)
-            if not finite.all():
-                self.nonfinite_count += 1
-                tau = np.where(finite, tau, self._last)
-        np.clip(tau, self._neg_limit, self.effort_limit, out=out)
-        np.copyto(self._pre, out)
-        self._rate_applied = self._has_last
-        if self._has_last:
-            if dt != self._dt_key:  # Δt is constant in a steady loop: computed once
-                self._dt_key = dt
-                step_dt = min(dt if np.isfinite(dt) and dt > 0 else 0.0, self.max_step_dt)
-                if step_dt > 0:
-                    np.multiply(self.max_torque_rate, step_dt, out=self._step)
-                else:
-                    np.copyto(self._step, np.where(np.isinf(self.max_torque_rate), np.inf, 0.0))
-            np.subtract(self._last, self._step, out=self._lo)
-            np.add(self._last, self._step, out=self._hi)
-            np.clip(out, self._lo, self._hi, out=out)
-            np.copyto(self._post, out)
-        np.copyto(self._last, out)
-        self._has_last = self._applied = True
-        return out
-
-
-def fast_check_finite(field: str, values: np.ndarray, joint_names: Sequence[str]) -> None:
-    """safety.check_finite: one dot product decides the common case (all finite)."""
-    if math.isfinite(values @ values):
-        return
-    bad = ~np.isfinite(values)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise StateError(f"{field} of joint {joint_names[i]!r} is not finite ({values[i]})")

@@ -2,7 +2,8 @@
 
 Each pair does the same work on the same input; a sample is the mean over a batch, the
 two alternate in order round by round, and the speed-up is the median of the per-round
-ratios.
+ratios. The adopted proposals (the lean TorqueFilter, check_finite's fast path) are
+measured plainly, as the parts they now are.
 """
 
 from __future__ import annotations
@@ -17,13 +18,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-import jointctl_ros.controller as controller_module
-from bench.proposals import (
-    LeanTorqueFilter,
-    RawCommandEncoder,
-    RawJointStateReader,
-    fast_check_finite,
-)
+from bench.proposals import RawCommandEncoder, RawJointStateReader
 from bench.ros_io import config_params
 from bench.stats import interleaved, per_round_ratio, summary
 from jointctl_ros.config import load
@@ -46,7 +41,8 @@ def sample_state(names: list[str]) -> JointState:
     return msg
 
 
-def pairs(robot: str = "iiwa") -> dict[str, Pair]:
+def pairs(robot: str = "iiwa") -> tuple[dict[str, Pair], dict[str, Callable[[], Any]]]:
+    """(current vs proposed pairs, plain measurements of the adopted parts)."""
     config, model = load(config_params(robot, "joint_space_controller"))
     names = list(config.joints)
     n = len(names)
@@ -70,27 +66,18 @@ def pairs(robot: str = "iiwa") -> dict[str, Pair]:
         serialize_message(command)
 
     out = np.empty(n)
-    now, lean = (
-        TorqueFilter(config.torque_limits, config.max_torque_rate),
-        LeanTorqueFilter(config.torque_limits, config.max_torque_rate),
-    )
-    now.reset(tau)
-    lean.reset(tau)
+    filt = TorqueFilter(config.torque_limits, config.max_torque_rate)
+    filt.reset(tau)
     q = 0.5 * (model.position_lower + model.position_upper)
     dq = np.zeros(n)
-    ctl_now, ctl_lean = Controller(config, model), Controller(config, model)
-    ctl_lean.filter = LeanTorqueFilter(config.torque_limits, config.max_torque_rate)
+    ctl = Controller(config, model)
     stamp = [0.0]
 
-    def update(ctl: Controller, check: Callable) -> Callable[[], None]:
-        def run() -> None:
-            controller_module.check_finite = check  # the name Controller._check calls
-            stamp[0] += 1e-3
-            ctl.update(stamp[0], q, dq, 0.0)
+    def update() -> None:
+        stamp[0] += 1e-3
+        ctl.update(stamp[0], q, dq, 0.0)
 
-        return run
-
-    return {
+    ab = {
         "joint state in: deserialize + JointStateReader.read vs raw CDR reader": (
             read_now,
             lambda: raw_reader.read(wire),
@@ -99,19 +86,13 @@ def pairs(robot: str = "iiwa") -> dict[str, Pair]:
             encode_now,
             lambda: encoder.encode(tau, label),
         ),
-        "TorqueFilter.apply vs LeanTorqueFilter.apply": (
-            lambda: now.apply(tau, 1e-3, out),
-            lambda: lean.apply(tau, 1e-3, out),
-        ),
-        "safety.check_finite vs fast_check_finite": (
-            lambda: check_finite("position", q, names),
-            lambda: fast_check_finite("position", q, names),
-        ),
-        "Controller.update vs with LeanTorqueFilter + fast_check_finite": (
-            update(ctl_now, check_finite),
-            update(ctl_lean, fast_check_finite),
-        ),
     }
+    plain = {
+        "TorqueFilter.apply": lambda: filt.apply(tau, 1e-3, out),
+        "safety.check_finite": lambda: check_finite("position", q, names),
+        "Controller.update": update,
+    }
+    return ab, plain
 
 
 def _batch(fn: Callable[[], Any], calls: int) -> Callable[[], float]:
@@ -127,17 +108,20 @@ def _batch(fn: Callable[[], Any], calls: int) -> Callable[[], float]:
 
 
 def measure(rounds: int, calls: int = 200) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    try:
-        for label, (current, proposed) in pairs().items():
-            samples = interleaved(
-                {"current": _batch(current, calls), "proposed": _batch(proposed, calls)}, rounds
-            )
-            out[label] = {
-                "current_us": summary(samples["current"], 1e-3)["median"],
-                "proposed_us": summary(samples["proposed"], 1e-3)["median"],
-                "speedup": per_round_ratio(samples, "current", "proposed"),
-            }
-    finally:
-        controller_module.check_finite = check_finite
+    """``pairs``: current vs proposed, A/B per round; ``adopted``: plain medians [µs] of
+    parts whose proposals were adopted (safety.TorqueFilter, check_finite)."""
+    current_vs_proposed, plain = pairs()
+    out: dict[str, Any] = {"pairs": {}, "adopted": {}}
+    for label, (current, proposed) in current_vs_proposed.items():
+        samples = interleaved(
+            {"current": _batch(current, calls), "proposed": _batch(proposed, calls)}, rounds
+        )
+        out["pairs"][label] = {
+            "current_us": summary(samples["current"], 1e-3)["median"],
+            "proposed_us": summary(samples["proposed"], 1e-3)["median"],
+            "speedup": per_round_ratio(samples, "current", "proposed"),
+        }
+    samples = interleaved({label: _batch(fn, calls) for label, fn in plain.items()}, rounds)
+    for label, values in samples.items():
+        out["adopted"][label] = summary(values, 1e-3)
     return out

@@ -164,10 +164,23 @@ def _proposals(pr: dict[str, Any]) -> list[str]:
         "results, checked in test/test_bench_smoke.py), bench/proposals_ab.py:",
         "",
     ]
-    return L + _table(
+    pairs = pr.get("pairs", pr)  # results from before the split have only the pairs
+    L += _table(
         ["current vs proposed", "current µs", "proposed µs", "speed-up"],
-        [[k, v["current_us"], v["proposed_us"], v["speedup"]] for k, v in pr.items()],
+        [[k, v["current_us"], v["proposed_us"], v["speedup"]] for k, v in pairs.items()],
     )
+    adopted = pr.get("adopted")
+    if adopted:
+        L += [
+            "Adopted proposals, measured as they now are (safety.TorqueFilter with the lean "
+            "apply, check_finite with its fast path):",
+            "",
+        ]
+        L += _table(
+            ["part", "median µs", "p99 µs"],
+            [[k, v["median"], v["p99"]] for k, v in adopted.items()],
+        )
+    return L
 
 
 def _latency(lat: dict[str, Any]) -> list[str]:

@@ -8,6 +8,7 @@ limits and its rate of change is limited. Nothing it returns is ever NaN or Inf.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -16,11 +17,18 @@ import numpy.typing as npt
 from jointctl_ros.exceptions import StateError
 from jointctl_ros.gains import joint_vector
 
+_add = np.add.reduce
+
 
 def check_finite(field: str, values: np.ndarray, joint_names: Sequence[str]) -> None:
     """Raise StateError naming the first joint whose value is NaN or Inf."""
-    if not np.all(np.isfinite(values)):
-        i = int(np.flatnonzero(~np.isfinite(values))[0])
+    # One reduction decides the common case: a sum is finite only if every entry is
+    # (finite values whose sum overflows fall through to the exact check).
+    if math.isfinite(_add(values)):
+        return
+    bad = ~np.isfinite(values)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
         raise StateError(f"{field} of joint {joint_names[i]!r} is not finite ({values[i]})")
 
 
@@ -32,6 +40,10 @@ class TorqueFilter:
         max_torque_rate: |Δτ_i| ≤ max_torque_rate_i · Δt [Nm/s]; +inf disables it.
         max_step_dt: the Δt credited to one step is capped at this [s], so a long gap in
             the state stream (a driver restart) cannot license a large torque jump.
+
+    The flags :attr:`clamped` and :attr:`rate_limited` describe the last :meth:`apply`;
+    they are computed from that cycle's buffers when read (the diagnostics read them once
+    a second), which keeps the per-cycle work to a handful of numpy calls.
     """
 
     def __init__(
@@ -48,13 +60,26 @@ class TorqueFilter:
             raise ValueError(f"max_step_dt must be finite and > 0, got {max_step_dt}")
         self.max_step_dt = float(max_step_dt)
         self.n = n
+        self._neg_limit = -self.effort_limit
         self._last = np.zeros(n)
         self._has_last = False
-        self._step = np.zeros(n)
-        #: counters for diagnostics
+        self._step = np.zeros(n)  # rate bound per step [Nm], for Δt = self._dt_key
+        self._dt_key: float | None = None
+        self._lo, self._hi = np.empty(n), np.empty(n)
+        self._pre, self._post = np.zeros(n), np.zeros(n)  # before/after the rate clip
+        self._applied = self._rate_applied = False
+        #: counter for diagnostics
         self.nonfinite_count = 0
-        self.clamped = False
-        self.rate_limited = False
+
+    @property
+    def clamped(self) -> bool:
+        """True if the last command reached an effort limit on some joint."""
+        return self._applied and bool(np.any(np.abs(self._pre) >= self.effort_limit))
+
+    @property
+    def rate_limited(self) -> bool:
+        """True if the rate limit changed the last command."""
+        return self._rate_applied and not np.array_equal(self._pre, self._post)
 
     @property
     def last(self) -> np.ndarray:
@@ -72,42 +97,41 @@ class TorqueFilter:
         else:
             t = np.asarray(tau, dtype=float)
             self._last[:] = np.where(np.isfinite(t), t, 0.0)
-            np.clip(self._last, -self.effort_limit, self.effort_limit, out=self._last)
+            np.clip(self._last, self._neg_limit, self.effort_limit, out=self._last)
             self._has_last = True
 
     def apply(self, tau: np.ndarray, dt: float, out: np.ndarray | None = None) -> np.ndarray:
         """Return the safe torque for this step [Nm], shape (n,); ``out`` may alias ``tau``.
 
         Args:
-            tau: the law's torque.
+            tau: the law's torque, shape (n,).
             dt: time since the previous command [s]; non-finite or negative counts as 0.
         """
         if out is None:
             out = np.empty(self.n)
-        finite = np.isfinite(tau)
-        if finite.all():
-            out[:] = tau
-        else:
-            self.nonfinite_count += 1
-            np.copyto(out, np.where(finite, tau, self._last))
-        np.clip(out, -self.effort_limit, self.effort_limit, out=out)
-        self.clamped = bool(np.any(np.abs(out) >= self.effort_limit))
-        self.rate_limited = False
+        if not math.isfinite(_add(tau)):  # NaN/Inf (or a sum that overflows)
+            finite = np.isfinite(tau)
+            if not finite.all():
+                self.nonfinite_count += 1
+                tau = np.where(finite, tau, self._last)
+        np.clip(tau, self._neg_limit, self.effort_limit, out=out)
+        np.copyto(self._pre, out)
+        self._rate_applied = self._has_last
         if self._has_last:
-            step_dt = dt if np.isfinite(dt) and dt > 0 else 0.0
-            step_dt = min(step_dt, self.max_step_dt)
-            if step_dt > 0:
-                np.multiply(self.max_torque_rate, step_dt, out=self._step)
-            else:
-                # inf * 0 would be nan: a disabled limit stays disabled at Δt = 0.
-                np.copyto(self._step, np.where(np.isinf(self.max_torque_rate), np.inf, 0.0))
-            lo = self._last - self._step
-            hi = self._last + self._step
-            if np.any(out < lo) or np.any(out > hi):
-                self.rate_limited = True
-                np.clip(out, lo, hi, out=out)
-        self._last[:] = out
-        self._has_last = True
+            if dt != self._dt_key:  # Δt is constant in a steady loop (NaN never matches)
+                self._dt_key = dt
+                step_dt = min(dt if math.isfinite(dt) and dt > 0 else 0.0, self.max_step_dt)
+                if step_dt > 0:
+                    np.multiply(self.max_torque_rate, step_dt, out=self._step)
+                else:
+                    # inf * 0 would be nan: a disabled limit stays disabled at Δt = 0.
+                    np.copyto(self._step, np.where(np.isinf(self.max_torque_rate), np.inf, 0.0))
+            np.subtract(self._last, self._step, out=self._lo)
+            np.add(self._last, self._step, out=self._hi)
+            np.clip(out, self._lo, self._hi, out=out)
+            np.copyto(self._post, out)
+        np.copyto(self._last, out)
+        self._has_last = self._applied = True
         return out
 
 

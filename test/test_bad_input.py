@@ -388,7 +388,9 @@ def test_bad_parameters_are_refused_with_a_reason(ros_domain: int) -> None:
 def test_bad_commands_to_the_bridge(ros_domain: int) -> None:
     limit = np.asarray(model().effort_limit)
     with (
-        managed(bridge_cmd(command_timeout=5.0), ros_domain, "bridge") as bridge,
+        # 60 rejected sends, each stepped by the lockstep timer (lockstep_timeout 0.1 s):
+        # the command timeout must outlast them, or 'brake' replaces the kept command.
+        managed(bridge_cmd(command_timeout=30.0), ros_domain, "bridge") as bridge,
         ros_client(ros_domain) as client,
     ):
         rec = Recorder(client).listen_states()

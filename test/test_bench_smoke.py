@@ -10,19 +10,13 @@ import json
 import math
 import subprocess
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from bench import report
-from bench.proposals import (
-    LeanTorqueFilter,
-    RawCommandEncoder,
-    RawJointStateReader,
-    fast_check_finite,
-)
+from bench.proposals import RawCommandEncoder, RawJointStateReader
 from bench.proposals_ab import sample_state
 from bench.stats import interleaved, summary
 from bench.synthetic_chain import chain_urdf, joint_names
@@ -31,7 +25,6 @@ from jointctl_ros.lockstep import answer_tag
 from jointctl_ros.messages import JointStateReader
 from jointctl_ros.model import RobotModel
 from jointctl_ros.processes import ros_env
-from jointctl_ros.safety import TorqueFilter, check_finite
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -79,41 +72,6 @@ def test_raw_reader_and_encoder_agree_with_rclpy_and_the_current_reader() -> Non
         np.testing.assert_array_equal(back.data, tau)
         assert back.layout.dim[0].label == answer_tag(sec, nanosec)
         assert (back.layout.dim[0].size, back.layout.dim[0].stride) == (7, 7)
-
-
-def test_lean_filter_and_fast_check_match_the_safety_layer() -> None:
-    rng = np.random.default_rng(4)
-    limit, rate = np.full(7, 40.0), np.full(7, 800.0)
-    current, lean = TorqueFilter(limit, rate), LeanTorqueFilter(limit, rate)
-    for k in range(3000):
-        tau = rng.normal(0.0, 30.0, 7)
-        if k % 37 == 0:
-            tau[k % 7] = (np.nan, np.inf, -np.inf)[k % 3]
-        dt = (1e-3, 0.0, -1.0, 0.5, np.nan)[k % 5] if k % 9 == 0 else 1e-3
-        if k % 500 == 0:
-            for f in (current, lean):
-                f.reset(None if k % 1000 == 0 else tau)
-        a, b = current.apply(tau.copy(), dt), lean.apply(tau.copy(), dt)
-        np.testing.assert_array_equal(a, b)
-        assert (current.clamped, current.rate_limited, current.nonfinite_count) == (
-            lean.clamped,
-            lean.rate_limited,
-            lean.nonfinite_count,
-        ), k
-    for bad in (np.nan, np.inf, 1e200):  # 1e200: finite, but its square overflows
-        values = np.ones(7)
-        values[3] = bad
-        assert _message(fast_check_finite, values) == _message(check_finite, values)
-    assert _message(fast_check_finite, np.ones(7)) == ""
-
-
-def _message(check: Callable[..., None], values: np.ndarray) -> str:
-    """The StateError text ``check`` raises for ``values`` ('' if it accepts them)."""
-    try:
-        check("position", values, [f"j{i}" for i in range(7)])
-    except StateError as exc:
-        return str(exc)
-    return ""
 
 
 def test_smoke_run_measures_every_section(ros_domain: int, tmp_path: Path) -> None:
