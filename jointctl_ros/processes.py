@@ -39,6 +39,12 @@ def ros_env(
     return env
 
 
+def keep_dds_local() -> None:
+    """Loopback-only discovery for this process's own rclpy context, unless the user
+    chose a range: ``ros_env`` covers children, this covers the caller itself."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
 def format_param(value: Any) -> str:
     """A Python value as a ``-p name:=value`` literal (YAML syntax)."""
     if isinstance(value, bool):

@@ -59,8 +59,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--output",
         type=Path,
-        default=Path("experiments_out"),
-        help="folder for tables and plots (default: ./experiments_out)",
+        default=Path("out/experiments"),
+        help="folder for tables and plots (default: ./out/experiments, git-ignored)",
     )
     p.add_argument("--fast", action="store_true", help="short runs (as in the tests)")
     p.add_argument(

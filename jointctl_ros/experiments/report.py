@@ -28,10 +28,15 @@ def fmt(value: Any) -> str:
     return str(value).replace("\n", " ")
 
 
+def cell(text: str) -> str:
+    """A table cell: a "|" inside it (as in |e|) must not end the cell."""
+    return text.replace("|", "\\|")
+
+
 def markdown_table(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    head = "| " + " | ".join(columns) + " |"
+    head = "| " + " | ".join(cell(c) for c in columns) + " |"
     rule = "|" + "|".join("---" for _ in columns) + "|"
-    body = ["| " + " | ".join(fmt(v) for v in row) + " |" for row in rows]
+    body = ["| " + " | ".join(cell(fmt(v)) for v in row) + " |" for row in rows]
     return "\n".join([head, rule, *body])
 
 

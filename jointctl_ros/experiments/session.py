@@ -34,7 +34,7 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.experiments.params import BRIDGE, CONTROLLER, NodeParams
 from jointctl_ros.experiments.recording import Recording
-from jointctl_ros.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.processes import NodeProcess, keep_dds_local, node_command, ros_env
 from jointctl_ros.trajectory import JointTrajectory
 
 T = TypeVar("T")
@@ -95,6 +95,7 @@ class Recorder:
     def __init__(self, domain_id: int, joint_names: Sequence[str]) -> None:
         self.joint_names = tuple(joint_names)
         self.context = Context()
+        keep_dds_local()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = Node("jointctl_experiment", context=self.context)
         self._cond = threading.Condition()

@@ -90,8 +90,9 @@ def step_response(
 ) -> tuple[Recording, float]:
     """A step of the reference from the bridge's initial pose q0 to ``q_target``.
 
-    The controller refuses a trajectory that jumps (its segments must respect the velocity
-    limits), so the step is made the other way round: the reference is moved to
+    A reference step sent as a trajectory would not start the error dynamics from a clean
+    e(0) = e0, ė(0) = 0 (the first segment leaves from the current reference), so the
+    step is made the other way round: the reference is moved to
     ``q_target`` and the arm follows and comes to rest there; then the bridge's ``~/reset``
     puts the arm back at q0, at zero velocity, while the controller keeps holding
     ``q_target``. The first state after the reset therefore starts the error dynamics
