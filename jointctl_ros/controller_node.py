@@ -18,7 +18,6 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
@@ -35,6 +34,7 @@ from jointctl_ros.messages import (
     trajectory_from_msg,
 )
 from jointctl_ros.node_runner import declare_from_table, run_node
+from jointctl_ros.qos import LATCHED, io_qos
 
 _LEVELS = {
     "running": DiagnosticStatus.OK,
@@ -70,31 +70,18 @@ class JointSpaceController(Node):
         self._logged_kinds: dict[str, float] = {}
         self._cycle_times: list[float] = []  # [s] callback durations since the last report
 
-        if cfg.qos_best_effort:
-            io_qos = QoSProfile(
-                depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT
-            )
-        else:
-            io_qos = QoSProfile(
-                depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE
-            )
-        latched = QoSProfile(
-            depth=1,
-            history=HistoryPolicy.KEEP_LAST,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
+        io = io_qos(cfg.qos_best_effort)
         self._command_pub = self.create_publisher(
-            Float64MultiArray, "effort_controller/commands", io_qos
+            Float64MultiArray, "effort_controller/commands", io
         )
         self._controller_state_pub = self.create_publisher(
             JointTrajectoryMsg, "~/controller_state", 10
         )
         self._lyapunov_pub = self.create_publisher(Float64, "~/lyapunov", 10)
-        self._status_pub = self.create_publisher(String, "~/status", latched)
+        self._status_pub = self.create_publisher(String, "~/status", LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._state_sub = self.create_subscription(
-            JointState, "joint_states", self._on_joint_state, io_qos
+            JointState, "joint_states", self._on_joint_state, io
         )
         self.create_subscription(JointTrajectoryMsg, "~/joint_trajectory", self._on_trajectory, 10)
         self.create_service(Trigger, "~/hold", self._on_hold)

@@ -24,12 +24,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSProfile,
-    ReliabilityPolicy,
-)
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -38,6 +32,7 @@ from std_srvs.srv import SetBool, Trigger
 from jointctl_ros.lockstep import PREFIX as LOCKSTEP_PREFIX
 from jointctl_ros.lockstep import answer_tag
 from jointctl_ros.node_runner import declare_from_table, run_node
+from jointctl_ros.qos import LATCHED, io_qos
 from sim_bridge.config import PARAMETERS, BridgeConfig
 
 if TYPE_CHECKING:
@@ -80,28 +75,13 @@ class SimBridge(Node):
         }
 
         # ---- topics (relative names: remapping and namespaces work)
-        if cfg.qos_best_effort:
-            io_qos = QoSProfile(
-                depth=1,
-                history=HistoryPolicy.KEEP_LAST,
-                reliability=ReliabilityPolicy.BEST_EFFORT,
-            )
-        else:
-            io_qos = QoSProfile(
-                depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE
-            )
-        latched = QoSProfile(
-            depth=1,
-            history=HistoryPolicy.KEEP_LAST,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
-        self._state_pub = self.create_publisher(JointState, "joint_states", io_qos)
+        io = io_qos(cfg.qos_best_effort)
+        self._state_pub = self.create_publisher(JointState, "joint_states", io)
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._description_pub = self.create_publisher(String, "robot_description", latched)
+        self._description_pub = self.create_publisher(String, "robot_description", LATCHED)
         self.create_subscription(
-            Float64MultiArray, "effort_controller/commands", self._on_command, io_qos
+            Float64MultiArray, "effort_controller/commands", self._on_command, io
         )
         self.create_subscription(WrenchStamped, "~/apply_wrench", self._on_wrench, 10)
         self.create_service(Trigger, "~/reset", self._on_reset)

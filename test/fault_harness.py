@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
@@ -27,6 +26,7 @@ from trajectory_msgs.msg import JointTrajectory
 from jointctl_ros import robots
 from jointctl_ros.model import RobotModel
 from jointctl_ros.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.qos import LATCHED, deep
 from test.ros_harness import REPO, RosClient
 
 ROBOT = "iiwa"
@@ -40,15 +40,8 @@ BRIDGE = "sim_bridge"
 COMMANDS = "effort_controller/commands"
 
 #: reliable, deep enough that a test reading at its own pace loses nothing
-RECORD_QOS = QoSProfile(
-    depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE
-)
-LATCHED_QOS = QoSProfile(
-    depth=1,
-    history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
+RECORD_QOS = deep(1000)
+LATCHED_QOS = LATCHED
 
 
 @cache

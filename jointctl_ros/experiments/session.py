@@ -25,7 +25,6 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
@@ -35,6 +34,8 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 from jointctl_ros.experiments.params import BRIDGE, CONTROLLER, NodeParams
 from jointctl_ros.experiments.recording import Recording
 from jointctl_ros.processes import NodeProcess, keep_dds_local, node_command, ros_env
+from jointctl_ros.qos import LATCHED
+from jointctl_ros.qos import deep as deep_qos
 from jointctl_ros.trajectory import JointTrajectory
 
 T = TypeVar("T")
@@ -112,15 +113,8 @@ class Recorder:
         self.status: dict[str, Any] = {}
         self.states_seen = 0
 
-        deep = QoSProfile(
-            depth=2000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE
-        )
-        latched = QoSProfile(
-            depth=1,
-            history=HistoryPolicy.KEEP_LAST,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
+        deep = deep_qos(2000)
+        latched = LATCHED
         node = self.node
         node.create_subscription(JointState, "/joint_states", self._on_state, deep)
         node.create_subscription(
