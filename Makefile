@@ -41,7 +41,7 @@ experiments: $(STAMP)
 	$(BIN)/jointctl-experiment all --output docs/experiments
 
 soak: $(STAMP)
-	$(BIN)/python -m bench.soak
+	$(BIN)/python -m bench.soak --output bench/soak.json
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info

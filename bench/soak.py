@@ -1,12 +1,13 @@
-"""Soak: bridge + controller in real time at 1 kHz for minutes; memory growth and misses.
+"""Soak: bridge + controller at 1 kHz for minutes; memory growth and missed steps.
 
+``--mode lockstep`` (the default, as in the reliability requirement) or ``realtime``.
 Resident memory (VmRSS from /proc/<pid>/status) of each node is sampled after a warm-up
-and then every ``--every`` seconds; the bridge's counters (/diagnostics) give the steps
-without a fresh command (late), the stepping overruns and the watchdog steps.
-Target: growth < 5 MB per node over 10 minutes.
+and then every ``--every`` seconds; the bridge's counters (/diagnostics) give the
+lockstep misses (lockstep) or the steps without a fresh command (realtime), the
+stepping overruns and the watchdog steps. Target: growth < 5 MB per node over 10 min.
 
-    make soak                      # 10 minutes
-    python -m bench.soak --minutes 2 --output soak.json
+    make soak                      # 10 minutes, lockstep
+    python -m bench.soak --minutes 2 --mode realtime --output soak.json
 """
 
 from __future__ import annotations
@@ -34,11 +35,13 @@ def rss_mb(pid: int) -> float:
     raise RuntimeError(f"no VmRSS in /proc/{pid}/status")
 
 
-def soak(domain: int, minutes: float, every: float, warmup: float = 5.0) -> dict[str, Any]:
+def soak(
+    domain: int, minutes: float, every: float, mode: str = "lockstep", warmup: float = 5.0
+) -> dict[str, Any]:
     ns = "/soak"
     with Fleet(domain) as fleet, probe(domain, "soak_probe") as pr:
         watch = BridgeWatch(pr, [ns])
-        bridge = fleet.start(bridge_command(bridge_params("realtime"), ns), "bridge_soak")
+        bridge = fleet.start(bridge_command(bridge_params(mode), ns), "bridge_soak")
         ctl = fleet.start(controller_command(controller_params(), ns), "controller_soak")
         watch.wait_running(ns, 60.0, fleet)
         pr.spin_for(warmup)
@@ -67,7 +70,10 @@ def soak(domain: int, minutes: float, every: float, warmup: float = 5.0) -> dict
     steps = counters["steps"]
     return {
         "minutes": minutes,
-        "rate_hz": 1.0 / bridge_params("realtime")["time_step"],
+        "mode": mode,
+        "rate_hz": 1.0 / bridge_params(mode)["time_step"],
+        "achieved_steps_per_s": counters["rate"],
+        "lockstep_misses": counters["lockstep_misses"],
         "rss_start_mb": {"bridge": first["bridge_mb"], "controller": first["controller_mb"]},
         "rss_end_mb": {"bridge": last["bridge_mb"], "controller": last["controller_mb"]},
         "growth_mb": growth,
@@ -85,12 +91,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--every", type=float, default=30.0, help="RSS sample period [s]")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--domain", type=int, default=98, help="private ROS_DOMAIN_ID")
     parser.add_argument("--output", help="write the result as JSON here")
     args = parser.parse_args(argv)
     if args.minutes <= 0 or args.every <= 0:
         parser.error("--minutes and --every must be > 0")
-    result = rounded(soak(args.domain, args.minutes, args.every))
+    result = rounded(soak(args.domain, args.minutes, args.every, args.mode))
     text = json.dumps(result, indent=1)
     if args.output:
         with open(args.output, "w") as f:
