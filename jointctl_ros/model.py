@@ -90,7 +90,6 @@ class RobotModel:
         self.effort_limit = _read_only(self._from_pin(model.effortLimit))
         self._q = np.zeros(self.n)
         self._dq = np.zeros(self.n)
-        self._y = np.zeros(self.n)
         self._rnea_g = self.rnea_function(gravity=True)
         self._rnea_ng = self.rnea_function(gravity=False)
         self._gravity = self.gravity_function()

@@ -37,9 +37,3 @@ class Reference:
 
     def copy(self) -> Reference:
         return Reference(self.q.copy(), self.dq.copy(), self.ddq.copy())
-
-    def assign(self, other: Reference) -> None:
-        """Copy ``other`` into this reference's arrays (no allocation)."""
-        self.q[:] = other.q
-        self.dq[:] = other.dq
-        self.ddq[:] = other.ddq
