@@ -21,19 +21,16 @@ import threading
 import time
 from typing import Any
 
-import rclpy
 from builtin_interfaces.msg import Duration, Time
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from jointctl_ros import robots
+from jointctl_ros.background_node import BackgroundNode
 from jointctl_ros.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.qos import LATCHED, io_qos
 
 JOINTS = robots.default_joints("iiwa")
 HOME = (0.0, 0.5, 0.0, -1.0, 0.0, 0.6, 0.0)
@@ -54,21 +51,13 @@ def _stamp(seconds: float) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-class _Client:
+class _Client(BackgroundNode):
     """Publishers and counters in a private context, spun in a background thread."""
 
     def __init__(self, domain: int) -> None:
-        # This process is a DDS participant too: keep it on this machine by default.
-        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node("flood", context=self.context)
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(
-            depth=1,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
+        super().__init__(domain, "flood")
+        reliable = io_qos(best_effort=False)
+        latched = LATCHED
         self.states = self.node.create_publisher(JointState, "joint_states", reliable)
         self.goals = self.node.create_publisher(
             JointTrajectory, f"/{NODE}/joint_trajectory", reliable
@@ -79,19 +68,6 @@ class _Client:
             Float64MultiArray, "effort_controller/commands", self._on_command, reliable
         )
         self.node.create_subscription(String, f"/{NODE}/status", self._on_status, latched)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                if self.context.ok():
-                    raise
-                return
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         self.commands += 1
@@ -108,12 +84,6 @@ class _Client:
                 return False
             event.wait(0.01)
         return True
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
-        self._thread.join(2.0)
 
 
 def _state(t: float) -> JointState:

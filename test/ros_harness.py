@@ -11,18 +11,12 @@ from __future__ import annotations
 import fcntl
 import os
 import sys
-import threading
-import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TypeVar
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-
+from jointctl_ros.background_node import BackgroundNode
 from jointctl_ros.processes import NodeProcess, ros_env
 
 T = TypeVar("T")
@@ -93,58 +87,13 @@ def claim_domain() -> Iterator[int]:
     raise RuntimeError(f"all ROS domain ids {_FIRST_DOMAIN}-{_LAST_DOMAIN} are in use")
 
 
-class RosClient:
-    """An rclpy node in its own context and domain, spun in a background thread."""
+class RosClient(BackgroundNode):
+    """A test's node in its own context and domain; a timeout fails the test."""
+
+    timeout_error = AssertionError
 
     def __init__(self, domain: int, name: str = "test_client") -> None:
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._cond = threading.Condition()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # context shut down under us
-                if self.context.ok():
-                    raise
-                return
-            with self._cond:
-                self._cond.notify_all()
-
-    def wait_for(self, predicate: Callable[[], T], timeout: float, what: str = "") -> T:
-        """Wait until ``predicate()`` is truthy; raise AssertionError on timeout."""
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while True:
-                value = predicate()
-                if value:
-                    return value
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-                self._cond.wait(min(left, 0.1))
-
-    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
-        client = self.node.create_client(srv_type, name)
-        try:
-            self.wait_for(client.service_is_ready, timeout, f"service {name}")
-            future = client.call_async(request)
-            self.wait_for(future.done, timeout, f"reply from {name}")
-            return future.result()
-        finally:
-            self.node.destroy_client(client)
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
-        self._thread.join(2.0)
+        super().__init__(domain, name)
 
 
 @contextmanager

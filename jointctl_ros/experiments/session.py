@@ -10,30 +10,25 @@ from __future__ import annotations
 import json
 import math
 import tempfile
-import threading
-import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
 
+from jointctl_ros.background_node import BackgroundNode
 from jointctl_ros.experiments.params import BRIDGE, CONTROLLER, NodeParams
 from jointctl_ros.experiments.recording import Recording
-from jointctl_ros.processes import NodeProcess, keep_dds_local, node_command, ros_env
+from jointctl_ros.processes import NodeProcess, node_command, ros_env
 from jointctl_ros.qos import LATCHED
 from jointctl_ros.qos import deep as deep_qos
 from jointctl_ros.trajectory import JointTrajectory
@@ -90,16 +85,13 @@ class _Streams:
         self.lyapunov: list[tuple[float, float]] = []
 
 
-class Recorder:
+class Recorder(BackgroundNode):
     """The experiment's own rclpy node: subscriptions, publishers, service clients."""
+
+    timeout_error = ExperimentError
 
     def __init__(self, domain_id: int, joint_names: Sequence[str]) -> None:
         self.joint_names = tuple(joint_names)
-        self.context = Context()
-        keep_dds_local()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node("jointctl_experiment", context=self.context)
-        self._cond = threading.Condition()
         self._recording = False
         self._streams = _Streams()
         self._state_order: tuple[list[str], np.ndarray] | None = None
@@ -112,6 +104,7 @@ class Recorder:
         self.last_reference: np.ndarray | None = None
         self.status: dict[str, Any] = {}
         self.states_seen = 0
+        super().__init__(domain_id, "jointctl_experiment")
 
         deep = deep_qos(2000)
         latched = LATCHED
@@ -126,41 +119,6 @@ class Recorder:
             JointTrajectoryMsg, f"/{CONTROLLER}/joint_trajectory", 10
         )
         self.wrench_pub = node.create_publisher(WrenchStamped, f"/{BRIDGE}/apply_wrench", 10)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(node)
-        self._thread = threading.Thread(target=self._spin, name="recorder", daemon=True)
-        self._thread.start()
-
-    # ------------------------------------------------------------------ spinning
-    def _spin(self) -> None:
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # the context was shut down under us
-                if self.context.ok():
-                    raise
-                return
-            with self._cond:
-                self._cond.notify_all()
-
-    def wait_for(self, predicate: Callable[[], T], timeout: float, what: str) -> T:
-        """Wait until ``predicate()`` is truthy (wall ``timeout`` [s]); ExperimentError else."""
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while True:
-                value = predicate()
-                if value:
-                    return value
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise ExperimentError(f"timed out after {timeout:.0f} s waiting for {what}")
-                self._cond.wait(min(left, 0.1))
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self._thread.join(2.0)
 
     # ------------------------------------------------------------------ callbacks
     def _index(self, names: Sequence[str]) -> np.ndarray:
