@@ -362,7 +362,15 @@ def test_a_late_answer_does_not_shift_later_commands(ros_domain: int) -> None:
 # ---------------------------------------------------------------------- realtime, watchdog
 def test_realtime_mode_is_paced_to_the_wall_clock(ros_domain: int) -> None:
     with (
-        running(ros_domain, "mode:=realtime", q_param(Q_IIWA), "diagnostics_period:=0.25"),
+        # 500 Hz stepping: the pacing is what is checked, and a 2-core machine busy with
+        # the rest of the suite cannot always give a Python loop 1 kHz.
+        running(
+            ros_domain,
+            "mode:=realtime",
+            "time_step:=0.002",
+            q_param(Q_IIWA),
+            "diagnostics_period:=0.25",
+        ),
         ros_client(ros_domain, "pacing") as client,
     ):
         probe = Probe(client)

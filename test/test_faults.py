@@ -68,7 +68,9 @@ RESTART_POSE = np.array([0.0, -0.6, 0.0, 1.2, 0.0, -0.5, 0.0])
 
 
 def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int) -> None:
-    timeout = 0.2
+    # Not shorter: on a loaded 2-core machine a 0.2 s gap in the controller's own
+    # scheduling already looked like a dead driver before the kill.
+    timeout = 0.5
     ctl_cmd = controller_cmd(state_timeout=timeout, max_torque_rate=RATE)
     with (
         managed(ctl_cmd, ros_domain, "controller") as ctl,
