@@ -344,11 +344,18 @@ class Session:
         return self.rec.last_stamp
 
     def wait_until(self, t: float, what: str = "") -> None:
-        """Wait until the simulated clock reaches ``t`` [s]."""
+        """Wait until both recorded streams reach the simulated time ``t`` [s].
+
+        joint_states and controller_state come from two processes over two sockets, so
+        on a loaded machine one may be delivered well behind the other; waiting only for
+        joint_states would cut the end off the controller's record (whose last samples
+        are what a final-error metric averages).
+        """
         span = max(t - self.now, 0.0)
+        rec = self.rec
         # Generous: a loaded machine may run the lockstep loop well below real time.
         self.wait_for(
-            lambda: self.rec.last_stamp >= t - 1e-9,
+            lambda: rec.last_stamp >= t - 1e-9 and rec.last_control_stamp >= t - 1e-9,
             30.0 + 20.0 * span,
             what or f"simulated time {t:.3f} s",
         )

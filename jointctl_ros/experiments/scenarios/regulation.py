@@ -55,7 +55,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
     result = ScenarioResult(NAME)
     q_d = common.home(ctx.robot)
     offsets = OFFSETS[:1] if ctx.fast else OFFSETS
-    duration = 1.0 if ctx.fast else 3.0
+    duration = 1.5 if ctx.fast else 3.0  # fast: PD+g settles (2%) at ~0.94 s
     gains = gain_sets.comparable(ctx.model, q_d)
     gains["impedance"] = dict(gain_sets.SEED_IMPEDANCE)
     laws = [law for law in LAWS if ctx.wants(law)]
