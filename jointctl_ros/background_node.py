@@ -40,11 +40,12 @@ class BackgroundNode:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._cond = threading.Condition()
+        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:
-        while self.context.ok():
+        while not self._stop.is_set() and self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
             except Exception:  # the context was shut down under us
@@ -79,7 +80,10 @@ class BackgroundNode:
             self.node.destroy_client(client)
 
     def close(self) -> None:
+        # Stop the spin thread before destroying what it waits on: an executor shut down
+        # under a running spin_once raises InvalidHandle from its guard condition.
+        self._stop.set()
+        self._thread.join(5.0)
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        self._thread.join(2.0)

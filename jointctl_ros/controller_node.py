@@ -34,7 +34,7 @@ from jointctl_ros.messages import (
     trajectory_from_msg,
 )
 from jointctl_ros.node_runner import declare_from_table, run_node
-from jointctl_ros.qos import LATCHED, io_qos
+from jointctl_ros.qos import LATCHED, MONITOR_HISTORY, deep, io_qos
 
 _LEVELS = {
     "running": DiagnosticStatus.OK,
@@ -74,10 +74,11 @@ class JointSpaceController(Node):
         self._command_pub = self.create_publisher(
             Float64MultiArray, "effort_controller/commands", io
         )
+        monitor = deep(MONITOR_HISTORY)
         self._controller_state_pub = self.create_publisher(
-            JointTrajectoryMsg, "~/controller_state", 10
+            JointTrajectoryMsg, "~/controller_state", monitor
         )
-        self._lyapunov_pub = self.create_publisher(Float64, "~/lyapunov", 10)
+        self._lyapunov_pub = self.create_publisher(Float64, "~/lyapunov", monitor)
         self._status_pub = self.create_publisher(String, "~/status", LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._state_sub = self.create_subscription(

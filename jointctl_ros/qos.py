@@ -33,3 +33,9 @@ def deep(depth: int) -> QoSProfile:
     return QoSProfile(
         depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE
     )
+
+
+#: writer history of the monitoring streams (~/controller_state, ~/lyapunov): a reliable
+#: reader that falls behind loses what the writer no longer holds, and recorders on a
+#: busy machine read in bursts; 1000 samples = 1 s at 1 kHz of slack, ~1.5 MB at most.
+MONITOR_HISTORY = 1000

@@ -9,6 +9,7 @@ driver, and small readers of process output and memory.
 from __future__ import annotations
 
 import json
+import math
 import re
 import threading
 import time
@@ -168,14 +169,23 @@ class Recorder:
         return self.statuses[-1][1] if self.statuses else {}
 
     def wait_status(
-        self, predicate: Callable[[dict[str, Any]], bool], timeout: float, what: str
+        self,
+        predicate: Callable[[dict[str, Any]], bool],
+        timeout: float,
+        what: str,
+        since: float = -math.inf,
     ) -> dict[str, Any]:
-        """Wait for a status message satisfying ``predicate``; return it."""
-        return self.client.wait_for(
-            lambda: self.status() if self.statuses and predicate(self.status()) else None,
-            timeout,
-            f"status {what} (last: {self.status()})",
-        )
+        """Wait for a status message received after ``since`` (monotonic [s]) that
+        satisfies ``predicate``; return it. ``since`` keeps a dead node's latched status
+        from answering for its successor."""
+
+        def fresh() -> dict[str, Any] | None:
+            if not self.statuses:
+                return None
+            received, status = self.statuses[-1]
+            return status if received > since and predicate(status) else None
+
+        return self.client.wait_for(fresh, timeout, f"status {what} (last: {self.status()})")
 
     def wait_commands(self, count: int, timeout: float) -> None:
         self.client.wait_for(

@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -31,6 +31,7 @@ from jointctl_ros import robots
 from jointctl_ros.gains import inertia_scaled_pd_gains
 from jointctl_ros.model import RobotModel
 from jointctl_ros.processes import node_command
+from jointctl_ros.qos import LATCHED, MONITOR_HISTORY, deep
 from test.ros_harness import REPO, RosClient, managed, ros_client
 
 CONTROLLER = "/joint_space_controller"
@@ -125,14 +126,12 @@ class Recorder:
     def __post_init__(self) -> None:
         node = self.client.node
         node.create_subscription(
-            JointTrajectory, f"{self.controller}/controller_state", self._on_state, 100
+            JointTrajectory,
+            f"{self.controller}/controller_state",
+            self._on_state,
+            deep(MONITOR_HISTORY),
         )
-        latched = QoSProfile(
-            depth=1,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
-        node.create_subscription(String, f"{self.controller}/status", self._on_status, latched)
+        node.create_subscription(String, f"{self.controller}/status", self._on_status, LATCHED)
         # Best effort matches both a reliable and a best-effort driver.
         sensor = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
         node.create_subscription(JointState, "joint_states", self._on_joint_state, sensor)

@@ -9,8 +9,10 @@ conditions with timeouts, never on sleeps.
 from __future__ import annotations
 
 import fcntl
+import itertools
 import os
 import sys
+import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -25,6 +27,40 @@ REPO = Path(__file__).resolve().parent.parent
 
 def child_env(domain: int, **extra: str) -> dict[str, str]:
     return ros_env(domain, **extra)
+
+
+# Participant ids handed to processes a test will SIGKILL (Fast DDS allows 0-119 with the
+# default port mapping; automatic ids are the lowest free ones, so these stay clear).
+_VICTIM_IDS = itertools.cycle(range(100, 120))
+_PROFILE_DIR = Path(tempfile.gettempdir()) / "jointctl-fastdds-profiles"
+
+
+def crash_victim_env() -> dict[str, str]:
+    """Environment for a node the test will SIGKILL: a reserved DDS participant id.
+
+    A killed Fast DDS participant leaves its shared-memory port behind. A successor that
+    picks the same (lowest free) participant id recreates that port, while the processes
+    that were writing to it keep a handle to the removed segment, so the successor never
+    hears from them (eProsima/Fast-DDS#5469). The test is about this package's recovery,
+    not that bug, so the victim gets an id no automatic choice takes and its successor a
+    clean port. ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` keeps shared memory on, so it
+    cannot simply be switched off.
+    """
+    pid = next(_VICTIM_IDS)
+    _PROFILE_DIR.mkdir(exist_ok=True)
+    path = _PROFILE_DIR / f"participant_{pid}.xml"
+    if not path.exists():
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(
+            '<?xml version="1.0" encoding="UTF-8" ?>\n'
+            '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
+            '  <participant profile_name="crash_victim" is_default_profile="true">\n'
+            f"    <rtps><participantID>{pid}</participantID></rtps>\n"
+            "  </participant>\n"
+            "</profiles>\n"
+        )
+        tmp.replace(path)  # atomic: parallel workers never read half a file
+    return {"FASTRTPS_DEFAULT_PROFILES_FILE": str(path)}
 
 
 def python_module_cmd(module: str, *args: str) -> list[str]:

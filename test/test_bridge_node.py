@@ -329,7 +329,9 @@ def test_a_late_answer_does_not_shift_later_commands(ros_domain: int) -> None:
     held: list[Float64MultiArray] = []
     late_state = 30
     with (
-        running(ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.05", "command_timeout:=5.0"),
+        # The one miss is the held answer; the timeout leaves a busy machine's ordinary
+        # answers (well under 0.5 s) on time, so no other miss blurs the pairing.
+        running(ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.5", "command_timeout:=5.0"),
         ros_client(ros_domain, "tagged") as client,
     ):
         pub = client.node.create_publisher(Float64MultiArray, "effort_controller/commands", 100)

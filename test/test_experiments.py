@@ -5,6 +5,7 @@ quantitative claims."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 from pathlib import Path
 
@@ -35,6 +36,8 @@ from jointctl_ros.trajectory import TrajectorySampler
 from test.models import iiwa
 
 NAMES = robots.default_joints("iiwa")
+#: the Recording arrays that belong to the controller_state stream (indexed like t_c)
+CONTROL_FIELDS = ("t_c", "q_d", "dq_d", "ddq_d", "q_fb", "dq_fb", "e", "de", "tau_cmd")
 Q_HOME = common.home("iiwa")
 
 
@@ -128,6 +131,27 @@ def test_recording_window_and_npz_round_trip(tmp_path: Path) -> None:
     np.testing.assert_array_equal(back.e, rec.e)
     assert rec.gaps(DT) == 0
     assert rec.window(0.0, 0.01).gaps(DT) == 0
+
+
+def test_a_recording_with_lost_samples_is_repeated_then_refused() -> None:
+    law = make_law("inverse_dynamics", iiwa(), {"omega": 10.0, "zeta": 1.0})
+    ref = lambda t: Reference.hold(Q_HOME)  # noqa: E731
+    full = recording_from_trace(simulate(iiwa(), law, ref, Q_HOME + 0.1, t_end=0.05, dt=DT), ref)
+    keep = np.ones(full.t_c.size, dtype=bool)
+    keep[[10, 11, 30]] = False
+    holed = dataclasses.replace(full, **{f: getattr(full, f)[keep] for f in CONTROL_FIELDS})
+    assert holed.gaps(DT) == 3
+    runs = iter([(holed, 0.0), (full, 1.0)])
+    calls: list[int] = []
+
+    def record() -> tuple[Recording, float]:
+        calls.append(1)
+        return next(runs)
+
+    rec, t0 = common.without_gaps(record)
+    assert (rec, t0, len(calls)) == (full, 1.0, 2)
+    with pytest.raises(ExperimentError, match="lost controller_state samples in 3 runs"):
+        common.without_gaps(lambda: (holed, 0.0))
 
 
 def test_lyapunov_analysis_on_the_exact_closed_loop() -> None:

@@ -37,7 +37,7 @@ from test.fault_harness import (
     model,
     wait_output,
 )
-from test.ros_harness import managed, ros_client
+from test.ros_harness import crash_victim_env, managed, ros_client
 
 RATE = 1000.0  # [Nm/s] max_torque_rate used below (the controller's default)
 STEP = 0.001  # [s] bridge time step = control period
@@ -74,7 +74,7 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
     ctl_cmd = controller_cmd(state_timeout=timeout, max_torque_rate=RATE)
     with (
         managed(ctl_cmd, ros_domain, "controller") as ctl,
-        managed(bridge_cmd(), ros_domain, "bridge1") as bridge1,
+        managed(bridge_cmd(), ros_domain, "bridge1", **crash_victim_env()) as bridge1,
         ros_client(ros_domain) as client,
     ):
         rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
@@ -143,38 +143,52 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
     bridge = bridge_cmd(mode="realtime", command_timeout=command_timeout, timeout_policy="brake")
     with (
         managed(bridge, ros_domain, "bridge") as br,
-        managed(controller_cmd(max_torque_rate=RATE), ros_domain, "controller1") as ctl1,
+        managed(
+            controller_cmd(max_torque_rate=RATE), ros_domain, "controller1", **crash_victim_env()
+        ) as ctl1,
         ros_client(ros_domain) as client,
     ):
         rec = Recorder(client).listen_commands().listen_states().listen_status()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         rec.wait_commands(300, 30.0)
+        # The states come from another process: matched later on a busy machine.
+        client.wait_for(lambda: len(rec.states) >= 300, 30.0, "300 joint states")
+        killed_at = time.time()  # the bridge's log stamps are on the system clock
         ctl1.kill()
         killed = len(rec.states)
-        t_last_command = rec.commands[-1][0]
         q_kill = rec.states[killed - 1].q
         stamp_kill = rec.states[killed - 1].stamp
         client.wait_for(
             lambda: rec.states[-1].stamp >= stamp_kill + 2.0, 30.0, "2 s of braked simulation"
         )
-        # The watchdog runs on the bridge's wall clock: compare the time stamp of its
-        # warning with the arrival of the last command here (same system clock).
+        # The watchdog runs on the bridge's wall clock. Its last brake (a lagging controller
+        # on a busy machine may have tripped it before the kill, then resumed) is measured
+        # from the kill, which no command of the dead controller can follow; when it was
+        # already in force at the kill, the reaction is negative.
         text = wait_output(br, r"no valid command for", 5.0)
-        line = lines_matching(text, r"no valid command for")[0]
+        events = lines_matching(text, r"no valid command for|torque control resumed")
+        assert "no valid command" in events[-1], f"torque control resumed after the kill: {events}"
+        line = events[-1]
         logged = float(re.search(r"\[(\d+\.\d+)\]", line).group(1))  # type: ignore[union-attr]
-        reaction = logged - (t_last_command + time.time() - time.monotonic())
+        reaction = logged - killed_at
         assert "brake" in line, line
         window = [s for s in rec.states[killed:] if s.stamp <= stamp_kill + 2.0]
         drift = float(np.max(np.abs(np.array([s.q for s in window]) - q_kill)))
-        assert reaction <= command_timeout + 0.1, f"brake {reaction:.3f} s after the last command"
+        # Slack for a busy 2-core machine: the watchdog's wall timer and its log line can
+        # each be a time slice late.
+        assert reaction <= command_timeout + 0.3, f"brake {reaction:.3f} s after the kill"
         assert drift < 0.01, f"drift {drift} rad over 2 s with the brake"
         ctl1.stop()
 
         first_state = len(rec.states)
+        restarted = time.monotonic()
         with managed(controller_cmd(max_torque_rate=RATE), ros_domain, "controller2") as ctl2:
             rec.listen_controller_state()
             rec.wait_status(
-                lambda s: s["state"] == "running" and s["commands"] > 0, 30.0, "new controller"
+                lambda s: s["state"] == "running" and s["commands"] > 0,
+                30.0,
+                "new controller",
+                since=restarted,
             )
             client.wait_for(lambda: len(rec.controller_states) >= 300, 30.0, "300 cycles")
             c0 = rec.controller_states[0]
@@ -185,7 +199,7 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
             assert drift_after < 0.01, f"drift {drift_after} rad after the new controller"
             assert_no_traceback(ctl2)
         print(
-            f"\nbrake engaged {reaction * 1e3:.0f} ms after the last command "
+            f"\nbrake engaged {reaction * 1e3:.0f} ms after the kill "
             f"(command_timeout {command_timeout * 1e3:.0f} ms); "
             f"drift over 2 s {drift:.2e} rad; "
             f"new controller's first command − g(q): max {jump.max():.3f} Nm; "

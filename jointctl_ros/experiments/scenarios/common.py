@@ -107,14 +107,41 @@ def step_response(
         # Only the reference must be at rest on the target: the reset puts the arm at
         # q0 with zero velocity wherever it was.
         move_to(session, target, *move)
-    session.rec.start_recording()
-    session.wait_until(session.now + 0.01)
-    t_before = session.now
-    session.reset_bridge()
-    session.wait_until(session.now + duration + 0.01)
-    rec = session.rec.stop_recording()
-    t0 = step_onset(rec, t_before, session.params.bridge["initial_positions"])
-    return rec.window(t0 - 0.01, t0 + duration), t0
+
+    def once() -> tuple[Recording, float]:
+        session.rec.start_recording()
+        session.wait_until(session.now + 0.01)
+        t_before = session.now
+        session.reset_bridge()
+        session.wait_until(session.now + duration + 0.01)
+        rec = session.rec.stop_recording()
+        t0 = step_onset(rec, t_before, session.params.bridge["initial_positions"])
+        return rec.window(t0 - 0.01, t0 + duration), t0
+
+    # A repeat needs no new move: the reference still holds the target.
+    return without_gaps(once)
+
+
+def without_gaps(
+    record: Callable[[], tuple[Recording, float]], attempts: int = 3
+) -> tuple[Recording, float]:
+    """``record()`` until its recording has every controller_state sample.
+
+    The controller keeps a bounded history for a subscriber that reads late; on an
+    overloaded machine the recorder can fall further behind than that and lose samples,
+    which would hide a peak or shift a settling time. Such a run is repeated rather than
+    measured.
+    """
+    lost = 0
+    for _ in range(attempts):
+        rec, t0 = record()
+        lost = rec.gaps(DT)
+        if lost == 0:
+            return rec, t0
+    raise ExperimentError(
+        f"the recorder lost controller_state samples in {attempts} runs in a row "
+        f"({lost} in the last): the machine is too busy to record at full rate"
+    )
 
 
 def step_onset(rec: Recording, after: float, q0: npt.ArrayLike) -> float:
@@ -172,12 +199,17 @@ def record_trajectory(
             raise ExperimentError("nothing recorded before the trajectory started")
         run = rec.window(t0, t_end + tail)
         expected = expected_reference(model, traj, rec.q_d[before[-1]], run.t_c)
-        if float(np.max(np.abs(run.q_d - expected))) < 1e-6:
+        late = float(np.max(np.abs(run.q_d - expected))) >= 1e-6
+        if not late and run.gaps(DT) == 0:
             return run, t0, t_end
-        # Late: let the joined-late motion end at rest, then try again.
+        # Late (or samples lost, see without_gaps): let the motion end, then try again.
         session.wait_until(session.now + 0.5)
-        lead *= 3.0
-    raise ExperimentError(f"the trajectory reached the controller too late {attempts} times")
+        if late:
+            lead *= 3.0
+    raise ExperimentError(
+        f"the trajectory reached the controller too late, or the recorder lost samples, "
+        f"{attempts} times in a row"
+    )
 
 
 def check_reference(rec: Recording, t0: float, q_target: np.ndarray) -> None:

@@ -56,6 +56,10 @@ def push(session: Session, link: str, hold: float, release: float) -> tuple[Reco
     The wrench takes effect when the bridge receives it, so the onset is read from the
     record: the last sample before the error leaves its resting value.
     """
+    return common.without_gaps(lambda: push_once(session, link, hold, release))
+
+
+def push_once(session: Session, link: str, hold: float, release: float) -> tuple[Recording, float]:
     common.wait_at_rest(session, 1e-5)
     session.rec.start_recording()
     session.wait_until(session.now + 0.05)
