@@ -55,5 +55,8 @@ joint_space_controller:
     fault_damping: [31.0, 51.7, 9.88, 10.7, 0.253, 0.175, 0.02]   # [Nm s/rad]
     state_timeout: 0.5             # [s wall] generous: the test machine is shared and busy
     gravity_compensated_by_driver: false   # the bridge applies exactly our torque
-    state_decimation: 1            # controller_state with every command (for recording)
+    # ~/controller_state at 100 Hz (a 1 kHz loop): enough to watch, like the 50 Hz
+    # state_publish_rate of joint_trajectory_controller; publishing it every cycle costs
+    # ~57 µs a cycle, ~12 % of the lockstep rate. Experiments and tests set 1 themselves.
+    state_decimation: 10
     qos_best_effort: false         # must match the bridge's qos_best_effort

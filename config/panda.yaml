@@ -59,5 +59,8 @@ joint_space_controller:
     fault_damping: [36.6, 52.4, 39.5, 33.9, 16.4, 14.7, 12.0]   # [Nm s/rad]
     state_timeout: 0.5             # [s wall]
     gravity_compensated_by_driver: false
-    state_decimation: 1
+    # ~/controller_state at 100 Hz (a 1 kHz loop): enough to watch, like the 50 Hz
+    # state_publish_rate of joint_trajectory_controller; publishing it every cycle costs
+    # ~57 µs a cycle, ~12 % of the lockstep rate. Experiments and tests set 1 themselves.
+    state_decimation: 10
     qos_best_effort: false

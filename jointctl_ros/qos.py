@@ -37,5 +37,7 @@ def deep(depth: int) -> QoSProfile:
 
 #: writer history of the monitoring streams (~/controller_state, ~/lyapunov): a reliable
 #: reader that falls behind loses what the writer no longer holds, and recorders on a
-#: busy machine read in bursts; 1000 samples = 1 s at 1 kHz of slack, ~1.5 MB at most.
-MONITOR_HISTORY = 1000
+#: busy machine read in bursts. 100 samples = 0.1 s at 1 kHz of slack (was 10). 1000 was
+#: measured to slow a lockstep test 12x (probably the held samples then outgrow Fast
+#: DDS's 512 KB shared-memory segment); recorders detect and repeat what is still lost.
+MONITOR_HISTORY = 100
