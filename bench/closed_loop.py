@@ -49,7 +49,10 @@ def controller_params(**overrides: Any) -> dict[str, Any]:
 #: lockstep candidates: name -> the node that answers the bridge
 LOCKSTEP = {
     "controller": lambda ns: controller_command(controller_params(), ns),
-    "controller_no_state": lambda ns: controller_command(controller_params(state_decimation=0), ns),
+    # what recording costs: ~/controller_state with every command, as the experiments run
+    "controller_every_cycle": lambda ns: controller_command(
+        controller_params(state_decimation=1), ns
+    ),
     "echo": lambda ns: echo_command(ns),
 }
 

@@ -233,7 +233,7 @@ def _lockstep(ls: dict[str, Any]) -> list[str]:
         "",
     ]
     rows = []
-    for name in (n for n in ("controller", "controller_no_state", "echo") if n in ls):
+    for name in (n for n in ("controller", "controller_every_cycle", "echo") if n in ls):
         c = ls[name]
         rows.append(
             [
@@ -257,8 +257,9 @@ def _lockstep(ls: dict[str, Any]) -> list[str]:
         rows,
     )
     note = (
-        "`controller_no_state`: the same controller with `state_decimation: 0` (no "
-        "`~/controller_state`); the shipped configs publish it with every command."
+        "`controller`: the shipped config (`~/controller_state` with every 10th command); "
+        "`controller_every_cycle`: the same with `state_decimation: 1`, as the experiments "
+        "record."
     )
     return [*L, note, ""]
 

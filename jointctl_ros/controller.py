@@ -71,6 +71,10 @@ class Controller:
         self.commands = 0
         self.rejected_states = 0
         self.rejected_trajectories = 0
+        self.accepted_trajectories = 0
+        # Time base of the latest accepted goal's time_from_start [s] (its header stamp,
+        # or the state stamp at its arrival for stamp 0): tells a client when it started.
+        self.goal_start: float | None = None
         self.last_rejection = ""
 
     # ------------------------------------------------------------------ status
@@ -96,6 +100,8 @@ class Controller:
             "commands": self.commands,
             "rejected_states": self.rejected_states,
             "rejected_trajectories": self.rejected_trajectories,
+            "accepted_trajectories": self.accepted_trajectories,
+            "goal_start": self.goal_start,
             "last_rejection": self.last_rejection,
         }
 
@@ -221,6 +227,8 @@ class Controller:
             self.last_rejection = f"trajectory rejected: {exc}"
             raise
         self.monitor.clear()
+        self.accepted_trajectories += 1
+        self.goal_start = now if traj.start_time == 0.0 else traj.start_time
 
     def hold(self, now: float | None = None) -> str:
         """Stop the trajectory and hold; clears a fault. Returns what is held.

@@ -230,6 +230,7 @@ class JointSpaceController(Node):
             status["state"],
             status["fault_reason"],
             status["rejected_trajectories"],
+            status["accepted_trajectories"],  # a client learns when its goal started
             _kind(status["last_rejection"]),
         )
         if not force and key == self._last_status:

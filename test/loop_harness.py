@@ -218,12 +218,30 @@ class Recorder:
         )
 
     # ---------------------------------------------------------------- commanding
-    def send(self, msg: JointTrajectory) -> float:
-        """Publish a goal; returns the simulated time at which it was sent [s]."""
+    def send(self, msg: JointTrajectory, accepted: bool = True) -> float:
+        """Publish a goal; returns when it started [s, simulated].
+
+        For a goal the controller is expected to accept, that is the ``goal_start`` its
+        status reports: on a busy machine a reliable message can be lost on the way and
+        repaired seconds later, and a stamp-0 goal then starts long after it was sent.
+        For a goal meant to be refused: the simulated time at which it was sent.
+        """
         self.wait_for_subscriber()
+        before = self.accepted()
         now = self.sim_time
         self.trajectory_pub.publish(msg)
-        return now
+        if not accepted:
+            return now
+        status = self.client.wait_for(
+            lambda: self.status if self.accepted() > before else None,
+            30.0,
+            f"the controller to accept the goal (status {self.status})",
+        )
+        return float(status["goal_start"])
+
+    def accepted(self) -> int:
+        """Goals the controller has accepted so far (from its latest status)."""
+        return int((self.status or {}).get("accepted_trajectories", 0))
 
     def hold(self) -> None:
         reply = self.client.call(Trigger, f"{self.controller}/hold", Trigger.Request())

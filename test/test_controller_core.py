@@ -235,6 +235,23 @@ def test_a_goal_sent_while_stale_is_refused_not_silently_dropped() -> None:
     np.testing.assert_allclose(c.ref.q, Q0 + 0.1)
 
 
+def test_status_counts_accepted_goals_and_says_when_each_started() -> None:
+    c = make()
+    assert (c.status()["accepted_trajectories"], c.status()["goal_start"]) == (0, None)
+    c.update(2.0, Q0, np.zeros(7), wall_time=100.0)
+    c.set_trajectory(JointTrajectory(c.joint_names, (TrajectoryPoint(1.0, tuple(Q0 + 0.1)),)))
+    # stamp 0: the goal starts at the stamp of the state being handled when it arrives
+    assert (c.status()["accepted_trajectories"], c.status()["goal_start"]) == (1, 2.0)
+    later = JointTrajectory(c.joint_names, (TrajectoryPoint(1.0, tuple(Q0)),), start_time=2.5)
+    c.set_trajectory(later)
+    assert (c.status()["accepted_trajectories"], c.status()["goal_start"]) == (2, 2.5)
+    with pytest.raises(TrajectoryError):
+        c.set_trajectory(JointTrajectory(("no_such_joint",), (TrajectoryPoint(1.0, (0.0,)),)))
+    status = c.status()
+    assert (status["accepted_trajectories"], status["goal_start"]) == (2, 2.5)
+    assert status["rejected_trajectories"] == 1
+
+
 def test_commands_stay_finite_and_within_limits_for_wild_states() -> None:
     c = make(torque_limits=50.0)
     rng = np.random.default_rng(7)

@@ -280,12 +280,17 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
             else:
                 traj.publish(trajectory(last.q + 0.02, 0.5))
             rec.wait_status(lambda s: s["state"] == "running", 10.0, f"recovery by {recovery}")
+            # The status overtakes the controller_state backlog of the fault hold on a busy
+            # machine, so recovery is found in the stream itself: from some cycle on, 100
+            # cycles in a row within the limit (a fault hold far from the old reference
+            # shows |e| ≈ 0.4 rad).
             recovered = len(rec.controller_states)
-            client.wait_for(
-                lambda n=recovered: len(rec.controller_states) > n + 100,
-                30.0,
-                "cycles after recovery",
-            )
+
+            def holding(n: int = recovered) -> bool:
+                tail = rec.controller_states[n:][-100:]
+                return len(tail) == 100 and all(np.max(np.abs(s.e)) < MAX_ERROR for s in tail)
+
+            client.wait_for(holding, 30.0, f"100 cycles within the limit after {recovery}")
             error = float(np.max(np.abs(rec.controller_states[-1].e)))
             assert error < MAX_ERROR, f"error {error} rad after recovery by {recovery}"
 

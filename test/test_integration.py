@@ -190,8 +190,8 @@ def test_rejected_trajectory_leaves_motion_unaffected(loop: Loop) -> None:
     rec.wait_sim_time(sent + 0.5)
     beyond = goal.copy()
     beyond[0] = 10.0  # outside lbr_iiwa_joint_1's ±2.97 rad
-    rec.send(trajectory_msg(IIWA_JOINTS, [1.0], [beyond], [np.zeros(7)]))
-    rec.send(trajectory_msg(["no_such_joint"], [1.0], [[0.0]]))
+    rec.send(trajectory_msg(IIWA_JOINTS, [1.0], [beyond], [np.zeros(7)]), accepted=False)
+    rec.send(trajectory_msg(["no_such_joint"], [1.0], [[0.0]]), accepted=False)
     rec.client.wait_for(
         lambda: (rec.status or {}).get("rejected_trajectories", 0) >= before + 2,
         20.0,
