@@ -19,6 +19,7 @@ from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.duration import Duration as RclpyDuration
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
@@ -378,7 +379,7 @@ class Session:
             point.accelerations = [float(x) for x in p.accelerations]
             point.time_from_start = to_duration(p.time_from_start)
             msg.points.append(point)
-        self.rec.trajectory_pub.publish(msg)
+        self._publish_acked(self.rec.trajectory_pub, msg, "trajectory")
 
     def rejected_trajectories(self) -> int:
         return int(self.rec.status.get("rejected_trajectories", 0))
@@ -413,7 +414,19 @@ class Session:
         msg.header.stamp = to_time(max(self.now, 0.0))
         msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(f) for f in force)
         msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(t) for t in torque)
-        self.rec.wrench_pub.publish(msg)
+        self._publish_acked(self.rec.wrench_pub, msg, "wrench")
+
+    def _publish_acked(self, pub: Any, msg: Any, what: str, timeout: float = 30.0) -> None:
+        """Publish to a node that must get it, and wait until its reader acknowledged it.
+
+        Without the wait, a message dropped on a busy machine (a full shared-memory port)
+        is repaired only at the next heartbeat, seconds later: a push or a goal would then
+        take effect in the middle of the following measurement.
+        """
+        self.wait_for(lambda: pub.get_subscription_count() > 0, timeout, f"a {what} subscriber")
+        pub.publish(msg)
+        if not pub.wait_for_all_acked(RclpyDuration(seconds=timeout)):
+            raise ExperimentError(f"the {what} was not acknowledged within {timeout:g} s")
 
     def _call(self, srv_type: Any, name: str, request: Any, timeout: float = 20.0) -> Any:
         client = self.rec.node.create_client(srv_type, name)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -115,6 +116,8 @@ def step_response(
         session.reset_bridge()
         session.wait_until(session.now + duration + 0.01)
         rec = session.rec.stop_recording()
+        if rec.gaps(DT):
+            return rec, math.nan  # the reset state itself may be the lost one: repeat
         t0 = step_onset(rec, t_before, session.params.bridge["initial_positions"])
         return rec.window(t0 - 0.01, t0 + duration), t0
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jointctl_ros.experiments import metrics, plots
-from jointctl_ros.experiments.context import ExperimentContext
+from jointctl_ros.experiments.context import DT, ExperimentContext
 from jointctl_ros.experiments.recording import Recording
 from jointctl_ros.experiments.results import ScenarioResult, Table
 from jointctl_ros.experiments.scenarios import common
@@ -69,6 +69,8 @@ def push_once(session: Session, link: str, hold: float, release: float) -> tuple
     rec = session.rec.stop_recording()
     session.apply_wrench(link, (0.0, 0.0, 0.0))
     session.wait_until(session.now + release)
+    if rec.gaps(DT):
+        return rec, math.nan  # repeated by without_gaps: the onset may be among the lost
     before = rec.t_c <= t_sent
     rest = rec.e[before].mean(axis=0) if np.any(before) else np.zeros(rec.n)
     moved = np.flatnonzero((rec.t_c > t_sent) & (np.linalg.norm(rec.e - rest, axis=1) > ONSET))
