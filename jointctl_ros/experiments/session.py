@@ -189,6 +189,10 @@ class Recorder(BackgroundNode):
 
     def stop_recording(self) -> Recording:
         self._recording = False
+        return self.snapshot()
+
+    def snapshot(self) -> Recording:
+        """What has been recorded since start_recording (the recording goes on)."""
         s = self._streams
         n = len(self.joint_names)
 
@@ -200,9 +204,10 @@ class Recorder(BackgroundNode):
         def times(rows: list[Any]) -> np.ndarray:
             return np.array([r[0] for r in rows], dtype=float)
 
-        state = _dedupe(s.state)
-        control = _dedupe(s.control)
-        lyap = np.array(s.lyapunov, dtype=float).reshape(-1, 2)
+        # Copies first: the spin thread goes on appending.
+        state = _dedupe(list(s.state))
+        control = _dedupe(list(s.control))
+        lyap = np.array(list(s.lyapunov), dtype=float).reshape(-1, 2)
         return Recording(
             joint_names=self.joint_names,
             t=times(state),

@@ -115,10 +115,18 @@ def step_response(
         t_before = session.now
         session.reset_bridge()
         session.wait_until(session.now + duration + 0.01)
+        # The recorder may lag the bridge, so "now" above may be well before the reset:
+        # find the onset in the record, then record until a full window after it.
+        rec = session.rec.snapshot()
+        try:
+            t0 = step_onset(rec, t_before, session.params.bridge["initial_positions"])
+        except ExperimentError:
+            if not rec.gaps(DT):
+                raise
+            session.rec.stop_recording()
+            return rec, math.nan  # the reset state itself was lost: repeat
+        session.wait_until(t0 + duration + 0.01)
         rec = session.rec.stop_recording()
-        if rec.gaps(DT):
-            return rec, math.nan  # the reset state itself may be the lost one: repeat
-        t0 = step_onset(rec, t_before, session.params.bridge["initial_positions"])
         return rec.window(t0 - 0.01, t0 + duration), t0
 
     # A repeat needs no new move: the reference still holds the target.

@@ -64,20 +64,29 @@ def push_once(session: Session, link: str, hold: float, release: float) -> tuple
     session.rec.start_recording()
     session.wait_until(session.now + 0.05)
     t_sent = session.now
-    session.apply_wrench(link, FORCE.tolist())
+    session.apply_wrench(link, FORCE.tolist())  # acknowledged: in force at the bridge
     session.wait_until(session.now + hold)
+    # The recorder may lag the bridge, so "now" may be well before the push took effect:
+    # find the onset in the record, then hold the push a full ``hold`` past it.
+    onset = push_onset(session.rec.snapshot(), t_sent)
+    if onset is not None:
+        session.wait_until(onset + hold)
     rec = session.rec.stop_recording()
     session.apply_wrench(link, (0.0, 0.0, 0.0))
     session.wait_until(session.now + release)
-    if rec.gaps(DT):
+    if onset is None or rec.gaps(DT):
+        if not rec.gaps(DT):
+            raise ExperimentError(f"the push on {link} did not move the arm (wrench not applied?)")
         return rec, math.nan  # repeated by without_gaps: the onset may be among the lost
+    return rec.window(onset, onset + hold), onset
+
+
+def push_onset(rec: Recording, t_sent: float) -> float | None:
+    """The last sample before the error leaves its resting value after ``t_sent`` [s]."""
     before = rec.t_c <= t_sent
     rest = rec.e[before].mean(axis=0) if np.any(before) else np.zeros(rec.n)
     moved = np.flatnonzero((rec.t_c > t_sent) & (np.linalg.norm(rec.e - rest, axis=1) > ONSET))
-    if moved.size == 0:
-        raise ExperimentError(f"the push on {link} did not move the arm (wrench not applied?)")
-    onset = float(rec.t_c[max(moved[0] - 1, 0)])
-    return rec.window(onset), onset
+    return float(rec.t_c[max(moved[0] - 1, 0)]) if moved.size else None
 
 
 def run(ctx: ExperimentContext) -> ScenarioResult:
