@@ -253,11 +253,13 @@ def test_tracking_inverse_dynamics_beats_pd_gravity_tenfold(
 
 
 def test_damping_matches_the_analytic_response_through_the_cli(
-    tmp_path: Path, ros_domain: int
+    tmp_path: Path, ros_domain: int, capsys: pytest.CaptureFixture[str]
 ) -> None:
     code = cli.main(
         ["damping", "--fast", "--output", str(tmp_path), "--domain-id", str(ros_domain)]
     )
+    # the bridge's own count, read from /diagnostics: every step waited for its answer
+    assert "lockstep misses: 0 (every step applied its own answer)" in capsys.readouterr().out
     rows = list(csv.DictReader((tmp_path / "checks.csv").open()))
     assert len(rows) == 6
     for row in rows:

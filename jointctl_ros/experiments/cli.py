@@ -106,6 +106,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     code = 0
     for name in names:
         start = time.monotonic()
+        misses = ctx.lockstep_misses()
         try:
             res = SCENARIOS[name](ctx)
         except (ExperimentError, JointCtlError) as exc:
@@ -118,6 +119,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             code = 1
             continue
         res.wall_time = time.monotonic() - start
+        missed = ctx.lockstep_misses() - misses
+        res.summary.append(
+            f"lockstep misses: {missed}"
+            + (" (every step applied its own answer)" if missed == 0 else " (NOT deterministic)")
+        )
         results.append(res)
     command = "jointctl-experiment " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
     header = [

@@ -63,6 +63,7 @@ class ExperimentContext:
     stream: IO[str] | None = field(default_factory=lambda: sys.stdout)
     _t0: float = field(default_factory=time.monotonic)
     _sessions: int = 0
+    _opened: list[Session] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.output = Path(self.output)
@@ -108,12 +109,18 @@ class ExperimentContext:
 
     def session(self, params: NodeParams, name: str) -> Session:
         self._sessions += 1
-        return Session(
+        session = Session(
             params,
             self.domain_id,
             work_dir=self.log_dir,
             name=f"{name}-{self._sessions}",
         )
+        self._opened.append(session)
+        return session
+
+    def lockstep_misses(self) -> int:
+        """Steps the bridges took without the controller's answer, over all sessions."""
+        return sum(s.lockstep_misses for s in self._opened)
 
     def elapsed(self) -> float:
         return time.monotonic() - self._t0

@@ -16,6 +16,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -105,6 +106,7 @@ class Recorder(BackgroundNode):
         self.last_reference: np.ndarray | None = None
         self.status: dict[str, Any] = {}
         self.states_seen = 0
+        self.lockstep_misses = 0  # the bridge's count, as last reported on /diagnostics
         super().__init__(domain_id, "jointctl_experiment")
 
         deep = deep_qos(2000)
@@ -116,6 +118,7 @@ class Recorder(BackgroundNode):
         )
         node.create_subscription(Float64, f"/{CONTROLLER}/lyapunov", self._on_lyapunov, deep)
         node.create_subscription(String, f"/{CONTROLLER}/status", self._on_status, latched)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self.trajectory_pub = node.create_publisher(
             JointTrajectoryMsg, f"/{CONTROLLER}/joint_trajectory", 10
         )
@@ -175,6 +178,14 @@ class Recorder(BackgroundNode):
         # Float64 has no stamp: it is published right after its controller_state.
         if self._recording:
             self._streams.lyapunov.append((self.last_control_stamp, float(msg.data)))
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        # A miss means the bridge stepped without the answer: the run was not deterministic.
+        for status in msg.status:
+            if status.name.endswith(": simulation"):
+                for kv in status.values:
+                    if kv.key == "lockstep_misses" and kv.value.isdigit():
+                        self.lockstep_misses = int(kv.value)
 
     def _on_status(self, msg: String) -> None:
         try:
@@ -263,6 +274,7 @@ class Session:
         self.bridge: NodeProcess | None = None
         self.controller: NodeProcess | None = None
         self.recorder: Recorder | None = None
+        self.lockstep_misses = 0
 
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> Session:
@@ -304,6 +316,7 @@ class Session:
 
     def close(self) -> None:
         if self.recorder is not None:
+            self.lockstep_misses = self.recorder.lockstep_misses
             self.recorder.close()
             self.recorder = None
         for proc in (self.controller, self.bridge):
