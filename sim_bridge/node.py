@@ -283,8 +283,12 @@ class SimBridge(Node):
                 self._answer_waiting = False
                 self._publish_state()  # answer this one next
                 self._lockstep_timer.reset()
+            # Lockstep: the stamp of the reset state just published; real time: the
+            # simulated time of the reset, the next state follows one step later.
+            stamp = self.sim.step_count * self._dt_ns * 1e-9
         response.success = True
-        response.message = "reset to the initial positions at zero velocity"
+        # The stamp lets a client that reads joint_states late find the reset state.
+        response.message = f"reset to the initial positions at zero velocity at t = {stamp:.6f} s"
         self.get_logger().info(response.message)
         return response
 

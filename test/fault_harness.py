@@ -52,8 +52,13 @@ def model() -> RobotModel:
 
 
 def controller_cmd(**params: Any) -> list[str]:
-    """``python -m jointctl_ros.controller_node`` on the iiwa; ``params`` override."""
-    base: dict[str, Any] = {"urdf_path": URDF, "joints": list(JOINTS)}
+    """``python -m jointctl_ros.controller_node`` on the iiwa; ``params`` override.
+
+    ``state_timeout`` is 30 s unless a test sets it: on a busy machine a lockstep loop can
+    stall for more than the default 0.5 s, and the restart after a stale spell resets the
+    torque filter, which would blur what the other tests measure.
+    """
+    base: dict[str, Any] = {"urdf_path": URDF, "joints": list(JOINTS), "state_timeout": 30.0}
     return node_command("controller", params={**base, **params})
 
 
@@ -254,6 +259,21 @@ class FakeDriver:
         self.t += self.dt
         self.recorder.wait_commands(before + 1, timeout)
         return self.recorder.commands[before][1]
+
+    def drain(self, timeout: float = 20.0) -> None:
+        """Wait until every command the controller reports having sent has arrived here.
+
+        ``prime`` may publish a second state while the answer to the first is still on its
+        way; that answer must not be counted later as one for another state. Needs the
+        recorder to listen to the status (its 1 Hz heartbeat carries the count).
+        """
+        since = time.monotonic()
+
+        def arrived() -> bool:
+            fresh = [s for t, s in self.recorder.statuses if t > since]
+            return bool(fresh) and fresh[-1]["commands"] == len(self.recorder.commands)
+
+        self.client.wait_for(arrived, timeout, "every command the controller sent")
 
     def prime(self, timeout: float = 20.0) -> None:
         """Publish good states until one is answered (early ones may precede matching)."""

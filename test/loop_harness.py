@@ -53,7 +53,9 @@ def assert_continuous(trace: LoopTrace, max_speed: float, what: str = "q_d") -> 
     dt = np.diff(trace.t)
     step = np.abs(np.diff(x, axis=0)).max(axis=1)
     near = (dt > 0) & (dt <= 1.5e-3)
-    assert near.sum() > 0.5 * len(dt), f"too few consecutive samples ({near.sum()}/{len(dt)})"
+    # A recorder starved on a busy machine loses samples (more than half, at worst, in an
+    # overloaded run); 100 consecutive pairs still show a jump if there is one.
+    assert near.sum() >= min(100, len(dt)), f"too few consecutive samples ({near.sum()}/{len(dt)})"
     rate = step[near] / dt[near]
     worst = int(np.argmax(rate))
     at = trace.t[1:][near][worst]

@@ -117,6 +117,7 @@ def test_bad_joint_states_are_rejected_and_logged(ros_domain: int) -> None:
         driver = FakeDriver(client, rec)
         driver.connect()
         driver.prime()
+        driver.drain()
         sent_bad = 0
         log_start = len(ctl.output())
         for name, make_bad, patterns in BAD_STATES:
@@ -258,6 +259,7 @@ def test_bad_trajectories_are_rejected_and_motion_continues(ros_domain: int) -> 
         driver.connect()
         client.wait_for(lambda: traj_pub.get_subscription_count() > 0, 10.0, "trajectory sub")
         driver.prime()
+        driver.drain()
         for _ in range(5):
             driver.step()
         # The good motion: joint 1 from HOME to HOME + 0.4 rad in 1 s (the test's driver
@@ -366,6 +368,7 @@ def test_bad_parameters_are_refused_with_a_reason(ros_domain: int) -> None:
         driver = FakeDriver(client, rec)
         driver.connect()
         driver.prime()
+        driver.drain()
         law = rec.wait_status(lambda s: "law" in s, 5.0, "law")["law"]
         before = driver.step()
         for name, value, pattern in BAD_PARAMETERS:

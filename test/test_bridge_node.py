@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import sys
 import threading
 import time
@@ -525,7 +526,11 @@ def test_lockstep_reset_and_pause_keep_the_loop_in_step(ros_domain: int) -> None
 
         client.node.create_subscription(JointState, "joint_states", answer, 100)
         client.wait_for(lambda: len(stamps) >= 50, 60, "50 lockstep steps")
-        assert client.call(Trigger, "/sim_bridge/reset", Trigger.Request()).success
+        reset = client.call(Trigger, "/sim_bridge/reset", Trigger.Request())
+        assert reset.success
+        found = re.search(r"at t = ([0-9.]+) s", reset.message)
+        assert found is not None, reset.message
+        reset_ns = round(float(found.group(1)) * 1e6) * 1000  # the reply's µs resolution
         assert client.call(SetBool, "/sim_bridge/pause", SetBool.Request(data=True)).success
         assert client.call(SetBool, "/sim_bridge/pause", SetBool.Request(data=False)).success
         count = len(stamps)
@@ -533,6 +538,8 @@ def test_lockstep_reset_and_pause_keep_the_loop_in_step(ros_domain: int) -> None
         d = probe.wait_diag(lambda d: int(d["steps"]) >= 100)
     # Every state has a newer stamp than the one before: the reset state included.
     assert all(b > a for a, b in itertools.pairwise(stamps)), "a stamp repeated"
+    # The reply names the reset state's stamp (how a lagging client finds that state).
+    assert reset_ns in stamps and reset_ns > stamps[49]
     # With a 5 s lockstep timeout, a lost or mis-paired answer would show as a miss.
     assert d["lockstep_misses"] == "0"
 

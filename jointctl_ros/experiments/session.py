@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -414,10 +415,16 @@ class Session:
     def pause(self, paused: bool) -> None:
         self._call(SetBool, f"/{BRIDGE}/pause", SetBool.Request(data=paused))
 
-    def reset_bridge(self) -> None:
+    def reset_bridge(self) -> float:
+        """Reset the arm to its initial pose; returns the simulated time of the reset [s]
+        (from the bridge's reply, so it does not depend on how far the recorder lags)."""
         response = self._call(Trigger, f"/{BRIDGE}/reset", Trigger.Request())
         if not response.success:
             raise ExperimentError(f"bridge reset failed: {response.message}")
+        found = re.search(r"at t = ([0-9.]+) s", response.message)
+        if found is None:
+            raise ExperimentError(f"the bridge's reset reply has no time: {response.message!r}")
+        return float(found.group(1))
 
     def hold(self) -> None:
         response = self._call(Trigger, f"/{CONTROLLER}/hold", Trigger.Request())

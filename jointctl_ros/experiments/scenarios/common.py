@@ -61,8 +61,9 @@ def wait_at_rest(session: Session, tol: float = 1e-4, limit: float = 10.0) -> No
 
 
 def start_time(session: Session, lead: float = LEAD) -> float:
-    """The first control sample at least ``lead`` after now [s]."""
-    return motions.on_grid(session.now + lead, DT)
+    """The first control sample at least ``lead`` after now [s] (the newer of the two
+    recorded streams: either may lag the loop)."""
+    return motions.on_grid(max(session.now, session.rec.last_control_stamp) + lead, DT)
 
 
 def send_and_check(session: Session, traj: JointTrajectory, until: float) -> None:
@@ -112,21 +113,16 @@ def step_response(
     def once() -> tuple[Recording, float]:
         session.rec.start_recording()
         session.wait_until(session.now + 0.01)
-        t_before = session.now
-        session.reset_bridge()
-        session.wait_until(session.now + duration + 0.01)
-        # The recorder may lag the bridge, so "now" above may be well before the reset:
-        # find the onset in the record, then record until a full window after it.
-        rec = session.rec.snapshot()
+        # Timed from the bridge's reply: the recorder may lag the bridge under load.
+        t_reset = session.reset_bridge()
+        session.wait_until(t_reset + duration + 0.01)
+        rec = session.rec.stop_recording()
         try:
-            t0 = step_onset(rec, t_before, session.params.bridge["initial_positions"])
+            t0 = step_onset(rec, t_reset - DT / 2, session.params.bridge["initial_positions"])
         except ExperimentError:
             if not rec.gaps(DT):
                 raise
-            session.rec.stop_recording()
             return rec, math.nan  # the reset state itself was lost: repeat
-        session.wait_until(t0 + duration + 0.01)
-        rec = session.rec.stop_recording()
         return rec.window(t0 - 0.01, t0 + duration), t0
 
     # A repeat needs no new move: the reference still holds the target.
@@ -206,11 +202,13 @@ def record_trajectory(
         if session.rejected_trajectories() != rejected:
             raise ExperimentError("the controller refused the trajectory")
         before = np.flatnonzero(rec.t_c < t0)
-        if before.size == 0:
-            raise ExperimentError("nothing recorded before the trajectory started")
         run = rec.window(t0, t_end + tail)
-        expected = expected_reference(model, traj, rec.q_d[before[-1]], run.t_c)
-        late = float(np.max(np.abs(run.q_d - expected))) >= 1e-6
+        # Nothing before t0: the recorder's "now" lagged the loop by more than the lead,
+        # so the start may have passed before the goal arrived; judged like a late goal.
+        late = before.size == 0
+        if not late:
+            expected = expected_reference(model, traj, rec.q_d[before[-1]], run.t_c)
+            late = float(np.max(np.abs(run.q_d - expected))) >= 1e-6
         if not late and run.gaps(DT) == 0:
             return run, t0, t_end
         # Late (or samples lost, see without_gaps): let the motion end, then try again.
