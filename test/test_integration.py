@@ -15,6 +15,9 @@ import numpy as np
 import pytest
 from rcl_interfaces.srv import GetParameters
 
+from jointctl_ros.messages import trajectory_from_msg
+from jointctl_ros.reference import Reference
+from jointctl_ros.trajectory import TrajectorySampler
 from test.loop_harness import (
     IIWA_JOINTS,
     Q0,
@@ -27,6 +30,7 @@ from test.loop_harness import (
     sinusoid_reference,
     trajectory_msg,
 )
+from test.models import iiwa
 from test.ros_harness import claim_domain
 
 LAWS = ("pd_gravity", "inverse_dynamics", "impedance")
@@ -79,6 +83,16 @@ def multipoint_goal(
     return positions[-1], msg
 
 
+def expected_reference(msg: object, start: float, q_hold: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """q_d(t) of the goal ``msg`` started at ``start`` from a hold at ``q_hold``, (k, 7)."""
+    m = iiwa()
+    sampler = TrajectorySampler(m.joint_names, m.position_lower, m.position_upper, m.velocity_limit)
+    sampler.hold(q_hold)
+    sampler.set_trajectory(trajectory_from_msg(msg), start, q_hold)  # type: ignore[arg-type]
+    out = Reference.zeros(m.n)
+    return np.array([sampler.sample(float(tk), out).q.copy() for tk in t])
+
+
 def run_goal(loop: Loop, msg: object, duration: float, settle: float) -> tuple[float, float]:
     """Send a goal, wait until it has run plus ``settle`` [s]; returns (sent, end) sim time."""
     rec = loop.recorder
@@ -107,7 +121,13 @@ def test_tracks_multipoint_trajectory(loop: Loop, request: pytest.FixtureRequest
     final = float(np.abs(q_driver[-1] - goal).max())
     bound_e, bound_final = TRACKING_BOUNDS[law]
     print(f"{law}: max |e| {max_e:.2e} rad during the motion, final |q − goal| {final:.2e} rad")
-    assert motion.q_d[:, 0].max() > Q0[0] + MULTI_OFFSETS[1] - 1e-3  # passed the far point
+    # The reference is the goal's, sample by sample, through the far point (a check that
+    # a starved recorder's gaps cannot defeat, unlike the largest recorded value).
+    q_hold = rec.trace(sent - 0.05, sent).q_d[-1]
+    expected = expected_reference(msg, sent, q_hold, motion.t)
+    assert np.abs(motion.q_d - expected).max() < 1e-9, "the reference is not the goal's"
+    assert expected[:, 0].max() > Q0[0] + MULTI_OFFSETS[1] - 1e-3  # the goal has teeth
+    assert motion.t[-1] > sent + 0.9 * MULTI_TIMES[-1], "the record ends early"
     assert np.abs(rec.trace(end - 0.01, end).q_d[-1] - goal).max() < 1e-9, "reference not at goal"
     assert max_e < bound_e, f"{law}: max tracking error {max_e:.3e} rad"
     assert final < bound_final, f"{law}: final error {final:.3e} rad"
