@@ -324,7 +324,10 @@ class Loop:
 def controller_command(law: str, extra: Mapping[str, Any] | None = None) -> list[str]:
     params_file = iiwa_params_file("joint_space_controller")
     params = fallback_controller_params() if params_file is None else {}
-    params.update(law=law, state_decimation=1)
+    # Every cycle recorded; and a lockstep stall of a starved process (longer than the
+    # shipped 0.5 s state_timeout on a busy machine) must not restart the controller in
+    # the middle of a motion: these tests are about tracking, not staleness.
+    params.update(law=law, state_decimation=1, state_timeout=30.0)
     params.update(extra or {})
     return node_command("controller", params_file=params_file, params=params)
 

@@ -73,6 +73,14 @@ class Recording:
         steps = np.rint(np.diff(self.t_c) / period).astype(int)
         return int(np.sum(np.maximum(steps - 1, 0)))
 
+    def lyapunov_lost(self) -> int:
+        """~/lyapunov samples missing against the controller_state samples (0 when the
+        law publishes none). Float64 has no stamp, so this counts; a few at the window's
+        edges are tolerated, since each V is filed under the last controller_state seen."""
+        if self.V.size == 0:
+            return 0
+        return max(0, self.t_c.size - self.V.size - 3)
+
     def save(self, path: str | Path) -> None:
         """Write every array to an ``.npz`` file (reload with :meth:`load`)."""
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "joint_names"}

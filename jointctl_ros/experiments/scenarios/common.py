@@ -142,7 +142,7 @@ def without_gaps(
     lost = 0
     for _ in range(attempts):
         rec, t0 = record()
-        lost = rec.gaps(DT)
+        lost = rec.gaps(DT) + rec.lyapunov_lost()
         if lost == 0:
             return rec, t0
     raise ExperimentError(
