@@ -166,10 +166,17 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
         # from the kill, which no command of the dead controller can follow; when it was
         # already in force at the kill, the reaction is negative.
         text = wait_output(br, r"no valid command for", 5.0)
-        events = lines_matching(text, r"no valid command for|torque control resumed")
-        assert "no valid command" in events[-1], f"torque control resumed after the kill: {events}"
-        line = events[-1]
-        logged = float(re.search(r"\[(\d+\.\d+)\]", line).group(1))  # type: ignore[union-attr]
+        events = [
+            (float(re.search(r"\[(\d+\.\d+)\]", line).group(1)), line)  # type: ignore[union-attr]
+            for line in lines_matching(text, r"no valid command for|torque control resumed")
+        ]
+        brakes = [(t, line) for t, line in events if "no valid command" in line]
+        after_kill = [(t, line) for t, line in brakes if t > killed_at]
+        if after_kill:
+            logged, line = after_kill[0]
+        else:  # in force since before the kill, never lifted
+            logged, line = events[-1]
+            assert "no valid command" in line, f"no brake after the kill: {events}"
         reaction = logged - killed_at
         assert "brake" in line, line
         window = [s for s in rec.states[killed:] if s.stamp <= stamp_kill + 2.0]

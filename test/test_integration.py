@@ -126,7 +126,8 @@ def test_tracks_multipoint_trajectory(loop: Loop, request: pytest.FixtureRequest
     q_hold = rec.trace(sent - 0.05, sent).q_d[-1]
     expected = expected_reference(msg, sent, q_hold, motion.t)
     assert np.abs(motion.q_d - expected).max() < 1e-9, "the reference is not the goal's"
-    assert expected[:, 0].max() > Q0[0] + MULTI_OFFSETS[1] - 1e-3  # the goal has teeth
+    dense = expected_reference(msg, sent, q_hold, sent + np.arange(0.0, MULTI_TIMES[-1], 1e-3))
+    assert dense[:, 0].max() > Q0[0] + MULTI_OFFSETS[1] - 1e-3  # the goal has teeth
     assert motion.t[-1] > sent + 0.9 * MULTI_TIMES[-1], "the record ends early"
     assert np.abs(rec.trace(end - 0.01, end).q_d[-1] - goal).max() < 1e-9, "reference not at goal"
     assert max_e < bound_e, f"{law}: max tracking error {max_e:.3e} rad"
