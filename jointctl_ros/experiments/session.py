@@ -108,6 +108,7 @@ class Recorder(BackgroundNode):
         self.status: dict[str, Any] = {}
         self.states_seen = 0
         self.lockstep_misses = 0  # the bridge's count, as last reported on /diagnostics
+        self.diagnostics_seen = 0
         super().__init__(domain_id, "jointctl_experiment")
 
         deep = deep_qos(2000)
@@ -184,6 +185,7 @@ class Recorder(BackgroundNode):
         # A miss means the bridge stepped without the answer: the run was not deterministic.
         for status in msg.status:
             if status.name.endswith(": simulation"):
+                self.diagnostics_seen += 1
                 for kv in status.values:
                     if kv.key == "lockstep_misses" and kv.value.isdigit():
                         self.lockstep_misses = int(kv.value)
@@ -275,7 +277,8 @@ class Session:
         self.bridge: NodeProcess | None = None
         self.controller: NodeProcess | None = None
         self.recorder: Recorder | None = None
-        self.lockstep_misses = 0
+        self.lockstep_misses = 0  # after start, as the bridge last reported them
+        self._misses_at_start = 0
 
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> Session:
@@ -314,10 +317,15 @@ class Session:
             self.startup_timeout,
             "the controller to report state 'running'",
         )
+        # Steps the bridge took on timeout while the controller was still starting are
+        # no measurement's business: count misses from a report made after "running".
+        rec, seen = self.rec, self.rec.diagnostics_seen
+        self.wait_for(lambda: rec.diagnostics_seen > seen, 30.0, "the bridge's diagnostics")
+        self._misses_at_start = rec.lockstep_misses
 
     def close(self) -> None:
         if self.recorder is not None:
-            self.lockstep_misses = self.recorder.lockstep_misses
+            self.lockstep_misses = self.recorder.lockstep_misses - self._misses_at_start
             self.recorder.close()
             self.recorder = None
         for proc in (self.controller, self.bridge):
@@ -450,8 +458,10 @@ class Session:
         """
         self.wait_for(lambda: pub.get_subscription_count() > 0, timeout, f"a {what} subscriber")
         pub.publish(msg)
-        if not pub.wait_for_all_acked(RclpyDuration(seconds=timeout)):
-            raise ExperimentError(f"the {what} was not acknowledged within {timeout:g} s")
+        # Polled, not one blocking call: that one keeps the GIL, so the recorder's spin
+        # thread stalls until the ack (up to a heartbeat period) and loses samples.
+        now = RclpyDuration(seconds=0)
+        self.wait_for(lambda: pub.wait_for_all_acked(now), timeout, f"the {what} acknowledged")
 
     def _call(self, srv_type: Any, name: str, request: Any, timeout: float = 20.0) -> Any:
         client = self.rec.node.create_client(srv_type, name)
