@@ -15,9 +15,8 @@ import numpy as np
 import pytest
 from rcl_interfaces.srv import GetParameters
 
+from jointctl_ros.experiments.scenarios import common
 from jointctl_ros.messages import trajectory_from_msg
-from jointctl_ros.reference import Reference
-from jointctl_ros.trajectory import TrajectorySampler
 from test.loop_harness import (
     IIWA_JOINTS,
     Q0,
@@ -84,13 +83,9 @@ def multipoint_goal(
 
 
 def expected_reference(msg: object, start: float, q_hold: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """q_d(t) of the goal ``msg`` started at ``start`` from a hold at ``q_hold``, (k, 7)."""
-    m = iiwa()
-    sampler = TrajectorySampler(m.joint_names, m.position_lower, m.position_upper, m.velocity_limit)
-    sampler.hold(q_hold)
-    sampler.set_trajectory(trajectory_from_msg(msg), start, q_hold)  # type: ignore[arg-type]
-    out = Reference.zeros(m.n)
-    return np.array([sampler.sample(float(tk), out).q.copy() for tk in t])
+    """q_d(t) of the stamp-0 goal ``msg`` taken at ``start`` from a hold at ``q_hold``."""
+    traj = trajectory_from_msg(msg)  # type: ignore[arg-type]
+    return common.expected_reference(iiwa(), traj, q_hold, t, received=start)
 
 
 def run_goal(loop: Loop, msg: object, duration: float, settle: float) -> tuple[float, float]:

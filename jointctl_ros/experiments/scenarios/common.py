@@ -164,14 +164,21 @@ def step_onset(rec: Recording, after: float, q0: npt.ArrayLike) -> float:
 
 
 def expected_reference(
-    model: RobotModel, traj: JointTrajectory, q_hold: np.ndarray, t: np.ndarray
+    model: RobotModel,
+    traj: JointTrajectory,
+    q_hold: np.ndarray,
+    t: np.ndarray,
+    received: float | None = None,
 ) -> np.ndarray:
-    """q_d(t) the controller must produce for ``traj`` received in time, shape (m, n)."""
+    """q_d(t) the controller must produce for ``traj``, shape (m, n), holding ``q_hold``
+    until then; ``received`` [s]: when it took the goal (default: one sample before a
+    stamped goal's start; for a stamp-0 goal, its ``goal_start``)."""
     sampler = TrajectorySampler(
         model.joint_names, model.position_lower, model.position_upper, model.velocity_limit
     )
     sampler.hold(q_hold)
-    sampler.set_trajectory(traj, traj.start_time - DT, q_hold)
+    now = traj.start_time - DT if received is None else received
+    sampler.set_trajectory(traj, now, q_hold)
     out = Reference.zeros(model.n)
     return np.array([sampler.sample(float(tk), out).q.copy() for tk in t])
 

@@ -74,10 +74,10 @@ def push_once(session: Session, link: str, hold: float, release: float) -> tuple
     rec = session.rec.stop_recording()
     session.apply_wrench(link, (0.0, 0.0, 0.0))
     session.wait_until(session.now + release)
-    if onset is None or rec.gaps(DT):
-        if not rec.gaps(DT):
-            raise ExperimentError(f"the push on {link} did not move the arm (wrench not applied?)")
+    if rec.gaps(DT):
         return rec, math.nan  # repeated by without_gaps: the onset may be among the lost
+    if onset is None:
+        raise ExperimentError(f"the push on {link} did not move the arm (wrench not applied?)")
     return rec.window(onset, onset + hold), onset
 
 
