@@ -184,6 +184,11 @@ class Recorder:
         cols = list(zip(*rows, strict=True))
         return LoopTrace(np.array(cols[0]), *(np.vstack(c) for c in cols[1:]))
 
+    def control_time(self) -> float:
+        """Stamp of the newest controller_state received [s] (-inf before the first)."""
+        with self._lock:
+            return self._rows[-1][0] if self._rows else -np.inf
+
     def joint_states(
         self, t0: float = -np.inf, t1: float = np.inf
     ) -> tuple[np.ndarray, np.ndarray]:

@@ -93,6 +93,8 @@ def run_goal(loop: Loop, msg: object, duration: float, settle: float) -> tuple[f
     rec = loop.recorder
     sent = rec.send(msg)
     end = rec.wait_sim_time(sent + duration + settle)
+    # controller_state comes on its own topic and may trail joint_states in the recorder
+    rec.client.wait_for(lambda: rec.control_time() >= end, 30.0, "controller_state at the end")
     return sent, end
 
 
@@ -142,10 +144,9 @@ def test_inverse_dynamics_tracks_sinusoid(loop: Loop) -> None:
     sent, _end = run_goal(loop, trajectory_msg(IIWA_JOINTS, t, q, dq, ddq), period, 0.05)
     # The controller starts the goal at the stamp of the state it is handling when the
     # message arrives: one step before the first sample whose reference left the centre.
-    window = rec.trace(sent - 0.01, sent + period)
-    moved = np.flatnonzero(np.abs(window.q_d - center).max(axis=1) > 0)
-    start = window.t[moved[0]] - 1e-3
-    motion = window.between(start, start + period)
+    # goal_start (sent) is the stamp of the state being handled when the goal arrived.
+    start = sent
+    motion = rec.trace(start, start + period)
     exact = sinusoid_reference(center, amplitude, frequency, motion.t - start)
     rms_e = float(np.sqrt(np.mean(motion.e**2)))
     ts, q_driver = rec.joint_states(start, start + period)
