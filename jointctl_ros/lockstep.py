@@ -16,3 +16,13 @@ PREFIX = "answers:"
 def answer_tag(sec: int, nanosec: int) -> str:
     """Label naming the joint state (by its header stamp) that a command answers."""
     return f"{PREFIX}{sec}.{nanosec:09d}"
+
+
+def answered_stamp(label: str) -> float | None:
+    """The stamp [s] named by an :func:`answer_tag` label; None if it is not one."""
+    if not label.startswith(PREFIX):
+        return None
+    sec, dot, nanosec = label[len(PREFIX) :].partition(".")
+    if not (dot and sec.isdigit() and nanosec.isdigit()):
+        return None
+    return int(sec) + int(nanosec) * 1e-9

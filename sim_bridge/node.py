@@ -30,7 +30,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 from jointctl_ros.lockstep import PREFIX as LOCKSTEP_PREFIX
-from jointctl_ros.lockstep import answer_tag
+from jointctl_ros.lockstep import answer_tag, answered_stamp
 from jointctl_ros.node_runner import declare_from_table, run_node
 from jointctl_ros.qos import LATCHED, io_qos
 from sim_bridge.config import PARAMETERS, BridgeConfig
@@ -69,6 +69,7 @@ class SimBridge(Node):
             "lockstep_misses": 0,
             "late_answers": 0,
             "late_commands": 0,
+            "stale_commands": 0,
             "timeout_steps": 0,
             "timeouts": 0,
             "overruns": 0,
@@ -125,7 +126,8 @@ class SimBridge(Node):
                 self.stats["timeouts"] += 1
                 self.get_logger().warning(
                     f"no valid command for {self.config.command_timeout} s: applying timeout "
-                    f"policy '{self.config.timeout_policy}' until the next valid command"
+                    f"policy '{self.config.timeout_policy}' from t = {self.sim.sim_time:.6f} s "
+                    "until the next valid command"
                 )
             return "policy"
         return "command"
@@ -219,13 +221,18 @@ class SimBridge(Node):
             )
             return
         with self._lock:
+            if self._lockstep_timer is None and self._is_stale(msg):
+                return
             self._command = data
             self._last_command_wall = self._now()
             self._fresh = True
             self.stats["commands_received"] += 1
             if self._timed_out:
                 self._timed_out = False
-                self.get_logger().info("valid command received: torque control resumed")
+                self.get_logger().info(
+                    f"valid command received: torque control resumed at t = "
+                    f"{self.sim.sim_time:.6f} s"
+                )
             if self._lockstep_timer is not None and not self._closing:
                 if not self._answers_last_state(msg):
                     # A late answer to an earlier state: it becomes the held command,
@@ -248,6 +255,39 @@ class SimBridge(Node):
         if not dims or not dims[0].label.startswith(LOCKSTEP_PREFIX):
             return True
         return bool(dims[0].label == self._expected_tag)
+
+    def _is_stale(self, msg: Float64MultiArray) -> bool:
+        """Real time: True (counted, warned) if a tagged command answers a state older than
+        ``command_timeout`` or one never published. Caller holds the lock.
+
+        The watchdog times the arrival of commands, but arrival is when the executor reads
+        one: a starved bridge works through its queue late, and a killed controller's
+        queued commands would otherwise keep the arm under torque control after its death
+        (seen once: 3 s). The tag says how old a command really is, in simulated time.
+        """
+        dims = msg.layout.dim
+        if not dims or dims[0].label == self._expected_tag:
+            return False  # untagged, or the answer to the latest state (the usual case)
+        answered = answered_stamp(dims[0].label)
+        if answered is None:
+            return False  # not a tag of ours: judged like an untagged command
+        now = self.sim.sim_time
+        age = (now - answered) / self.config.real_time_factor
+        if -1e-9 <= age <= self.config.command_timeout:  # tolerance: float stamps
+            return False
+        self.stats["stale_commands"] += 1
+        why = (
+            f"it answers the state of t = {answered:.6f} s, {age:.3f} s old "
+            f"(command_timeout {self.config.command_timeout} s)"
+            if age > 0
+            else f"it answers t = {answered:.6f} s, a state not yet published (now {now:.6f} s)"
+        )
+        self.get_logger().warning(
+            f"ignored a stale command on effort_controller/commands: {why}; the watchdog "
+            "keeps counting",
+            throttle_duration_sec=1.0,
+        )
+        return True
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         f, t = msg.wrench.force, msg.wrench.torque
@@ -355,7 +395,8 @@ class SimBridge(Node):
             self.get_logger().info(
                 f"{status.message}: steps={d['steps']} sim_time={d['sim_time']:.3f} s "
                 f"rtf={d['real_time_factor']:.2f} misses={d['lockstep_misses']} "
-                f"late={d['late_commands']} rejected={d['commands_rejected']} "
+                f"late={d['late_commands']} stale={d['stale_commands']} "
+                f"rejected={d['commands_rejected']} "
                 f"timeouts={d['timeouts']}"
             )
 

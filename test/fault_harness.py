@@ -25,6 +25,7 @@ from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 from jointctl_ros import robots
+from jointctl_ros.lockstep import answered_stamp
 from jointctl_ros.model import RobotModel
 from jointctl_ros.processes import NodeProcess, node_command, ros_env
 from jointctl_ros.qos import LATCHED, deep
@@ -113,6 +114,8 @@ class Recorder:
 
     client: RosClient
     commands: list[tuple[float, np.ndarray]] = field(default_factory=list)
+    #: the stamp [s] each tagged command answers (jointctl_ros.lockstep), in arrival order
+    answered: list[float] = field(default_factory=list)
     states: list[StateSample] = field(default_factory=list)
     statuses: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
     controller_states: list[ControllerSample] = field(default_factory=list)
@@ -141,6 +144,9 @@ class Recorder:
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         self.commands.append((time.monotonic(), np.array(msg.data, dtype=float)))
+        stamp = answered_stamp(msg.layout.dim[0].label) if msg.layout.dim else None
+        if stamp is not None:
+            self.answered.append(stamp)
 
     def _on_state(self, msg: JointState) -> None:
         self.states.append(

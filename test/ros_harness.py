@@ -35,6 +35,13 @@ _VICTIM_IDS = itertools.cycle(range(100, 120))
 _PROFILE_DIR = Path(tempfile.gettempdir()) / "jointctl-fastdds-profiles"
 
 
+#: how long a publish to a subscriber that was just SIGKILLed can block in Fast DDS's
+#: shared-memory transport: 1.00 s in 3 of 21 kills measured here, which the publishing
+#: process spends doing nothing else (docs/reliability.md). Bounds on a reaction to a kill
+#: that is timed on the wall clock of the process that kept publishing must allow it.
+SHM_PUBLISH_BLOCK = 1.05
+
+
 def crash_victim_env() -> dict[str, str]:
     """Environment for a node the test will SIGKILL: a reserved DDS participant id.
 

@@ -403,19 +403,32 @@ def test_bad_commands_to_the_bridge(ros_domain: int) -> None:
         client.wait_for(lambda: pub.get_subscription_count() > 0, 20.0, "bridge command sub")
         rec.wait_states(1, 10.0)
 
-        def send(data: list[float]) -> np.ndarray:
-            """Publish; return the effort of the next state the bridge publishes."""
+        def apply(data: list[float], expected: list[float] | np.ndarray) -> int:
+            """Publish a valid command; return the index of the first state showing it.
+
+            Which state is the first stepped with it is not known here (the lockstep timer
+            may step with the previous command before the bridge reads this one), so the
+            test waits for it; every state in between shows the previous command."""
             count = len(rec.states)
             pub.publish(Float64MultiArray(data=data))
-            rec.wait_states(count + 1, 5.0)
-            return rec.states[count].effort
+            return client.wait_for(
+                lambda: next(
+                    (
+                        i
+                        for i in range(count, len(rec.states))
+                        if np.allclose(rec.states[i].effort, expected)
+                    ),
+                    None,
+                ),
+                5.0,
+                f"a state with effort {expected}",
+            )
 
         good = [10.0, -20.0, 5.0, 8.0, -1.0, 2.0, 0.5]
-        assert np.allclose(send(good), good)
+        apply(good, good)
         huge = [1e12, -1e300, 400.0, -301.0, 1.0, 1.0, 1.0]
-        clamped = send(huge)
-        assert np.allclose(clamped, np.clip(huge, -limit, limit)), clamped
-        assert np.allclose(send(good), good)
+        apply(huge, np.clip(huge, -limit, limit))
+        start = apply(good, good)
         bad = {
             "NaN": [math.nan, *good[1:]],
             "Inf": [*good[:4], math.inf, *good[5:]],
@@ -425,11 +438,18 @@ def test_bad_commands_to_the_bridge(ros_domain: int) -> None:
             "too long": [*good, 0.0],
         }
         since = len(bridge.output())
-        for what, data in bad.items():
+        for data in bad.values():
             for _ in range(10):
-                effort = send(data)  # the lockstep timer steps with the kept command
-                assert np.allclose(effort, good), f"{what}: applied {effort}"
-        assert np.allclose(send(good), good)
+                count = len(rec.states)
+                pub.publish(Float64MultiArray(data=data))
+                rec.wait_states(count + 1, 5.0)  # the lockstep timer steps with the kept command
+        # One writer, reliable: the bridge reads the rejected commands before this one.
+        after = [x + 1.0 for x in good]
+        end = apply(after, after)
+        kept = np.array([s.effort for s in rec.states[start:end]])
+        assert len(kept) >= 60, len(kept)
+        for i, effort in enumerate(kept):
+            assert np.allclose(effort, good), f"state {start + i}: applied {effort}"
         text = bridge.output()[since:]
         assert lines_matching(text, rf"non-finite.*{JOINTS[0]}"), text
         assert lines_matching(text, r"3 values, expected 7"), text

@@ -438,6 +438,59 @@ def test_watchdog_policies_and_resume(ros_domain: int, policy: str) -> None:
         probe.controller = None
 
 
+def tagged(tau: Sequence[float], stamp: float) -> Float64MultiArray:
+    """A command labelled as the answer to the state stamped ``stamp`` [s]."""
+    ns = round(stamp * 1e9)
+    cmd = Float64MultiArray(data=[float(x) for x in tau])
+    label = answer_tag(ns // 1_000_000_000, ns % 1_000_000_000)
+    cmd.layout.dim = [MultiArrayDimension(label=label, size=len(tau), stride=len(tau))]
+    return cmd
+
+
+def test_realtime_watchdog_judges_tagged_commands_by_the_state_they_answer(
+    ros_domain: int,
+) -> None:
+    """A command read late (a queue worked through by a starved bridge, a dead
+    controller's last words) does not count as a sign of life: its tag is too old."""
+    model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
+    with (
+        running(
+            ros_domain,
+            "mode:=realtime",
+            q_param(Q_IIWA),
+            "timeout_policy:=brake",
+            "command_timeout:=0.1",
+            "diagnostics_period:=0.1",
+        ) as proc,
+        ros_client(ros_domain, "stale") as client,
+    ):
+        probe = Probe(client)
+        first = probe.wait_states(1)[0]
+        probe.controller = gravity_controller(model)
+        probe.wait_diag(lambda d: d["commanded"] == "True" and d["timeout_active"] == "False")
+        probe.controller = None
+        timed_out = probe.wait_diag(lambda d: d["timeout_active"] == "True")
+        received = int(timed_out["commands_received"])
+        braked = probe.states[-1]
+        zero = np.zeros(len(IIWA))  # would let the arm fall if it were applied
+        for _ in range(30):  # 0.6 s of commands, each answering the first state
+            probe.pub.publish(tagged(zero, first.stamp))
+            time.sleep(0.02)
+        probe.pub.publish(tagged(zero, braked.stamp + 3600.0))  # a state never published
+        d = probe.wait_diag(lambda d: int(d["stale_commands"]) >= 31)
+        assert d["timeout_active"] == "True" and d["braked"] == "True", d
+        assert int(d["commands_received"]) == received, "a stale command was taken"
+        held = [s for s in probe.states if s.stamp >= braked.stamp]
+        assert drift(held, braked.q) < 0.01, "a stale command was applied"
+        out = proc.output()
+        assert "ignored a stale command" in out and "s old (command_timeout 0.1 s)" in out
+        # Live commands again: torque control resumes.
+        probe.controller = gravity_controller(model)
+        probe.wait_diag(lambda d: d["timeout_active"] == "False")
+        client.wait_for(lambda: "torque control resumed at t = " in proc.output(), 15, "resume")
+        probe.controller = None
+
+
 def test_apply_wrench_moves_the_arm(ros_domain: int) -> None:
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     with (

@@ -28,6 +28,7 @@ from test.fault_harness import (
     HOME,
     JOINTS,
     RECORD_QOS,
+    ControllerSample,
     Recorder,
     assert_no_traceback,
     bridge_cmd,
@@ -37,7 +38,7 @@ from test.fault_harness import (
     model,
     wait_output,
 )
-from test.ros_harness import crash_victim_env, managed, ros_client
+from test.ros_harness import SHM_PUBLISH_BLOCK, crash_victim_env, managed, ros_client
 
 RATE = 1000.0  # [Nm/s] max_torque_rate used below (the controller's default)
 STEP = 0.001  # [s] bridge time step = control period
@@ -98,7 +99,9 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
         client.wait_for(lambda: len(rec.statuses) > heartbeats, 5.0, "a status heartbeat")
         assert len(rec.commands) == commands_at_stale, "commands while stale"
         assert rec.status()["state"] == "stale"
-        assert stale_at - killed_at < timeout + 0.5, "stale reported late"
+        # The controller's last command goes to the dead bridge: that publish may block
+        # (SHM_PUBLISH_BLOCK), and with it the controller's watchdog.
+        assert stale_at - killed_at < timeout + 0.5 + SHM_PUBLISH_BLOCK, "stale reported late"
         stale_lines = lines_matching(ctl.output(), r"stale")
         assert len(stale_lines) == 1, f"stale must be logged once: {stale_lines}"
         last_command_wall = rec.commands[-1][0]
@@ -161,29 +164,28 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
         client.wait_for(
             lambda: rec.states[-1].stamp >= stamp_kill + 2.0, 30.0, "2 s of braked simulation"
         )
-        # The watchdog runs on the bridge's wall clock. Its last brake (a lagging controller
-        # on a busy machine may have tripped it before the kill, then resumed) is measured
-        # from the kill, which no command of the dead controller can follow; when it was
-        # already in force at the kill, the reaction is negative.
+        # The reaction is measured in simulated time, from the last state the dead controller
+        # answered to the step the brake took over: how long the arm ran on its own. (Wall
+        # time from the kill also counts the time slices a busy machine withheld from the
+        # bridge, during which the arm does not move either; it is printed.) A lagging
+        # controller may have tripped the watchdog before the kill and resumed: the last
+        # event counts, and no command of the dead one may lift it (a late-read one is
+        # refused by its answer tag).
         text = wait_output(br, r"no valid command for", 5.0)
-        events = [
-            (float(re.search(r"\[(\d+\.\d+)\]", line).group(1)), line)  # type: ignore[union-attr]
-            for line in lines_matching(text, r"no valid command for|torque control resumed")
-        ]
-        brakes = [(t, line) for t, line in events if "no valid command" in line]
-        after_kill = [(t, line) for t, line in brakes if t > killed_at]
-        if after_kill:
-            logged, line = after_kill[0]
-        else:  # in force since before the kill, never lifted
-            logged, line = events[-1]
-            assert "no valid command" in line, f"no brake after the kill: {events}"
-        reaction = logged - killed_at
-        assert "brake" in line, line
+        events = lines_matching(text, r"no valid command for|torque control resumed")
+        line = events[-1]
+        assert "no valid command" in line and "'brake'" in line, f"no brake at the end: {events}"
+        braked_at = float(re.search(r"from t = (\d+\.\d+) s", line).group(1))  # type: ignore[union-attr]
+        wall = float(re.search(r"\[(\d+\.\d+)\]", line).group(1))  # type: ignore[union-attr]
+        reaction = braked_at - max(rec.answered)
         window = [s for s in rec.states[killed:] if s.stamp <= stamp_kill + 2.0]
         drift = float(np.max(np.abs(np.array([s.q for s in window]) - q_kill)))
-        # Slack for a busy 2-core machine: the watchdog's wall timer and its log line can
-        # each be a time slice late.
-        assert reaction <= command_timeout + 0.3, f"brake {reaction:.3f} s after the kill"
+        # Bound: the last command may be up to command_timeout old when it is read (older
+        # ones are refused), the watchdog then waits command_timeout, and catching up after
+        # a stall steps up to 50 ms without sleeping; 0.05 s more for time slices.
+        assert 0.0 <= reaction <= 2 * command_timeout + 0.1, (
+            f"brake {reaction:.3f} s of simulated time after the last answered state"
+        )
         assert drift < 0.01, f"drift {drift} rad over 2 s with the brake"
         ctl1.stop()
 
@@ -206,7 +208,8 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
             assert drift_after < 0.01, f"drift {drift_after} rad after the new controller"
             assert_no_traceback(ctl2)
         print(
-            f"\nbrake engaged {reaction * 1e3:.0f} ms after the kill "
+            f"\nbrake engaged {reaction * 1e3:.0f} ms of simulated time after the last answered "
+            f"state, logged {(wall - killed_at) * 1e3:.0f} ms (wall) after the kill "
             f"(command_timeout {command_timeout * 1e3:.0f} ms); "
             f"drift over 2 s {drift:.2e} rad; "
             f"new controller's first command − g(q): max {jump.max():.3f} Nm; "
@@ -246,6 +249,7 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
         client.wait_for(lambda: len(rec.controller_states) > 50, 30.0, "cycles")
         traj = trajectory_publisher(client)
         latencies = []
+        rests: list[float] = []  # simulated time from the fault to rest in the hold [s]
 
         for recovery in ("hold", "trajectory"):
             pushed_at = rec.controller_states[-1].stamp
@@ -268,17 +272,29 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
                 "a controller_state beyond max_tracking_error",
             )
             latencies.append(over.stamp - pushed_at)
-            # Hold with damping: a while later the arm is at rest and τ = g(q) − d·q̇.
-            start = len(rec.controller_states)
-            client.wait_for(
-                lambda s0=start: len(rec.controller_states) > s0 + 1500, 60.0, "1.5 s in fault"
-            )
+            # Hold with damping: a while later the arm is at rest and τ = g(q) − d·q̇. When
+            # the push was cleared in simulated time is not known here (the recorder may
+            # lag the loop), so the test waits for rest: 100 cycles in a row below
+            # 0.05 rad/s, at least 1.5 s after the limit was crossed; a hold that kept
+            # moving would time out.
+            faulted = len(rec.controller_states)
+            fault_seen = time.monotonic()
+
+            def at_rest(n: int = faulted, t0: float = over.stamp) -> ControllerSample | None:
+                tail = rec.controller_states[n:][-100:]
+                if len(tail) < 100 or tail[-1].stamp < t0 + 1.5:
+                    return None
+                speed = max(float(np.max(np.abs(s.dq))) for s in tail)
+                return tail[-1] if speed < 0.05 else None
+
+            last = client.wait_for(at_rest, 60.0, "rest in the fault hold")
+            rests.append(last.stamp - over.stamp)
+            assert rests[-1] < 10.0, f"at rest only {rests[-1]:.1f} s after the fault"
+            states_since = [st["state"] for t, st in rec.statuses if t > fault_seen]
+            assert set(states_since) <= {"fault"}, f"the fault did not stay latched: {states_since}"
             assert rec.status()["state"] == "fault", "the fault did not stay latched"
-            last = rec.controller_states[-1]
             expected = gravity(last.q) - np.array(FAULT_DAMPING) * last.dq
             np.testing.assert_allclose(last.tau, expected, atol=1e-3)
-            speed = max(float(np.max(np.abs(s.dq))) for s in rec.controller_states[-100:])
-            assert speed < 0.05, f"still moving at {speed} rad/s in the fault hold"
             assert np.all(np.isfinite(last.tau))
 
             if recovery == "hold":
@@ -306,8 +322,9 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
         assert np.all(np.isfinite(taus)) and np.all(np.abs(taus) <= limit + TOL)
         print(
             f"\nfault latched {', '.join(f'{t * 1e3:.0f}' for t in latencies)} ms (sim) after "
-            f"the 80 N push; reason: {status['fault_reason']}; recovered by ~/hold and by a "
-            "new trajectory"
+            f"the 80 N push; reason: {status['fault_reason']}; at rest in the hold "
+            f"{', '.join(f'{t:.2f}' for t in rests)} s (sim) after it; recovered by ~/hold and "
+            "by a new trajectory"
         )
         assert br.alive() and ctl.alive()
         assert_no_traceback(ctl)
