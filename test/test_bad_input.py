@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -438,6 +439,7 @@ def test_bad_commands_to_the_bridge(ros_domain: int) -> None:
             "too long": [*good, 0.0],
         }
         since = len(bridge.output())
+        began = time.monotonic()
         for data in bad.values():
             for _ in range(10):
                 count = len(rec.states)
@@ -453,7 +455,11 @@ def test_bad_commands_to_the_bridge(ros_domain: int) -> None:
         text = bridge.output()[since:]
         assert lines_matching(text, rf"non-finite.*{JOINTS[0]}"), text
         assert lines_matching(text, r"3 values, expected 7"), text
-        assert len(lines_matching(text, r"rejected command")) <= 6, "not throttled:\n" + text
+        # Throttled to one line per second at each of the two call sites (wrong length,
+        # non-finite), however slowly the machine works through the 60 commands.
+        allowed = 2 * (1 + math.ceil(time.monotonic() - began))
+        lines = lines_matching(text, r"rejected command")
+        assert len(lines) <= allowed, f"not throttled ({allowed} lines allowed):\n" + text
         rejected = 10 * len(bad)
         client.wait_for(
             lambda: any(
