@@ -31,7 +31,7 @@ from jointctl_ros import robots
 from jointctl_ros.gains import inertia_scaled_pd_gains
 from jointctl_ros.model import RobotModel
 from jointctl_ros.processes import node_command
-from jointctl_ros.qos import LATCHED, MONITOR_HISTORY, deep
+from jointctl_ros.qos import LATCHED, deep
 from test.ros_harness import REPO, RosClient, managed, ros_client
 
 CONTROLLER = "/joint_space_controller"
@@ -131,7 +131,9 @@ class Recorder:
             JointTrajectory,
             f"{self.controller}/controller_state",
             self._on_state,
-            deep(MONITOR_HISTORY),
+            # The reader's own history: 2 s at 1 kHz for a recorder starved by a busy
+            # machine (MONITOR_HISTORY is what the writer keeps for a late reader).
+            deep(2000),
         )
         node.create_subscription(String, f"{self.controller}/status", self._on_status, LATCHED)
         # Best effort matches both a reliable and a best-effort driver.
