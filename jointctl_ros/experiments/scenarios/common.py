@@ -207,7 +207,12 @@ def record_trajectory(
         session.wait_until(t_end + tail)
         rec = session.rec.stop_recording()
         if session.rejected_trajectories() != rejected:
-            raise ExperimentError("the controller refused the trajectory")
+            reason = str(session.rec.status.get("last_rejection", ""))
+            if "entirely in the past" not in reason:
+                raise ExperimentError(f"the controller refused the trajectory: {reason}")
+            # The recorder's "now" lagged the loop by more than the whole motion: late.
+            lead *= 3.0
+            continue
         before = np.flatnonzero(rec.t_c < t0)
         run = rec.window(t0, t_end + tail)
         # Nothing before t0: the recorder's "now" lagged the loop by more than the lead,
