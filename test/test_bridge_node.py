@@ -13,7 +13,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -233,6 +233,33 @@ def test_bad_commands_are_rejected_and_huge_ones_clamped(ros_domain: int) -> Non
 
 
 # ---------------------------------------------------------------------- lockstep
+def tagged(tau: Sequence[float], label: str) -> Float64MultiArray:
+    """A command labelled (jointctl_ros.lockstep) as the answer to one state."""
+    cmd = Float64MultiArray(data=[float(x) for x in tau])
+    cmd.layout.dim = [MultiArrayDimension(label=label, size=len(tau), stride=len(tau))]
+    return cmd
+
+
+def tag_of(stamp: float) -> str:
+    """The answer tag of the state stamped ``stamp`` [s]."""
+    ns = round(stamp * 1e9)
+    return answer_tag(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+def watchdog_bridge(
+    domain: int, policy: str, diagnostics_period: float
+) -> AbstractContextManager[ManagedProcess]:
+    """A real-time bridge at Q_IIWA whose watchdog trips after 0.1 s without a command."""
+    return running(
+        domain,
+        "mode:=realtime",
+        q_param(Q_IIWA),
+        f"timeout_policy:={policy}",
+        "command_timeout:=0.1",
+        f"diagnostics_period:={diagnostics_period}",
+    )
+
+
 def gravity_controller(model: RobotModel) -> Callable[[Sample], np.ndarray]:
     return lambda s: model.g(s.q)
 
@@ -343,8 +370,7 @@ def test_a_late_answer_does_not_shift_later_commands(ros_domain: int) -> None:
             tau = model.g(np.array(msg.position))
             tau[0] += 1e-3 * (len(efforts) % 50)  # a marker that tells the answers apart
             answers[tag] = tau
-            cmd = Float64MultiArray(data=[float(x) for x in tau])
-            cmd.layout.dim = [MultiArrayDimension(label=tag, size=len(tau), stride=len(tau))]
+            cmd = tagged(tau, tag)
             if len(efforts) == late_state:
                 held.append(cmd)  # answered only after the bridge has stepped without it
                 return
@@ -394,14 +420,7 @@ def test_realtime_mode_is_paced_to_the_wall_clock(ros_domain: int) -> None:
 def test_watchdog_policies_and_resume(ros_domain: int, policy: str) -> None:
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     with (
-        running(
-            ros_domain,
-            "mode:=realtime",
-            q_param(Q_IIWA),
-            f"timeout_policy:={policy}",
-            "command_timeout:=0.1",
-            "diagnostics_period:=0.2",
-        ) as proc,
+        watchdog_bridge(ros_domain, policy, diagnostics_period=0.2) as proc,
         ros_client(ros_domain, "watchdog") as client,
     ):
         probe = Probe(client)
@@ -438,15 +457,6 @@ def test_watchdog_policies_and_resume(ros_domain: int, policy: str) -> None:
         probe.controller = None
 
 
-def tagged(tau: Sequence[float], stamp: float) -> Float64MultiArray:
-    """A command labelled as the answer to the state stamped ``stamp`` [s]."""
-    ns = round(stamp * 1e9)
-    cmd = Float64MultiArray(data=[float(x) for x in tau])
-    label = answer_tag(ns // 1_000_000_000, ns % 1_000_000_000)
-    cmd.layout.dim = [MultiArrayDimension(label=label, size=len(tau), stride=len(tau))]
-    return cmd
-
-
 def test_realtime_watchdog_judges_tagged_commands_by_the_state_they_answer(
     ros_domain: int,
 ) -> None:
@@ -454,14 +464,7 @@ def test_realtime_watchdog_judges_tagged_commands_by_the_state_they_answer(
     controller's last words) does not count as a sign of life: its tag is too old."""
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     with (
-        running(
-            ros_domain,
-            "mode:=realtime",
-            q_param(Q_IIWA),
-            "timeout_policy:=brake",
-            "command_timeout:=0.1",
-            "diagnostics_period:=0.1",
-        ) as proc,
+        watchdog_bridge(ros_domain, "brake", diagnostics_period=0.1) as proc,
         ros_client(ros_domain, "stale") as client,
     ):
         probe = Probe(client)
@@ -474,9 +477,9 @@ def test_realtime_watchdog_judges_tagged_commands_by_the_state_they_answer(
         braked = probe.states[-1]
         zero = np.zeros(len(IIWA))  # would let the arm fall if it were applied
         for _ in range(30):  # 0.6 s of commands, each answering the first state
-            probe.pub.publish(tagged(zero, first.stamp))
+            probe.pub.publish(tagged(zero, tag_of(first.stamp)))
             time.sleep(0.02)
-        probe.pub.publish(tagged(zero, braked.stamp + 3600.0))  # a state never published
+        probe.pub.publish(tagged(zero, tag_of(braked.stamp + 3600.0)))  # a state never published
         d = probe.wait_diag(lambda d: int(d["stale_commands"]) >= 31)
         assert d["timeout_active"] == "True" and d["braked"] == "True", d
         assert int(d["commands_received"]) == received, "a stale command was taken"
