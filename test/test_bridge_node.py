@@ -35,6 +35,7 @@ from jointctl_ros.model import RobotModel
 from jointctl_ros.processes import NodeProcess as ManagedProcess
 from jointctl_ros.robots import default_joints, urdf_path
 from sim_bridge.config import PARAMETERS, BridgeConfig
+from test.fault_harness import stamp_of
 from test.ros_harness import REPO, RosClient, managed, ros_client
 
 IIWA = default_joints("iiwa")
@@ -242,8 +243,8 @@ def tagged(tau: Sequence[float], label: str) -> Float64MultiArray:
 
 def tag_of(stamp: float) -> str:
     """The answer tag of the state stamped ``stamp`` [s]."""
-    ns = round(stamp * 1e9)
-    return answer_tag(ns // 1_000_000_000, ns % 1_000_000_000)
+    t = stamp_of(stamp)
+    return answer_tag(t.sec, t.nanosec)
 
 
 def watchdog_bridge(
