@@ -267,19 +267,22 @@ class FakeDriver:
         return self.recorder.commands[before][1]
 
     def drain(self, timeout: float = 20.0) -> None:
-        """Wait until every command the controller reports having sent has arrived here.
+        """Wait until the answer to the last state published here has arrived.
 
         ``prime`` may publish a second state while the answer to the first is still on its
-        way; that answer must not be counted later as one for another state. Needs the
-        recorder to listen to the status (its 1 Hz heartbeat carries the count).
+        way; that answer must not be counted later as one for another state. The
+        controller answers every state it gets, one writer delivers in order, and each
+        command names the state it answers: once the last state's answer is here, so is
+        every earlier one that will ever come. (Comparing with the controller's own
+        command count fails when it answered a state before our reader was matched.)
         """
-        since = time.monotonic()
+        last = self.t - self.dt
 
         def arrived() -> bool:
-            fresh = [s for t, s in self.recorder.statuses if t > since]
-            return bool(fresh) and fresh[-1]["commands"] == len(self.recorder.commands)
+            answered = self.recorder.answered
+            return bool(answered) and abs(answered[-1] - last) < 1e-7
 
-        self.client.wait_for(arrived, timeout, "every command the controller sent")
+        self.client.wait_for(arrived, timeout, f"the answer to the state of t = {last:.3f} s")
 
     def prime(self, timeout: float = 20.0) -> None:
         """Publish good states until one is answered (early ones may precede matching)."""
