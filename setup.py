@@ -26,9 +26,9 @@ setup(
         "console_scripts": [
             "controller = jointctl_ros.controller_node:main",
             "sim_bridge = sim_bridge.node:main",
-            "bringup = jointctl_ros.bringup:main",
+            "bringup = jointctl_ros.tools.bringup:main",
             "jointctl-experiment = jointctl_ros.experiments.cli:main",
-            "jointctl-core-demo = jointctl_ros.core_demo:main",
+            "jointctl-core-demo = jointctl_ros.tools.core_demo:main",
         ],
     },
 )

@@ -7,7 +7,7 @@ system clock) and the publication sequence number. All publishers run on this ma
 so the times compare directly and the probe's own scheduling delays do not enter.
 
 Which state a command answers: the controller labels each command's layout dimension
-with the answered state's stamp (jointctl_ros.lockstep.answer_tag). For a node that does
+with the answered state's stamp (jointctl_ros.ros.lockstep.answer_tag). For a node that does
 not, with ``state_decimation: 1`` the controller publishes per cycle the command and then
 controller_state whose header.stamp is the answered state's stamp; both publishers start
 together, so command number i and controller_state number i belong to the same cycle.
@@ -37,7 +37,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from bench.ros_io import Probe
 from bench.stats import summary
-from jointctl_ros.lockstep import PREFIX as ANSWER_PREFIX
+from jointctl_ros.ros.lockstep import PREFIX as ANSWER_PREFIX
 
 _STAMP = struct.Struct("<iI")  # header.stamp after the 4-byte CDR encapsulation header
 _U32 = struct.Struct("<I")

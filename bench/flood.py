@@ -27,10 +27,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from jointctl_ros import robots
-from jointctl_ros.background_node import BackgroundNode
-from jointctl_ros.processes import NodeProcess, node_command, ros_env
-from jointctl_ros.qos import LATCHED, io_qos
+from jointctl_ros.core import robots
+from jointctl_ros.ros.background_node import BackgroundNode
+from jointctl_ros.ros.qos import LATCHED, io_qos
+from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
 
 JOINTS = robots.default_joints("iiwa")
 HOME = (0.0, 0.5, 0.0, -1.0, 0.0, 0.6, 0.0)

@@ -25,9 +25,9 @@ import pinocchio as pin
 
 from bench.stats import interleaved, per_round_ratio, summary
 from bench.subjects import SUBJECTS
-from jointctl_ros.laws import LAWS, make_law
-from jointctl_ros.model import RobotModel
-from jointctl_ros.reference import Reference
+from jointctl_ros.core.laws import LAWS, make_law
+from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.reference import Reference
 
 State = tuple[np.ndarray, np.ndarray, Reference]
 

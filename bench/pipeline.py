@@ -19,9 +19,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from bench.stats import interleaved, summary
-from jointctl_ros.config import load
-from jointctl_ros.controller import Controller
-from jointctl_ros.messages import ControllerStateMessage, JointStateReader, doubles
+from jointctl_ros.core.config import load
+from jointctl_ros.core.controller import Controller
+from jointctl_ros.ros.messages import ControllerStateMessage, JointStateReader, doubles
 
 
 def _batch(fn: Callable[[], Any], calls: int) -> Callable[[], float]:

@@ -12,7 +12,7 @@ each class is a drop-in for the part named in its docstring, with the same resul
   as CDR bytes for ``Publisher.publish(bytes)``, skipping the Python message conversion.
 
 (The former LeanTorqueFilter and fast_check_finite proposals are now the implementation
-of jointctl_ros.safety.TorqueFilter and check_finite.)
+of jointctl_ros.core.safety.TorqueFilter and check_finite.)
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from jointctl_ros.exceptions import StateError
+from jointctl_ros.core.exceptions import StateError
 
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
@@ -37,7 +37,7 @@ def _align(offset: int, alignment: int) -> int:
 class RawJointStateReader:
     """sensor_msgs/JointState CDR bytes -> (stamp [s], q [rad], q̇ [rad/s]).
 
-    Same checks and buffers as jointctl_ros.messages.JointStateReader; the finiteness
+    Same checks and buffers as jointctl_ros.ros.messages.JointStateReader; the finiteness
     check is left to the Controller, which does it anyway.
     """
 

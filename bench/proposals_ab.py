@@ -21,11 +21,11 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from bench.proposals import RawCommandEncoder, RawJointStateReader
 from bench.ros_io import config_params
 from bench.stats import interleaved, per_round_ratio, summary
-from jointctl_ros.config import load
-from jointctl_ros.controller import Controller
-from jointctl_ros.lockstep import answer_tag
-from jointctl_ros.messages import JointStateReader, doubles
-from jointctl_ros.safety import TorqueFilter, check_finite
+from jointctl_ros.core.config import load
+from jointctl_ros.core.controller import Controller
+from jointctl_ros.core.safety import TorqueFilter, check_finite
+from jointctl_ros.ros.lockstep import answer_tag
+from jointctl_ros.ros.messages import JointStateReader, doubles
 
 Pair = tuple[Callable[[], Any], Callable[[], Any]]
 

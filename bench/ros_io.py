@@ -1,6 +1,6 @@
 """ROS plumbing shared by the node benchmarks: child processes and the measuring node.
 
-Every child runs in its own process group (jointctl_ros.processes.NodeProcess) and is
+Every child runs in its own process group (jointctl_ros.tools.processes.NodeProcess) and is
 stopped when the ``with Fleet(...)`` block ends, also on an error. The measuring node
 lives in its own rclpy Context and is spun by the measuring loop itself (no background
 thread): a sample's clock starts and stops in the same thread that spins.
@@ -14,7 +14,6 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -24,9 +23,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from jointctl_ros.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.paths import SOURCE_ROOT as REPO
+from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
 
-REPO = Path(__file__).resolve().parent.parent
 # DDS stays on this machine, in the probe (this process) as in every child.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 CONFIG = REPO / "config"

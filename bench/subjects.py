@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from bench.synthetic_chain import chain_urdf, joint_names
-from jointctl_ros import robots
-from jointctl_ros.model import RobotModel
+from jointctl_ros.core import robots
+from jointctl_ros.core.model import RobotModel
 
 _FINGERS = (("panda_finger_joint1", 0.02), ("panda_finger_joint2", 0.02))
 _IIWA = robots.default_joints("iiwa")

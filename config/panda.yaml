@@ -5,7 +5,7 @@
 # ---- sim_bridge: the PyBullet simulation (contract: docs/bridge.md) ----
 sim_bridge:
   ros__parameters:
-    urdf_path: panda             # a file, or a robot name known to jointctl_ros.robots
+    urdf_path: panda             # a file, or a robot name known to jointctl_ros.core.robots
     joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4,
              panda_joint5, panda_joint6, panda_joint7]
     initial_positions: [0.0, -0.4, 0.0, -2.2, 0.0, 1.9, 0.8]  # [rad]

@@ -23,18 +23,18 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
-from jointctl_ros.config import NODE_NAME, PARAMETERS, READ_ONLY, load, usage
-from jointctl_ros.controller import FAULT, STALE, Controller
-from jointctl_ros.exceptions import JointCtlError, StateError, TrajectoryError
-from jointctl_ros.lockstep import answer_tag
-from jointctl_ros.messages import (
+from jointctl_ros.core.config import NODE_NAME, PARAMETERS, READ_ONLY, load, usage
+from jointctl_ros.core.controller import FAULT, STALE, Controller
+from jointctl_ros.core.exceptions import JointCtlError, StateError, TrajectoryError
+from jointctl_ros.ros.lockstep import answer_tag
+from jointctl_ros.ros.messages import (
     ControllerStateMessage,
     JointStateReader,
     doubles,
     trajectory_from_msg,
 )
-from jointctl_ros.node_runner import declare_from_table, run_node
-from jointctl_ros.qos import LATCHED, MONITOR_HISTORY, deep, io_qos
+from jointctl_ros.ros.qos import LATCHED, MONITOR_HISTORY, deep, io_qos
+from jointctl_ros.ros.runner import declare_from_table, run_node
 
 _LEVELS = {
     "running": DiagnosticStatus.OK,

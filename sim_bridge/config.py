@@ -2,7 +2,7 @@
 
 :data:`PARAMETERS` is what the node declares; :meth:`BridgeConfig.from_params` turns a dict
 of parameter values (from ROS or from plain Python) into a validated, frozen
-:class:`BridgeConfig`. Every refusal is a :class:`~jointctl_ros.exceptions.ConfigError`
+:class:`BridgeConfig`. Every refusal is a :class:`~jointctl_ros.core.exceptions.ConfigError`
 naming the parameter, the value and the rule. No ROS and no pybullet in here: the URDF
 is read and its joints checked with the standard library.
 """
@@ -15,9 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from jointctl_ros import robots
-from jointctl_ros.exceptions import ConfigError, ModelError
-from jointctl_ros.param_types import FLOAT_LIST_KINDS, ParamSpec, typed
+from jointctl_ros.core import robots
+from jointctl_ros.core.exceptions import ConfigError, ModelError
+from jointctl_ros.core.param_types import FLOAT_LIST_KINDS, ParamSpec, typed
 from sim_bridge import urdf as urdf_tools
 
 MODES = ("lockstep", "realtime")

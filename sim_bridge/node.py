@@ -29,10 +29,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
-from jointctl_ros.lockstep import PREFIX as LOCKSTEP_PREFIX
-from jointctl_ros.lockstep import answer_tag, answered_stamp
-from jointctl_ros.node_runner import declare_from_table, run_node
-from jointctl_ros.qos import LATCHED, io_qos
+from jointctl_ros.ros.lockstep import PREFIX as LOCKSTEP_PREFIX
+from jointctl_ros.ros.lockstep import answer_tag, answered_stamp
+from jointctl_ros.ros.qos import LATCHED, io_qos
+from jointctl_ros.ros.runner import declare_from_table, run_node
 from sim_bridge.config import PARAMETERS, BridgeConfig
 
 if TYPE_CHECKING:
@@ -246,7 +246,7 @@ class SimBridge(Node):
                 self._lockstep_timer.reset()
 
     def _answers_last_state(self, msg: Float64MultiArray) -> bool:
-        """True if ``msg`` answers the last published state (see jointctl_ros.lockstep).
+        """True if ``msg`` answers the last published state (see jointctl_ros.ros.lockstep).
 
         An untagged command (a controller that does not label its answers) counts as the
         answer to the last state, the plain "first command after the state" rule.

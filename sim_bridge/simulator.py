@@ -45,7 +45,7 @@ import numpy as np
 import numpy.typing as npt
 import pybullet as p
 
-from jointctl_ros.robots import pybullet_data_path
+from jointctl_ros.core.robots import pybullet_data_path
 from sim_bridge import urdf as urdf_tools
 from sim_bridge.urdf import UrdfError
 

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from test.ros_harness import claim_domain
+from test.support.ros_harness import claim_domain
 
 # DDS must never leave this machine, in any process the tests start.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -18,12 +18,12 @@ import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
-from jointctl_ros import robots
-from jointctl_ros.exceptions import JointCtlError
+from jointctl_ros.core import robots
+from jointctl_ros.core.exceptions import JointCtlError
+from jointctl_ros.core.laws import LAWS
 from jointctl_ros.experiments.context import ExperimentContext, default_domain_id
 from jointctl_ros.experiments.params import parse_overrides
 from jointctl_ros.experiments.results import ScenarioResult
-from jointctl_ros.laws import LAWS
 
 
 def parser() -> argparse.ArgumentParser:

@@ -13,11 +13,11 @@ from functools import cached_property
 from pathlib import Path
 from typing import IO, Any
 
-from jointctl_ros import robots
+from jointctl_ros.core import robots
+from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.model import RobotModel
 from jointctl_ros.experiments.params import NodeParams, law_gains, load_params
 from jointctl_ros.experiments.session import Session
-from jointctl_ros.laws import LAWS
-from jointctl_ros.model import RobotModel
 
 #: the control period of every experiment [s] (the bridge's time_step, lockstep)
 DT = 0.001

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
-from jointctl_ros.trajectory import JointTrajectory, TrajectoryPoint
+from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
 
 
 def on_grid(t: float, dt: float) -> float:

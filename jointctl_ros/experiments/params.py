@@ -18,9 +18,9 @@ from typing import Any
 
 import yaml
 
-from jointctl_ros import robots
-from jointctl_ros.exceptions import ConfigError
-from jointctl_ros.laws import LAWS
+from jointctl_ros.core import robots
+from jointctl_ros.core.exceptions import ConfigError
+from jointctl_ros.core.laws import LAWS
 
 BRIDGE = "sim_bridge"
 CONTROLLER = "joint_space_controller"

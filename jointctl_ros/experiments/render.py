@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jointctl_ros import robots
+from jointctl_ros.core import robots
 from jointctl_ros.experiments import plots
 from jointctl_ros.experiments.recording import Recording
 

@@ -28,13 +28,13 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
 
-from jointctl_ros.background_node import BackgroundNode
+from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments.params import BRIDGE, CONTROLLER, NodeParams
 from jointctl_ros.experiments.recording import Recording
-from jointctl_ros.processes import NodeProcess, node_command, ros_env
-from jointctl_ros.qos import LATCHED
-from jointctl_ros.qos import deep as deep_qos
-from jointctl_ros.trajectory import JointTrajectory
+from jointctl_ros.ros.background_node import BackgroundNode
+from jointctl_ros.ros.qos import LATCHED
+from jointctl_ros.ros.qos import deep as deep_qos
+from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
 
 T = TypeVar("T")
 #: the source tree: ``python -m sim_bridge.node`` must find the package even when the

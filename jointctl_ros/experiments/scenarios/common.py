@@ -9,13 +9,13 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.reference import Reference
+from jointctl_ros.core.trajectory import JointTrajectory, TrajectorySampler
 from jointctl_ros.experiments import motions
 from jointctl_ros.experiments.context import DT
 from jointctl_ros.experiments.recording import Recording
 from jointctl_ros.experiments.session import ExperimentError, Session
-from jointctl_ros.model import RobotModel
-from jointctl_ros.reference import Reference
-from jointctl_ros.trajectory import JointTrajectory, TrajectorySampler
 
 #: simulated lead time [s] between sending a trajectory and its start: the message must
 #: arrive before its start_time, whatever the load of the machine.

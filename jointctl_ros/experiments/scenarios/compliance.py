@@ -15,13 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jointctl_ros.core.laws.impedance import static_deflection
 from jointctl_ros.experiments import metrics, plots
 from jointctl_ros.experiments.context import DT, ExperimentContext
 from jointctl_ros.experiments.recording import Recording
 from jointctl_ros.experiments.results import ScenarioResult, Table
 from jointctl_ros.experiments.scenarios import common
 from jointctl_ros.experiments.session import ExperimentError, Session
-from jointctl_ros.laws.impedance import static_deflection
 
 NAME = "compliance"
 LAW = "impedance"

@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from jointctl_ros.analysis.second_order import msd_response, step_overshoot
 from jointctl_ros.experiments import metrics, plots
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.results import ScenarioResult, Table
 from jointctl_ros.experiments.scenarios import common, gain_sets
-from jointctl_ros.second_order import msd_response, step_overshoot
 
 NAME = "damping"
 LAW = "inverse_dynamics"

@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from jointctl_ros.gains import inertia_scaled_pd_gains
-from jointctl_ros.model import RobotModel
+from jointctl_ros.core.gains import inertia_scaled_pd_gains
+from jointctl_ros.core.model import RobotModel
 
 OMEGA = 10.0  # [rad/s]
 ZETA = 1.0  # [-]

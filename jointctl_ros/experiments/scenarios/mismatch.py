@@ -14,13 +14,13 @@ from typing import Any
 
 import numpy as np
 
+from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments import metrics, motions, plots
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.results import ScenarioResult, Table
 from jointctl_ros.experiments.scenarios import common, gain_sets
 from jointctl_ros.experiments.scenarios.tracking import VIA_OFFSETS
-from jointctl_ros.laws import LAWS
-from jointctl_ros.trajectory import JointTrajectory
 
 NAME = "mismatch"
 ZETA_BASE = 0.7

@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.laws.pd_gravity import lyapunov
+from jointctl_ros.core.model import RobotModel
 from jointctl_ros.experiments import metrics, plots, render
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.recording import Recording
 from jointctl_ros.experiments.results import ScenarioResult, Table
 from jointctl_ros.experiments.scenarios import common, gain_sets
-from jointctl_ros.laws import LAWS
-from jointctl_ros.laws.pd_gravity import lyapunov
-from jointctl_ros.model import RobotModel
 
 NAME = "regulation"
 #: offsets q0 − q_d [rad] of the starting poses (alternating signs: every joint moves)

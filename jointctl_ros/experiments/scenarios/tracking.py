@@ -12,13 +12,13 @@ from collections.abc import Callable
 
 import numpy as np
 
+from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments import metrics, motions, plots
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.recording import Recording
 from jointctl_ros.experiments.results import ScenarioResult, Table
 from jointctl_ros.experiments.scenarios import common, gain_sets
-from jointctl_ros.laws import LAWS
-from jointctl_ros.trajectory import JointTrajectory
 
 NAME = "tracking"
 Builder = Callable[[float], JointTrajectory]

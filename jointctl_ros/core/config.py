@@ -1,0 +1,290 @@
+"""The controller's parameters: one declaration table, one frozen validated config.
+
+:data:`PARAMETERS` is what the node declares (name, kind, default, description) and what
+``controller --help`` prints; :func:`load` turns a plain dict of parameter values into a
+:class:`ControllerConfig` and the :class:`~jointctl_ros.core.model.RobotModel` it refers to.
+Every refusal is a :class:`~jointctl_ros.core.exceptions.ConfigError` naming the parameter,
+the value and the rule. No ROS in here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from jointctl_ros.core import robots
+from jointctl_ros.core.exceptions import ConfigError, ModelError
+from jointctl_ros.core.gains import joint_vector
+from jointctl_ros.core.laws import LAWS, law_class, make_law
+from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.param_types import ParamSpec, typed
+
+NODE_NAME = "joint_space_controller"
+DEFAULT_LAW = "inverse_dynamics"
+
+
+def _gain_specs() -> dict[str, ParamSpec]:
+    specs = {}
+    for law_name, cls in LAWS.items():
+        for gain, (default, doc) in cls.parameters.items():
+            specs[f"{law_name}.{gain}"] = ParamSpec(
+                float(default), "float_or_list", f"{doc}; scalar or one per joint, > 0", True
+            )
+    return specs
+
+
+PARAMETERS: dict[str, ParamSpec] = {
+    "urdf_path": ParamSpec(
+        "",
+        "str",
+        "URDF file, or a known robot name ('iiwa', 'panda'). Empty: iiwa. "
+        "Ignored when robot_description is not empty.",
+    ),
+    "robot_description": ParamSpec("", "str", "URDF XML text; wins over urdf_path."),
+    "joints": ParamSpec(
+        [],
+        "str_list",
+        "Controlled joints, in command order. Empty: the named robot's default joints, "
+        "else every movable joint in URDF order.",
+    ),
+    "locked_joint_names": ParamSpec(
+        [], "str_list", "Uncontrolled joints locked at locked_joint_positions (e.g. fingers)."
+    ),
+    "locked_joint_positions": ParamSpec(
+        [], "float_list", "Position of each locked joint [rad or m], one per locked_joint_names."
+    ),
+    "law": ParamSpec(DEFAULT_LAW, "str", f"Control law: {' | '.join(LAWS)}.", runtime=True),
+    **_gain_specs(),
+    "torque_limits": ParamSpec(
+        [],
+        "float_or_list",
+        "|τ_i| limit [Nm]; empty: the URDF effort limits; may only lower them, > 0.",
+        True,
+    ),
+    "max_torque_rate": ParamSpec(
+        1000.0, "float_or_list", "Torque rate limit [Nm/s], > 0 (.inf disables).", True
+    ),
+    "max_tracking_error": ParamSpec(
+        0.5,
+        "float_or_list",
+        "|q_d − q| [rad] beyond which a fault latches (hold with damping), > 0 (.inf disables).",
+        True,
+    ),
+    "fault_damping": ParamSpec(
+        0.5,
+        "float_or_list",
+        "Damping d [Nm·s/rad] of the fault torque g(q) − d·q̇, ≥ 0. Keep d·Δt/B_ii < 1.",
+        True,
+    ),
+    "state_timeout": ParamSpec(
+        0.5,
+        "float",
+        "Wall time [s] without a joint state after which the controller is stale, > 0.",
+        True,
+    ),
+    "gravity_compensated_by_driver": ParamSpec(
+        False, "bool", "The driver adds g(q) itself (Franka, KUKA FRI): leave g(q) out of τ."
+    ),
+    "state_decimation": ParamSpec(
+        1, "int", "Publish ~/controller_state every N-th command; 0: never, ≥ 0.", True
+    ),
+    "qos_best_effort": ParamSpec(
+        False,
+        "bool",
+        "joint_states and commands best-effort, keep-last 1 (default: reliable, depth 10).",
+    ),
+}
+
+#: parameters that need a restart (they define the model or the topics)
+READ_ONLY = tuple(name for name, spec in PARAMETERS.items() if not spec.runtime)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Validated controller configuration; build it with :func:`load`.
+
+    Per-joint arrays have shape (n,) in the order of :attr:`joints` and are read-only.
+    """
+
+    urdf_source: str  # file path, or "robot_description"
+    joints: tuple[str, ...]
+    locked_positions: Mapping[str, float]
+    law: str
+    #: law name -> gain name -> per-joint values, for every law (a switch uses them)
+    gains: Mapping[str, Mapping[str, np.ndarray]]
+    torque_limits: np.ndarray  # [Nm]
+    max_torque_rate: np.ndarray  # [Nm/s], +inf = off
+    max_tracking_error: np.ndarray  # [rad], +inf = off
+    fault_damping: np.ndarray  # [Nm·s/rad]
+    state_timeout: float  # [s]
+    gravity_compensated_by_driver: bool
+    state_decimation: int
+    qos_best_effort: bool
+    #: the typed parameter values this config was built from (for runtime updates)
+    values: Mapping[str, Any]
+
+    @property
+    def n(self) -> int:
+        return len(self.joints)
+
+    def with_changes(self, changes: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
+        """A new config with runtime ``changes`` applied; raises ConfigError if any is bad.
+
+        Parameters that define the model or the topics (:data:`READ_ONLY`) are refused.
+        """
+        for name, value in changes.items():
+            if name not in PARAMETERS:
+                raise ConfigError(name, value, "is not a parameter of the controller")
+            if name in READ_ONLY:
+                raise ConfigError(name, value, "cannot change at runtime; restart the node")
+        merged = dict(self.values)
+        for name, value in changes.items():
+            merged[name] = typed(name, value, PARAMETERS[name].kind)
+        return _build(merged, model)
+
+
+def load(params: Mapping[str, Any] | None = None) -> tuple[ControllerConfig, RobotModel]:
+    """Validate parameter values (missing ones take their defaults); build the model too.
+
+    Raises:
+        ConfigError: a value breaks its rule, the URDF is unusable or a joint is unknown.
+    """
+    params = dict(params or {})
+    unknown = sorted(set(params) - set(PARAMETERS))
+    if unknown:
+        raise ConfigError(unknown[0], params[unknown[0]], "is not a parameter of the controller")
+    values = {
+        name: typed(name, params.get(name, spec.default), spec.kind)
+        for name, spec in PARAMETERS.items()
+    }
+    model = _model(values)
+    return _build(values, model), model
+
+
+def usage() -> str:
+    """The parameter table, as printed by ``controller --help``."""
+    lines = []
+    for name, spec in PARAMETERS.items():
+        default = spec.default
+        text = str(default).lower() if isinstance(default, bool) else repr(default)
+        flag = "" if spec.runtime else " (restart to change)"
+        lines.append(f"  {name} [{spec.kind}] = {text}{flag}\n      {spec.description}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------- building
+def _model(values: Mapping[str, Any]) -> RobotModel:
+    urdf, robot = _urdf(values["urdf_path"], values["robot_description"])
+    joints = values["joints"] or (list(robots.default_joints(robot)) if robot else None)
+    names, positions = values["locked_joint_names"], values["locked_joint_positions"]
+    if len(names) != len(positions):
+        raise ConfigError(
+            "locked_joint_positions",
+            positions,
+            f"needs one value per entry of locked_joint_names ({len(names)})",
+        )
+    if len(set(names)) != len(names):
+        raise ConfigError("locked_joint_names", names, "no joint may be listed twice")
+    try:
+        return RobotModel.from_urdf(urdf, joints, dict(zip(names, positions, strict=True)))
+    except ModelError as exc:
+        text = str(exc)
+        if "locked" in text:
+            parameter = "locked_joint_names"
+        elif "joint" in text and "URDF does not parse" not in text:
+            parameter = "joints"
+        else:
+            parameter = "robot_description" if values["robot_description"] else "urdf_path"
+        source = values.get(parameter) if parameter != "robot_description" else "<xml>"
+        raise ConfigError(parameter, source, f"must give a usable robot model ({text})") from None
+
+
+def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
+    n = model.n
+    law = values["law"]
+    law_class(law)  # ConfigError listing the known laws
+    gbd = values["gravity_compensated_by_driver"]
+    gains: dict[str, Mapping[str, np.ndarray]] = {}
+    for law_name, cls in LAWS.items():
+        raw = {gain: values[f"{law_name}.{gain}"] for gain in cls.parameters}
+        # make_law is the single place gain rules live; keep its validated vectors.
+        built = make_law(law_name, model, raw, gbd)
+        gains[law_name] = MappingProxyType(dict(built.gains()))
+
+    urdf_limits = np.asarray(model.effort_limit, dtype=float)
+    if values["torque_limits"] in ([], ()):
+        bad = [name for name, v in zip(model.joint_names, urdf_limits, strict=True) if v <= 0]
+        if bad or not np.all(np.isfinite(urdf_limits)):
+            raise ConfigError(
+                "torque_limits",
+                [],
+                f"must be given: the URDF has no usable effort limit for {', '.join(bad)}",
+            )
+        limits = joint_vector("torque_limits", urdf_limits, n)
+    else:
+        limits = joint_vector("torque_limits", values["torque_limits"], n)
+        for i, (lim, urdf) in enumerate(zip(limits, urdf_limits, strict=True)):
+            if urdf > 0 and lim > urdf:
+                raise ConfigError(
+                    "torque_limits",
+                    values["torque_limits"],
+                    f"may only lower the URDF effort limits: entry {i} "
+                    f"({model.joint_names[i]}) exceeds {urdf:g} Nm",
+                )
+    rate = joint_vector("max_torque_rate", values["max_torque_rate"], n, allow_inf=True)
+    tracking = joint_vector("max_tracking_error", values["max_tracking_error"], n, allow_inf=True)
+    damping = joint_vector("fault_damping", values["fault_damping"], n, allow_zero=True)
+    timeout = values["state_timeout"]
+    if not (math.isfinite(timeout) and 0 < timeout <= 3600):
+        raise ConfigError("state_timeout", timeout, "must be > 0 and <= 3600 s")
+    decimation = values["state_decimation"]
+    if decimation < 0:
+        raise ConfigError("state_decimation", decimation, "must be >= 0 (0: off)")
+    return ControllerConfig(
+        urdf_source=(
+            "robot_description" if values["robot_description"] else values["urdf_path"] or "iiwa"
+        ),
+        joints=model.joint_names,
+        locked_positions=MappingProxyType(
+            dict(zip(values["locked_joint_names"], values["locked_joint_positions"], strict=True))
+        ),
+        law=law,
+        gains=MappingProxyType(gains),
+        torque_limits=limits,
+        max_torque_rate=rate,
+        max_tracking_error=tracking,
+        fault_damping=damping,
+        state_timeout=float(timeout),
+        gravity_compensated_by_driver=gbd,
+        state_decimation=decimation,
+        qos_best_effort=values["qos_best_effort"],
+        values=MappingProxyType(dict(values)),
+    )
+
+
+def _urdf(path_param: str, description: str) -> tuple[str, str | None]:
+    """(URDF path or XML text, named robot or None)."""
+    if description.strip():
+        if not description.lstrip().startswith("<"):
+            raise ConfigError("robot_description", description[:40], "must be URDF XML text")
+        return description, None
+    if path_param == "" or path_param in robots.robot_names():
+        robot = path_param or "iiwa"
+        try:
+            return str(robots.urdf_path(robot)), robot
+        except ModelError as exc:
+            raise ConfigError("urdf_path", path_param, str(exc)) from None
+    path = Path(path_param).expanduser()
+    if not path.is_file():
+        raise ConfigError(
+            "urdf_path",
+            path_param,
+            f"must be an existing URDF file or one of: {', '.join(robots.robot_names())}",
+        )
+    return str(path), None

@@ -1,0 +1,296 @@
+"""The per-cycle control pipeline, without ROS.
+
+    joint state (stamp, q, q̇) -> checks -> reference q_d(t) -> tracking monitor
+        -> control law (or the fault torque g(q) − d q̇) -> torque filter -> command
+
+:class:`Controller` owns the trajectory sampler, the active law, the torque filter, the
+tracking monitor and the fault / stale bookkeeping. The node only converts messages and
+calls :meth:`Controller.update` once per joint state. Time is the state's stamp [s].
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from jointctl_ros.core.config import ControllerConfig
+from jointctl_ros.core.exceptions import StateError, TrajectoryError
+from jointctl_ros.core.laws import ControlLaw, law_class, make_law
+from jointctl_ros.core.laws.pd_gravity import PDGravity, lyapunov
+from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.reference import Reference
+from jointctl_ros.core.safety import TorqueFilter, TrackingMonitor, check_finite
+from jointctl_ros.core.trajectory import JointTrajectory, TrajectorySampler
+
+WAITING, RUNNING, STALE, FAULT = "waiting", "running", "stale", "fault"
+_add = np.add.reduce
+
+
+class Controller:
+    """Joint-space torque controller for one robot model.
+
+    After :meth:`update` the attributes :attr:`q`, :attr:`dq`, :attr:`ref`, :attr:`e`,
+    :attr:`de` and :attr:`command` (shape (n,)) describe the last accepted cycle; they are
+    reused buffers, overwritten by the next cycle.
+    """
+
+    def __init__(self, config: ControllerConfig, model: RobotModel) -> None:
+        if tuple(config.joints) != tuple(model.joint_names):
+            raise ValueError("config and model disagree on the joints")
+        self.model = model
+        self.n = n = model.n
+        self.joint_names = model.joint_names
+        self.sampler = TrajectorySampler(
+            model.joint_names, model.position_lower, model.position_upper, model.velocity_limit
+        )
+        self.config = config
+        self.law: ControlLaw = self._make_law(config, config.law)
+        self.filter = TorqueFilter(config.torque_limits, config.max_torque_rate)
+        self.monitor = TrackingMonitor(config.max_tracking_error, model.joint_names)
+        self._fault_damping = np.array(config.fault_damping)
+        # Buffers of the hot path (no allocation per cycle).
+        self.q = np.zeros(n)
+        self.dq = np.zeros(n)
+        self.ref = Reference.zeros(n)
+        self.e = np.zeros(n)
+        self.de = np.zeros(n)
+        self.command = np.zeros(n)
+        self._tau = np.zeros(n)
+        self._zeros = np.zeros(n)
+        self._scratch = np.zeros(n)
+        self._rest = Reference.zeros(n)
+        # Bookkeeping.
+        self.last_stamp: float | None = None
+        self._last_wall: float | None = None
+        self._restart = True  # the next accepted state (re)initialises the hold
+        self._stale = False
+        self.commands = 0
+        self.rejected_states = 0
+        self.rejected_trajectories = 0
+        self.accepted_trajectories = 0
+        # Time base of the latest accepted goal's time_from_start [s] (its header stamp,
+        # or the state stamp at its arrival for stamp 0): tells a client when it started.
+        self.goal_start: float | None = None
+        self.last_rejection = ""
+
+    # ------------------------------------------------------------------ status
+    @property
+    def state(self) -> str:
+        """waiting | running | stale | fault."""
+        if self.last_stamp is None:
+            return WAITING
+        if self._stale:
+            return STALE
+        return FAULT if self.monitor.fault else RUNNING
+
+    @property
+    def fault_reason(self) -> str:
+        return self.monitor.reason
+
+    def status(self) -> dict[str, Any]:
+        """The ``~/status`` fields."""
+        return {
+            "law": self.law.name,
+            "state": self.state,
+            "fault_reason": self.monitor.reason,
+            "commands": self.commands,
+            "rejected_states": self.rejected_states,
+            "rejected_trajectories": self.rejected_trajectories,
+            "accepted_trajectories": self.accepted_trajectories,
+            "goal_start": self.goal_start,
+            "last_rejection": self.last_rejection,
+        }
+
+    def reject_state(self, reason: str) -> None:
+        """Count a state rejected before it reached :meth:`update` (e.g. by the reader)."""
+        self.rejected_states += 1
+        self.last_rejection = reason
+
+    # ------------------------------------------------------------------ cycle
+    def update(
+        self, stamp: float, q: np.ndarray, dq: np.ndarray, wall_time: float | None = None
+    ) -> np.ndarray | None:
+        """One control cycle; returns the command [Nm] (an internal buffer) or None.
+
+        Args:
+            stamp: time of the state [s]; must increase strictly from state to state.
+            q: measured positions [rad], shape (n,), in the controller's joint order.
+            dq: measured velocities [rad/s], shape (n,).
+            wall_time: monotonic wall time of arrival [s] (default: now), for staleness.
+
+        A state that is unusable (wrong shape, NaN/Inf, stamp not after the previous) is
+        rejected: no command, counted, the reason in :attr:`last_rejection`.
+        """
+        try:
+            self._check(stamp, q, dq)
+        except StateError as exc:
+            self.reject_state(str(exc))
+            return None
+        dt = 0.0 if self._restart or self.last_stamp is None else stamp - self.last_stamp
+        self.q[:] = q
+        self.dq[:] = dq
+        if self._restart:
+            self._start_holding()
+        ref = self.sampler.sample(stamp, self.ref)
+        np.subtract(ref.q, self.q, out=self.e)
+        np.subtract(ref.dq, self.dq, out=self.de)
+        tau = self._tau
+        if self.monitor.fault or self.monitor.check(self.e):
+            self._fault_torque(tau)
+        else:
+            self.law.compute_into(self.q, self.dq, ref, tau)
+        self.filter.apply(tau, dt, out=self.command)
+        self.last_stamp = stamp
+        self._last_wall = time.monotonic() if wall_time is None else wall_time
+        self.commands += 1
+        return self.command
+
+    def _check(self, stamp: float, q: np.ndarray, dq: np.ndarray) -> None:
+        if q.shape != (self.n,) or dq.shape != (self.n,):
+            raise StateError(
+                f"state needs {self.n} positions and velocities, got {q.shape} and {dq.shape}"
+            )
+        # One reduction per array: a sum is finite only if every entry is; the slower
+        # per-joint search runs only to name the culprit.
+        if not math.isfinite(_add(q) + _add(dq)):
+            check_finite("position", q, self.joint_names)
+            check_finite("velocity", dq, self.joint_names)
+        if not math.isfinite(stamp):
+            raise StateError(f"stamp is not finite ({stamp})")
+        if not self._restart and self.last_stamp is not None and stamp <= self.last_stamp:
+            word = "repeated" if stamp == self.last_stamp else "out of order"
+            raise StateError(
+                f"stamp {stamp:.9f} s is {word} (previous state {self.last_stamp:.9f} s)"
+            )
+
+    def _start_holding(self) -> None:
+        """Hold the measured position; the filter starts from the law's torque at rest."""
+        self.sampler.hold(self.q)
+        self._rest.q[:] = self.q
+        # τ at q with q̇ = 0 and a resting reference at q: g(q), or 0 when the driver adds it.
+        self.law.compute_into(self.q, self._zeros, self._rest, self._tau)
+        self.filter.reset(self._tau)
+        self._restart = False
+        self._stale = False
+
+    def _fault_torque(self, out: np.ndarray) -> np.ndarray:
+        """τ = g(q) − d q̇ (g left out when the driver adds it)."""
+        if self.config.gravity_compensated_by_driver:
+            out.fill(0.0)
+        else:
+            self.model.gravity_into(self.q, out)
+        np.multiply(self._fault_damping, self.dq, out=self._scratch)
+        out -= self._scratch
+        return out
+
+    # ------------------------------------------------------------------ staleness
+    def check_stale(self, now_wall: float | None = None) -> bool:
+        """Go stale when no state arrived for ``state_timeout`` [s] of wall time.
+
+        Returns True exactly once, at the transition. The next accepted state resumes by
+        holding its measured position (and may carry any stamp: a driver restart).
+        """
+        if self._stale or self._last_wall is None:
+            return False
+        now = time.monotonic() if now_wall is None else now_wall
+        if now - self._last_wall > self.config.state_timeout:
+            self._stale = True
+            self._restart = True
+            return True
+        return False
+
+    # ------------------------------------------------------------------ commands
+    def set_trajectory(self, traj: JointTrajectory, now: float | None = None) -> None:
+        """Start ``traj`` (time base: state stamps); raises TrajectoryError if refused.
+
+        ``now`` defaults to the last state's stamp. A latched fault is cleared, and then
+        the motion starts from the current measured position (no jump).
+        """
+        try:
+            if self.last_stamp is None:
+                raise TrajectoryError("no joint state received yet")
+            if self._restart:
+                # Resuming holds the measured position (and the driver's clock may have
+                # restarted), which would silently discard an accepted goal.
+                raise TrajectoryError("no current joint state (stale); send the goal again later")
+            now = self.last_stamp if now is None else now
+            self.sampler.validate(traj, now)
+            if self.monitor.fault:
+                self.sampler.hold(self.q)
+            self.sampler.set_trajectory(traj, now, self.q)
+        except TrajectoryError as exc:
+            self.rejected_trajectories += 1
+            self.last_rejection = f"trajectory rejected: {exc}"
+            raise
+        self.monitor.clear()
+        self.accepted_trajectories += 1
+        self.goal_start = now if traj.start_time == 0.0 else traj.start_time
+
+    def hold(self, now: float | None = None) -> str:
+        """Stop the trajectory and hold; clears a fault. Returns what is held.
+
+        Without a fault the current reference is held; after a fault, the measured
+        position (the reference may be far away).
+        """
+        if self.last_stamp is None:
+            raise TrajectoryError("no joint state received yet")
+        if self._restart:
+            return "no current joint state (stale): the next state will be held"
+        if self.monitor.fault:
+            self.sampler.hold(self.q)
+            self.monitor.clear()
+            return "fault cleared; holding the measured position"
+        self.sampler.hold_current(self.last_stamp if now is None else now)
+        return "holding the current reference"
+
+    # ------------------------------------------------------------------ reconfiguration
+    def switch_law(self, name: str, gains: Mapping[str, Any] | None = None) -> ControlLaw:
+        """Make ``name`` the active law (gains: the config's unless given).
+
+        Raises ConfigError and changes nothing when invalid. The reference is untouched.
+        """
+        law_class(name)  # ConfigError listing the known laws, before any lookup
+        law = make_law(
+            name,
+            self.model,
+            self.config.gains[name] if gains is None else gains,
+            self.config.gravity_compensated_by_driver,
+        )
+        self.law = law
+        return law
+
+    def set_gains(self, gains: Mapping[str, Any]) -> ControlLaw:
+        """New gains for the active law (unnamed ones keep their value); ConfigError if bad."""
+        merged = dict(self.law.gains())
+        merged.update(gains)
+        return self.switch_law(self.law.name, merged)
+
+    def apply_config(self, config: ControllerConfig) -> None:
+        """Adopt a validated runtime config: law, gains, limits, monitor, damping, timeout.
+
+        Everything is built before anything changes; the torque filter continues from the
+        last command so the rate limit still holds across the change.
+        """
+        law = self._make_law(config, config.law)
+        filt = TorqueFilter(config.torque_limits, config.max_torque_rate)
+        if self.commands:
+            filt.reset(self.filter.last)
+        monitor = TrackingMonitor(config.max_tracking_error, self.joint_names)
+        monitor.fault, monitor.reason = self.monitor.fault, self.monitor.reason
+        self.law, self.filter, self.monitor = law, filt, monitor
+        self._fault_damping = np.array(config.fault_damping)
+        self.config = config
+
+    def _make_law(self, config: ControllerConfig, name: str) -> ControlLaw:
+        return make_law(name, self.model, config.gains[name], config.gravity_compensated_by_driver)
+
+    # ------------------------------------------------------------------ observers
+    def lyapunov(self) -> float | None:
+        """V = ½ q̇ᵀB(q)q̇ + ½ eᵀK_P e [J] of the last cycle when the law is PD+g, else None."""
+        if not isinstance(self.law, PDGravity) or self.last_stamp is None:
+            return None
+        return lyapunov(self.model, self.q, self.dq, self.ref.q, self.law.kp)

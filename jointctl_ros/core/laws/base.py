@@ -1,0 +1,80 @@
+"""The one interface every control law implements."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+
+from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.reference import Reference
+
+
+class ControlLaw(ABC):
+    """τ = law(q, q̇, q_d, q̇_d, q̈_d) for one robot model.
+
+    Subclasses set :attr:`name` and :attr:`parameters` (the gain names, each with its
+    default and a description) and implement :meth:`compute`.
+
+    ``gravity_compensated_by_driver``: real Franka and KUKA drivers add g(q) themselves;
+    then the law leaves g(q) out of τ.
+    """
+
+    name: ClassVar[str]
+    #: gain name -> (default, description); the node declares them as ``<name>.<gain>``.
+    parameters: ClassVar[Mapping[str, tuple[float, str]]]
+
+    def __init__(
+        self,
+        model: RobotModel,
+        gains: Mapping[str, Any],
+        gravity_compensated_by_driver: bool = False,
+    ) -> None:
+        self.model = model
+        self.n = model.n
+        self.gravity_compensated_by_driver = gravity_compensated_by_driver
+        self._set_gains(gains)
+        # Scratch space reused every cycle (the hot path allocates nothing). The position
+        # and velocity errors are the two halves of one flat array so that one ufunc
+        # scales both by their gains: on 7-element arrays a numpy call costs far more than
+        # its arithmetic, so fewer calls is what makes a law cheap (bench/law_compute.py).
+        # Flat, not (2, n): a 2-D ufunc costs almost as much as two 1-D ones.
+        self._err = np.zeros(2 * self.n)
+        self._e, self._de = self._err[: self.n], self._err[self.n :]
+        self._y = np.zeros(self.n)
+
+    @property
+    def gravity_compensated_by_driver(self) -> bool:
+        return self._gravity_by_driver
+
+    @gravity_compensated_by_driver.setter
+    def gravity_compensated_by_driver(self, value: bool) -> None:
+        self._gravity_by_driver = bool(value)
+        # Bound once here, not looked up per cycle.
+        self._rnea = self.model.rnea_function(gravity=not self._gravity_by_driver)
+        self._gravity = self.model.gravity_function()
+
+    @abstractmethod
+    def _set_gains(self, gains: Mapping[str, Any]) -> None:
+        """Validate and store the gains; raise ConfigError naming the bad one."""
+
+    @abstractmethod
+    def gains(self) -> dict[str, np.ndarray]:
+        """The gains in force, by name, each of shape (n,)."""
+
+    @abstractmethod
+    def compute_into(
+        self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
+    ) -> np.ndarray:
+        """Write τ [Nm] (shape (n,)) into ``out`` and return it."""
+
+    def compute(self, q: np.ndarray, dq: np.ndarray, ref: Reference) -> np.ndarray:
+        """τ [Nm], shape (n,), for measured q [rad], q̇ [rad/s] and the reference."""
+        return self.compute_into(
+            np.asarray(q, dtype=float), np.asarray(dq, dtype=float), ref, np.empty(self.n)
+        )
+
+    def _param(self, gain: str) -> str:
+        return f"{self.name}.{gain}"

@@ -1,0 +1,76 @@
+"""Joint impedance control: the general law of NOTES.md item 2.
+
+    τ = B(q) [q̈_d + M_d⁻¹ (K_d (q_d − q) + D_d (q̇_d − q̇))] + C(q, q̇) q̇ + g(q)
+
+computed as one RNEA pass with y = q̈_d + M_d⁻¹(...). For a stationary reference
+(q̇_d = q̈_d = 0) it is exactly the seed's formula. Closed loop on an exact model, with an
+external joint torque τ_ext and e' = q − q_d:
+
+    M_d ë' + D_d ė' + K_d e' = M_d B(q)⁻¹ τ_ext
+
+so the static deflection is K_d⁻¹ M_d B(q)⁻¹ τ_ext: the apparent joint stiffness is K_d
+only when M_d = B(q). :func:`static_deflection` gives that prediction.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+import numpy.typing as npt
+from numpy import add, multiply, subtract
+
+from jointctl_ros.core.gains import finite_products, joint_vector
+from jointctl_ros.core.laws.base import ControlLaw
+from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.reference import Reference
+
+
+class Impedance(ControlLaw):
+    name: ClassVar[str] = "impedance"
+    parameters: ClassVar[Mapping[str, tuple[float, str]]] = {
+        "stiffness": (50.0, "desired joint stiffness K_d per joint [Nm/rad]"),
+        "damping": (5.0, "desired joint damping D_d per joint [Nm·s/rad]"),
+        "inertia": (0.5, "desired joint inertia M_d per joint [kg m²]"),
+    }
+
+    def _set_gains(self, gains: Mapping[str, Any]) -> None:
+        self.stiffness = joint_vector(self._param("stiffness"), gains["stiffness"], self.n)
+        self.damping = joint_vector(self._param("damping"), gains["damping"], self.n)
+        self.inertia = joint_vector(self._param("inertia"), gains["inertia"], self.n)
+        # Diagonal M_d: M_d⁻¹ K_d and M_d⁻¹ D_d are elementwise, precomputed once.
+        with np.errstate(over="ignore"):
+            self._k_over_m = self.stiffness / self.inertia
+            self._d_over_m = self.damping / self.inertia
+        finite_products(self._param("inertia"), gains["inertia"], self._k_over_m, self._d_over_m)
+        self._gain_rows = np.concatenate([self._k_over_m, self._d_over_m])
+
+    def gains(self) -> dict[str, np.ndarray]:
+        return {"stiffness": self.stiffness, "damping": self.damping, "inertia": self.inertia}
+
+    def compute_into(
+        self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
+    ) -> np.ndarray:
+        e, de, y = self._e, self._de, self._y
+        subtract(ref.q, q, e)
+        subtract(ref.dq, dq, de)
+        multiply(self._err, self._gain_rows, self._err)  # [M_d⁻¹K_d e; M_d⁻¹D_d ė]
+        add(e, de, y)
+        add(y, ref.ddq, y)
+        return self._rnea(q, dq, y, out)
+
+
+def static_deflection(
+    model: RobotModel,
+    q: npt.ArrayLike,
+    tau_ext: npt.ArrayLike,
+    stiffness: npt.ArrayLike,
+    inertia: npt.ArrayLike,
+) -> np.ndarray:
+    """Predicted steady-state q − q_d [rad] under an external joint torque τ_ext [Nm].
+
+    K_d⁻¹ M_d B(q)⁻¹ τ_ext, diagonal K_d and M_d, shape (n,).
+    """
+    b_inv_tau = np.linalg.solve(model.B(q), np.asarray(tau_ext, dtype=float))
+    return np.asarray(inertia, dtype=float) * b_inv_tau / np.asarray(stiffness, dtype=float)

@@ -1,0 +1,49 @@
+"""Inverse dynamics (computed-torque) control, eqs. (59)-(60) of the seed.
+
+    y = q̈_d + K_P (q_d − q) + K_D (q̇_d − q̇),   K_P = diag(ω²), K_D = diag(2ζω)
+    τ = B(q) y + C(q, q̇) q̇ + g(q) = RNEA(q, q̇, y)     (one recursive Newton-Euler pass)
+
+On an exact model every joint's error e = q_d − q obeys ë + 2ζω ė + ω² e = 0 (the seed's
+eq. (63) has K_P and K_D swapped; this is the correct form).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy import add, multiply, subtract
+
+from jointctl_ros.core.gains import finite_products, joint_vector, kp_kd_from_frequency
+from jointctl_ros.core.laws.base import ControlLaw
+from jointctl_ros.core.reference import Reference
+
+
+class InverseDynamics(ControlLaw):
+    name: ClassVar[str] = "inverse_dynamics"
+    parameters: ClassVar[Mapping[str, tuple[float, str]]] = {
+        "omega": (20.0, "natural frequency ω of each joint's error dynamics [rad/s]"),
+        "zeta": (1.0, "damping ratio ζ of each joint's error dynamics [-]"),
+    }
+
+    def _set_gains(self, gains: Mapping[str, Any]) -> None:
+        self.omega = joint_vector(self._param("omega"), gains["omega"], self.n)
+        self.zeta = joint_vector(self._param("zeta"), gains["zeta"], self.n)
+        self.kp, self.kd = kp_kd_from_frequency(self.omega, self.zeta)
+        finite_products(self._param("omega"), gains["omega"], self.kp, self.kd)
+        self._gain_rows = np.concatenate([self.kp, self.kd])
+
+    def gains(self) -> dict[str, np.ndarray]:
+        return {"omega": self.omega, "zeta": self.zeta}
+
+    def compute_into(
+        self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
+    ) -> np.ndarray:
+        e, de, y = self._e, self._de, self._y
+        subtract(ref.q, q, e)
+        subtract(ref.dq, dq, de)
+        multiply(self._err, self._gain_rows, self._err)  # [K_P e; K_D ė]
+        add(e, de, y)
+        add(y, ref.ddq, y)
+        return self._rnea(q, dq, y, out)

@@ -1,0 +1,65 @@
+"""PD control with gravity compensation, eq. (54) of the seed.
+
+    τ = g(q) + K_P (q_d − q) + K_D (q̇_d − q̇)
+
+With a stationary reference (q̇_d = 0) this is exactly the seed's law, and
+V = ½ q̇ᵀ B(q) q̇ + ½ eᵀ K_P e is non-increasing (V̇ = −q̇ᵀ K_D q̇). For a moving reference
+the damping term acts on the velocity error, but the law has no inertia feedforward, so
+it lags: that is the seed's point against it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy import add, multiply, subtract
+
+from jointctl_ros.core.gains import joint_vector
+from jointctl_ros.core.laws.base import ControlLaw
+from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.reference import Reference
+
+
+class PDGravity(ControlLaw):
+    name: ClassVar[str] = "pd_gravity"
+    parameters: ClassVar[Mapping[str, tuple[float, str]]] = {
+        "kp": (100.0, "proportional gain K_P per joint [Nm/rad]"),
+        "kd": (10.0, "derivative gain K_D per joint [Nm·s/rad]"),
+    }
+
+    def _set_gains(self, gains: Mapping[str, Any]) -> None:
+        self.kp = joint_vector(self._param("kp"), gains["kp"], self.n)
+        self.kd = joint_vector(self._param("kd"), gains["kd"], self.n)
+        self._gain_rows = np.concatenate([self.kp, self.kd])
+
+    def gains(self) -> dict[str, np.ndarray]:
+        return {"kp": self.kp, "kd": self.kd}
+
+    def compute_into(
+        self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
+    ) -> np.ndarray:
+        e, de = self._e, self._de
+        subtract(ref.q, q, e)
+        subtract(ref.dq, dq, de)
+        multiply(self._err, self._gain_rows, self._err)  # [K_P e; K_D ė]
+        if self._gravity_by_driver:
+            add(e, de, out)
+        else:
+            self._gravity(q, out)
+            add(out, e, out)
+            add(out, de, out)
+        return out
+
+    def lyapunov(self, q: np.ndarray, dq: np.ndarray, q_d: np.ndarray) -> float:
+        """V = ½ q̇ᵀ B(q) q̇ + ½ eᵀ K_P e [J], e = q_d − q (the seed's Lyapunov function)."""
+        return lyapunov(self.model, q, dq, q_d, self.kp)
+
+
+def lyapunov(
+    model: RobotModel, q: np.ndarray, dq: np.ndarray, q_d: np.ndarray, kp: np.ndarray
+) -> float:
+    """V = ½ q̇ᵀ B(q) q̇ + ½ eᵀ K_P e [J] with diagonal K_P = diag(kp)."""
+    e = np.asarray(q_d, dtype=float) - np.asarray(q, dtype=float)
+    return model.kinetic_energy(q, dq) + 0.5 * float(e @ (kp * e))

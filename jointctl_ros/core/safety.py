@@ -1,0 +1,170 @@
+"""The safety layer between a control law and the actuators.
+
+Every torque that leaves the controller goes through :class:`TorqueFilter`: non-finite
+entries are replaced by the last safe value, then the torque is clamped to the effort
+limits and its rate of change is limited. Nothing it returns is ever NaN or Inf.
+:class:`TrackingMonitor` latches a fault when the tracking error grows too large.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from jointctl_ros.core.exceptions import StateError
+from jointctl_ros.core.gains import joint_vector
+
+_add = np.add.reduce
+
+
+def check_finite(field: str, values: np.ndarray, joint_names: Sequence[str]) -> None:
+    """Raise StateError naming the first joint whose value is NaN or Inf."""
+    # One reduction decides the common case: a sum is finite only if every entry is
+    # (finite values whose sum overflows fall through to the exact check).
+    if math.isfinite(_add(values)):
+        return
+    bad = ~np.isfinite(values)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise StateError(f"{field} of joint {joint_names[i]!r} is not finite ({values[i]})")
+
+
+class TorqueFilter:
+    """Clamp, rate-limit and sanitise torque commands.
+
+    Args:
+        effort_limit: |τ_i| ≤ effort_limit_i [Nm], shape (n,), finite and > 0.
+        max_torque_rate: |Δτ_i| ≤ max_torque_rate_i · Δt [Nm/s]; +inf disables it.
+        max_step_dt: the Δt credited to one step is capped at this [s], so a long gap in
+            the state stream (a driver restart) cannot license a large torque jump.
+
+    The flags :attr:`clamped` and :attr:`rate_limited` describe the last :meth:`apply`;
+    they are computed from that cycle's buffers when read (the diagnostics read them once
+    a second), which keeps the per-cycle work to a handful of numpy calls.
+    """
+
+    def __init__(
+        self,
+        effort_limit: npt.ArrayLike,
+        max_torque_rate: npt.ArrayLike = np.inf,
+        max_step_dt: float = 0.01,
+    ) -> None:
+        limit = np.asarray(effort_limit, dtype=float)
+        n = limit.shape[0]
+        self.effort_limit = joint_vector("torque_limits", limit, n)
+        self.max_torque_rate = joint_vector("max_torque_rate", max_torque_rate, n, allow_inf=True)
+        if not (np.isfinite(max_step_dt) and max_step_dt > 0):
+            raise ValueError(f"max_step_dt must be finite and > 0, got {max_step_dt}")
+        self.max_step_dt = float(max_step_dt)
+        self.n = n
+        self._neg_limit = -self.effort_limit
+        self._last = np.zeros(n)
+        self._has_last = False
+        self._step = np.zeros(n)  # rate bound per step [Nm], for Δt = self._dt_key
+        self._dt_key: float | None = None
+        self._lo, self._hi = np.empty(n), np.empty(n)
+        self._pre, self._post = np.zeros(n), np.zeros(n)  # before/after the rate clip
+        self._applied = self._rate_applied = False
+        #: counter for diagnostics
+        self.nonfinite_count = 0
+
+    @property
+    def clamped(self) -> bool:
+        """True if the last command reached an effort limit on some joint."""
+        return self._applied and bool(np.any(np.abs(self._pre) >= self.effort_limit))
+
+    @property
+    def rate_limited(self) -> bool:
+        """True if the rate limit changed the last command."""
+        return self._rate_applied and not np.array_equal(self._pre, self._post)
+
+    @property
+    def last(self) -> np.ndarray:
+        """The last torque returned (a copy), zeros before the first."""
+        return self._last.copy()
+
+    def reset(self, tau: npt.ArrayLike | None = None) -> None:
+        """Forget the history; the next command is rate-limited relative to ``tau``.
+
+        With ``tau=None`` the next command is not rate-limited (only clamped).
+        """
+        if tau is None:
+            self._has_last = False
+            self._last.fill(0.0)
+        else:
+            t = np.asarray(tau, dtype=float)
+            self._last[:] = np.where(np.isfinite(t), t, 0.0)
+            np.clip(self._last, self._neg_limit, self.effort_limit, out=self._last)
+            self._has_last = True
+
+    def apply(self, tau: np.ndarray, dt: float, out: np.ndarray | None = None) -> np.ndarray:
+        """Return the safe torque for this step [Nm], shape (n,); ``out`` may alias ``tau``.
+
+        Args:
+            tau: the law's torque, shape (n,).
+            dt: time since the previous command [s]; non-finite or negative counts as 0.
+        """
+        if out is None:
+            out = np.empty(self.n)
+        if not math.isfinite(_add(tau)):  # NaN/Inf (or a sum that overflows)
+            finite = np.isfinite(tau)
+            if not finite.all():
+                self.nonfinite_count += 1
+                tau = np.where(finite, tau, self._last)
+        np.clip(tau, self._neg_limit, self.effort_limit, out=out)
+        np.copyto(self._pre, out)
+        self._rate_applied = self._has_last
+        if self._has_last:
+            if dt != self._dt_key:  # Δt is constant in a steady loop (NaN never matches)
+                self._dt_key = dt
+                step_dt = min(dt if math.isfinite(dt) and dt > 0 else 0.0, self.max_step_dt)
+                if step_dt > 0:
+                    np.multiply(self.max_torque_rate, step_dt, out=self._step)
+                else:
+                    # inf * 0 would be nan: a disabled limit stays disabled at Δt = 0.
+                    np.copyto(self._step, np.where(np.isinf(self.max_torque_rate), np.inf, 0.0))
+            np.subtract(self._last, self._step, out=self._lo)
+            np.add(self._last, self._step, out=self._hi)
+            np.clip(out, self._lo, self._hi, out=out)
+            np.copyto(self._post, out)
+        np.copyto(self._last, out)
+        self._has_last = self._applied = True
+        return out
+
+
+class TrackingMonitor:
+    """Latch a fault when |q_d − q| exceeds ``max_tracking_error`` on any joint.
+
+    The fault stays until :meth:`clear` is called (a hold request or a new trajectory).
+    """
+
+    def __init__(self, max_tracking_error: npt.ArrayLike, joint_names: Sequence[str]) -> None:
+        self.joint_names = tuple(joint_names)
+        self.max_error = joint_vector(
+            "max_tracking_error", max_tracking_error, len(self.joint_names), allow_inf=True
+        )
+        self.fault = False
+        self.reason = ""
+
+    def check(self, error: np.ndarray) -> bool:
+        """Update with the current error e = q_d − q [rad]; True if a fault is active.
+
+        Non-finite errors trip the fault too.
+        """
+        if not self.fault:
+            bad = ~(np.abs(error) <= self.max_error)  # also true for NaN
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                self.fault = True
+                self.reason = (
+                    f"tracking error of joint {self.joint_names[i]!r} is {error[i]:.4g} rad, "
+                    f"beyond max_tracking_error {self.max_error[i]:.4g} rad"
+                )
+        return self.fault
+
+    def clear(self) -> None:
+        self.fault = False
+        self.reason = ""

@@ -1,0 +1,89 @@
+"""An rclpy node of a tool's own, spun in a background thread (ROS layer, not core).
+
+The experiments' recorder, the flood script and the topic-level tests all need the same
+thing: a node in a private context and domain, callbacks served while the caller's code
+runs, and a way to wait for a condition with a timeout instead of sleeping.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from jointctl_ros.tools.processes import keep_dds_local
+
+T = TypeVar("T")
+
+
+class BackgroundNode:
+    """``self.node`` in its own context and ``domain``; spun until :meth:`close`.
+
+    Subclasses may create their subscriptions after ``super().__init__``: the executor
+    picks new entities up on its next turn. :attr:`timeout_error` is the exception
+    :meth:`wait_for` raises (AssertionError in tests, a tool's own error elsewhere).
+    """
+
+    timeout_error: type[Exception] = TimeoutError
+
+    def __init__(self, domain: int, name: str) -> None:
+        keep_dds_local()  # this process joins DDS itself: loopback unless the user chose
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # the context was shut down under us
+                if self.context.ok():
+                    raise
+                return
+            with self._cond:
+                self._cond.notify_all()
+
+    def wait_for(self, predicate: Callable[[], T], timeout: float, what: str = "") -> T:
+        """Wait until ``predicate()`` is truthy (wall ``timeout`` [s]) and return it."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                value = predicate()
+                if value:
+                    return value
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise self.timeout_error(f"timed out after {timeout:g} s waiting for {what}")
+                self._cond.wait(min(left, 0.1))
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
+        """Call a service and return its reply (``timeout_error`` if none comes)."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            self.wait_for(client.service_is_ready, timeout, f"service {name}")
+            future = client.call_async(request)
+            self.wait_for(future.done, timeout, f"reply from {name}")
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self) -> None:
+        # Stop the spin thread before destroying what it waits on: an executor shut down
+        # under a running spin_once raises InvalidHandle from its guard condition.
+        self._stop.set()
+        self._thread.join(5.0)
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)

@@ -1,0 +1,158 @@
+"""Conversions between ROS messages and the core's plain types.
+
+Joint states are mapped by name through an index cached per incoming name list, so a
+driver that publishes its joints in another order, or extra joints, costs nothing per
+cycle. Outgoing messages are built once and filled in place.
+"""
+
+from __future__ import annotations
+
+import math
+from array import array
+from collections.abc import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
+from trajectory_msgs.msg import JointTrajectoryPoint
+
+from jointctl_ros.core.exceptions import StateError
+from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
+
+_add = np.add.reduce
+
+#: indices of the points of ``~/controller_state``
+REFERENCE, FEEDBACK, ERROR, OUTPUT = 0, 1, 2, 3
+
+
+def stamp_to_sec(stamp: Time | Duration) -> float:
+    """builtin_interfaces Time/Duration -> seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _as_array(values: Sequence[float]) -> np.ndarray:
+    # rclpy hands float64[] fields over as array('d'): view it without copying.
+    if isinstance(values, array):
+        return np.frombuffer(values, dtype=float) if len(values) else np.zeros(0)
+    return np.asarray(values, dtype=float)
+
+
+def doubles(values: np.ndarray) -> array:
+    """A float64 array as array('d'), the fastest form rclpy takes for float64[] fields."""
+    return array("d", values.tobytes())
+
+
+class JointStateReader:
+    """sensor_msgs/JointState -> q [rad], q̇ [rad/s] in the controller's joint order.
+
+    Args:
+        joint_names: the controlled joints, in the controller's order.
+    """
+
+    def __init__(self, joint_names: Sequence[str]) -> None:
+        self.joint_names = tuple(joint_names)
+        self.n = len(self.joint_names)
+        self._names: list[str] | None = None  # the incoming name list the index is for
+        self._index = np.zeros(self.n, dtype=np.intp)
+        self.q = np.zeros(self.n)
+        self.dq = np.zeros(self.n)
+
+    def read(self, msg: JointState) -> tuple[np.ndarray, np.ndarray]:
+        """Fill and return (q, q̇), shape (n,) each (reused buffers).
+
+        Raises:
+            StateError: a controlled joint is missing, a field has the wrong length, or a
+                value is NaN/Inf; the message names the joint or the field.
+        """
+        names = msg.name
+        if names != self._names:
+            self._rebuild(names)
+        m = len(names)
+        position, velocity = _as_array(msg.position), _as_array(msg.velocity)
+        if position.shape[0] != m:
+            raise StateError(f"joint_states: position has {position.shape[0]} values for {m} names")
+        if velocity.shape[0] != m:
+            raise StateError(
+                f"joint_states: velocity has {velocity.shape[0]} values for {m} names "
+                "(the controller needs velocities)"
+            )
+        np.take(position, self._index, out=self.q)
+        np.take(velocity, self._index, out=self.dq)
+        if math.isfinite(_add(self.q) + _add(self.dq)):  # one reduction each, usually
+            return self.q, self.dq
+        for field, values in (("position", self.q), ("velocity", self.dq)):
+            if not np.all(np.isfinite(values)):
+                i = int(np.flatnonzero(~np.isfinite(values))[0])
+                raise StateError(
+                    f"joint_states: {field} of joint {self.joint_names[i]!r} is not finite "
+                    f"({values[i]})"
+                )
+        return self.q, self.dq
+
+    def _rebuild(self, names: Sequence[str]) -> None:
+        lookup = {name: i for i, name in enumerate(names)}
+        missing = [name for name in self.joint_names if name not in lookup]
+        if missing:
+            self._names = None  # keep checking: the next message may be complete
+            raise StateError(
+                f"joint_states: controlled joint(s) {', '.join(map(repr, missing))} missing "
+                f"(message names: {', '.join(names) or 'none'})"
+            )
+        if len(lookup) != len(names):
+            self._names = None
+            raise StateError("joint_states: a joint name appears twice")
+        self._index[:] = [lookup[name] for name in self.joint_names]
+        self._names = list(names)
+
+
+def trajectory_from_msg(msg: JointTrajectoryMsg) -> JointTrajectory:
+    """trajectory_msgs/JointTrajectory -> core JointTrajectory (stamp 0 = start now)."""
+    points = tuple(
+        TrajectoryPoint(
+            time_from_start=stamp_to_sec(p.time_from_start),
+            positions=tuple(p.positions),
+            velocities=tuple(p.velocities),
+            accelerations=tuple(p.accelerations),
+        )
+        for p in msg.points
+    )
+    return JointTrajectory(tuple(msg.joint_names), points, stamp_to_sec(msg.header.stamp))
+
+
+class ControllerStateMessage:
+    """The prebuilt ``~/controller_state`` message, filled in place each time.
+
+    points[0] reference (q_d, q̇_d, q̈_d), points[1] feedback (q, q̇), points[2] error
+    (e = q_d − q, ė = q̇_d − q̇), points[3] output (effort = commanded τ).
+    """
+
+    def __init__(self, joint_names: Sequence[str]) -> None:
+        self.msg = JointTrajectoryMsg()
+        self.msg.joint_names = list(joint_names)
+        self.msg.points = [JointTrajectoryPoint() for _ in range(4)]
+
+    def fill(
+        self,
+        stamp: Time,
+        q_d: np.ndarray,
+        dq_d: np.ndarray,
+        ddq_d: np.ndarray,
+        q: np.ndarray,
+        dq: np.ndarray,
+        e: np.ndarray,
+        de: np.ndarray,
+        tau: np.ndarray,
+    ) -> JointTrajectoryMsg:
+        msg = self.msg
+        msg.header.stamp = stamp
+        ref, fb, err, out = msg.points
+        ref.positions, ref.velocities, ref.accelerations = (
+            doubles(q_d),
+            doubles(dq_d),
+            doubles(ddq_d),
+        )
+        fb.positions, fb.velocities = doubles(q), doubles(dq)
+        err.positions, err.velocities = doubles(e), doubles(de)
+        out.effort = doubles(tau)
+        return msg

@@ -1,0 +1,110 @@
+"""Node support shared by the controller and the bridge: declaring, running, stopping.
+
+:func:`declare_from_table` declares a node's :class:`~jointctl_ros.core.param_types.ParamSpec`
+table; :func:`run_node` is the body of a node's ``main()``: build the node, spin it, and
+turn every way of stopping into an exit code. This is the one module of the package,
+besides the nodes, that imports rclpy.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from collections.abc import Callable, Collection, Mapping, Sequence
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.exceptions import InvalidParameterTypeException, ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from jointctl_ros.core.exceptions import ConfigError
+from jointctl_ros.core.param_types import ParamSpec
+
+_TYPES = {
+    "str": ParameterType.PARAMETER_STRING,
+    "bool": ParameterType.PARAMETER_BOOL,
+    "int": ParameterType.PARAMETER_INTEGER,
+}
+
+#: a startup failure: the exception type(s), and the words before the exception text
+StartupError = tuple[type[Exception] | tuple[type[Exception], ...], str]
+
+
+def declare_from_table(
+    node: Node, table: Mapping[str, ParamSpec], owner: str, read_only: Collection[str] = ()
+) -> dict[str, Any]:
+    """Declare every parameter of ``table`` on ``node``; return {name: value as given}.
+
+    Strings, booleans and ints are strictly typed; numbers and lists are dynamically
+    typed, so that ints are accepted where floats are meant and a scalar where a list
+    may be. Overrides that are not in the table are logged as "not a <owner> parameter".
+    """
+    values: dict[str, Any] = {}
+    for name, spec in table.items():
+        descriptor = ParameterDescriptor(
+            description=f"[{spec.kind}] {spec.description}", read_only=name in read_only
+        )
+        if spec.kind in _TYPES:
+            descriptor.type = _TYPES[spec.kind]
+        else:
+            descriptor.dynamic_typing = True
+        values[name] = node.declare_parameter(name, spec.default, descriptor).value
+    overrides = getattr(node, "_parameter_overrides", {}) or {}
+    for name in sorted(set(overrides) - set(table) - {"use_sim_time"}):
+        node.get_logger().warning(f"parameter {name!r} is not a {owner} parameter; ignored")
+    return values
+
+
+def run_node(
+    make_node: Callable[[], Node],
+    name: str,
+    args: list[str] | None = None,
+    startup_errors: Sequence[StartupError] = (),
+) -> int:
+    """Init rclpy, build the node, spin it until shutdown; return the exit code.
+
+    0 on SIGINT/SIGTERM, also when the signal arrives while the node is being built or
+    while the executor builds its wait set. 2 with exactly one stderr line
+    ``[<name>] invalid parameter ...`` for a ConfigError or a ROS parameter error, or
+    ``[<name>] <words> <error>`` for one of ``startup_errors`` (checked in order, after
+    the parameter errors), raised while the node is being built. Any other error
+    propagates.
+    """
+    errors: list[StartupError] = [
+        (ConfigError, "invalid parameter "),
+        ((InvalidParameterTypeException, ParameterException), "invalid parameter: "),
+        *startup_errors,
+    ]
+    rclpy.init(args=args)
+    node: Node | None = None
+    code = 0
+    try:
+        try:
+            node = make_node()
+        except Exception as exc:
+            # Only a failure to *start* is reported as one line; an error escaping a
+            # callback later is a bug and keeps its traceback.
+            words = next((w for types, w in errors if isinstance(exc, types)), None)
+            if words is None:
+                raise
+            print(f"[{name}] {words}{exc}", file=sys.stderr)
+            code = 2
+        else:
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # The context was shut down (SIGINT/SIGTERM) under the node being built or the
+        # executor building its wait set (an RCLError): a clean stop.
+    finally:
+        if node is not None:
+            with contextlib.suppress(Exception):  # the context may already be gone
+                node.destroy_node()
+        rclpy.try_shutdown()
+    return code

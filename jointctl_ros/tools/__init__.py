@@ -1,0 +1,1 @@
+"""Process tools: the bringup entry script, child-process management and the core demo."""

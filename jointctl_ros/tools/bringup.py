@@ -1,0 +1,473 @@
+"""``bringup``: start the PyBullet bridge and the controller from one params file.
+
+A plain entry script (no ros2 launch): the bridge and the controller run as separate
+child processes (see :mod:`jointctl_ros.tools.processes`), each in its own process group, with
+their output in log files that are also echoed here with a ``[name]`` prefix. With
+``--demo`` an rclpy node in this process (its own Context) sends a multi-point trajectory
+once the controller reports "running", repeats it, and prints one tracking summary line
+per wall second.
+
+Ctrl-C, SIGTERM or the end of ``--duration`` stop everything: the demo node first, then
+the controller and the bridge (SIGINT, SIGKILL after a grace period). Exit code 0 on a
+clean run; 1 with the reason and the tail of its log when a child died on its own or did
+not stop cleanly; 2 for bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import math
+import os
+import signal
+import sys
+import tempfile
+import threading
+import time
+from collections import deque
+from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
+from typing import IO, Any
+
+import yaml
+
+from jointctl_ros.core.laws import LAWS
+from jointctl_ros.paths import PACKAGE, SOURCE_ROOT, is_source_checkout
+from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+
+ROBOT_CONFIGS = ("iiwa", "panda")
+CONTROLLER = "/joint_space_controller"
+#: grace period between SIGINT and SIGKILL for each child [s]
+STOP_TIMEOUT = 10.0
+SUMMARY_PREFIX = "[demo]"
+DEMO_PERIOD = 4.0  # [s] simulated, one swing of the demo trajectory
+
+
+class BringupError(Exception):
+    """A problem the user can fix (bad path, bad file); printed as one line."""
+
+
+# ---------------------------------------------------------------------- config files
+def config_dir() -> Path:
+    """The package's config folder: the source checkout's, else the installed share."""
+    if is_source_checkout():
+        return SOURCE_ROOT / "config"
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory(PACKAGE)) / "config"
+    except Exception:  # not importable, or the workspace is not sourced
+        pass
+    # An installed workspace that was not sourced: <prefix>/lib/python3.x/site-packages/...
+    for parent in SOURCE_ROOT.parents:
+        candidate = parent / "share" / PACKAGE / "config"
+        if candidate.is_dir():
+            return candidate
+    raise BringupError(
+        f"cannot find the {PACKAGE} config folder (looked next to the sources, in the "
+        "ament index and in the install prefix); pass --config PATH"
+    )
+
+
+def resolve_config(value: str) -> Path:
+    """``iiwa``/``panda`` or a path -> an existing, well-formed params file."""
+    path = config_dir() / f"{value}.yaml" if value in ROBOT_CONFIGS else Path(value).expanduser()
+    if not path.is_file():
+        raise BringupError(f"--config {value}: no such params file ({path})")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        detail = " ".join(str(exc).split())  # YAML errors span lines; keep one
+        raise BringupError(f"--config {value}: cannot read {path} as YAML ({detail})") from exc
+    if not isinstance(data, dict):
+        raise BringupError(f"--config {value}: {path} is not a ROS params file (no node sections)")
+    for node in ("sim_bridge", "joint_space_controller"):
+        section = data.get(node, data.get("/**"))
+        if not isinstance(section, dict) or "ros__parameters" not in section:
+            raise BringupError(
+                f"--config {value}: {path} has no '{node}: ros__parameters:' section"
+            )
+    return path.resolve()
+
+
+def bridge_time_step(path: Path) -> float:
+    """The bridge's physics step [s] from the params file (its default otherwise)."""
+    section = yaml.safe_load(path.read_text()).get("sim_bridge", {}).get("ros__parameters", {})
+    value = section.get("time_step", 0.001)
+    return float(value) if isinstance(value, int | float) and value > 0 else 0.001
+
+
+# ---------------------------------------------------------------------- arguments
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="bringup",
+        description="Start the PyBullet bridge and the joint-space controller from one "
+        "params file; Ctrl-C stops both.",
+    )
+    parser.add_argument(
+        "--config",
+        default="iiwa",
+        metavar="PATH|iiwa|panda",
+        help="params file with sim_bridge and joint_space_controller sections "
+        "(default: the package's config/iiwa.yaml)",
+    )
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), help="bridge stepping mode")
+    parser.add_argument("--gui", action="store_true", help="open the PyBullet window")
+    parser.add_argument("--law", choices=tuple(LAWS), help="control law (default: the file's)")
+    parser.add_argument(
+        "--duration", type=float, default=0.0, help="wall seconds to run; 0: until Ctrl-C"
+    )
+    parser.add_argument(
+        "--demo", action="store_true", help="send a demo trajectory and print tracking lines"
+    )
+    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: environment or 0)")
+    parser.add_argument(
+        "--log-dir", type=Path, help="folder for the children's logs (default: a temp folder)"
+    )
+    parser.add_argument(
+        "--quiet", action="store_true", help="do not echo the children's output here"
+    )
+    args = parser.parse_args(argv)
+    if not (math.isfinite(args.duration) and args.duration >= 0):
+        parser.error(f"--duration must be >= 0 seconds (got {args.duration})")
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        parser.error(f"--domain-id must be in 0..232 (got {args.domain_id})")
+    return args
+
+
+# ---------------------------------------------------------------------- output echo
+class LogEcho:
+    """Copies new lines of the children's log files to stdout with a ``[name]`` prefix."""
+
+    def __init__(self, procs: Sequence[NodeProcess]) -> None:
+        self._files: list[tuple[str, IO[str]]] = []
+        for proc in procs:
+            if proc.log_path is not None:
+                self._files.append((proc.name, open(proc.log_path, errors="replace")))  # noqa: SIM115
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="log-echo", daemon=True)
+        self._thread.start()
+
+    def _pump(self) -> None:
+        for name, f in self._files:
+            for line in f.readlines():
+                print(f"[{name}] {line.rstrip()}", flush=True)
+
+    def _run(self) -> None:
+        # Log files have no change notification without extra packages: poll them.
+        while not self._done.wait(0.2):
+            self._pump()
+
+    def close(self) -> None:
+        self._done.set()
+        self._thread.join(2.0)
+        self._pump()
+        for _name, f in self._files:
+            f.close()
+
+
+# ---------------------------------------------------------------------- demo node
+def demo_waypoints(
+    q_start: Sequence[float], lower: Sequence[float], upper: Sequence[float]
+) -> tuple[list[float], list[list[float]], list[list[float]], list[list[float]]]:
+    """A smooth swing of every joint around ``q_start`` [rad], at rest at both ends.
+
+    q(t) = q_start + A f(2πt/T) with f(θ) = sin θ (1 − cos θ) / 2: out one way, then the
+    other, back to the start, with continuous acceleration (so the feedforward torque of
+    the model-based laws is continuous too). Sampled every 0.1 s with exact velocities
+    and accelerations (quintic segments). The amplitude is shrunk per joint to stay
+    0.1 rad inside its limits. Returns (times [s], positions, velocities, accelerations).
+    """
+    period, spacing, amplitude = DEMO_PERIOD, 0.1, 0.35
+    peak = 0.65  # max |f|, at θ = ±2π/3
+    amps = []
+    for q, lo, hi in zip(q_start, lower, upper, strict=True):
+        room = min(q - lo, hi - q) - 0.1
+        amps.append(max(0.0, min(amplitude, room / peak)))
+    w = 2 * math.pi / period
+    times, positions, velocities, accelerations = [], [], [], []
+    for k in range(1, round(period / spacing) + 1):
+        t = k * spacing
+        th = w * t
+        f = math.sin(th) * (1 - math.cos(th)) / 2
+        df = (math.cos(th) - math.cos(2 * th)) / 2
+        ddf = (2 * math.sin(2 * th) - math.sin(th)) / 2
+        times.append(t)
+        positions.append([q + a * f for q, a in zip(q_start, amps, strict=True)])
+        velocities.append([a * w * df for a in amps])
+        accelerations.append([a * w * w * ddf for a in amps])
+    return times, positions, velocities, accelerations
+
+
+class Demo:
+    """The demo's rclpy node, spun in a background thread of this process."""
+
+    def __init__(self, domain_id: int, time_step: float) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+        from std_msgs.msg import String
+        from trajectory_msgs.msg import JointTrajectory
+
+        self._rclpy = rclpy
+        self.context = Context()
+        # This script owns SIGINT/SIGTERM (to stop the children); rclpy must not take them.
+        rclpy.init(
+            context=self.context,
+            domain_id=domain_id,
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
+        self.node = rclpy.create_node("bringup_demo", context=self.context)
+        self.time_step = time_step
+        self.status: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self._samples: deque[tuple[float, float, float, float]] = deque()
+        self._joints: list[str] = []
+        self._q_ref: list[float] | None = None
+        self._limits: tuple[list[float], list[float]] | None = None
+        self._description: str | None = None
+        self._goal_end: float | None = None  # sim time the current demo goal ends [s]
+        self._last_line: tuple[float, float | None] = (time.monotonic(), None)  # (wall, sim)
+        self.sent = 0
+
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        self.node.create_subscription(String, f"{CONTROLLER}/status", self._on_status, latched)
+        self.node.create_subscription(String, "robot_description", self._on_description, latched)
+        self.node.create_subscription(
+            JointTrajectory, f"{CONTROLLER}/controller_state", self._on_state, 50
+        )
+        self._goal_pub = self.node.create_publisher(
+            JointTrajectory, f"{CONTROLLER}/joint_trajectory", 10
+        )
+        self.node.create_timer(1.0, self._summary)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name="demo", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # the context was shut down under the executor
+            if self.context.ok():
+                raise
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_status(self, msg: Any) -> None:
+        try:
+            self.status = json.loads(msg.data)
+        except ValueError:
+            self.node.get_logger().warning("status is not JSON", throttle_duration_sec=5.0)
+
+    def _on_description(self, msg: Any) -> None:
+        self._description = msg.data
+
+    def _on_state(self, msg: Any) -> None:
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        ref, _fb, err, out = msg.points[:4]
+        e = [abs(x) for x in err.positions]
+        sq = sum(x * x for x in e) / max(len(e), 1)
+        with self._lock:
+            self._joints = list(msg.joint_names)
+            self._q_ref = list(ref.positions)
+            self._samples.append(
+                (t, sq, max(e, default=0.0), max(map(abs, out.effort), default=0.0))
+            )
+            while self._samples and self._samples[0][0] < t - 1.0:
+                self._samples.popleft()
+        if self.status.get("state") == "running" and (
+            self._goal_end is None or t >= self._goal_end
+        ):
+            self._send_goal(t)
+
+    # ------------------------------------------------------------------ demo goal
+    def _joint_limits(self) -> tuple[list[float], list[float]]:
+        """Position limits of the controlled joints, from the bridge's robot_description."""
+        if self._limits is None:
+            lower = [-math.inf] * len(self._joints)
+            upper = [math.inf] * len(self._joints)
+            if self._description:
+                from jointctl_ros.core.model import RobotModel
+
+                try:
+                    model = RobotModel.from_urdf(self._description, self._joints)
+                    lower, upper = list(model.position_lower), list(model.position_upper)
+                except Exception as exc:  # the controller will still refuse a bad goal
+                    self.node.get_logger().warning(f"no joint limits for the demo: {exc}")
+            self._limits = (lower, upper)
+        return self._limits
+
+    def _send_goal(self, now: float) -> None:
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+        if self._q_ref is None:
+            return
+        times, positions, velocities, accels = demo_waypoints(self._q_ref, *self._joint_limits())
+        msg = JointTrajectory()
+        msg.joint_names = self._joints
+        for t, p, v, a in zip(times, positions, velocities, accels, strict=True):
+            point = JointTrajectoryPoint(positions=p, velocities=v, accelerations=a)
+            point.time_from_start.sec = int(t)
+            point.time_from_start.nanosec = round((t - int(t)) * 1e9)
+            msg.points.append(point)
+        self._goal_pub.publish(msg)
+        # Half a second at rest between repetitions shows the hold, too.
+        self._goal_end = now + times[-1] + 0.5
+        self.sent += 1
+
+    # ------------------------------------------------------------------ summary
+    def _summary(self) -> None:
+        with self._lock:
+            samples = list(self._samples)
+        wall = time.monotonic()
+        wall0, sim0 = self._last_line
+        state = self.status.get("state", "no status yet")
+        law = self.status.get("law", "?")
+        if not samples:
+            print(f"{SUMMARY_PREFIX} waiting for the controller: state={state}", flush=True)
+            return
+        t = samples[-1][0]
+        rms = math.sqrt(sum(s[1] for s in samples) / len(samples))
+        e_max = max(s[2] for s in samples)
+        tau_max = max(s[3] for s in samples)
+        if sim0 is not None and wall > wall0:
+            rtf = (t - sim0) / (wall - wall0)
+            speed = f"steps/s={rtf / self.time_step:5.0f}  rtf={rtf:4.2f}"
+        else:  # the first line has no previous one to measure the speed against
+            speed = "steps/s=  n/a  rtf= n/a"
+        self._last_line = (wall, t)
+        print(
+            f"{SUMMARY_PREFIX} t_sim={t:7.2f} s  law={law}  rms_e={rms:.2e} rad  "
+            f"max_e={e_max:.2e} rad  max_tau={tau_max:6.1f} Nm  {speed}  state={state}  "
+            f"goals={self.sent}",
+            flush=True,
+        )
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+        self._thread.join(2.0)
+
+
+# ---------------------------------------------------------------------- main
+class Bringup:
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.config = resolve_config(args.config)
+        self.stop = threading.Event()
+        self.reason = ""
+        self.failed: NodeProcess | None = None
+        self.procs: list[NodeProcess] = []
+
+    def _on_signal(self, signum: int, _frame: FrameType | None) -> None:
+        self.reason = f"{signal.Signals(signum).name} received"
+        self.stop.set()
+
+    def _watch(self, proc: NodeProcess) -> None:
+        code = proc.wait()
+        if not self.stop.is_set():
+            self.failed = proc
+            self.reason = f"{proc.name} exited unexpectedly with code {code}"
+            self.stop.set()
+
+    def environment(self) -> dict[str, str]:
+        if "ROS_AUTOMATIC_DISCOVERY_RANGE" in os.environ:
+            value = os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+            print(f"bringup: ROS_AUTOMATIC_DISCOVERY_RANGE={value} (from your environment)")
+        else:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+            print("bringup: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (set by bringup)")
+        if self.args.domain_id is not None:
+            os.environ["ROS_DOMAIN_ID"] = str(self.args.domain_id)
+        return ros_env(int(os.environ.get("ROS_DOMAIN_ID", "0")))
+
+    def run(self) -> int:
+        args = self.args
+        env = self.environment()
+        domain = int(env["ROS_DOMAIN_ID"])
+        log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix="jointctl-bringup-"))
+        log_dir.mkdir(parents=True, exist_ok=True)
+        print(f"bringup: params file {self.config}, ROS_DOMAIN_ID={domain}, logs in {log_dir}")
+
+        bridge_params: dict[str, Any] = {}
+        if args.mode:
+            bridge_params["mode"] = args.mode
+        if args.gui:
+            bridge_params["gui"] = True
+        controller_params: dict[str, Any] = {}
+        if args.law:
+            controller_params["law"] = args.law
+        if args.demo:
+            controller_params["state_decimation"] = 10  # 100 Hz is plenty for the summary
+
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self._on_signal)
+        echo: LogEcho | None = None
+        demo: Demo | None = None
+        try:
+            for name, params in (("sim_bridge", bridge_params), ("controller", controller_params)):
+                cmd = node_command(name, params_file=self.config, params=params)
+                proc = NodeProcess(cmd, env, name, log_dir=log_dir)
+                self.procs.append(proc)
+                print(f"bringup: started {name} (pid {proc.pid}), log {proc.log_path}", flush=True)
+                threading.Thread(target=self._watch, args=(proc,), daemon=True).start()
+            if not args.quiet:
+                echo = LogEcho(self.procs)
+            if args.demo:
+                demo = Demo(domain, bridge_time_step(self.config))
+            if not self.stop.wait(args.duration or None):
+                self.reason = f"--duration {args.duration:g} s elapsed"
+        finally:
+            self.stop.set()
+            print(f"bringup: stopping ({self.reason or 'shutting down'})", flush=True)
+            if demo is not None:
+                demo.close()
+            codes = {}
+            for proc in reversed(self.procs):  # controller first: the bridge then brakes
+                codes[proc.name] = proc.stop(signal.SIGINT, STOP_TIMEOUT)
+            if echo is not None:
+                echo.close()
+        return self.report(codes)
+
+    def report(self, codes: dict[str, int | None]) -> int:
+        if self.failed is not None:
+            proc = self.failed
+            # Read the file itself: NodeProcess.output() fails once stop() closed the log.
+            text = proc.log_path.read_text(errors="replace") if proc.log_path else ""
+            tail = "\n".join(text.splitlines()[-25:])
+            print(
+                f"bringup: FAILED: {self.reason}; last lines of {proc.log_path}:\n{tail}",
+                file=sys.stderr,
+            )
+            return 1
+        unclean = {name: code for name, code in codes.items() if code != 0}
+        if unclean:
+            details = ", ".join(f"{name} exit code {code}" for name, code in unclean.items())
+            print(f"bringup: FAILED: children did not stop cleanly ({details})", file=sys.stderr)
+            return 1
+        print("bringup: all processes stopped cleanly")
+        return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    if isinstance(sys.stdout, io.TextIOWrapper):
+        sys.stdout.reconfigure(line_buffering=True)  # live lines also through a pipe
+    args = parse_args(argv)
+    try:
+        return Bringup(args).run()
+    except BringupError as exc:
+        print(f"bringup: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

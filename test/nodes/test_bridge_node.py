@@ -1,0 +1,708 @@
+"""The sim_bridge node as a real process, seen only through its topics and services.
+
+Every test has its own ROS domain (loopback only) and stops its processes on exit.
+BridgeConfig is tested directly at the end (no process).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import re
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import AbstractContextManager, contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_srvs.srv import SetBool, Trigger
+
+from jointctl_ros.core.exceptions import ConfigError
+from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.robots import default_joints, urdf_path
+from jointctl_ros.ros.lockstep import answer_tag
+from jointctl_ros.tools.processes import NodeProcess as ManagedProcess
+from sim_bridge.config import PARAMETERS, BridgeConfig
+from test.support.fault_harness import stamp_of
+from test.support.ros_harness import REPO, RosClient, managed, ros_client
+
+IIWA = default_joints("iiwa")
+PANDA_YAML = REPO / "config" / "panda.yaml"
+IIWA_YAML = REPO / "config" / "iiwa.yaml"
+Q_IIWA = [0.3, 0.6, -0.2, -1.1, 0.4, 0.7, 0.1]
+
+
+def bridge_cmd(
+    *params: str, ros_args: Sequence[str] = (), params_file: Path | None = None
+) -> list[str]:
+    cmd = [sys.executable, "-m", "sim_bridge.node", "--ros-args"]
+    if params_file is not None:
+        cmd += ["--params-file", str(params_file)]
+    for p in params:
+        cmd += ["-p", p]
+    return cmd + list(ros_args)
+
+
+def q_param(q: Sequence[float]) -> str:
+    return "initial_positions:=[" + ",".join(repr(float(x)) for x in q) + "]"
+
+
+@dataclass
+class Sample:
+    stamp: float  # simulated time [s]
+    wall: float
+    q: np.ndarray
+    dq: np.ndarray
+    effort: np.ndarray
+
+
+@dataclass
+class Probe:
+    """Subscriptions on one bridge: states, diagnostics; optional controller."""
+
+    client: RosClient
+    ns: str = ""
+    states: list[Sample] = field(default_factory=list)
+    names: list[list[str]] = field(default_factory=list)
+    diags: list[dict[str, str]] = field(default_factory=list)
+    controller: Callable[[Sample], np.ndarray | None] | None = None
+    best_effort: bool = False
+
+    def __post_init__(self) -> None:
+        node = self.client.node
+        qos: QoSProfile | int = 100
+        if self.best_effort:
+            qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.pub = node.create_publisher(
+            Float64MultiArray, f"{self.ns}/effort_controller/commands", qos
+        )
+        self.wrench_pub = node.create_publisher(
+            WrenchStamped, f"{self.ns}/sim_bridge/apply_wrench", 10
+        )
+        node.create_subscription(JointState, f"{self.ns}/joint_states", self._on_state, qos)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 100)
+        self.lock = threading.Lock()
+
+    def _on_state(self, msg: JointState) -> None:
+        s = Sample(
+            msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
+            time.monotonic(),
+            np.array(msg.position),
+            np.array(msg.velocity),
+            np.array(msg.effort),
+        )
+        self.names.append(list(msg.name))
+        self.states.append(s)
+        ctl = self.controller
+        if ctl is not None:
+            tau = ctl(s)
+            if tau is not None:
+                self.send(tau)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name == f"{self.ns}/sim_bridge: simulation":
+                self.diags.append({kv.key: kv.value for kv in status.values})
+
+    def send(self, tau: Sequence[float]) -> None:
+        self.pub.publish(Float64MultiArray(data=[float(x) for x in tau]))
+
+    def wrench(
+        self, link: str, force: Sequence[float], torque: Sequence[float] = (0, 0, 0)
+    ) -> None:
+        msg = WrenchStamped()
+        msg.header.frame_id = link
+        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = map(float, force)
+        msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = map(float, torque)
+        self.wrench_pub.publish(msg)
+
+    def wait_states(self, count: int, timeout: float = 30.0) -> list[Sample]:
+        start = len(self.states)
+        self.client.wait_for(lambda: len(self.states) >= start + count, timeout, f"{count} states")
+        return self.states[start:]
+
+    def wait_diag(
+        self, pred: Callable[[dict[str, str]], bool], timeout: float = 30.0
+    ) -> dict[str, str]:
+        start = len(self.diags)
+
+        def hit() -> dict[str, str] | None:
+            return next((d for d in self.diags[start:] if pred(d)), None)
+
+        return self.client.wait_for(hit, timeout, "diagnostics")
+
+
+@contextmanager
+def running(
+    domain: int, *params: str, name: str = "bridge", ns: str = "", **kwargs: Any
+) -> Iterator[ManagedProcess]:
+    ros_args = list(kwargs.pop("ros_args", ()))
+    if ns:
+        ros_args += ["-r", f"__ns:={ns}"]
+    with managed(bridge_cmd(*params, ros_args=ros_args, **kwargs), domain, name) as proc:
+        yield proc
+
+
+def drift(samples: Sequence[Sample], q0: np.ndarray) -> float:
+    return float(max(np.max(np.abs(s.q - q0)) for s in samples))
+
+
+# ---------------------------------------------------------------------- contract
+def test_topic_contract(ros_domain: int) -> None:
+    with (
+        running(ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.01") as proc,
+        ros_client(ros_domain, "contract") as client,
+    ):
+        probe = Probe(client)
+        clocks: list[float] = []
+        client.node.create_subscription(
+            Clock, "/clock", lambda m: clocks.append(m.clock.sec + 1e-9 * m.clock.nanosec), 100
+        )
+        states = probe.wait_states(10)
+        assert probe.names[-1] == list(IIWA)
+        for s in states:
+            assert s.q.shape == s.dq.shape == s.effort.shape == (7,)
+        stamps = [s.stamp for s in states]
+        assert all(b > a for a, b in itertools.pairwise(stamps))
+        steps = np.array(stamps) / 0.001
+        np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)  # multiples of dt
+        assert stamps[-1] < 1e5  # simulated time (1 ms per 10 ms idle tick), not epoch time
+        # Before the first command the arm is held exactly where it starts.
+        np.testing.assert_array_equal(states[-1].q, Q_IIWA)
+        client.wait_for(lambda: len(clocks) >= 5, 15, "/clock")
+        assert abs(clocks[-1] - probe.states[-1].stamp) < 0.1
+        # A subscriber that comes late still gets the (transient-local) description.
+        got: list[str] = []
+        latched = QoSProfile(
+            depth=1,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+            reliability=ReliabilityPolicy.RELIABLE,
+        )
+        client.node.create_subscription(
+            String, "robot_description", lambda m: got.append(m.data), latched
+        )
+        client.wait_for(lambda: got, 15, "robot_description")
+        assert got[0] == urdf_path("iiwa").read_text()
+        d = probe.wait_diag(lambda d: True, timeout=15)
+        for key in ("steps", "sim_time", "real_time_factor", "lockstep_misses", "timeout_active"):
+            assert key in d
+        assert proc.alive()
+        assert proc.stop() == 0  # SIGINT: clean exit
+
+
+def test_bad_commands_are_rejected_and_huge_ones_clamped(ros_domain: int) -> None:
+    with (
+        running(
+            ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.01", "diagnostics_period:=0.2"
+        ) as proc,
+        ros_client(ros_domain, "bad_commands") as client,
+    ):
+        probe = Probe(client)
+        probe.wait_states(2)
+        probe.send([1.0] * 6)
+        probe.send([0.0, 0.0, math.nan, 0.0, 0.0, 0.0, 0.0])
+        probe.send([0.0, 0.0, 0.0, math.inf, 0.0, 0.0, 0.0])
+        d = probe.wait_diag(lambda d: int(d["commands_rejected"]) >= 3)
+        assert d["commanded"] == "False"  # a rejected command does not enable control
+        after = probe.wait_states(3)
+        for s in after:
+            np.testing.assert_array_equal(s.q, Q_IIWA)
+            np.testing.assert_array_equal(s.effort, np.zeros(7))
+        client.wait_for(lambda: "rejected command" in proc.output(), 15, "warning in the log")
+        out = proc.output()
+        assert "6 values, expected 7" in out and "non-finite" in out
+        assert proc.alive()
+        # A huge valid command is applied clamped to the URDF effort limits (300 Nm).
+        probe.send([1e6, -1e6, 50.0, 0, 0, 0, 1e9])
+        client.wait_for(
+            lambda: any(s.effort[0] == 300.0 for s in probe.states), 15, "clamped effort"
+        )
+        s = next(s for s in probe.states if s.effort[0] == 300.0)
+        np.testing.assert_array_equal(s.effort, [300.0, -300.0, 50.0, 0, 0, 0, 300.0])
+
+
+# ---------------------------------------------------------------------- lockstep
+def tagged(tau: Sequence[float], label: str) -> Float64MultiArray:
+    """A command labelled (jointctl_ros.ros.lockstep) as the answer to one state."""
+    cmd = Float64MultiArray(data=[float(x) for x in tau])
+    cmd.layout.dim = [MultiArrayDimension(label=label, size=len(tau), stride=len(tau))]
+    return cmd
+
+
+def tag_of(stamp: float) -> str:
+    """The answer tag of the state stamped ``stamp`` [s]."""
+    t = stamp_of(stamp)
+    return answer_tag(t.sec, t.nanosec)
+
+
+def watchdog_bridge(
+    domain: int, policy: str, diagnostics_period: float
+) -> AbstractContextManager[ManagedProcess]:
+    """A real-time bridge at Q_IIWA whose watchdog trips after 0.1 s without a command."""
+    return running(
+        domain,
+        "mode:=realtime",
+        q_param(Q_IIWA),
+        f"timeout_policy:={policy}",
+        "command_timeout:=0.1",
+        f"diagnostics_period:={diagnostics_period}",
+    )
+
+
+def gravity_controller(model: RobotModel) -> Callable[[Sample], np.ndarray]:
+    return lambda s: model.g(s.q)
+
+
+def pd_controller(model: RobotModel, target: np.ndarray) -> Callable[[Sample], np.ndarray]:
+    return lambda s: model.g(s.q) + 60.0 * (target - s.q) - 8.0 * s.dq
+
+
+def lockstep_run(
+    domain: int, controller_of: Callable[[RobotModel], Callable[[Sample], np.ndarray]], steps: int
+) -> tuple[list[Sample], dict[str, str]]:
+    """Run panda.yaml in lockstep with a test-side controller; return the answered states."""
+    with (
+        running(
+            domain,
+            "lockstep_timeout:=2.0",
+            "command_timeout:=5.0",
+            "diagnostics_period:=0.2",
+            params_file=PANDA_YAML,
+        ),
+        ros_client(domain, "lockstep_controller") as client,
+    ):
+        probe = Probe(client)
+        first = probe.wait_states(1)[0]
+        cfg = yaml.safe_load(PANDA_YAML.read_text())["sim_bridge"]["ros__parameters"]
+        model = RobotModel.from_urdf(
+            urdf_path("panda"),
+            cfg["joints"],
+            dict(zip(cfg["locked_joints"], cfg["locked_positions"], strict=True)),
+        )
+        probe.controller = controller_of(model)
+        probe.send(probe.controller(first))
+        client.wait_for(lambda: len(probe.states) >= steps + 20, 30, f"{steps} lockstep steps")
+        probe.controller = None
+        diag = probe.wait_diag(lambda d: d["commanded"] == "True")
+    # States from the first answered one on: idle ones before it are all identical.
+    answered = [s for s in probe.states if np.any(s.effort != 0)]
+    return answered[:steps], diag
+
+
+def test_lockstep_gravity_compensation_holds(ros_domain: int) -> None:
+    states, diag = lockstep_run(ros_domain, gravity_controller, 400)
+    rate = (len(states) - 1) / (states[-1].wall - states[0].wall)
+    q0 = states[0].q
+    d = drift(states, q0)
+    print(f"lockstep g(q) hold: drift {d:.2e} rad over {len(states)} steps; ~{rate:.0f} steps/s")
+    assert d < 1e-6
+    assert diag["lockstep_misses"] == "0"
+    stamps = np.array([s.stamp for s in states])
+    np.testing.assert_allclose(np.diff(stamps), 0.001, atol=1e-9)  # one step per answer
+
+
+def test_lockstep_runs_are_bit_identical(ros_domain: int) -> None:
+    target = np.array([0.3, -0.2, 0.2, -2.0, 0.1, 1.8, 0.5])
+    runs = [lockstep_run(ros_domain, lambda m: pd_controller(m, target), 300) for _ in range(2)]
+    (a, diag_a), (b, diag_b) = runs
+    assert diag_a["lockstep_misses"] == diag_b["lockstep_misses"] == "0"
+    qa, qb = np.array([s.q for s in a]), np.array([s.q for s in b])
+    assert np.max(np.abs(qa[-1] - qa[0])) > 0.05  # the arm really moved
+    np.testing.assert_array_equal(qa, qb)
+    np.testing.assert_array_equal(np.array([s.effort for s in a]), np.array([s.effort for s in b]))
+
+
+def test_lockstep_misses_are_counted(ros_domain: int) -> None:
+    model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
+    with (
+        running(
+            ros_domain,
+            q_param(Q_IIWA),
+            "lockstep_timeout:=0.02",
+            "command_timeout:=1.0",
+            "diagnostics_period:=0.2",
+        ),
+        ros_client(ros_domain, "missing") as client,
+    ):
+        probe = Probe(client)
+        count = [0]
+
+        def sometimes(s: Sample) -> np.ndarray | None:
+            count[0] += 1
+            return None if count[0] % 4 == 0 else model.g(s.q)  # every 4th state unanswered
+
+        probe.controller = sometimes
+        probe.send(model.g(np.array(Q_IIWA)))
+        d = probe.wait_diag(lambda d: int(d["lockstep_misses"]) >= 5)
+        assert d["timeout_active"] == "False"
+        probe.controller = None
+
+
+def test_a_late_answer_does_not_shift_later_commands(ros_domain: int) -> None:
+    """Commands tagged with the state they answer stay paired after a lockstep miss."""
+    model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
+    answers: dict[str, np.ndarray] = {}
+    efforts: list[tuple[str, np.ndarray]] = []
+    held: list[Float64MultiArray] = []
+    late_state = 30
+    with (
+        # The one miss is the held answer; the timeout leaves a busy machine's ordinary
+        # answers (well under 0.5 s) on time, so no other miss blurs the pairing.
+        running(ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.5", "command_timeout:=5.0"),
+        ros_client(ros_domain, "tagged") as client,
+    ):
+        pub = client.node.create_publisher(Float64MultiArray, "effort_controller/commands", 100)
+
+        def answer(msg: JointState) -> None:
+            tag = answer_tag(msg.header.stamp.sec, msg.header.stamp.nanosec)
+            efforts.append((tag, np.array(msg.effort)))
+            tau = model.g(np.array(msg.position))
+            tau[0] += 1e-3 * (len(efforts) % 50)  # a marker that tells the answers apart
+            answers[tag] = tau
+            cmd = tagged(tau, tag)
+            if len(efforts) == late_state:
+                held.append(cmd)  # answered only after the bridge has stepped without it
+                return
+            if held:
+                pub.publish(held.pop())
+            pub.publish(cmd)
+
+        client.node.create_subscription(JointState, "joint_states", answer, 100)
+        client.wait_for(lambda: len(efforts) >= late_state + 50, 60, "states after the miss")
+    tags = [tag for tag, _ in efforts]
+    # The state after the late one was stepped with the previous command (the miss)...
+    np.testing.assert_array_equal(efforts[late_state][1], answers[tags[late_state - 2]])
+    # ...and from then on every step applies the answer to its own state.
+    for k in range(late_state, late_state + 45):
+        np.testing.assert_array_equal(efforts[k + 1][1], answers[tags[k]], err_msg=f"state {k}")
+
+
+# ---------------------------------------------------------------------- realtime, watchdog
+def test_realtime_mode_is_paced_to_the_wall_clock(ros_domain: int) -> None:
+    with (
+        # 500 Hz stepping: the pacing is what is checked, and a 2-core machine busy with
+        # the rest of the suite cannot always give a Python loop 1 kHz.
+        running(
+            ros_domain,
+            "mode:=realtime",
+            "time_step:=0.002",
+            q_param(Q_IIWA),
+            "diagnostics_period:=0.25",
+        ),
+        ros_client(ros_domain, "pacing") as client,
+    ):
+        probe = Probe(client)
+        probe.wait_states(50)
+        samples = probe.wait_states(1500, timeout=20)
+        sim = samples[-1].stamp - samples[0].stamp
+        wall = samples[-1].wall - samples[0].wall
+        ratio = sim / wall
+        d = probe.wait_diag(lambda d: float(d["real_time_factor"]) > 0)
+        print(
+            f"realtime: {sim:.3f} s simulated in {wall:.3f} s wall (ratio {ratio:.3f}), "
+            f"diagnostics rtf {d['real_time_factor']}, overruns {d['overruns']}"
+        )
+        assert 0.8 < ratio < 1.2
+
+
+@pytest.mark.parametrize("policy", ["brake", "zero"])
+def test_watchdog_policies_and_resume(ros_domain: int, policy: str) -> None:
+    model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
+    with (
+        watchdog_bridge(ros_domain, policy, diagnostics_period=0.2) as proc,
+        ros_client(ros_domain, "watchdog") as client,
+    ):
+        probe = Probe(client)
+        probe.wait_states(10)
+        probe.controller = gravity_controller(model)
+        probe.wait_diag(lambda d: d["commanded"] == "True" and d["timeout_active"] == "False")
+        probe.wait_states(200)
+        probe.controller = None
+        timed_out = probe.wait_diag(lambda d: d["timeout_active"] == "True")
+        # From a state at which the policy was already in force, 2 s of simulated time.
+        t0 = float(timed_out["sim_time"])
+        client.wait_for(lambda: probe.states[-1].stamp > t0 + 2.0, 20, "2 s after the timeout")
+        after = [s for s in probe.states if t0 <= s.stamp <= t0 + 2.0]
+        assert after[-1].stamp - after[0].stamp > 1.9
+        d = drift(after, after[0].q)
+        print(f"watchdog {policy}: drift {d:.2e} rad over 2 s after the commands stopped")
+        if policy == "brake":
+            assert d < 0.01
+        else:
+            assert d > 0.1
+        # Logged once per timeout event, not once per step (a loaded machine may have
+        # starved the test's controller into an earlier timeout too).
+        still = probe.wait_diag(lambda d: True)
+        assert still["timeout_active"] == "True"
+        client.wait_for(
+            lambda: proc.output().count("no valid command for") == int(probe.diags[-1]["timeouts"]),
+            15,
+            "one timeout warning per timeout",
+        )
+        # A new valid command resumes torque control.
+        probe.controller = gravity_controller(model)
+        probe.wait_diag(lambda d: d["timeout_active"] == "False")
+        client.wait_for(lambda: "torque control resumed" in proc.output(), 15, "resume log")
+        probe.controller = None
+
+
+def test_realtime_watchdog_judges_tagged_commands_by_the_state_they_answer(
+    ros_domain: int,
+) -> None:
+    """A command read late (a queue worked through by a starved bridge, a dead
+    controller's last words) does not count as a sign of life: its tag is too old."""
+    model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
+    with (
+        watchdog_bridge(ros_domain, "brake", diagnostics_period=0.1) as proc,
+        ros_client(ros_domain, "stale") as client,
+    ):
+        probe = Probe(client)
+        first = probe.wait_states(1)[0]
+        probe.controller = gravity_controller(model)
+        probe.wait_diag(lambda d: d["commanded"] == "True" and d["timeout_active"] == "False")
+        probe.controller = None
+        timed_out = probe.wait_diag(lambda d: d["timeout_active"] == "True")
+        received = int(timed_out["commands_received"])
+        braked = probe.states[-1]
+        zero = np.zeros(len(IIWA))  # would let the arm fall if it were applied
+        for _ in range(30):  # 0.6 s of commands, each answering the first state
+            probe.pub.publish(tagged(zero, tag_of(first.stamp)))
+            time.sleep(0.02)
+        probe.pub.publish(tagged(zero, tag_of(braked.stamp + 3600.0)))  # a state never published
+        d = probe.wait_diag(lambda d: int(d["stale_commands"]) >= 31)
+        assert d["timeout_active"] == "True" and d["braked"] == "True", d
+        assert int(d["commands_received"]) == received, "a stale command was taken"
+        held = [s for s in probe.states if s.stamp >= braked.stamp]
+        assert drift(held, braked.q) < 0.01, "a stale command was applied"
+        out = proc.output()
+        assert "ignored a stale command" in out and "s old (command_timeout 0.1 s)" in out
+        # Live commands again: torque control resumes.
+        probe.controller = gravity_controller(model)
+        probe.wait_diag(lambda d: d["timeout_active"] == "False")
+        client.wait_for(lambda: "torque control resumed at t = " in proc.output(), 15, "resume")
+        probe.controller = None
+
+
+def test_apply_wrench_moves_the_arm(ros_domain: int) -> None:
+    model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
+    with (
+        running(ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.5") as proc,
+        ros_client(ros_domain, "wrench") as client,
+    ):
+        probe = Probe(client)
+        probe.wait_states(1)
+        probe.controller = gravity_controller(model)
+        probe.send(model.g(np.array(Q_IIWA)))
+        still = probe.wait_states(100)
+        assert drift(still, still[0].q) < 1e-6
+        probe.wrench("no_such_link", (0, 0, 10))
+        probe.wrench("lbr_iiwa_link_7", (30.0, 0.0, 0.0))
+        moved = probe.wait_states(300)
+        assert drift(moved, still[0].q) > 0.01
+        client.wait_for(lambda: "unknown link 'no_such_link'" in proc.output(), 15, "warning")
+        probe.controller = None
+
+
+def test_reset_and_pause_services(ros_domain: int) -> None:
+    with (
+        running(
+            ros_domain,
+            "mode:=realtime",
+            q_param(Q_IIWA),
+            "command_timeout:=0.1",
+            "diagnostics_period:=0.1",
+        ),
+        ros_client(ros_domain, "services") as client,
+    ):
+        probe = Probe(client)
+        probe.wait_states(10)
+        for _ in range(3):
+            probe.send(np.zeros(7))  # the arm falls, then the watchdog brakes it
+        probe.wait_diag(lambda d: d["timeout_active"] == "True")
+        fallen = probe.states[-1].q
+        assert np.max(np.abs(fallen - Q_IIWA)) > 1e-3
+        reply = client.call(Trigger, "/sim_bridge/reset", Trigger.Request())
+        assert reply.success
+        n = len(probe.states)
+        s = client.wait_for(
+            lambda: next(
+                (s for s in probe.states[n:] if np.max(np.abs(s.q - Q_IIWA)) < 1e-4), None
+            ),
+            10,
+            "a state back at the initial positions",
+        )
+        assert np.max(np.abs(s.dq)) < 1e-2
+        # Pause: the simulated time stops while diagnostics keep coming.
+        assert client.call(SetBool, "/sim_bridge/pause", SetBool.Request(data=True)).success
+        d1 = probe.wait_diag(lambda d: d["paused"] == "True")
+        d2 = probe.wait_diag(lambda d: d["paused"] == "True")
+        assert d1["steps"] == d2["steps"]
+        assert client.call(SetBool, "/sim_bridge/pause", SetBool.Request(data=False)).success
+        d3 = probe.wait_diag(
+            lambda d: d["paused"] == "False" and int(d["steps"]) > int(d2["steps"])
+        )
+        assert int(d3["steps"]) > int(d2["steps"])
+
+
+def test_lockstep_reset_and_pause_keep_the_loop_in_step(ros_domain: int) -> None:
+    """After ~/reset the state has a fresh stamp; a pause loses no step and no answer."""
+    model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
+    stamps: list[int] = []
+    with (
+        running(
+            ros_domain,
+            q_param(Q_IIWA),
+            "lockstep_timeout:=5.0",
+            "command_timeout:=30.0",
+            "diagnostics_period:=0.2",
+        ),
+        ros_client(ros_domain, "tagged") as client,
+    ):
+        probe = Probe(client)
+        pub = client.node.create_publisher(Float64MultiArray, "effort_controller/commands", 100)
+
+        def answer(msg: JointState) -> None:
+            sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
+            stamps.append(sec * 1_000_000_000 + nanosec)
+            tau = model.g(np.array(msg.position))
+            cmd = Float64MultiArray(data=[float(x) for x in tau])
+            cmd.layout.dim = [MultiArrayDimension(label=answer_tag(sec, nanosec), size=7, stride=7)]
+            pub.publish(cmd)
+
+        client.node.create_subscription(JointState, "joint_states", answer, 100)
+        client.wait_for(lambda: len(stamps) >= 50, 60, "50 lockstep steps")
+        reset = client.call(Trigger, "/sim_bridge/reset", Trigger.Request())
+        assert reset.success
+        found = re.search(r"at t = ([0-9.]+) s", reset.message)
+        assert found is not None, reset.message
+        reset_ns = round(float(found.group(1)) * 1e6) * 1000  # the reply's µs resolution
+        assert client.call(SetBool, "/sim_bridge/pause", SetBool.Request(data=True)).success
+        assert client.call(SetBool, "/sim_bridge/pause", SetBool.Request(data=False)).success
+        count = len(stamps)
+        client.wait_for(lambda: len(stamps) >= count + 50, 60, "50 steps after reset and pause")
+        d = probe.wait_diag(lambda d: int(d["steps"]) >= 100)
+    # Every state has a newer stamp than the one before: the reset state included.
+    assert all(b > a for a, b in itertools.pairwise(stamps)), "a stamp repeated"
+    # The reply names the reset state's stamp (how a lagging client finds that state).
+    assert reset_ns in stamps and reset_ns > stamps[49]
+    # With a 5 s lockstep timeout, a lost or mis-paired answer would show as a miss.
+    assert d["lockstep_misses"] == "0"
+
+
+def test_two_namespaced_bridges_in_one_domain(ros_domain: int) -> None:
+    with (
+        running(
+            ros_domain,
+            q_param(Q_IIWA),
+            "lockstep_timeout:=0.02",
+            name="robot1",
+            ns="/robot1",
+            ros_args=["-r", "/clock:=/robot1/clock"],
+        ),
+        running(
+            ros_domain,
+            "urdf_path:=panda",
+            "lockstep_timeout:=0.02",
+            "qos_best_effort:=true",
+            name="robot2",
+            ns="/robot2",
+            ros_args=["-r", "/clock:=/robot2/clock"],
+        ),
+        ros_client(ros_domain, "namespaces") as client,
+    ):
+        one, two = Probe(client, "/robot1"), Probe(client, "/robot2", best_effort=True)
+        one.wait_states(3)
+        two.wait_states(3)
+        assert one.names[-1] == list(IIWA) and two.names[-1] == list(default_joints("panda"))
+        one.send([1.0] * 7)
+        one.wait_diag(lambda d: d["commanded"] == "True")
+        d2 = two.wait_diag(lambda d: True)
+        assert d2["commanded"] == "False"  # robot2 did not see robot1's command
+        assert client.call(Trigger, "/robot2/sim_bridge/reset", Trigger.Request()).success
+
+
+@pytest.mark.parametrize(
+    ("param", "needle"),
+    [
+        ("mode:=foo", "mode"),
+        ("urdf_path:=/no/such/robot.urdf", "urdf_path"),
+        ("joints:=[lbr_iiwa_joint_1,elbow_joint]", "elbow_joint"),
+        ("time_step:=-0.001", "time_step"),
+    ],
+)
+def test_invalid_parameter_exits_with_one_error_line(
+    ros_domain: int, param: str, needle: str
+) -> None:
+    with managed(bridge_cmd(param), ros_domain, "invalid") as proc:
+        proc.proc.wait(timeout=20)
+        out = proc.output()
+        assert proc.proc.returncode != 0
+        errors = [line for line in out.splitlines() if "invalid parameter" in line]
+        assert len(errors) == 1, out
+        assert needle in errors[0]
+        assert "Traceback" not in out
+
+
+# ---------------------------------------------------------------------- BridgeConfig
+def test_config_defaults() -> None:
+    cfg = BridgeConfig.from_params({})
+    assert cfg.joints == IIWA and cfg.initial_positions == (0.0,) * 7
+    assert cfg.mode == "lockstep" and cfg.timeout_policy == "brake"
+    assert cfg.joint_friction == (0.0,) * 7
+    assert cfg.urdf_text == urdf_path("iiwa").read_text()
+    assert set(PARAMETERS) >= {"urdf_path", "joints", "mode", "timeout_policy", "qos_best_effort"}
+
+
+def test_config_accepts_ints_scalars_and_robot_names() -> None:
+    cfg = BridgeConfig.from_params(
+        {"urdf_path": "panda", "joint_friction": 1, "initial_positions": [0, 0, 0, -1, 0, 1, 0]}
+    )
+    assert cfg.joints == default_joints("panda")
+    assert cfg.joint_friction == (1.0,) * 7
+    assert cfg.initial_positions[3] == -1.0
+
+
+@pytest.mark.parametrize("path", [IIWA_YAML, PANDA_YAML])
+def test_config_files_validate(path: Path) -> None:
+    params = yaml.safe_load(path.read_text())["sim_bridge"]["ros__parameters"]
+    cfg = BridgeConfig.from_params(params)
+    assert cfg.n == 7
+
+
+@pytest.mark.parametrize(
+    ("params", "parameter"),
+    [
+        ({"mode": "foo"}, "mode"),
+        ({"timeout_policy": "explode"}, "timeout_policy"),
+        ({"urdf_path": "/no/such.urdf"}, "urdf_path"),
+        ({"robot_description": "not xml"}, "robot_description"),
+        ({"joints": ["lbr_iiwa_joint_1", "nope"]}, "joints"),
+        ({"initial_positions": [0.0, 0.0]}, "initial_positions"),
+        ({"initial_positions": [10.0] * 7}, "initial_positions"),
+        ({"locked_joints": ["x"], "locked_positions": []}, "locked_positions"),
+        ({"time_step": 0}, "time_step"),
+        ({"real_time_factor": -1.0}, "real_time_factor"),
+        ({"joint_friction": [1.0, 2.0]}, "joint_friction"),
+        ({"joint_damping": -1.0}, "joint_damping"),
+        ({"payload_offset": [0.0, 1.0]}, "payload_offset"),
+        ({"gui": "yes"}, "gui"),
+        ({"typo_param": 1}, "typo_param"),
+    ],
+)
+def test_config_errors_name_the_parameter(params: dict[str, Any], parameter: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        BridgeConfig.from_params(params)
+    assert info.value.parameter == parameter
+    assert parameter in str(info.value)

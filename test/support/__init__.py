@@ -1,0 +1,1 @@
+"""Helpers shared by the tests (and, through jointctl_ros, by bench and experiments)."""

@@ -1,0 +1,1 @@
+"""System tests: whole loops, bringup, experiments, faults and packaging."""

@@ -1,0 +1,184 @@
+"""The package as ROS tools see it: a colcon build, the install layout, package.xml.
+
+``ros2 run jointctl_ros controller`` looks for ``<prefix>/lib/jointctl_ros/controller``
+and finds ``<prefix>`` through the ament index; launch files find config files under
+``share/jointctl_ros``. The build runs in a temp folder (nothing is written to the
+repository) with the venv's python first on PATH, as the README's environment has it.
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+from test.support.ros_harness import REPO
+
+PACKAGE = "jointctl_ros"
+EXECUTABLES = ("controller", "sim_bridge", "bringup")
+#: third-party imports -> their rosdep keys in package.xml
+ROSDEP_KEYS = {
+    "numpy": "python3-numpy",
+    "yaml": "python3-yaml",
+    "matplotlib": "python3-matplotlib",
+    "pinocchio": "pinocchio",
+    "pybullet": "python3-pybullet-pip",
+}
+OWN_PACKAGES = {"jointctl_ros", "sim_bridge"}
+
+
+def venv_bin() -> Path:
+    return Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A colcon workspace (build/, install/, log/) built from the repository."""
+    ws = tmp_path_factory.mktemp("colcon_ws")
+    before = {p.name for p in REPO.iterdir()}
+    env = dict(os.environ, PATH=f"{venv_bin()}{os.pathsep}{os.environ.get('PATH', '')}")
+    env.pop("AMENT_PREFIX_PATH", None)
+    cmd = [
+        str(venv_bin() / "colcon"),
+        "build",
+        "--base-paths",
+        str(REPO),
+        "--build-base",
+        str(ws / "build"),
+        "--install-base",
+        str(ws / "install"),
+    ]
+    result = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, f"colcon build failed:\n{result.stdout}\n{result.stderr}"
+    added = {p.name for p in REPO.iterdir()} - before
+    assert not added, f"the build wrote into the repository: {sorted(added)}"
+    return ws / "install"
+
+
+def package_prefix(install: Path) -> Path:
+    """Where this package's files are: install/<pkg> (isolated) or install (merged)."""
+    layout = (install / ".colcon_install_layout").read_text().strip()
+    return install / PACKAGE if layout == "isolated" else install
+
+
+def site_packages(prefix: Path) -> Path:
+    [found] = (prefix / "lib").glob("python3*/site-packages")
+    return found
+
+
+def installed_env(prefix: Path, **extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(site_packages(prefix))
+    env["AMENT_PREFIX_PATH"] = str(prefix)
+    env.update(extra)
+    return env
+
+
+def test_install_has_what_ros2_run_and_launch_need(workspace: Path) -> None:
+    prefix = package_prefix(workspace)
+    for exe in EXECUTABLES:
+        path = prefix / "lib" / PACKAGE / exe
+        assert path.is_file() and os.access(path, os.X_OK), f"missing executable {path}"
+    assert (prefix / "share/ament_index/resource_index/packages" / PACKAGE).is_file()
+    share = prefix / "share" / PACKAGE
+    assert ET.parse(share / "package.xml").getroot().findtext("name") == PACKAGE
+    shipped = sorted(p.name for p in (REPO / "config").glob("*.yaml"))
+    assert {"iiwa.yaml", "panda.yaml"} <= set(shipped)
+    assert sorted(p.name for p in (share / "config").glob("*.yaml")) == shipped
+
+
+def test_installed_controller_runs(workspace: Path, tmp_path: Path) -> None:
+    prefix = package_prefix(workspace)
+    env = installed_env(prefix)
+    # From a folder outside the repository, the installed copy is what gets imported.
+    where = subprocess.run(
+        [sys.executable, "-c", "import jointctl_ros, sim_bridge; print(jointctl_ros.__file__)"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert where.returncode == 0, where.stderr
+    assert Path(where.stdout.strip()).is_relative_to(site_packages(prefix))
+    result = subprocess.run(
+        [str(prefix / "lib" / PACKAGE / "controller"), "--help"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "joint_space_controller" in result.stdout and "pd_gravity.kp" in result.stdout
+
+
+@pytest.mark.parametrize("ament_index", [True, False], ids=["sourced", "not-sourced"])
+def test_installed_bringup_finds_the_share_config(
+    workspace: Path, tmp_path: Path, ament_index: bool
+) -> None:
+    prefix = package_prefix(workspace)
+    env = installed_env(prefix)
+    if not ament_index:
+        env.pop("AMENT_PREFIX_PATH")
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from jointctl_ros.tools.bringup import config_dir; print(config_dir())",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 0, result.stderr
+    assert (
+        Path(result.stdout.strip()).resolve() == (prefix / "share" / PACKAGE / "config").resolve()
+    )
+
+
+def imported_top_level_modules() -> set[str]:
+    """Top-level modules imported anywhere in the package's code (not the tests)."""
+    modules: set[str] = set()
+    for folder in OWN_PACKAGES:
+        for path in (REPO / folder).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.Import):
+                    modules |= {alias.name.split(".")[0] for alias in node.names}
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    modules.add(node.module.split(".")[0])
+    return modules - set(sys.stdlib_module_names) - OWN_PACKAGES
+
+
+def ros_package_names() -> set[str]:
+    """ROS packages installed in this environment (its ament index)."""
+    index = Path(sys.prefix) / "share/ament_index/resource_index/packages"
+    return {p.name for p in index.iterdir()}
+
+
+def test_package_xml_declares_every_runtime_dependency() -> None:
+    root = ET.parse(REPO / "package.xml").getroot()
+    declared = {e.text.strip() for e in root if e.tag in ("exec_depend", "depend") and e.text}
+    ros = ros_package_names()
+    assert "rclpy" in ros, "the ament index of this environment is not where expected"
+    needed: dict[str, str] = {}
+    unknown = []
+    for module in sorted(imported_top_level_modules()):
+        if module in ros:
+            needed[module] = module
+        elif module in ROSDEP_KEYS:
+            needed[module] = ROSDEP_KEYS[module]
+        else:
+            unknown.append(module)
+    assert not unknown, f"imports with no known ROS package or rosdep key: {unknown}"
+    missing = sorted(key for key in needed.values() if key not in declared)
+    assert not missing, "package.xml lacks " + " ".join(
+        f"<exec_depend>{key}</exec_depend>" for key in missing
+    )

@@ -1,0 +1,310 @@
+"""The PyBullet wrapper against pinocchio (the independent reference). No ROS here."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jointctl_ros.core.model import Payload, RobotModel
+from jointctl_ros.core.robots import default_joints, urdf_path
+from sim_bridge.simulator import Simulator, SimulatorError
+
+FINGERS = {"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02}
+LOCKED = {"iiwa": None, "panda": FINGERS}
+TIP = {"iiwa": "lbr_iiwa_link_7", "panda": "panda_link7"}
+HOLD_STEPS = 2000  # 2 s at 1 kHz
+
+
+def make(robot: str, **kwargs: object) -> Simulator:
+    return Simulator(
+        urdf_path(robot), default_joints(robot), locked_positions=LOCKED[robot], **kwargs
+    )
+
+
+def model(robot: str, payload: Payload | None = None) -> RobotModel:
+    return RobotModel.from_urdf(
+        urdf_path(robot), default_joints(robot), locked_positions=LOCKED[robot], payload=payload
+    )
+
+
+def pose(robot: str, seed: int = 3) -> np.ndarray:
+    """A reproducible configuration well inside the limits."""
+    return model(robot).random_configuration(np.random.default_rng(seed), margin=0.2)
+
+
+def hold_with(sim: Simulator, torque_of_q: object, steps: int = HOLD_STEPS) -> float:
+    """Command torque_of_q(q) each step; return the max joint drift [rad]."""
+    q0 = sim.state()[0]
+    for _ in range(steps):
+        sim.step(torque_of_q(sim.state()[0]))  # type: ignore[operator]
+    return float(np.max(np.abs(sim.state()[0] - q0)))
+
+
+@pytest.fixture(params=["iiwa", "panda"])
+def robot(request: pytest.FixtureRequest) -> str:
+    return str(request.param)
+
+
+# ---------------------------------------------------------------------- dynamics parity
+def test_mass_matrix_matches_pinocchio(robot: str) -> None:
+    m = model(robot)
+    rng = np.random.default_rng(42)
+    with make(robot) as sim:
+        assert sim.joint_names == m.joint_names
+        worst = 0.0
+        for _ in range(6):
+            q = m.random_configuration(rng)
+            B_pb, B_pin = sim.mass_matrix(q), m.B(q)
+            assert B_pb.shape == (7, 7)
+            worst = max(worst, float(np.max(np.abs(B_pb - B_pin)) / np.max(np.abs(B_pin))))
+        print(f"{robot}: max relative mass-matrix error {worst:.2e}")
+        assert worst < 1e-6
+
+
+def test_effort_limits_from_urdf(robot: str) -> None:
+    with make(robot) as sim:
+        np.testing.assert_array_equal(sim.effort_limit, model(robot).effort_limit)
+
+
+def test_gravity_compensation_holds_still(robot: str) -> None:
+    m = model(robot)
+    with make(robot, initial_positions=pose(robot)) as sim:
+        drift = hold_with(sim, m.g)
+        print(f"{robot}: drift with g(q) over 2 s: {drift:.2e} rad")
+        assert drift < 1e-4
+        assert sim.sim_time == pytest.approx(2.0)
+
+
+def test_zero_torque_falls(robot: str) -> None:
+    with make(robot, initial_positions=pose(robot)) as sim:
+        drift = hold_with(sim, lambda q: np.zeros(7))
+        print(f"{robot}: drift with zero torque over 2 s: {drift:.2f} rad")
+        assert drift > 0.1
+
+
+def test_torque_is_clamped_and_reported(robot: str) -> None:
+    with make(robot) as sim:
+        limit = sim.effort_limit
+        command = np.array([1e6, -1e6, 1e9, -5.0, 1e4, -1e4, 0.5])
+        applied = sim.step(command)
+        expected = np.clip(command, -limit, limit)
+        np.testing.assert_array_equal(applied, expected)
+        np.testing.assert_array_equal(sim.state()[2], expected)
+        assert abs(applied[0]) == limit[0] and abs(applied[1]) == limit[1]
+
+
+def test_bad_torque_is_refused() -> None:
+    with make("iiwa") as sim:
+        with pytest.raises(SimulatorError, match="7 values"):
+            sim.step(np.zeros(6))
+        with pytest.raises(SimulatorError, match="finite"):
+            sim.step([0, 0, float("nan"), 0, 0, 0, 0])
+        assert sim.step_count == 0
+
+
+# ---------------------------------------------------------------------- wrenches
+@pytest.mark.parametrize(
+    ("robot", "link"),
+    [("iiwa", "lbr_iiwa_link_7"), ("iiwa", "lbr_iiwa_link_4"), ("panda", "panda_hand")],
+)
+def test_wrench_at_link_origin_matches_pinocchio_jacobian(robot: str, link: str) -> None:
+    """g(q) − Jᵀ w cancels the wrench only if it acts at the URDF link frame origin."""
+    m = model(robot)
+    wrench = np.array([12.0, -8.0, 15.0, 0.6, 0.4, -0.5])  # world [F; τ]
+    with make(robot, initial_positions=pose(robot)) as sim:
+        sim.set_wrench(link, wrench[:3], wrench[3:])
+        assert sim.wrench_links == (link,)
+        drift = hold_with(sim, lambda q: m.g(q) - m.frame_jacobian(q, link).T @ wrench)
+        print(f"{robot}/{link}: drift with g − Jᵀw: {drift:.2e} rad")
+        # pybullet reports link frames to ~1e-8 m (measured), so 15 N leaves ~1e-7 Nm;
+        # the open-loop arm drifts ~3e-4 rad in 2 s from that. A force applied at the COM
+        # instead (cm away) would leave ~0.1 Nm and drift by radians.
+        assert drift < 1e-3
+        # Without the compensation the same wrench moves the arm.
+        sim.reset(pose(robot))
+        assert hold_with(sim, m.g, steps=500) > 1e-2
+        sim.clear_wrench()
+        sim.reset(pose(robot))
+        assert hold_with(sim, m.g, steps=500) < 1e-5
+
+
+def test_zero_wrench_clears_and_unknown_link_is_refused() -> None:
+    with make("iiwa") as sim:
+        sim.set_wrench("lbr_iiwa_link_7", (0, 0, 5), (0, 0, 0))
+        sim.set_wrench("lbr_iiwa_link_7", (0, 0, 0), (0, 0, 0))
+        assert sim.wrench_links == ()
+        with pytest.raises(SimulatorError, match="unknown link"):
+            sim.set_wrench("no_such_link", (1, 0, 0))
+
+
+# ---------------------------------------------------------------------- mismatch knobs
+def test_friction_slows_a_falling_arm() -> None:
+    q0 = pose("iiwa")
+    with (
+        make("iiwa", initial_positions=q0) as free,
+        make("iiwa", initial_positions=q0, joint_friction=20.0) as rough,
+    ):
+        d_free = hold_with(free, lambda q: np.zeros(7), steps=500)
+        d_rough = hold_with(rough, lambda q: np.zeros(7), steps=500)
+        print(f"fall in 0.5 s: free {d_free:.3f} rad, 20 Nm friction {d_rough:.3f} rad")
+        assert d_rough < 0.8 * d_free
+        np.testing.assert_array_equal(rough.state()[2], np.zeros(7))  # effort: motor only
+
+
+def test_friction_gives_stiction() -> None:
+    """A torque below the friction level does not move a joint that is at rest."""
+    m = model("iiwa")
+    with make("iiwa", initial_positions=pose("iiwa"), joint_friction=5.0) as sim:
+        push = np.array([0, 0, 0, 0, 0, 0, 3.0])
+        assert hold_with(sim, lambda q: m.g(q) + push, steps=1000) < 1e-3
+
+
+def test_damping_slows_a_falling_arm() -> None:
+    q0 = pose("panda")
+    with (
+        make("panda", initial_positions=q0) as free,
+        make("panda", initial_positions=q0, joint_damping=[20, 20, 20, 20, 2, 2, 2]) as damped,
+    ):
+        d_free = hold_with(free, lambda q: np.zeros(7), steps=500)
+        d_damped = hold_with(damped, lambda q: np.zeros(7), steps=500)
+        print(f"fall in 0.5 s: free {d_free:.3f} rad, damped {d_damped:.3f} rad")
+        assert d_damped < 0.8 * d_free
+
+
+def test_payload_changes_the_gravity_torque(robot: str) -> None:
+    mass, offset = 1.5, (0.0, 0.05, 0.1)
+    q0 = pose(robot)
+    plain, loaded = model(robot), model(robot, Payload(mass, TIP[robot], offset))
+    with make(robot, initial_positions=q0, payload_mass=mass, payload_offset=offset) as sim:
+        assert sim.tip_link == TIP[robot]
+        wrong = hold_with(sim, plain.g, steps=1000)
+        sim.reset()
+        right = hold_with(sim, loaded.g, steps=1000)
+        print(f"{robot}: payload drift unmodelled {wrong:.2e}, modelled {right:.2e} rad")
+        assert wrong > 1e-2
+        assert right < 1e-4
+        np.testing.assert_allclose(sim.mass_matrix(q0), loaded.B(q0), rtol=0, atol=1e-5)
+
+
+# ---------------------------------------------------------------------- brake, reset, misc
+def test_brake_holds_and_releases_cleanly(robot: str) -> None:
+    m = model(robot)
+    with make(robot, initial_positions=pose(robot)) as sim:
+        q0 = sim.state()[0]
+        for _ in range(HOLD_STEPS):
+            sim.hold()
+        assert sim.braked
+        drift = float(np.max(np.abs(sim.state()[0] - q0)))
+        print(f"{robot}: brake drift over 2 s: {drift:.2e} rad")
+        assert drift < 0.01
+        assert np.any(sim.state()[2] != 0)  # the brake torque is reported
+        # Back to torque control: g(q) holds, zero torque falls (no brake left over).
+        assert hold_with(sim, m.g, steps=500) < 1e-4
+        assert not sim.braked
+        assert hold_with(sim, lambda q: np.zeros(7), steps=500) > 0.05
+
+
+def test_timeout_policies() -> None:
+    with make("iiwa", initial_positions=pose("iiwa")) as sim:
+        q0 = sim.state()[0]
+        for _ in range(300):
+            sim.step_timeout("damp", 50.0)
+        damped = float(np.max(np.abs(sim.state()[0] - q0)))
+        sim.reset()
+        for _ in range(300):
+            sim.step_timeout("zero")
+        fallen = float(np.max(np.abs(sim.state()[0] - q0)))
+        assert damped < 0.5 * fallen
+        with pytest.raises(SimulatorError, match="unknown timeout policy"):
+            sim.step_timeout("float")
+
+
+def test_reset_and_idle_step() -> None:
+    q0 = pose("iiwa")
+    with make("iiwa", initial_positions=q0) as sim:
+        for _ in range(200):
+            sim.step(np.zeros(7))
+        assert np.max(np.abs(sim.state()[0] - q0)) > 1e-3
+        t = sim.sim_time
+        sim.reset()
+        q, dq, tau = sim.state()
+        np.testing.assert_array_equal(q, q0)
+        np.testing.assert_array_equal(dq, np.zeros(7))
+        np.testing.assert_array_equal(tau, np.zeros(7))
+        assert sim.sim_time == t  # the clock does not go back
+        sim.idle_step()
+        np.testing.assert_array_equal(sim.state()[0], q0)
+        assert sim.sim_time == pytest.approx(t + 0.001)
+
+
+def test_urdf_xml_string_gives_the_same_arm() -> None:
+    text = urdf_path("panda").read_text()
+    q0 = pose("panda")
+    with (
+        make("panda", initial_positions=q0) as a,
+        Simulator(text, default_joints("panda"), q0, locked_positions=FINGERS) as b,
+    ):
+        for _ in range(300):
+            a.step(np.zeros(7))
+            b.step(np.zeros(7))
+        np.testing.assert_array_equal(a.state()[0], b.state()[0])
+        assert b.dropped_meshes  # package:// meshes of a bare string cannot be found...
+        assert not a.dropped_meshes  # ...but next to the file they are
+
+
+def test_runs_are_bit_identical() -> None:
+    m = model("panda")
+    target = pose("panda", seed=9)
+    trajectories = []
+    for _ in range(2):
+        with make("panda", initial_positions=pose("panda")) as sim:
+            rows = []
+            for _ in range(400):
+                q, dq, _ = sim.state()
+                sim.step(m.g(q) + 40.0 * (target - q) - 4.0 * dq)
+                rows.append(sim.state()[0])
+            trajectories.append(np.array(rows))
+    assert np.max(np.abs(trajectories[0][-1] - trajectories[0][0])) > 0.05  # it moved
+    np.testing.assert_array_equal(trajectories[0], trajectories[1])
+
+
+def test_locked_fingers_stay_put() -> None:
+    """The fingers are welded at their locked position (a fixed joint in the loaded URDF)."""
+    with make("panda", initial_positions=pose("panda")) as sim:
+        assert sim.locked_positions == FINGERS
+        before = sim.link_position("panda_leftfinger") - sim.link_position("panda_hand")
+        for _ in range(500):
+            sim.step(np.zeros(7))
+        after = sim.link_position("panda_leftfinger") - sim.link_position("panda_hand")
+        np.testing.assert_allclose(np.linalg.norm(after), np.linalg.norm(before), atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"joints": ["lbr_iiwa_joint_1", "elbow"]}, "not a movable joint"),
+        ({"joints": ["lbr_iiwa_joint_1", "lbr_iiwa_joint_1"]}, "twice"),
+        ({"initial_positions": [0.0, 0.0]}, "initial_positions"),
+        ({"joint_friction": [1.0, 2.0]}, "joint_friction"),
+        ({"joint_damping": -1.0}, "joint_damping"),
+        ({"time_step": 0.0}, "time_step"),
+        ({"payload_mass": -2.0}, "payload_mass"),
+    ],
+)
+def test_bad_arguments_are_refused(kwargs: dict[str, object], match: str) -> None:
+    with pytest.raises(SimulatorError, match=match):
+        Simulator(urdf_path("iiwa"), **kwargs)  # type: ignore[arg-type]
+
+
+def test_missing_file_and_bad_xml() -> None:
+    with pytest.raises(SimulatorError, match="not found"):
+        Simulator("/nonexistent/robot.urdf")
+    with pytest.raises(SimulatorError, match="parse"):
+        Simulator("<robot name='x'><link></robot>")
+
+
+def test_render_gives_an_rgb_image() -> None:
+    with make("iiwa", initial_positions=pose("iiwa")) as sim:
+        image = sim.render(64, 48)
+        assert image.shape == (48, 64, 3) and image.dtype == np.uint8
+        assert image.std() > 1.0  # the arm is visible, not a blank frame
