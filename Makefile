@@ -26,10 +26,13 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 
+# In-process tests only (seconds): the quick loop while editing the core.
 unit: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadgroup test
+	$(BIN)/python -m pytest -q test/unit
 
-test: lint unit
+# Everything: lint, then unit, node and system tests on $(PYTEST_WORKERS) workers.
+test: lint $(STAMP)
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadgroup test
 
 bench: $(STAMP)
 	$(BIN)/python -m bench.run_all
