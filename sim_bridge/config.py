@@ -12,12 +12,17 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from jointctl_ros.core import robots
-from jointctl_ros.core.exceptions import ConfigError, ModelError
-from jointctl_ros.core.param_types import FLOAT_LIST_KINDS, ParamSpec, typed
+from jointctl_ros.core.exceptions import ConfigError
+from jointctl_ros.core.gains import joint_vector
+from jointctl_ros.core.param_types import (
+    FLOAT_LIST_KINDS,
+    ParamSpec,
+    require_unique_joints,
+    typed,
+)
 from sim_bridge import urdf as urdf_tools
 
 MODES = ("lockstep", "realtime")
@@ -145,7 +150,8 @@ class BridgeConfig:
         for name, spec in PARAMETERS.items():
             v[name] = _typed(name, params.get(name, spec.default), spec.kind)
 
-        text, source, mesh_dirs, robot = _urdf(v["urdf_path"], v["robot_description"])
+        urdf = robots.resolve_urdf(v["urdf_path"], v["robot_description"])
+        text, source, mesh_dirs, robot = urdf.text(), urdf.source, urdf.mesh_dirs, urdf.robot
         try:
             root = urdf_tools.parse(text)
         except urdf_tools.UrdfError as exc:
@@ -168,8 +174,7 @@ class BridgeConfig:
                     name,
                     f"every entry must be a movable joint of the URDF ({', '.join(movable)})",
                 )
-        if len(set(joints)) != len(joints):
-            raise ConfigError("joints", joints, "no joint may be listed twice")
+        require_unique_joints("joints", joints)
         n = len(joints)
 
         q0 = v["initial_positions"] or [0.0] * n
@@ -270,39 +275,6 @@ class BridgeConfig:
 
 
 # ---------------------------------------------------------------------- helpers
-def _urdf(path_param: str, description: str) -> tuple[str, str, tuple[str, ...], str | None]:
-    """(text, source, mesh folders, named robot or None)."""
-    robot: str | None = None
-    path: Path | None = None
-    if path_param == "" or path_param in robots.robot_names():
-        robot = path_param or "iiwa"
-        try:
-            path = robots.urdf_path(robot)
-        except ModelError as exc:
-            raise ConfigError("urdf_path", path_param, str(exc)) from exc
-    elif path_param:
-        path = Path(path_param).expanduser()
-    mesh_dirs = (str(path.resolve().parent),) if path is not None and path.is_file() else ()
-    if description.strip():
-        if not description.lstrip().startswith("<"):
-            raise ConfigError(
-                "robot_description", description[:40] + "...", "must be URDF XML text"
-            )
-        return description, "robot_description", mesh_dirs, None
-    assert path is not None
-    if not path.is_file():
-        raise ConfigError(
-            "urdf_path",
-            path_param,
-            "must be an existing URDF file or one of: " + ", ".join(robots.robot_names()),
-        )
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError("urdf_path", path_param, f"must be readable ({exc})") from exc
-    return text, str(path), mesh_dirs, robot
-
-
 def _typed(name: str, value: Any, kind: str) -> Any:
     """The shared coercion, plus the bridge's rule that listed numbers are finite."""
     if kind == "float_or_list" and isinstance(value, str):  # the bridge's wording
@@ -329,13 +301,7 @@ def _choice(name: str, value: str, allowed: Sequence[str]) -> None:
 
 
 def _per_joint(name: str, value: float | list[float], n: int) -> tuple[float, ...]:
-    values = [value] * n if isinstance(value, float) else list(value)
-    if not values:
-        values = [0.0] * n
-    if len(values) == 1:
-        values = values * n
-    if len(values) != n:
-        raise ConfigError(name, value, f"needs one value or one per joint ({n})")
-    for x in values:
-        _non_negative(name, x)
-    return tuple(values)
+    """Empty -> zeros, one value -> broadcast, else one finite value >= 0 per joint."""
+    if isinstance(value, list) and len(value) <= 1:
+        value = value[0] if value else 0.0
+    return tuple(float(x) for x in joint_vector(name, value, n, allow_zero=True))

@@ -45,6 +45,8 @@ import numpy as np
 import numpy.typing as npt
 import pybullet as p
 
+from jointctl_ros.core.exceptions import ConfigError
+from jointctl_ros.core.gains import joint_vector
 from jointctl_ros.core.robots import pybullet_data_path
 from sim_bridge import urdf as urdf_tools
 from sim_bridge.urdf import UrdfError
@@ -70,17 +72,11 @@ def load_urdf_text(urdf: str | Path) -> tuple[str, Path | None]:
 
 
 def _per_joint(name: str, value: Any, n: int, default: float = 0.0) -> np.ndarray:
-    """None -> default, scalar -> broadcast, sequence -> must have n finite >= 0 entries."""
-    if value is None:
-        return np.full(n, default)
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    if arr.shape != (n,):
-        raise SimulatorError(f"{name}: needs 1 or {n} values, got {arr.size}")
-    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise SimulatorError(f"{name}: values must be finite and >= 0, got {arr.tolist()}")
-    return arr
+    """None -> default, scalar -> broadcast, sequence -> n finite entries >= 0."""
+    try:
+        return joint_vector(name, default if value is None else value, n, allow_zero=True)
+    except ConfigError as exc:
+        raise SimulatorError(str(exc)) from None
 
 
 class Simulator:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
@@ -23,7 +22,7 @@ from jointctl_ros.core.exceptions import ConfigError, ModelError
 from jointctl_ros.core.gains import joint_vector
 from jointctl_ros.core.laws import LAWS, law_class, make_law
 from jointctl_ros.core.model import RobotModel
-from jointctl_ros.core.param_types import ParamSpec, typed
+from jointctl_ros.core.param_types import ParamSpec, require_unique_joints, typed
 
 NODE_NAME = "joint_space_controller"
 DEFAULT_LAW = "inverse_dynamics"
@@ -180,7 +179,8 @@ def usage() -> str:
 
 # ---------------------------------------------------------------------- building
 def _model(values: Mapping[str, Any]) -> RobotModel:
-    urdf, robot = _urdf(values["urdf_path"], values["robot_description"])
+    urdf_src = robots.resolve_urdf(values["urdf_path"], values["robot_description"])
+    urdf, robot = urdf_src.path_or_xml, urdf_src.robot
     joints = values["joints"] or (list(robots.default_joints(robot)) if robot else None)
     names, positions = values["locked_joint_names"], values["locked_joint_positions"]
     if len(names) != len(positions):
@@ -189,8 +189,7 @@ def _model(values: Mapping[str, Any]) -> RobotModel:
             positions,
             f"needs one value per entry of locked_joint_names ({len(names)})",
         )
-    if len(set(names)) != len(names):
-        raise ConfigError("locked_joint_names", names, "no joint may be listed twice")
+    require_unique_joints("locked_joint_names", names)
     try:
         return RobotModel.from_urdf(urdf, joints, dict(zip(names, positions, strict=True)))
     except ModelError as exc:
@@ -266,25 +265,3 @@ def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
         qos_best_effort=values["qos_best_effort"],
         values=MappingProxyType(dict(values)),
     )
-
-
-def _urdf(path_param: str, description: str) -> tuple[str, str | None]:
-    """(URDF path or XML text, named robot or None)."""
-    if description.strip():
-        if not description.lstrip().startswith("<"):
-            raise ConfigError("robot_description", description[:40], "must be URDF XML text")
-        return description, None
-    if path_param == "" or path_param in robots.robot_names():
-        robot = path_param or "iiwa"
-        try:
-            return str(robots.urdf_path(robot)), robot
-        except ModelError as exc:
-            raise ConfigError("urdf_path", path_param, str(exc)) from None
-    path = Path(path_param).expanduser()
-    if not path.is_file():
-        raise ConfigError(
-            "urdf_path",
-            path_param,
-            f"must be an existing URDF file or one of: {', '.join(robots.robot_names())}",
-        )
-    return str(path), None

@@ -73,3 +73,9 @@ def typed(name: str, value: Any, kind: str) -> Any:
             raise ConfigError(name, value, "must be a list of strings")
         return list(value)
     return [number(x) for x in value]
+
+
+def require_unique_joints(name: str, joints: Sequence[str]) -> None:
+    """ConfigError naming ``name`` if a joint appears twice in ``joints``."""
+    if len(set(joints)) != len(joints):
+        raise ConfigError(name, list(joints), "no joint may be listed twice")

@@ -2,8 +2,7 @@
 
 :func:`declare_from_table` declares a node's :class:`~jointctl_ros.core.param_types.ParamSpec`
 table; :func:`run_node` is the body of a node's ``main()``: build the node, spin it, and
-turn every way of stopping into an exit code. This is the one module of the package,
-besides the nodes, that imports rclpy.
+turn every way of stopping into an exit code.
 """
 
 from __future__ import annotations

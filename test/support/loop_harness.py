@@ -78,7 +78,7 @@ def fallback_controller_params() -> dict[str, Any]:
     """Stable iiwa parameters for when the shipped file has no controller section yet.
 
     PD gains scaled by the joint inertia at Q0 (ω = 20 rad/s, ζ = 1): uniform gains are
-    unstable on the light wrist joints at 1 kHz (NOTES.md item 7).
+    unstable on the light wrist joints at 1 kHz (docs/theory.md, item 7).
     """
     model = RobotModel.from_urdf(robots.urdf_path("iiwa"), IIWA_JOINTS)
     kp, kd = inertia_scaled_pd_gains(model.B(np.array(Q0)), 20.0, 1.0)

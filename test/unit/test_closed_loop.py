@@ -25,7 +25,7 @@ def test_pd_gravity_reaches_a_stationary_goal_and_V_never_increases(seed: int) -
     model = iiwa()
     q0 = model.random_configuration(np.random.default_rng(seed), margin=0.3)
     # Uniform gains would make the light wrist (B_77 ≈ 1e-3 kg m²) numerically stiff;
-    # inertia-scaled gains give every joint about the same ω and ζ (NOTES.md item 7).
+    # inertia-scaled gains give every joint about the same ω and ζ (docs/theory.md, item 7).
     kp, kd = inertia_scaled_pd_gains(model.B(Q_GOAL), omega=6.0, zeta=1.0)
     law = make_law("pd_gravity", model, {"kp": kp, "kd": kd})
     assert isinstance(law, PDGravity)

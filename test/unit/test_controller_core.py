@@ -310,7 +310,7 @@ def test_shipped_gains_are_stable_at_1khz_for_every_law(robot: str) -> None:
 
 
 def test_uniform_pd_gains_would_trip_the_fault_on_the_light_iiwa_wrist() -> None:
-    """Why the shipped PD gains are inertia-scaled (NOTES.md item 7)."""
+    """Why the shipped PD gains are inertia-scaled (docs/theory.md, item 7)."""
     c = make(**{"pd_gravity.kp": 100.0, "pd_gravity.kd": 10.0, "max_tracking_error": 0.3})
     q, dq = Q0.copy(), np.zeros(7)
     q[6] += 0.01

@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy import add, multiply, subtract
 
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.reference import Reference
@@ -23,6 +24,8 @@ class ControlLaw(ABC):
     """
 
     name: ClassVar[str]
+    #: [G_P; G_D], shape (2n,): the gains that scale [e; ė], set by ``_set_gains``
+    _gain_rows: np.ndarray
     #: gain name -> (default, description); the node declares them as ``<name>.<gain>``.
     parameters: ClassVar[Mapping[str, tuple[float, str]]]
 
@@ -78,3 +81,27 @@ class ControlLaw(ABC):
 
     def _param(self, gain: str) -> str:
         return f"{self.name}.{gain}"
+
+    def _weighted_errors(self, q: np.ndarray, dq: np.ndarray, ref: Reference) -> None:
+        """``_e`` = G_P (q_d − q) and ``_de`` = G_D (q̇_d − q̇), with [G_P; G_D] in
+        ``_gain_rows`` (set by :meth:`_set_gains`)."""
+        subtract(ref.q, q, self._e)
+        subtract(ref.dq, dq, self._de)
+        multiply(self._err, self._gain_rows, self._err)
+
+
+class AccelerationLaw(ControlLaw):
+    """τ = B(q) y + C(q, q̇) q̇ + g(q) = RNEA(q, q̇, y) with y = q̈_d + G_P e + G_D ė.
+
+    Inverse dynamics and impedance control are both this law with other gains (docs/theory.md,
+    item 5): a subclass only validates its gains into ``_gain_rows`` = [G_P; G_D].
+    """
+
+    def compute_into(
+        self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
+    ) -> np.ndarray:
+        self._weighted_errors(q, dq, ref)
+        y = self._y
+        add(self._e, self._de, y)
+        add(y, ref.ddq, y)
+        return self._rnea(q, dq, y, out)

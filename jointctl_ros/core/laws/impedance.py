@@ -1,4 +1,4 @@
-"""Joint impedance control: the general law of NOTES.md item 2.
+"""Joint impedance control: the general law (docs/theory.md, item 2).
 
     τ = B(q) [q̈_d + M_d⁻¹ (K_d (q_d − q) + D_d (q̇_d − q̇))] + C(q, q̇) q̇ + g(q)
 
@@ -19,15 +19,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
-from numpy import add, multiply, subtract
 
 from jointctl_ros.core.gains import finite_products, joint_vector
-from jointctl_ros.core.laws.base import ControlLaw
+from jointctl_ros.core.laws.base import AccelerationLaw
 from jointctl_ros.core.model import RobotModel
-from jointctl_ros.core.reference import Reference
 
 
-class Impedance(ControlLaw):
+class Impedance(AccelerationLaw):
     name: ClassVar[str] = "impedance"
     parameters: ClassVar[Mapping[str, tuple[float, str]]] = {
         "stiffness": (50.0, "desired joint stiffness K_d per joint [Nm/rad]"),
@@ -48,17 +46,6 @@ class Impedance(ControlLaw):
 
     def gains(self) -> dict[str, np.ndarray]:
         return {"stiffness": self.stiffness, "damping": self.damping, "inertia": self.inertia}
-
-    def compute_into(
-        self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
-    ) -> np.ndarray:
-        e, de, y = self._e, self._de, self._y
-        subtract(ref.q, q, e)
-        subtract(ref.dq, dq, de)
-        multiply(self._err, self._gain_rows, self._err)  # [M_d⁻¹K_d e; M_d⁻¹D_d ė]
-        add(e, de, y)
-        add(y, ref.ddq, y)
-        return self._rnea(q, dq, y, out)
 
 
 def static_deflection(

@@ -13,14 +13,12 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
-from numpy import add, multiply, subtract
 
 from jointctl_ros.core.gains import finite_products, joint_vector, kp_kd_from_frequency
-from jointctl_ros.core.laws.base import ControlLaw
-from jointctl_ros.core.reference import Reference
+from jointctl_ros.core.laws.base import AccelerationLaw
 
 
-class InverseDynamics(ControlLaw):
+class InverseDynamics(AccelerationLaw):
     name: ClassVar[str] = "inverse_dynamics"
     parameters: ClassVar[Mapping[str, tuple[float, str]]] = {
         "omega": (20.0, "natural frequency ω of each joint's error dynamics [rad/s]"),
@@ -36,14 +34,3 @@ class InverseDynamics(ControlLaw):
 
     def gains(self) -> dict[str, np.ndarray]:
         return {"omega": self.omega, "zeta": self.zeta}
-
-    def compute_into(
-        self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
-    ) -> np.ndarray:
-        e, de, y = self._e, self._de, self._y
-        subtract(ref.q, q, e)
-        subtract(ref.dq, dq, de)
-        multiply(self._err, self._gain_rows, self._err)  # [K_P e; K_D ė]
-        add(e, de, y)
-        add(y, ref.ddq, y)
-        return self._rnea(q, dq, y, out)

@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
-from numpy import add, multiply, subtract
+from numpy import add
 
 from jointctl_ros.core.gains import joint_vector
 from jointctl_ros.core.laws.base import ControlLaw
@@ -40,10 +40,8 @@ class PDGravity(ControlLaw):
     def compute_into(
         self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
     ) -> np.ndarray:
+        self._weighted_errors(q, dq, ref)  # [K_P e; K_D ė]
         e, de = self._e, self._de
-        subtract(ref.q, q, e)
-        subtract(ref.dq, dq, de)
-        multiply(self._err, self._gain_rows, self._err)  # [K_P e; K_D ė]
         if self._gravity_by_driver:
             add(e, de, out)
         else:

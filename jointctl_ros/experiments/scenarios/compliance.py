@@ -1,7 +1,7 @@
 """Compliance: impedance control holding a pose while the bridge pushes the end effector.
 
 What it shows: the arm yields like a spring — softer K_d, larger deflection; D_d shapes
-how it gets there. The static deflection is compared with NOTES.md item 3,
+how it gets there. The static deflection is compared with docs/theory.md item 3,
 q − q_d = K_d⁻¹ M_d B(q)⁻¹ Jᵀ F (evaluated at the deflected q, where the equilibrium
 holds exactly), and with the naive reading "the joint stiffness is K_d", K_d⁻¹ Jᵀ F,
 which is right only for M_d = B(q) — never for a diagonal M_d on a real arm.

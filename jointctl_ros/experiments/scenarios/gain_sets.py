@@ -3,7 +3,7 @@
 All three laws get the same error dynamics where the theory allows it: natural frequency
 ω and damping ratio ζ per joint. Inverse dynamics takes (ω, ζ) directly; PD + gravity
 gets inertia-scaled gains kp_i = B_ii(q0) ω², kd_i = 2ζω B_ii(q0) ("comparable
-stiffness", and the only PD gains stable at 1 kHz on the light wrist, NOTES.md item 7);
+stiffness", and the only PD gains stable at 1 kHz on the light wrist, docs/theory.md item 7);
 impedance gets K_d = M_d ω², D_d = 2ζω M_d.
 """
 

@@ -3,7 +3,7 @@
 What it shows: the seed's case against PD + gravity for a moving goal. With gains of
 comparable stiffness (PD gains inertia-scaled with the same ω, ζ as inverse dynamics) PD
 has no feedforward of B(q)q̈_d + C q̇_d, so it lags; inverse dynamics (and impedance with
-the feedforward of NOTES.md item 2) carry q̈_d and track it closely.
+the feedforward of docs/theory.md item 2) carry q̈_d and track it closely.
 """
 
 from __future__ import annotations

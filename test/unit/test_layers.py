@@ -1,0 +1,145 @@
+"""The layers show in the folders, and the folders keep to their layer.
+
+``jointctl_ros/core`` imports neither rclpy (nor any ROS message package) nor pybullet,
+and nothing of the package outside ``core``; the simulator side of ``sim_bridge`` runs
+without ROS. The README's module table names every module, and every path it names
+exists.
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from jointctl_ros.paths import SOURCE_ROOT
+
+#: top-level packages that mean "ROS": the client library and the interface packages
+ROS_PACKAGES = {
+    "rclpy",
+    "rcl_interfaces",
+    "builtin_interfaces",
+    "std_msgs",
+    "std_srvs",
+    "sensor_msgs",
+    "trajectory_msgs",
+    "geometry_msgs",
+    "diagnostic_msgs",
+    "rosgraph_msgs",
+    "control_msgs",
+    "action_msgs",
+    "ament_index_python",
+}
+#: modules of sim_bridge that must work without ROS (the simulator and its inputs)
+ROS_FREE_BRIDGE = ("simulator.py", "urdf.py", "config.py", "stepping.py")
+
+
+def imported_modules(path: Path) -> set[str]:
+    """Every module a file imports, at any depth of the file (also inside functions)."""
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module)
+    return names
+
+
+def core_files() -> list[Path]:
+    return sorted((SOURCE_ROOT / "jointctl_ros" / "core").rglob("*.py"))
+
+
+def bridge_ros_free_files() -> list[Path]:
+    return [p for n in ROS_FREE_BRIDGE if (p := SOURCE_ROOT / "sim_bridge" / n).is_file()]
+
+
+@pytest.mark.parametrize("path", core_files(), ids=lambda p: str(p.relative_to(SOURCE_ROOT)))
+def test_core_imports_no_ros_no_pybullet_and_nothing_above_it(path: Path) -> None:
+    for name in imported_modules(path):
+        top = name.split(".")[0]
+        assert top not in ROS_PACKAGES, f"{path.name} imports {name}: core must stay ROS-free"
+        assert top not in {"pybullet", "pybullet_data"}, f"{path.name} imports {name}"
+        if top == "jointctl_ros":
+            assert name.startswith("jointctl_ros.core"), (
+                f"{path.name} imports {name}: core may only import core"
+            )
+        assert top != "sim_bridge", f"{path.name} imports {name}"
+
+
+@pytest.mark.parametrize(
+    "path", bridge_ros_free_files(), ids=lambda p: str(p.relative_to(SOURCE_ROOT))
+)
+def test_simulator_side_of_the_bridge_imports_no_ros(path: Path) -> None:
+    for name in imported_modules(path):
+        top = name.split(".")[0]
+        assert top not in ROS_PACKAGES, f"{path.name} imports {name}: must run without ROS"
+        if top == "jointctl_ros":
+            assert name.startswith("jointctl_ros.core"), f"{path.name} imports {name}"
+
+
+def test_importing_the_core_loads_no_ros_and_no_pybullet() -> None:
+    """The static check above, confirmed at run time in a fresh interpreter."""
+    modules = [
+        ".".join(p.relative_to(SOURCE_ROOT).with_suffix("").parts).removesuffix(".__init__")
+        for p in core_files()
+    ]
+    probe = (
+        "import importlib, sys\n"
+        f"for m in {modules!r}: importlib.import_module(m)\n"
+        f"bad = sorted(m for m in sys.modules if m.split('.')[0] in {sorted(ROS_PACKAGES)!r}"
+        " or m.split('.')[0] == 'pybullet')\n"
+        "print(','.join(bad))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", probe],
+        cwd=SOURCE_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    assert out.stdout.strip() == "", f"importing the core loaded: {out.stdout.strip()}"
+
+
+# ---------------------------------------------------------------------- README table
+def readme_table_paths() -> list[str]:
+    text = (SOURCE_ROOT / "README.md").read_text()
+    section = text.split("## How it fits together", 1)[1].split("\n## ", 1)[0]
+    paths: list[str] = []
+    for line in section.splitlines():
+        if line.startswith("| `"):
+            paths += re.findall(r"`([^`]+)`", line.split("|")[1])
+    return paths
+
+
+def package_modules() -> list[str]:
+    """Every module and sub-package of the product, as a path from the repository root."""
+    found = []
+    for top in ("jointctl_ros", "sim_bridge"):
+        for path in sorted((SOURCE_ROOT / top).rglob("*.py")):
+            rel = path.relative_to(SOURCE_ROOT)
+            found.append(str(rel.parent) + "/" if path.name == "__init__.py" else str(rel))
+    return found
+
+
+def test_readme_module_table_names_every_module_and_only_real_ones() -> None:
+    listed = readme_table_paths()
+    assert listed, "the README's module table is missing"
+    for entry in listed:
+        assert (SOURCE_ROOT / entry).exists(), f"README lists {entry}, which does not exist"
+    # A folder entry covers the modules inside it (e.g. one module per law).
+    folders = [e for e in listed if e.endswith("/")]
+    missing = [
+        m
+        for m in package_modules()
+        if m not in listed
+        and not any(m.startswith(f) and m != f for f in folders)
+        and m not in ("jointctl_ros/", "sim_bridge/")
+        # a sub-package is named by the modules listed inside it
+        and not (m.endswith("/") and any(e.startswith(m) for e in listed))
+    ]
+    assert not missing, f"the README's module table does not name: {', '.join(missing)}"
