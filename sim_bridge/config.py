@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -19,9 +19,11 @@ from jointctl_ros.core import robots
 from jointctl_ros.core.exceptions import ConfigError, ModelError
 from jointctl_ros.core.param_types import FLOAT_LIST_KINDS, ParamSpec, typed
 from sim_bridge import urdf as urdf_tools
+from sim_bridge.window import WindowOptions, default_title
 
 MODES = ("lockstep", "realtime")
 TIMEOUT_POLICIES = ("brake", "zero", "damp")
+_WINDOW = WindowOptions()  # the camera angles' defaults
 
 
 PARAMETERS: dict[str, ParamSpec] = {
@@ -79,6 +81,25 @@ PARAMETERS: dict[str, ParamSpec] = {
         5.0, "float", "Damping d of the damp timeout policy [Nm*s/rad], >= 0."
     ),
     "gui": ParamSpec(False, "bool", "Open the pybullet GUI (needs a display); else DIRECT."),
+    "gui_panels": ParamSpec(
+        False,
+        "bool",
+        "GUI: keep pybullet's side panels and synthetic-camera previews (default: hidden).",
+    ),
+    "window_title": ParamSpec(
+        "", "str", "GUI window title. Empty: 'jointctl_ros sim_bridge: <robot> (<mode>)'."
+    ),
+    "camera_yaw": ParamSpec(_WINDOW.yaw, "float", "GUI camera yaw [deg], finite."),
+    "camera_pitch": ParamSpec(_WINDOW.pitch, "float", "GUI camera pitch [deg], in [-89, 89]."),
+    "camera_distance": ParamSpec(
+        0.0, "float", "GUI camera distance [m], >= 0. 0: framed on the robot's size."
+    ),
+    "camera_target": ParamSpec(
+        [],
+        "float_list",
+        "GUI camera target [m] (3). Empty: framed on the robot (with camera_distance 0) "
+        "or the centre of its box.",
+    ),
     "gravity": ParamSpec(-9.81, "float", "Gravity along world z [m/s^2]."),
     "joint_friction": ParamSpec(
         0.0,
@@ -124,6 +145,7 @@ class BridgeConfig:
     timeout_policy: str = "brake"
     timeout_damping: float = 5.0
     gui: bool = False
+    window: WindowOptions = field(default_factory=WindowOptions)
     gravity: float = -9.81
     joint_friction: tuple[float, ...] = ()
     joint_damping: tuple[float, ...] = ()
@@ -154,6 +176,7 @@ class BridgeConfig:
                 source,
                 f"must be a parseable URDF ({exc})",
             ) from exc
+        window = _window(v, robot or root.get("name") or "robot")
         specs = {j.name: j for j in urdf_tools.movable_joints(root)}
         movable = list(specs)
         joints = v["joints"]
@@ -236,6 +259,7 @@ class BridgeConfig:
             timeout_policy=v["timeout_policy"],
             timeout_damping=v["timeout_damping"],
             gui=v["gui"],
+            window=window,
             gravity=v["gravity"],
             joint_friction=friction,
             joint_damping=damping,
@@ -260,6 +284,7 @@ class BridgeConfig:
             "time_step": self.time_step,
             "gravity": self.gravity,
             "gui": self.gui,
+            "window": self.window,
             "joint_friction": self.joint_friction,
             "joint_damping": self.joint_damping,
             "payload_mass": self.payload_mass,
@@ -301,6 +326,28 @@ def _urdf(path_param: str, description: str) -> tuple[str, str, tuple[str, ...],
     except OSError as exc:
         raise ConfigError("urdf_path", path_param, f"must be readable ({exc})") from exc
     return text, str(path), mesh_dirs, robot
+
+
+def _window(v: Mapping[str, Any], robot: str) -> WindowOptions:
+    """The GUI window's options from the validated-by-type parameter values."""
+    if not math.isfinite(v["camera_yaw"]):
+        raise ConfigError("camera_yaw", v["camera_yaw"], "must be finite [deg]")
+    if not (math.isfinite(v["camera_pitch"]) and -89.0 <= v["camera_pitch"] <= 89.0):
+        # At ±90° the view direction is parallel to the up axis and the view undefined.
+        raise ConfigError("camera_pitch", v["camera_pitch"], "must be in [-89, 89] deg")
+    _non_negative("camera_distance", v["camera_distance"])
+    target = v["camera_target"]
+    if target and len(target) != 3:
+        raise ConfigError("camera_target", target, "needs 3 values [m] or none")
+    mode = v["mode"]
+    return WindowOptions(
+        panels=v["gui_panels"],
+        title=v["window_title"] or default_title(robot, mode),
+        yaw=v["camera_yaw"],
+        pitch=v["camera_pitch"],
+        distance=v["camera_distance"] or None,
+        target=(float(target[0]), float(target[1]), float(target[2])) if target else None,
+    )
 
 
 def _typed(name: str, value: Any, kind: str) -> Any:

@@ -48,8 +48,22 @@ import pybullet as p
 from jointctl_ros.core.robots import pybullet_data_path
 from sim_bridge import urdf as urdf_tools
 from sim_bridge.urdf import UrdfError
+from sim_bridge.window import (
+    CameraView,
+    Silhouette,
+    WindowOptions,
+    aabb_corners,
+    frame_distance,
+    recentre,
+    set_window_title,
+    silhouette,
+)
 
 TIMEOUT_POLICIES = ("brake", "zero", "damp")
+# Size [px] of the headless renders that fit the GUI camera to the robot's silhouette.
+_FIT_RENDER = (160, 120)
+# Fraction of the view's half-width/height the framed robot may take.
+_FIT_FILL = 0.85
 # Force used by the brake on joints whose URDF gives no effort limit.
 _UNLIMITED_BRAKE = 1e6
 
@@ -95,6 +109,8 @@ class Simulator:
         time_step: physics step [s].
         gravity: z component of gravity [m/s²].
         gui: open pybullet's GUI instead of ``DIRECT``.
+        window: how the GUI window opens (camera, panels, title); default: framed on
+            the robot, panels off, pybullet's title.
         joint_friction: Coulomb friction per joint [Nm] (scalar broadcasts).
         joint_damping: viscous damping per joint [Nm·s/rad] (scalar broadcasts).
         payload_mass: extra point-ish mass [kg] on the last link of the controlled chain.
@@ -118,6 +134,7 @@ class Simulator:
         payload_offset: Sequence[float] = (0.0, 0.0, 0.0),
         locked_positions: Mapping[str, float] | None = None,
         mesh_dirs: Sequence[str | Path] = (),
+        window: WindowOptions | None = None,
     ) -> None:
         self._client: int | None = None
         if not (math.isfinite(time_step) and time_step > 0):
@@ -191,6 +208,9 @@ class Simulator:
         if self._client < 0:
             raise SimulatorError("pybullet could not connect (GUI needs a display)")
         cid = self._client
+        if gui:
+            # Drawing every link as it loads is slow in the GUI; the frame comes at the end.
+            p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 0, physicsClientId=cid)
         p.setAdditionalSearchPath(str(pybullet_data_path()), physicsClientId=cid)
         p.setGravity(0, 0, float(gravity), physicsClientId=cid)
         p.setTimeStep(self.time_step, physicsClientId=cid)
@@ -248,6 +268,111 @@ class Simulator:
         self.sim_time = 0.0
         self.step_count = 0
         self.reset()
+        self.camera: CameraView | None = None
+        if gui:
+            self._open_window(window or WindowOptions())
+
+    def _open_window(self, options: WindowOptions) -> None:
+        """Panels, camera and title of the GUI window, as ``options`` ask."""
+        cid = self._cid
+        shown = int(options.panels)
+        for flag in (
+            p.COV_ENABLE_GUI,
+            p.COV_ENABLE_RGB_BUFFER_PREVIEW,
+            p.COV_ENABLE_DEPTH_BUFFER_PREVIEW,
+            p.COV_ENABLE_SEGMENTATION_MARK_PREVIEW,
+        ):
+            p.configureDebugVisualizer(flag, shown, physicsClientId=cid)
+        boxes = self.link_boxes()
+        # The corners of every link's box, not of one box around the robot: an arm's
+        # overall box is mostly empty, and its near corners would push the camera back.
+        corners = np.vstack([aabb_corners(lo, hi) for lo, hi in boxes])
+        lower, upper = corners.min(axis=0), corners.max(axis=0)
+        centre = (lower + upper) / 2
+        target = options.target or (float(centre[0]), float(centre[1]), float(centre[2]))
+        distance = options.distance
+        # The rotation does not depend on the distance. pybullet's own camera reports a
+        # reset only frames later, so the view is computed here; the field of view
+        # (fixed by the window's size) is read from the camera.
+        view = np.asarray(
+            p.computeViewMatrixFromYawPitchRoll(
+                list(target), 1.0, options.yaw, options.pitch, 0.0, 2, physicsClientId=cid
+            ),
+            float,
+        ).reshape(4, 4)
+        rotation = view[:3, :3].T  # column-major: the transpose of the row-major rotation
+        proj = list(p.getDebugVisualizerCamera(physicsClientId=cid)[3])
+        if distance is None:
+            target, distance = self._fit_camera(
+                corners, np.asarray(target, float), options, rotation, proj
+            )
+        self.camera = CameraView(float(distance), options.yaw, options.pitch, target)
+        p.resetDebugVisualizerCamera(
+            self.camera.distance,
+            options.yaw,
+            options.pitch,
+            list(self.camera.target),
+            physicsClientId=cid,
+        )
+        p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 1, physicsClientId=cid)
+        if options.title:
+            set_window_title(options.title)
+
+    def _fit_camera(
+        self,
+        corners: np.ndarray,
+        target: np.ndarray,
+        options: WindowOptions,
+        rotation: np.ndarray,
+        proj: list[float],
+    ) -> tuple[tuple[float, float, float], float]:
+        """(target, distance) at which the robot, as drawn, fills most of the view.
+
+        Every link's box is in view from the box-based distance, but the boxes are looser
+        than the meshes; small headless renders of the silhouette then search for the
+        closest distance at which the re-centred robot still fits. The search is a
+        bisection because the GUI's wide field of view makes near links grow faster
+        than the rest as the camera comes in.
+        """
+        cid = self._cid
+        tan_fov = (1.0 / proj[0], 1.0 / proj[5])
+        far = frame_distance(corners, target, rotation, tan_fov)
+        near = 0.2 * far
+
+        def look(focus: np.ndarray, distance: float) -> Silhouette | None:
+            view = p.computeViewMatrixFromYawPitchRoll(
+                focus.tolist(), distance, options.yaw, options.pitch, 0.0, 2, physicsClientId=cid
+            )
+            width, height = _FIT_RENDER
+            seg = p.getCameraImage(
+                width, height, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=cid
+            )[4]
+            return silhouette(np.asarray(seg).reshape(height, width) == self._body)
+
+        focus = target
+        movable = options.target is None  # a target the user gave stays
+        seen = look(focus, far)
+        if seen is not None and movable:
+            focus = recentre(focus, far, rotation, tan_fov, seen.centre)
+        for _ in range(6):
+            mid = (near + far) / 2
+            seen = look(focus, mid)
+            if seen is None or seen.clipped or seen.half > _FIT_FILL:
+                near = mid
+            else:
+                far = mid
+                if movable:
+                    focus = recentre(focus, mid, rotation, tan_fov, seen.centre)
+        return (float(focus[0]), float(focus[1]), float(focus[2])), far
+
+    def link_boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(lower, upper) corners [m] of each link's axis-aligned box at the current pose."""
+        cid = self._cid
+        boxes = []
+        for link in range(-1, p.getNumJoints(self._body, physicsClientId=cid)):
+            lower, upper = p.getAABB(self._body, link, physicsClientId=cid)
+            boxes.append((np.asarray(lower, float), np.asarray(upper, float)))
+        return boxes
 
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:

@@ -114,7 +114,17 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "(default: the package's config/iiwa.yaml)",
     )
     parser.add_argument("--mode", choices=("lockstep", "realtime"), help="bridge stepping mode")
-    parser.add_argument("--gui", action="store_true", help="open the PyBullet window")
+    parser.add_argument(
+        "--gui",
+        action="store_true",
+        help="open the PyBullet window, its camera framed on the robot (more window "
+        "options: the bridge's gui_panels, window_title and camera_* parameters)",
+    )
+    parser.add_argument(
+        "--gui-panels",
+        action="store_true",
+        help="with --gui: keep PyBullet's side panels and camera previews",
+    )
     parser.add_argument("--law", choices=tuple(LAWS), help="control law (default: the file's)")
     parser.add_argument(
         "--duration", type=float, default=0.0, help="wall seconds to run; 0: until Ctrl-C"
@@ -130,6 +140,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--quiet", action="store_true", help="do not echo the children's output here"
     )
     args = parser.parse_args(argv)
+    if args.gui_panels and not args.gui:
+        parser.error("--gui-panels needs --gui")
     if not (math.isfinite(args.duration) and args.duration >= 0):
         parser.error(f"--duration must be >= 0 seconds (got {args.duration})")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
@@ -403,6 +415,8 @@ class Bringup:
             bridge_params["mode"] = args.mode
         if args.gui:
             bridge_params["gui"] = True
+            if args.gui_panels:
+                bridge_params["gui_panels"] = True
         controller_params: dict[str, Any] = {}
         if args.law:
             controller_params["law"] = args.law

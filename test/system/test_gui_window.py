@@ -1,0 +1,244 @@
+"""The PyBullet window as a user sees it, checked on a screenshot of a virtual display.
+
+The bridge's simulator opens its GUI on a private Xvfb server (built from a shipped params
+file exactly as the node builds it); the test grabs the X screen (what a user would see,
+not pybullet's own camera image), then has the robot removed and grabs the empty scene.
+Pixels that differ are the robot. It must cover at least a tenth of the screen, sit
+inside it, and the window must carry the title naming robot and mode.
+
+Needs the ``Xvfb`` executable (Debian: ``apt-get install xvfb``); without it the test is
+skipped with that reason, and fails in CI (``CI=true``), where .ci/run installs it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO
+
+import numpy as np
+import pytest
+
+from test.support.ros_harness import REPO
+
+SCREEN = (1024, 768)
+#: smallest fraction of the screen the robot must cover
+MIN_FRACTION = 0.1
+#: summed |ΔR| + |ΔG| + |ΔB| above which a pixel differs from the empty scene
+COLOUR_STEP = 30
+STARTUP_TIMEOUT = 20.0  # [s] Xvfb up, pybullet loaded, camera taken
+FRAME_TIMEOUT = 15.0  # [s] until a screenshot stops changing
+SETTLE = 1.0  # [s] a screenshot must stay unchanged for
+SHOTS = Path(os.environ.get("JOINTCTL_GUI_SHOTS", REPO / "out" / "gui_window"))
+
+
+def missing(reason: str) -> None:
+    """Skip, or fail in CI: a check that silently does not run in CI checks nothing."""
+    if os.environ.get("CI", "").lower() == "true":
+        pytest.fail(f"{reason} (CI=true: this check must run)")
+    pytest.skip(reason)
+
+
+@pytest.fixture(scope="module")
+def display() -> Iterator[str]:
+    """A private Xvfb display ``:N``, stopped at the end of the module."""
+    xvfb = shutil.which("Xvfb")
+    if xvfb is None:
+        missing("no Xvfb executable on PATH: install Debian's xvfb package")
+    pytest.importorskip("PIL.ImageGrab")
+    read_fd, write_fd = os.pipe()
+    # -displayfd: Xvfb picks a free display and writes its number once it accepts clients.
+    proc = subprocess.Popen(
+        [
+            str(xvfb),
+            "-displayfd",
+            str(write_fd),
+            "-screen",
+            "0",
+            f"{SCREEN[0]}x{SCREEN[1]}x24",
+            "-nolisten",
+            "tcp",
+        ],
+        pass_fds=(write_fd,),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    os.close(write_fd)
+    try:
+        number = _read_display_number(read_fd, proc)
+        yield f":{number}"
+    finally:
+        os.close(read_fd)
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        if proc.stderr is not None:
+            proc.stderr.close()
+
+
+def _read_display_number(fd: int, proc: subprocess.Popen[bytes]) -> int:
+    reader = queue.Queue[bytes]()
+    threading.Thread(target=lambda: reader.put(os.read(fd, 64)), daemon=True).start()
+    try:
+        data = reader.get(timeout=STARTUP_TIMEOUT)
+    except queue.Empty:
+        data = b""
+    if not data.strip().isdigit():
+        proc.kill()
+        err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+        pytest.fail(f"Xvfb did not start: {err[-2000:]}")
+    return int(data)
+
+
+class GuiChild:
+    """The ``test.support.gui_window`` process: commands in, answer lines out."""
+
+    def __init__(self, display: str, config: Path, *params: str) -> None:
+        env = dict(os.environ, DISPLAY=display)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "test.support.gui_window", str(config), *params],
+            cwd=REPO,
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.output: list[str] = []
+        assert self.proc.stdout is not None
+        threading.Thread(target=self._read, args=(self.proc.stdout,), daemon=True).start()
+
+    def _read(self, stream: IO[str]) -> None:
+        for line in stream:
+            self.output.append(line)
+            self.lines.put(line.rstrip("\n"))
+        self.lines.put("")  # end of output
+
+    def expect(self, word: str, timeout: float) -> str:
+        """The rest of the first line starting with ``word`` (pybullet prints a lot)."""
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                line = self.lines.get(timeout=left)
+            except queue.Empty:
+                break
+            if line.startswith(word):
+                return line[len(word) :].strip()
+            if line == "" and self.proc.poll() is not None:
+                break
+        pytest.fail(f"no {word!r} from the GUI process; its output:\n{''.join(self.output)}")
+
+    def send(self, command: str) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.send("quit")
+                self.proc.wait(10)
+            except (OSError, subprocess.TimeoutExpired):
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        for stream in (self.proc.stdin, self.proc.stdout):
+            if stream is not None:
+                stream.close()
+
+
+def screenshot(display: str) -> np.ndarray:
+    """(h, w, 3) RGB of the whole X screen."""
+    from PIL import ImageGrab
+
+    return np.asarray(ImageGrab.grab(xdisplay=display).convert("RGB"), dtype=np.int16)
+
+
+def settled_screenshot(display: str, unlike: np.ndarray | None = None) -> np.ndarray:
+    """A screenshot that stayed the same for SETTLE seconds (and differs from ``unlike``).
+
+    X has no "frame presented" event, and pybullet's GUI draws its window some frames
+    after it has answered the commands that changed the scene (up to a second under
+    software rendering here), so an unchanged screen for a while is the only sign that
+    the window shows the current scene.
+    """
+    deadline = time.monotonic() + FRAME_TIMEOUT
+    shot = screenshot(display)
+    since = time.monotonic()
+    while time.monotonic() < deadline:
+        time.sleep(0.2)  # polling the X server: there is nothing to wait on
+        latest = screenshot(display)
+        if not np.array_equal(latest, shot):
+            shot, since = latest, time.monotonic()
+        elif time.monotonic() - since >= SETTLE and (
+            unlike is None or not np.array_equal(shot, unlike)
+        ):
+            return shot
+    pytest.fail(f"the screen did not settle within {FRAME_TIMEOUT} s")
+
+
+def window_names(display: str) -> str:
+    """``xwininfo``'s list of the top-level windows (their names in quotes)."""
+    tool = shutil.which("xwininfo")
+    if tool is None:
+        missing("no xwininfo executable on PATH: install Debian's x11-utils package")
+    assert tool is not None
+    out = subprocess.run(
+        [tool, "-root", "-children"],
+        env=dict(os.environ, DISPLAY=display),
+        capture_output=True,
+        text=True,
+        timeout=10,
+    )
+    return out.stdout
+
+
+@pytest.mark.parametrize("robot", ["iiwa", "panda"])
+def test_the_window_shows_the_framed_arm(display: str, robot: str) -> None:
+    child = GuiChild(display, REPO / "config" / f"{robot}.yaml")
+    try:
+        camera = json.loads(child.expect("ready", STARTUP_TIMEOUT))
+        with_arm = settled_screenshot(display)
+        child.send("hide")
+        child.expect("hidden", STARTUP_TIMEOUT)
+        empty = settled_screenshot(display, unlike=with_arm)
+        names = window_names(display)
+    finally:
+        child.stop()
+
+    arm = np.abs(with_arm - empty).sum(axis=2) > COLOUR_STEP
+    fraction = float(arm.mean())
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    from PIL import Image
+
+    Image.fromarray(with_arm.astype(np.uint8)).save(SHOTS / f"{robot}.png")
+    Image.fromarray(empty.astype(np.uint8)).save(SHOTS / f"{robot}-empty.png")
+    Image.fromarray((arm * 255).astype(np.uint8)).save(SHOTS / f"{robot}-mask.png")
+    print(f"{robot}: arm covers {fraction:.3f} of the screen; camera {camera}")
+    assert with_arm.shape[:2] == (SCREEN[1], SCREEN[0])
+    assert fraction >= MIN_FRACTION, (
+        f"the {robot} covers {fraction:.3f} of the window (< {MIN_FRACTION}); "
+        f"camera {camera}; screenshot {SHOTS / f'{robot}.png'}"
+    )
+    # Framed, not cut: the arm stays off the borders, and the panels are gone (the
+    # background is one colour where the left panels and the status bar would be).
+    assert not (arm[0].any() or arm[-1].any() or arm[:, 0].any() or arm[:, -1].any())
+    corners = [empty[5, 5], empty[5, -5], empty[-5, 5], empty[-5, -5], empty[300, 100]]
+    assert all(np.array_equal(c, corners[0]) for c in corners), "GUI panels are showing"
+    title = f"jointctl_ros sim_bridge: {robot} (lockstep)"
+    assert camera["title"] == title
+    assert f'"{title}"' in names, f"no window titled {title!r} in:\n{names}"
