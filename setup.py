@@ -1,14 +1,20 @@
 """ament_python package definition: `colcon build` and `pip install -e .` both use it."""
 
+import re
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
 PACKAGE = "jointctl_ros"
+# Read, not imported: the build must not need the package's dependencies.
+VERSION = re.search(
+    r'^__version__ = "([^"]+)"', (Path(__file__).parent / PACKAGE / "__init__.py").read_text(), re.M
+)[1]
 
 setup(
     name=PACKAGE,
-    version="0.1.0",
+    version=VERSION,
     packages=find_packages(exclude=["test", "test.*", "bench", "bench.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
@@ -22,6 +28,12 @@ setup(
     description="Model-based joint-space torque control (PD+gravity, inverse dynamics, "
     "impedance) for ROS 2 arms, with a PyBullet bridge.",
     license="Apache-2.0",
+    license_files=["LICENSE"],
+    classifiers=[
+        "License :: OSI Approved :: Apache Software License",
+        "Programming Language :: Python :: 3.11",
+        "Topic :: Scientific/Engineering",
+    ],
     entry_points={
         "console_scripts": [
             "controller = jointctl_ros.controller_node:main",

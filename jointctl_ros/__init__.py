@@ -4,4 +4,11 @@ The core (``model``, ``laws``, ``gains``, ``trajectory``, ``safety``) imports ne
 nor pybullet; the nodes are thin shells on top of it.
 """
 
-__version__ = "0.1.0"
+# The one place the version is written: setup.py reads it from here, package.xml and
+# CHANGELOG.rst's top entry repeat it (test/unit/test_release_metadata.py checks that).
+__version__ = "0.2.0"
+
+
+def version_text() -> str:
+    """What ``--version`` prints on every console script."""
+    return f"jointctl_ros {__version__}"

@@ -18,6 +18,7 @@ import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
+from jointctl_ros import version_text
 from jointctl_ros.core import robots
 from jointctl_ros.core.exceptions import JointCtlError
 from jointctl_ros.core.laws import LAWS
@@ -33,6 +34,7 @@ def parser() -> argparse.ArgumentParser:
         prog="jointctl-experiment",
         description="Reproduce the claims of joint-space control through the real nodes.",
     )
+    p.add_argument("--version", action="version", version=version_text())
     p.add_argument("scenario", choices=[*SCENARIOS, "all"], help="experiment to run")
     p.add_argument(
         "--law",

@@ -19,6 +19,7 @@ from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
+from jointctl_ros import version_text
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.param_types import ParamSpec
 
@@ -70,8 +71,14 @@ def run_node(
     ``[<name>] invalid parameter ...`` for a ConfigError or a ROS parameter error, or
     ``[<name>] <words> <error>`` for one of ``startup_errors`` (checked in order, after
     the parameter errors), raised while the node is being built. Any other error
-    propagates.
+    propagates. ``--version`` before any ``--ros-args`` prints the version and returns 0
+    without initialising rclpy.
     """
+    argv = list(sys.argv if args is None else args)
+    own = argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    if "--version" in own:
+        print(version_text())
+        return 0
     errors: list[StartupError] = [
         (ConfigError, "invalid parameter "),
         ((InvalidParameterTypeException, ParameterException), "invalid parameter: "),

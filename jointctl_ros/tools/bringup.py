@@ -33,6 +33,7 @@ from typing import IO, Any
 
 import yaml
 
+from jointctl_ros import version_text
 from jointctl_ros.core.laws import LAWS
 from jointctl_ros.paths import PACKAGE, SOURCE_ROOT, is_source_checkout
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
@@ -106,6 +107,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         description="Start the PyBullet bridge and the joint-space controller from one "
         "params file; Ctrl-C stops both.",
     )
+    parser.add_argument("--version", action="version", version=version_text())
     parser.add_argument(
         "--config",
         default="iiwa",

@@ -20,6 +20,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from jointctl_ros import version_text
 from jointctl_ros.analysis.numeric_sim import simulate
 from jointctl_ros.core import robots
 from jointctl_ros.core.gains import inertia_scaled_pd_gains
@@ -86,6 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="The three joint-space laws on the iiwa, integrated on the rigid-body "
         "model (no ROS, no physics engine); prints a tracking table.",
     )
+    parser.add_argument("--version", action="version", version=version_text())
     parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds per case")
     parser.add_argument("--dt", type=float, default=1e-3, help="integration step [s]")
     args = parser.parse_args(argv)
