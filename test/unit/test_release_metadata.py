@@ -31,9 +31,8 @@ def console_scripts() -> dict[str, str]:
             for key, value in zip(node.keys, node.values, strict=True):
                 if isinstance(key, ast.Constant) and key.value == "console_scripts":
                     entries = ast.literal_eval(value)
-                    return dict(
-                        (part.strip() for part in entry.split("=", 1)) for entry in entries
-                    )
+                    pairs = (entry.split("=", 1) for entry in entries)
+                    return {name.strip(): target.strip() for name, target in pairs}
     raise AssertionError("setup.py has no console_scripts")
 
 
