@@ -8,7 +8,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 PYTEST_WORKERS ?= 2
 DURATION ?= 12
 
-.PHONY: run test lint unit bench bench-smoke experiments soak venv clean
+.PHONY: run test lint unit bench bench-smoke experiments soak venv clean hooks
 
 venv: $(STAMP)
 
@@ -25,6 +25,10 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
+
+# Git runs the checks of `lint` before each commit (.pre-commit-config.yaml).
+hooks: $(STAMP)
+	$(BIN)/pre-commit install
 
 # In-process tests only (seconds): the quick loop while editing the core.
 unit: $(STAMP)
