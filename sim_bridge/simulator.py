@@ -64,6 +64,9 @@ TIMEOUT_POLICIES = ("brake", "zero", "damp")
 _FIT_RENDER = (160, 120)
 # Fraction of the view's half-width/height the framed robot may take.
 _FIT_FILL = 0.85
+# Bisection steps of the camera distance: 3 % of the box-based distance, in about half a
+# second of TinyRenderer time per step for the Panda's meshes on a busy machine.
+_FIT_STEPS = 5
 # Force used by the brake on joints whose URDF gives no effort limit.
 _UNLIMITED_BRAKE = 1e6
 
@@ -354,7 +357,7 @@ class Simulator:
         seen = look(focus, far)
         if seen is not None and movable:
             focus = recentre(focus, far, rotation, tan_fov, seen.centre)
-        for _ in range(6):
+        for _ in range(_FIT_STEPS):
             mid = (near + far) / 2
             seen = look(focus, mid)
             if seen is None or seen.clipped or seen.half > _FIT_FILL:
