@@ -30,6 +30,10 @@ Deliberate model mismatches (the controller does not know them):
 
 The published/returned "applied torque" is the motor torque (the clamped command), not
 including friction or damping.
+
+With ``gui=True`` the window opens as :class:`~sim_bridge.window.WindowOptions` asks: by
+default the camera framed on the robot as drawn, pybullet's side panels and camera
+previews hidden, and the title set through X11 (pybullet has no option for it).
 """
 
 from __future__ import annotations
