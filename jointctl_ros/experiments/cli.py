@@ -21,9 +21,10 @@ from pathlib import Path
 from jointctl_ros.core import robots
 from jointctl_ros.core.exceptions import JointCtlError
 from jointctl_ros.core.laws import LAWS
-from jointctl_ros.experiments.context import ExperimentContext, default_domain_id
+from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.params import parse_overrides
 from jointctl_ros.experiments.results import ScenarioResult
+from jointctl_ros.tools.domains import process_domain
 
 
 def parser() -> argparse.ArgumentParser:
@@ -90,7 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             overrides=overrides,
             laws=tuple(args.law) if args.law else tuple(LAWS),
             fast=args.fast,
-            domain_id=default_domain_id() if args.domain_id is None else args.domain_id,
+            domain_id=process_domain() if args.domain_id is None else args.domain_id,
         )
         _ = ctx.base_params, ctx.model  # fail early on a bad config or URDF
     except JointCtlError as exc:

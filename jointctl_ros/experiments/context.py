@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import fcntl
-import os
 import sys
 import tempfile
 import time
@@ -18,35 +16,11 @@ from jointctl_ros.core.laws import LAWS
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.experiments.params import NodeParams, law_gains, load_params
 from jointctl_ros.experiments.session import Session
+from jointctl_ros.tools.domains import process_domain
+from jointctl_ros.tools.processes import scratch_root
 
 #: the control period of every experiment [s] (the bridge's time_step, lockstep)
 DT = 0.001
-
-
-#: the lock files the test fixtures also use, so concurrent runs never share a domain
-LOCK_DIR = Path(os.environ.get("JOINTCTL_DOMAIN_LOCKS", "/tmp/jointctl-domain-locks"))
-_held: list[IO[str]] = []
-
-
-def default_domain_id() -> int:
-    """A free domain in 201-232 (the test fixtures use 1-200), starting from the pid.
-
-    The id is claimed with an exclusive lock file held until this process exits, so two
-    experiment runs on the machine never share a domain.
-    """
-    LOCK_DIR.mkdir(parents=True, exist_ok=True)
-    first, count = 201, 32
-    for k in range(count):
-        domain = first + (os.getpid() + k) % count
-        handle = open(LOCK_DIR / f"{domain}.lock", "w")  # noqa: SIM115 - held for the run
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        _held.append(handle)
-        return domain
-    raise RuntimeError(f"every ROS domain id {first}-{first + count - 1} is in use")
 
 
 @dataclass
@@ -59,7 +33,7 @@ class ExperimentContext:
     overrides: dict[str, Any] = field(default_factory=dict)
     laws: tuple[str, ...] = tuple(LAWS)
     fast: bool = False
-    domain_id: int = field(default_factory=default_domain_id)
+    domain_id: int = field(default_factory=process_domain)
     stream: IO[str] | None = field(default_factory=lambda: sys.stdout)
     _t0: float = field(default_factory=time.monotonic)
     _sessions: int = 0
@@ -73,7 +47,7 @@ class ExperimentContext:
     def log_dir(self) -> Path:
         """Node logs and params files of the sessions: a temporary folder, so that an
         output folder under docs/ holds only what is meant to be committed."""
-        return Path(tempfile.mkdtemp(prefix="jointctl-experiment-logs-"))
+        return Path(tempfile.mkdtemp(prefix="jointctl-experiment-logs-", dir=scratch_root()))
 
     @cached_property
     def base_params(self) -> NodeParams:

@@ -16,10 +16,8 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
-from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.duration import Duration as RclpyDuration
 from sensor_msgs.msg import JointState
@@ -31,52 +29,19 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments.params import BRIDGE, CONTROLLER, NodeParams
 from jointctl_ros.experiments.recording import Recording
+from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.background_node import BackgroundNode
+from jointctl_ros.ros.parameter_msgs import set_parameters_request
 from jointctl_ros.ros.qos import LATCHED
 from jointctl_ros.ros.qos import deep as deep_qos
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.ros.stamps import seconds_of, to_duration, to_time
+from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
 
 T = TypeVar("T")
-#: the source tree: ``python -m sim_bridge.node`` must find the package even when the
-#: command is started from elsewhere and the install predates the package
-SOURCE_ROOT = Path(__file__).resolve().parents[2]
 
 
 class ExperimentError(RuntimeError):
     """A run could not be carried out (a node died, a call failed, a wait timed out)."""
-
-
-def stamp_seconds(stamp: Time) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def to_time(seconds: float) -> Time:
-    ns = round(seconds * 1e9)
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def to_duration(seconds: float) -> Duration:
-    ns = round(seconds * 1e9)
-    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def parameter_msg(name: str, value: Any) -> Parameter:
-    """An rcl_interfaces Parameter for a bool, number, string or list of numbers/strings."""
-    v = ParameterValue()
-    if isinstance(value, bool):
-        v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
-    elif isinstance(value, int):
-        v.type, v.integer_value = ParameterType.PARAMETER_INTEGER, value
-    elif isinstance(value, float):
-        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
-    elif isinstance(value, str):
-        v.type, v.string_value = ParameterType.PARAMETER_STRING, value
-    elif all(isinstance(x, str) for x in value):
-        v.type, v.string_array_value = ParameterType.PARAMETER_STRING_ARRAY, list(value)
-    else:
-        v.type = ParameterType.PARAMETER_DOUBLE_ARRAY
-        v.double_array_value = [float(x) for x in value]
-    return Parameter(name=name, value=v)
 
 
 class _Streams:
@@ -142,7 +107,7 @@ class Recorder(BackgroundNode):
 
     def _on_state(self, msg: JointState) -> None:
         idx = self._index(msg.name)
-        stamp = stamp_seconds(msg.header.stamp)
+        stamp = seconds_of(msg.header.stamp)
         q = np.asarray(msg.position)[idx]
         dq = np.asarray(msg.velocity)[idx]
         self.last_stamp, self.last_q, self.last_dq = stamp, q, dq
@@ -155,7 +120,7 @@ class Recorder(BackgroundNode):
         if len(msg.points) < 4:
             return
         idx = self._index(msg.joint_names)
-        stamp = stamp_seconds(msg.header.stamp)
+        stamp = seconds_of(msg.header.stamp)
         ref, fb, err, out = msg.points[:4]
         self.last_control_stamp = stamp
         self.last_error = np.asarray(err.positions)[idx]
@@ -269,7 +234,7 @@ class Session:
         self.startup_timeout = startup_timeout
         self._tmp: tempfile.TemporaryDirectory[str] | None = None
         if work_dir is None:
-            self._tmp = tempfile.TemporaryDirectory(prefix="jointctl-exp-")
+            self._tmp = tempfile.TemporaryDirectory(prefix="jointctl-exp-", dir=scratch_root())
             work_dir = self._tmp.name
         self.work_dir = Path(work_dir)
         self.work_dir.mkdir(parents=True, exist_ok=True)
@@ -296,20 +261,13 @@ class Session:
         params_file = self.params.write(self.work_dir / f"{self.name}.params.yaml")
         env = ros_env(self.domain_id)
         cwd = SOURCE_ROOT if (SOURCE_ROOT / "sim_bridge").is_dir() else None
-        self.bridge = NodeProcess(
-            node_command("sim_bridge", params_file=params_file),
-            env,
-            f"{self.name}-bridge",
-            log_dir=self.work_dir,
-            cwd=cwd,
-        )
-        self.controller = NodeProcess(
-            node_command("controller", params_file=params_file),
-            env,
-            f"{self.name}-controller",
-            log_dir=self.work_dir,
-            cwd=cwd,
-        )
+
+        def start(executable: str, role: str) -> NodeProcess:
+            cmd = node_command(executable, params_file=params_file)
+            return NodeProcess(cmd, env, f"{self.name}-{role}", log_dir=self.work_dir, cwd=cwd)
+
+        self.bridge = start("sim_bridge", "bridge")
+        self.controller = start("controller", "controller")
         self.recorder = Recorder(self.domain_id, self.joint_names)
         # Running = the loop is closed: states arrive and the controller answers them.
         self.wait_for(
@@ -413,8 +371,7 @@ class Session:
 
     def set_parameters(self, values: Mapping[str, Any], timeout: float = 20.0) -> None:
         """Set controller parameters one by one, in order; ExperimentError on a refusal."""
-        request = SetParameters.Request()
-        request.parameters = [parameter_msg(k, v) for k, v in values.items()]
+        request = set_parameters_request(values)
         response = self._call(SetParameters, f"/{CONTROLLER}/set_parameters", request, timeout)
         for name, result in zip(values, response.results, strict=True):
             if not result.successful:

@@ -55,7 +55,7 @@ class BackgroundNode:
             with self._cond:
                 self._cond.notify_all()
 
-    def wait_for(self, predicate: Callable[[], T], timeout: float, what: str = "") -> T:
+    def wait_for(self, predicate: Callable[[], T | None], timeout: float, what: str = "") -> T:
         """Wait until ``predicate()`` is truthy (wall ``timeout`` [s]) and return it."""
         deadline = time.monotonic() + timeout
         with self._cond:

@@ -12,23 +12,19 @@ from array import array
 from collections.abc import Sequence
 
 import numpy as np
-from builtin_interfaces.msg import Duration, Time
+from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.core.exceptions import StateError
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
+from jointctl_ros.ros.stamps import seconds_of
 
 _add = np.add.reduce
 
 #: indices of the points of ``~/controller_state``
 REFERENCE, FEEDBACK, ERROR, OUTPUT = 0, 1, 2, 3
-
-
-def stamp_to_sec(stamp: Time | Duration) -> float:
-    """builtin_interfaces Time/Duration -> seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 def _as_array(values: Sequence[float]) -> np.ndarray:
@@ -110,14 +106,14 @@ def trajectory_from_msg(msg: JointTrajectoryMsg) -> JointTrajectory:
     """trajectory_msgs/JointTrajectory -> core JointTrajectory (stamp 0 = start now)."""
     points = tuple(
         TrajectoryPoint(
-            time_from_start=stamp_to_sec(p.time_from_start),
+            time_from_start=seconds_of(p.time_from_start),
             positions=tuple(p.positions),
             velocities=tuple(p.velocities),
             accelerations=tuple(p.accelerations),
         )
         for p in msg.points
     )
-    return JointTrajectory(tuple(msg.joint_names), points, stamp_to_sec(msg.header.stamp))
+    return JointTrajectory(tuple(msg.joint_names), points, seconds_of(msg.header.stamp))
 
 
 class ControllerStateMessage:

@@ -25,6 +25,20 @@ NODES = {
     "sim_bridge": "sim_bridge.node",
 }
 
+#: names a folder for the logs of children started without a ``log_dir`` (the test
+#: session sets it to one folder per run, so a run leaves nothing behind in the system
+#: temporary directory); unset, each such log is a file of its own there
+LOG_DIR_ENV = "JOINTCTL_LOG_DIR"
+
+
+def scratch_root() -> str | None:
+    """The folder for logs and work files nobody asked to keep: ``$JOINTCTL_LOG_DIR`` if
+    set, else None (``tempfile``'s default, the system temporary directory)."""
+    root = os.environ.get(LOG_DIR_ENV)
+    if root:
+        Path(root).mkdir(parents=True, exist_ok=True)
+    return root or None
+
 
 def ros_env(
     domain_id: int | None = None, base: Mapping[str, str] | None = None, **extra: str
@@ -99,7 +113,7 @@ class NodeProcess:
         self._log: IO[bytes] | None = None
         if not inherit_output:
             if log_dir is None:
-                fd, path = tempfile.mkstemp(prefix=f"{name}-", suffix=".log")
+                fd, path = tempfile.mkstemp(prefix=f"{name}-", suffix=".log", dir=scratch_root())
                 os.close(fd)
                 self.log_path = Path(path)
             else:

@@ -25,25 +25,20 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from test.support.fault_harness import (
-    COMMANDS,
-    CONTROLLER,
-    HOME,
-    JOINTS,
-    RECORD_QOS,
-    FakeDriver,
-    N,
-    Recorder,
+from jointctl_ros.ros.stamps import to_time
+from test.support.client import ros_client
+from test.support.commands import bridge_cmd, controller_cmd
+from test.support.driver import FakeDriver
+from test.support.models import iiwa
+from test.support.names import COMMANDS, CONTROLLER, HOME, JOINTS, N
+from test.support.processes import (
     assert_no_traceback,
-    bridge_cmd,
-    controller_cmd,
     lines_matching,
-    model,
+    managed,
     run_to_exit,
-    stamp_of,
     wait_output,
 )
-from test.support.ros_harness import managed, ros_client
+from test.support.recorder import RECORD_QOS, Recorder
 
 # ====================================================================== joint states
 # (name, how the bad message differs from a good one, what its log line must contain)
@@ -54,7 +49,7 @@ def _with(driver: FakeDriver, **changes: Any) -> JointState:
     msg = driver.message()
     for key, value in changes.items():
         if key == "stamp":
-            msg.header.stamp = stamp_of(value)
+            msg.header.stamp = to_time(value)
         else:
             setattr(msg, key, value)
     return msg
@@ -197,7 +192,7 @@ def _traj(
     points: list[JointTrajectoryPoint], names: tuple[str, ...] = JOINTS, stamp: float = 0.0
 ) -> JointTrajectory:
     msg = JointTrajectory()
-    msg.header.stamp = stamp_of(stamp)
+    msg.header.stamp = to_time(stamp)
     msg.joint_names = list(names)
     msg.points = points
     return msg
@@ -210,8 +205,8 @@ def _goal(delta: float) -> list[float]:
     return q
 
 
-UPPER = float(model().position_upper[1])
-VMAX = float(model().velocity_limit[0])
+UPPER = float(iiwa().position_upper[1])
+VMAX = float(iiwa().velocity_limit[0])
 
 
 def bad_trajectories(now: float) -> list[tuple[str, JointTrajectory, str]]:
@@ -390,7 +385,7 @@ def test_bad_parameters_are_refused_with_a_reason(ros_domain: int) -> None:
 
 # ====================================================================== bridge commands
 def test_bad_commands_to_the_bridge(ros_domain: int) -> None:
-    limit = np.asarray(model().effort_limit)
+    limit = np.asarray(iiwa().effort_limit)
     with (
         # 60 rejected sends, each stepped by the lockstep timer (lockstep_timeout 0.1 s):
         # the command timeout must outlast them, or 'brake' replaces the kept command.

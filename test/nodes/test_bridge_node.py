@@ -32,15 +32,17 @@ from std_srvs.srv import SetBool, Trigger
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.robots import default_joints, urdf_path
+from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.lockstep import answer_tag
+from jointctl_ros.ros.stamps import to_time
 from jointctl_ros.tools.processes import NodeProcess as ManagedProcess
 from sim_bridge.config import PARAMETERS, BridgeConfig
-from test.support.fault_harness import stamp_of
-from test.support.ros_harness import REPO, RosClient, managed, ros_client
+from test.support.client import RosClient, ros_client
+from test.support.processes import managed
 
 IIWA = default_joints("iiwa")
-PANDA_YAML = REPO / "config" / "panda.yaml"
-IIWA_YAML = REPO / "config" / "iiwa.yaml"
+PANDA_YAML = SOURCE_ROOT / "config" / "panda.yaml"
+IIWA_YAML = SOURCE_ROOT / "config" / "iiwa.yaml"
 Q_IIWA = [0.3, 0.6, -0.2, -1.1, 0.4, 0.7, 0.1]
 
 
@@ -243,7 +245,7 @@ def tagged(tau: Sequence[float], label: str) -> Float64MultiArray:
 
 def tag_of(stamp: float) -> str:
     """The answer tag of the state stamped ``stamp`` [s]."""
-    t = stamp_of(stamp)
+    t = to_time(stamp)
     return answer_tag(t.sec, t.nanosec)
 
 

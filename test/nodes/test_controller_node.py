@@ -25,9 +25,11 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.tools.processes import node_command, ros_env
+from test.support.client import RosClient, ros_client
 from test.support.models import iiwa
-from test.support.ros_harness import REPO, RosClient, managed, ros_client
+from test.support.processes import managed
 
 # A namespace of its own too: other test sessions on this machine may share the domain id.
 NS = f"/controller_test_{os.getpid()}"
@@ -271,7 +273,7 @@ def _run(args: list[str], domain: int) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "jointctl_ros.controller_node", *args],
         env=ros_env(domain),
-        cwd=REPO,
+        cwd=SOURCE_ROOT,
         capture_output=True,
         text=True,
         timeout=60,

@@ -26,10 +26,12 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from jointctl_ros.controller_node import JointSpaceController
+from jointctl_ros.ros.stamps import to_time
 from sim_bridge.node import SimBridge
-from test.support.fault_harness import HOME, JOINTS, URDF, N, model, stamp_of
+from test.support.models import iiwa
+from test.support.names import HOME, JOINTS, URDF, N
 
-LIMIT = np.asarray(model().effort_limit)
+LIMIT = np.asarray(iiwa().effort_limit)
 FUZZ = settings(
     max_examples=150,
     deadline=None,
@@ -142,7 +144,7 @@ def assert_safe_commands(sent: list[Float64MultiArray]) -> None:
 
 def good_state(t: float, q: Any = HOME) -> JointState:
     msg = JointState()
-    msg.header.stamp = stamp_of(t)
+    msg.header.stamp = to_time(t)
     msg.name = list(JOINTS)
     msg.position = [float(x) for x in q]
     msg.velocity = [0.0] * N
@@ -163,7 +165,7 @@ def test_controller_survives_random_joint_states_and_trajectories(context: Conte
         def states(example: tuple[JointState, bool]) -> None:
             msg, in_order = example
             if in_order:
-                msg.header.stamp = stamp_of(1.0 + next(clock) * 1e-3)
+                msg.header.stamp = to_time(1.0 + next(clock) * 1e-3)
             before = len(sent)
             on_state(msg)
             assert len(sent) - before <= 1, "more than one command for one state"
@@ -256,7 +258,7 @@ def test_controller_memory_is_bounded(context: Context) -> None:
                 elif kind == 2:
                     msg.name = msg.name[:-1]
                 elif kind == 3:
-                    msg.header.stamp = stamp_of(t - 1.0)
+                    msg.header.stamp = to_time(t - 1.0)
                 else:
                     t += 1e-3
                 on_state(msg)

@@ -25,8 +25,10 @@ from pathlib import Path
 
 import pytest
 
-from test.support.fault_harness import Recorder, bridge_cmd, controller_cmd
-from test.support.ros_harness import managed, ros_client
+from test.support.client import ros_client
+from test.support.commands import bridge_cmd, controller_cmd
+from test.support.processes import managed
+from test.support.recorder import Recorder
 
 ETH_P_ALL = 0x0003
 SIOCGIFADDR = 0x8915

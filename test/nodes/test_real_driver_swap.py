@@ -1,9 +1,9 @@
 """The controller runs unchanged against a driver that is not the PyBullet bridge.
 
-test/fake_driver.py integrates the pinocchio model itself and publishes joint_states in
-a different joint order with an extra joint, as a ros2_control joint_state_broadcaster
-may; the controller must map by name and command in its own order. The second test
-plays a Franka/KUKA-style driver that adds g(q) itself.
+test/support/integrator_driver.py integrates the pinocchio model itself and publishes
+joint_states in a different joint order with an extra joint, as a ros2_control
+joint_state_broadcaster may; the controller must map by name and command in its own
+order. The second test plays a Franka/KUKA-style driver that adds g(q) itself.
 """
 
 from __future__ import annotations
@@ -14,22 +14,17 @@ import numpy as np
 
 from jointctl_ros.core import robots
 from jointctl_ros.core.model import RobotModel
-from test.support.fake_driver import EXTRA_JOINT
-from test.support.loop_harness import (
-    IIWA_JOINTS,
-    Q0,
-    controller_command,
-    running_loop,
-    trajectory_msg,
-)
-from test.support.ros_harness import python_module_cmd
+from test.support.commands import loop_controller_cmd, python_module_cmd
+from test.support.integrator_driver import EXTRA_JOINT
+from test.support.loop import running_loop, trajectory_msg
+from test.support.names import JOINTS, Q0
 
 HOLD = 1.0  # [s] simulated
 
 
 def driver_cmd(*extra: str) -> list[str]:
     return python_module_cmd(
-        "test.support.fake_driver",
+        "test.support.integrator_driver",
         "--initial-positions",
         *map(str, Q0),
         "--lockstep-timeout",
@@ -44,15 +39,18 @@ def loaded_libraries(pid: int) -> str:
 
 def test_controller_holds_and_tracks_on_a_non_pybullet_driver(ros_domain: int) -> None:
     with running_loop(
-        ros_domain, driver_cmd(), controller_command("inverse_dynamics"), driver_name="fake_driver"
+        ros_domain,
+        driver_cmd(),
+        loop_controller_cmd("inverse_dynamics"),
+        driver_name="integrator_driver",
     ) as loop:
         rec = loop.recorder
         driver = loop.processes[0]
         assert "pybullet" not in loaded_libraries(driver.pid)
         # The driver's order really differs from the controller's, with a joint it lacks.
-        assert rec.state_index is not None
-        published = sorted(rec.state_index, key=rec.state_index.__getitem__)
-        assert EXTRA_JOINT in published and published != list(IIWA_JOINTS)
+        published = rec.state_names
+        assert published is not None
+        assert EXTRA_JOINT in published and published != list(JOINTS)
 
         t0 = rec.sim_time
         rec.wait_sim_time(t0 + HOLD)
@@ -62,23 +60,25 @@ def test_controller_holds_and_tracks_on_a_non_pybullet_driver(ros_domain: int) -
 
         goal = np.array(Q0) + np.array([0.3, -0.2, 0.3, 0.2, -0.3, 0.2, 0.3])
         via = (np.array(Q0) + goal) / 2 + 0.05
-        msg = trajectory_msg(IIWA_JOINTS, [1.0, 2.0], [via, goal], [(goal - Q0) / 2, np.zeros(7)])
+        msg = trajectory_msg(JOINTS, [1.0, 2.0], [via, goal], [(goal - Q0) / 2, np.zeros(7)])
         sent = rec.send(msg)
         end = rec.wait_sim_time(sent + 2.3)
         motion = rec.trace(sent, sent + 2.0)
         _t, q = rec.joint_states(end - 0.2, end)  # best effort: some may be dropped
         max_e = float(np.abs(motion.e).max())
         final = float(np.abs(q[-1] - goal).max())
-        print(f"fake driver, inverse dynamics: max |e| {max_e:.2e} rad, final {final:.2e} rad")
+        print(
+            f"integrator driver, inverse dynamics: max |e| {max_e:.2e} rad, final {final:.2e} rad"
+        )
         assert max_e < 2e-3
         assert final < 1e-4  # exact model, no engine mismatch: converges tightly
         loop.assert_alive()
 
 
 def test_gravity_compensated_by_driver_holds_the_arm(ros_domain: int) -> None:
-    controller = controller_command("pd_gravity", {"gravity_compensated_by_driver": True})
+    controller = loop_controller_cmd("pd_gravity", gravity_compensated_by_driver=True)
     with running_loop(
-        ros_domain, driver_cmd("--add-gravity"), controller, driver_name="fake_driver"
+        ros_domain, driver_cmd("--add-gravity"), controller, driver_name="integrator_driver"
     ) as loop:
         rec = loop.recorder
         t0 = rec.sim_time
@@ -87,7 +87,7 @@ def test_gravity_compensated_by_driver_holds_the_arm(ros_domain: int) -> None:
         drift = float(np.abs(q - np.array(Q0)).max())
         hold = rec.trace(t0, t0 + HOLD)
         # The controller leaves g(q) out: at rest its command is ~0, while g(Q0) is not.
-        g = RobotModel.from_urdf(robots.urdf_path("iiwa"), IIWA_JOINTS).g(np.array(Q0))
+        g = RobotModel.from_urdf(robots.urdf_path("iiwa"), JOINTS).g(np.array(Q0))
         print(f"driver adds g: drift {drift:.2e} rad, max |τ| {np.abs(hold.tau).max():.2e} Nm")
         assert np.abs(g).max() > 10.0
         assert np.abs(hold.tau).max() < 1e-3 * np.abs(g).max()

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import pytest
 
+from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.tools.processes import ros_env
-from test.support.ros_harness import REPO
 
 STARTED = re.compile(r"bringup: started (\w+) \(pid (\d+)\)")
 SUMMARY = re.compile(r"\[demo\] t_sim=\s*([\d.]+) s .* max_e=([\d.e+-]+) rad .* state=(\w+)")
@@ -35,7 +35,7 @@ class Bringup:
     def __init__(self, args: list[str], domain: int) -> None:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "jointctl_ros.tools.bringup", *args],
-            cwd=REPO,
+            cwd=SOURCE_ROOT,
             env=ros_env(domain),
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -190,7 +190,7 @@ def test_bad_config_is_a_clear_error(
         config.write_text(content)
     result = subprocess.run(
         [sys.executable, "-m", "jointctl_ros.tools.bringup", "--config", str(config)],
-        cwd=REPO,
+        cwd=SOURCE_ROOT,
         env=ros_env(ros_domain),
         capture_output=True,
         text=True,

@@ -22,23 +22,19 @@ from geometry_msgs.msg import WrenchStamped
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from test.support.fault_harness import (
-    BRIDGE,
-    CONTROLLER,
-    HOME,
-    JOINTS,
-    RECORD_QOS,
-    ControllerSample,
-    Recorder,
+from test.support.client import ros_client
+from test.support.commands import bridge_cmd, controller_cmd
+from test.support.models import iiwa
+from test.support.names import BRIDGE, CONTROLLER, HOME, JOINTS
+from test.support.processes import (
+    SHM_PUBLISH_BLOCK,
     assert_no_traceback,
-    bridge_cmd,
-    controller_cmd,
-    gravity,
+    crash_victim_env,
     lines_matching,
-    model,
+    managed,
     wait_output,
 )
-from test.support.ros_harness import SHM_PUBLISH_BLOCK, crash_victim_env, managed, ros_client
+from test.support.recorder import RECORD_QOS, ControllerSample, Recorder
 
 RATE = 1000.0  # [Nm/s] max_torque_rate used below (the controller's default)
 STEP = 0.001  # [s] bridge time step = control period
@@ -98,7 +94,7 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
         heartbeats = len(rec.statuses)
         client.wait_for(lambda: len(rec.statuses) > heartbeats, 5.0, "a status heartbeat")
         assert len(rec.commands) == commands_at_stale, "commands while stale"
-        assert rec.status()["state"] == "stale"
+        assert rec.status["state"] == "stale"
         # The controller's last command goes to the dead bridge: that publish may block
         # (SHM_PUBLISH_BLOCK), and with it the controller's watchdog.
         assert stale_at - killed_at < timeout + 0.5 + SHM_PUBLISH_BLOCK, "stale reported late"
@@ -118,7 +114,7 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
             assert after[0].stamp < last_stamp_before, "expected the new bridge's clock"
             q0, tau0 = after[0].q, after[0].tau
             np.testing.assert_allclose(q0, RESTART_POSE, atol=1e-9)
-            jump = np.abs(tau0 - gravity(q0))
+            jump = np.abs(tau0 - iiwa().g(q0))
             assert np.all(jump <= RATE * STEP + TOL), f"first command − g(q) = {jump} Nm"
             # Then it holds the measured pose (not the old trajectory), rate-limited.
             q_d = np.array([s.q_d for s in after])
@@ -201,7 +197,7 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
             )
             client.wait_for(lambda: len(rec.controller_states) >= 300, 30.0, "300 cycles")
             c0 = rec.controller_states[0]
-            jump = np.abs(c0.tau - gravity(c0.q))
+            jump = np.abs(c0.tau - iiwa().g(c0.q))
             assert np.all(jump <= RATE * STEP + 0.05), f"first command − g(q) = {jump} Nm"
             held = np.array([s.q for s in rec.states[first_state:]])
             drift_after = float(np.max(np.abs(held - q_kill)))
@@ -292,8 +288,8 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
             assert rests[-1] < 10.0, f"at rest only {rests[-1]:.1f} s after the fault"
             states_since = [st["state"] for t, st in rec.statuses if t > fault_seen]
             assert set(states_since) <= {"fault"}, f"the fault did not stay latched: {states_since}"
-            assert rec.status()["state"] == "fault", "the fault did not stay latched"
-            expected = gravity(last.q) - np.array(FAULT_DAMPING) * last.dq
+            assert rec.status["state"] == "fault", "the fault did not stay latched"
+            expected = iiwa().g(last.q) - np.array(FAULT_DAMPING) * last.dq
             np.testing.assert_allclose(last.tau, expected, atol=1e-3)
             assert np.all(np.isfinite(last.tau))
 
@@ -318,7 +314,7 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
             assert error < MAX_ERROR, f"error {error} rad after recovery by {recovery}"
 
         taus = np.array([s.tau for s in rec.controller_states])
-        limit = np.asarray(model().effort_limit)
+        limit = np.asarray(iiwa().effort_limit)
         assert np.all(np.isfinite(taus)) and np.all(np.abs(taus) <= limit + TOL)
         print(
             f"\nfault latched {', '.join(f'{t * 1e3:.0f}' for t in latencies)} ms (sim) after "

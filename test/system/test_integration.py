@@ -17,20 +17,18 @@ from rcl_interfaces.srv import GetParameters
 
 from jointctl_ros.experiments.scenarios import common
 from jointctl_ros.ros.messages import trajectory_from_msg
-from test.support.loop_harness import (
-    IIWA_JOINTS,
-    Q0,
+from test.support.commands import loop_bridge_cmd, loop_controller_cmd
+from test.support.domains import claim_domain
+from test.support.loop import (
     Loop,
     assert_continuous,
-    bridge_command,
-    controller_command,
     running_loop,
     sinusoid_points,
     sinusoid_reference,
     trajectory_msg,
 )
 from test.support.models import iiwa
-from test.support.ros_harness import claim_domain
+from test.support.names import JOINTS, Q0
 
 LAWS = ("pd_gravity", "inverse_dynamics", "impedance")
 RATE_LIMIT = 1000.0  # max_torque_rate given to the controller [Nm/s] (as shipped)
@@ -51,10 +49,10 @@ TRACKING_BOUNDS = {
 def loop(request: pytest.FixtureRequest) -> Iterator[Loop]:
     """Bridge + controller with law ``request.param``; the start-up hold is measured here."""
     law = request.param
-    extra = {"max_torque_rate": RATE_LIMIT}
+    controller = loop_controller_cmd(law, max_torque_rate=RATE_LIMIT)
     with (
         claim_domain() as domain,
-        running_loop(domain, bridge_command(), controller_command(law, extra)) as lp,
+        running_loop(domain, loop_bridge_cmd(), controller) as lp,
     ):
         t0 = lp.recorder.sim_time
         lp.recorder.wait_sim_time(t0 + HOLD_TIME)
@@ -78,7 +76,7 @@ def multipoint_goal(
     velocities = np.zeros_like(positions)
     # pass the middle point moving, at the mean speed of its two neighbours
     velocities[1] = (positions[2] - positions[0]) / (times[2] - times[0])
-    msg = trajectory_msg(IIWA_JOINTS, times, positions, velocities)
+    msg = trajectory_msg(JOINTS, times, positions, velocities)
     return positions[-1], msg
 
 
@@ -94,7 +92,7 @@ def run_goal(loop: Loop, msg: object, duration: float, settle: float) -> tuple[f
     sent = rec.send(msg)
     end = rec.wait_sim_time(sent + duration + settle)
     # controller_state comes on its own topic and may trail joint_states in the recorder
-    rec.client.wait_for(lambda: rec.control_time() >= end, 30.0, "controller_state at the end")
+    rec.client.wait_for(lambda: rec.sim_time >= end, 30.0, "controller_state at the end")
     return sent, end
 
 
@@ -141,7 +139,7 @@ def test_inverse_dynamics_tracks_sinusoid(loop: Loop) -> None:
     center = rec.trace(rec.sim_time - 0.01).q_d[-1]
     amplitude, frequency, period = 0.1, 0.5, 2.0
     t, q, dq, ddq = sinusoid_points(center, amplitude, frequency, period, spacing=0.02)
-    sent, _end = run_goal(loop, trajectory_msg(IIWA_JOINTS, t, q, dq, ddq), period, 0.05)
+    sent, _end = run_goal(loop, trajectory_msg(JOINTS, t, q, dq, ddq), period, 0.05)
     # The controller starts the goal at the stamp of the state it is handling when the
     # message arrives: one step before the first sample whose reference left the centre.
     # goal_start (sent) is the stamp of the state being handled when the goal arrived.
@@ -171,9 +169,9 @@ def test_trajectory_replacement(loop: Loop) -> None:
     rec.hold()
     goal_a = Q0_ARR + 0.3
     goal_b = Q0_ARR - 0.15
-    sent = rec.send(trajectory_msg(IIWA_JOINTS, [2.0], [goal_a], [np.zeros(7)]))
+    sent = rec.send(trajectory_msg(JOINTS, [2.0], [goal_a], [np.zeros(7)]))
     rec.wait_sim_time(sent + 0.6)
-    replaced = rec.send(trajectory_msg(IIWA_JOINTS, [1.2], [goal_b], [np.zeros(7)]))
+    replaced = rec.send(trajectory_msg(JOINTS, [1.2], [goal_b], [np.zeros(7)]))
     end = rec.wait_sim_time(replaced + 1.5)
     trace = rec.trace(sent, end)
     assert_continuous(trace, max_speed=1.0)
@@ -186,7 +184,7 @@ def test_trajectory_replacement(loop: Loop) -> None:
 def test_partial_goal_moves_only_named_joints(loop: Loop) -> None:
     rec = loop.recorder
     rec.hold()
-    named = [IIWA_JOINTS[1], IIWA_JOINTS[3]]
+    named = [JOINTS[1], JOINTS[3]]
     start = rec.trace(rec.sim_time - 0.01).q_d[-1]
     goal = [Q0[1] + 0.2, Q0[3] + 0.2]
     sent, end = run_goal(loop, trajectory_msg(named, [1.0], [goal], [[0.0, 0.0]]), 1.0, 0.3)
@@ -203,14 +201,14 @@ def test_rejected_trajectory_leaves_motion_unaffected(loop: Loop) -> None:
     rec.hold()
     before = rec.wait_status("running")["rejected_trajectories"]
     goal = Q0_ARR - 0.2
-    sent = rec.send(trajectory_msg(IIWA_JOINTS, [1.5], [goal], [np.zeros(7)]))
+    sent = rec.send(trajectory_msg(JOINTS, [1.5], [goal], [np.zeros(7)]))
     rec.wait_sim_time(sent + 0.5)
     beyond = goal.copy()
     beyond[0] = 10.0  # outside lbr_iiwa_joint_1's ±2.97 rad
-    rec.send(trajectory_msg(IIWA_JOINTS, [1.0], [beyond], [np.zeros(7)]), accepted=False)
+    rec.send(trajectory_msg(JOINTS, [1.0], [beyond], [np.zeros(7)]), accepted=False)
     rec.send(trajectory_msg(["no_such_joint"], [1.0], [[0.0]]), accepted=False)
     rec.client.wait_for(
-        lambda: (rec.status or {}).get("rejected_trajectories", 0) >= before + 2,
+        lambda: rec.status.get("rejected_trajectories", 0) >= before + 2,
         20.0,
         f"two more rejected trajectories (status {rec.status})",
     )
@@ -219,7 +217,7 @@ def test_rejected_trajectory_leaves_motion_unaffected(loop: Loop) -> None:
     assert_continuous(trace, max_speed=1.0)
     assert np.abs(trace.q_d[-1] - goal).max() < 1e-9, "the valid motion did not finish"
     assert np.abs(trace.q[-1] - goal).max() < 1e-3
-    assert rec.status is not None and rec.status["state"] == "running"
+    assert rec.status["state"] == "running"
 
 
 @by_law("inverse_dynamics")
@@ -239,7 +237,7 @@ def test_invalid_parameter_is_refused(loop: Loop) -> None:
     t0 = rec.sim_time
     rec.wait_sim_time(t0 + 0.3)
     assert np.abs(rec.trace(t0).e).max() < 1e-3
-    assert rec.status is not None and rec.status["law"] == "inverse_dynamics"
+    assert rec.status["law"] == "inverse_dynamics"
 
 
 @by_law("inverse_dynamics")
@@ -248,14 +246,12 @@ def test_runtime_law_switch_mid_motion(loop: Loop) -> None:
     rec = loop.recorder
     rec.hold()
     goal = Q0_ARR + 0.2
-    sent = rec.send(trajectory_msg(IIWA_JOINTS, [1.5], [goal], [np.zeros(7)]))
+    sent = rec.send(trajectory_msg(JOINTS, [1.5], [goal], [np.zeros(7)]))
     try:
         switch_at = rec.wait_sim_time(sent + 0.6)
         [result] = rec.set_parameters({"law": "pd_gravity"})
         assert result.successful, result.reason
-        rec.client.wait_for(
-            lambda: (rec.status or {}).get("law") == "pd_gravity", 10.0, "law pd_gravity"
-        )
+        rec.client.wait_for(lambda: rec.status.get("law") == "pd_gravity", 10.0, "law pd_gravity")
         end = rec.wait_sim_time(sent + 2.0)
     finally:
         rec.set_parameters({"law": "inverse_dynamics"})
@@ -276,7 +272,7 @@ def test_pd_gravity_reaches_stationary_goal(loop: Loop) -> None:
     rec = loop.recorder
     rec.hold()
     goal = Q0_ARR + np.array([0.2, -0.15, 0.2, 0.15, -0.2, 0.15, 0.2])
-    _sent, end = run_goal(loop, trajectory_msg(IIWA_JOINTS, [1.0], [goal]), 1.0, 0.8)
+    _sent, end = run_goal(loop, trajectory_msg(JOINTS, [1.0], [goal]), 1.0, 0.8)
     trace = rec.trace(end - 0.05, end)
     assert np.abs(trace.q_d - goal).max() < 1e-12  # stationary goal reached by the reference
     assert np.abs(trace.q[-1] - goal).max() < 1e-3
@@ -291,16 +287,11 @@ def test_realtime_mode_still_tracks(ros_domain: int) -> None:
     time leaves a loaded 2-core machine 2 ms a step. Late answers act as a delay, hence
     the looser bound on the error during the motion.
     """
-    bridge = bridge_command(
-        {
-            "mode": "realtime",
-            "real_time_factor": 0.5,
-            "qos_best_effort": True,
-            "command_timeout": 0.5,
-        }
+    bridge = loop_bridge_cmd(
+        mode="realtime", real_time_factor=0.5, qos_best_effort=True, command_timeout=0.5
     )
-    controller = controller_command(
-        "inverse_dynamics", {"max_torque_rate": RATE_LIMIT, "qos_best_effort": True}
+    controller = loop_controller_cmd(
+        "inverse_dynamics", max_torque_rate=RATE_LIMIT, qos_best_effort=True
     )
     times = tuple(1.5 * t for t in MULTI_TIMES)
     with running_loop(ros_domain, bridge, controller) as lp:

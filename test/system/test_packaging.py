@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from test.support.ros_harness import REPO
+from jointctl_ros.paths import SOURCE_ROOT
 
 PACKAGE = "jointctl_ros"
 EXECUTABLES = ("controller", "sim_bridge", "bringup")
@@ -40,14 +40,14 @@ def venv_bin() -> Path:
 def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A colcon workspace (build/, install/, log/) built from the repository."""
     ws = tmp_path_factory.mktemp("colcon_ws")
-    before = {p.name for p in REPO.iterdir()}
+    before = {p.name for p in SOURCE_ROOT.iterdir()}
     env = dict(os.environ, PATH=f"{venv_bin()}{os.pathsep}{os.environ.get('PATH', '')}")
     env.pop("AMENT_PREFIX_PATH", None)
     cmd = [
         str(venv_bin() / "colcon"),
         "build",
         "--base-paths",
-        str(REPO),
+        str(SOURCE_ROOT),
         "--build-base",
         str(ws / "build"),
         "--install-base",
@@ -55,7 +55,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     ]
     result = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=240)
     assert result.returncode == 0, f"colcon build failed:\n{result.stdout}\n{result.stderr}"
-    added = {p.name for p in REPO.iterdir()} - before
+    added = {p.name for p in SOURCE_ROOT.iterdir()} - before
     assert not added, f"the build wrote into the repository: {sorted(added)}"
     return ws / "install"
 
@@ -87,7 +87,7 @@ def test_install_has_what_ros2_run_and_launch_need(workspace: Path) -> None:
     assert (prefix / "share/ament_index/resource_index/packages" / PACKAGE).is_file()
     share = prefix / "share" / PACKAGE
     assert ET.parse(share / "package.xml").getroot().findtext("name") == PACKAGE
-    shipped = sorted(p.name for p in (REPO / "config").glob("*.yaml"))
+    shipped = sorted(p.name for p in (SOURCE_ROOT / "config").glob("*.yaml"))
     assert {"iiwa.yaml", "panda.yaml"} <= set(shipped)
     assert sorted(p.name for p in (share / "config").glob("*.yaml")) == shipped
 
@@ -148,7 +148,7 @@ def imported_top_level_modules() -> set[str]:
     """Top-level modules imported anywhere in the package's code (not the tests)."""
     modules: set[str] = set()
     for folder in OWN_PACKAGES:
-        for path in (REPO / folder).rglob("*.py"):
+        for path in (SOURCE_ROOT / folder).rglob("*.py"):
             for node in ast.walk(ast.parse(path.read_text(), str(path))):
                 if isinstance(node, ast.Import):
                     modules |= {alias.name.split(".")[0] for alias in node.names}
@@ -164,7 +164,7 @@ def ros_package_names() -> set[str]:
 
 
 def test_package_xml_declares_every_runtime_dependency() -> None:
-    root = ET.parse(REPO / "package.xml").getroot()
+    root = ET.parse(SOURCE_ROOT / "package.xml").getroot()
     declared = {e.text.strip() for e in root if e.tag in ("exec_depend", "depend") and e.text}
     ros = ros_package_names()
     assert "rclpy" in ros, "the ament index of this environment is not where expected"

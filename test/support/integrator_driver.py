@@ -1,8 +1,8 @@
 """A torque-controlled "robot driver" without PyBullet, for the driver-swap test.
 
-``python -m test.support.fake_driver [options] [--ros-args ...]`` integrates the pinocchio model
-(RK4 on ``RobotModel.forward_dynamics``, torque held over each step as a real drive's
-zero-order hold) and speaks the same topics a ros2_control robot with a
+``python -m test.support.integrator_driver [options] [--ros-args ...]`` integrates the
+pinocchio model (RK4 on ``RobotModel.forward_dynamics``, torque held over each step as a
+real drive's zero-order hold) and speaks the same topics a ros2_control robot with a
 joint_state_broadcaster and an effort forward controller would:
 
 * publishes ``joint_states`` with the joints in a DIFFERENT order than the command and an
@@ -24,7 +24,6 @@ from collections.abc import Sequence
 
 import numpy as np
 import rclpy
-from builtin_interfaces.msg import Time
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
@@ -33,12 +32,13 @@ from std_msgs.msg import Float64MultiArray
 
 from jointctl_ros.core import robots
 from jointctl_ros.core.model import RobotModel
+from jointctl_ros.ros.stamps import to_time
 
 EXTRA_JOINT = "fake_tool_joint"
 
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="fake_driver", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="integrator_driver", description=__doc__.split("\n")[0])
     parser.add_argument("--robot", default="iiwa", choices=robots.robot_names())
     parser.add_argument("--joints", nargs="+", help="command order (default: robot's joints)")
     parser.add_argument("--initial-positions", nargs="+", type=float, help="[rad], one per joint")
@@ -78,9 +78,11 @@ class RK4Arm:
         self.steps += 1
 
 
-class FakeDriver(Node):
+class IntegratorDriver(Node):
+    """The driver process: publishes the arm's state, steps it on each answer."""
+
     def __init__(self, args: argparse.Namespace) -> None:
-        super().__init__("fake_driver")
+        super().__init__("integrator_driver")
         joints = tuple(args.joints or robots.default_joints(args.robot))
         locked = {"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02}
         model = RobotModel.from_urdf(
@@ -94,7 +96,7 @@ class FakeDriver(Node):
             else np.array(args.initial_positions)
         )
         if q0.shape != (model.n,):
-            raise SystemExit(f"fake_driver: --initial-positions needs {model.n} values")
+            raise SystemExit(f"integrator_driver: --initial-positions needs {model.n} values")
         self.arm = RK4Arm(model, q0, args.time_step, args.add_gravity)
         self.n = model.n
         # Published order: reversed, with the extra joint in the middle.
@@ -117,14 +119,13 @@ class FakeDriver(Node):
         )
         self._timer = self.create_timer(args.lockstep_timeout, self._on_timeout)
         self.get_logger().info(
-            f"fake driver for {args.robot}: command order {', '.join(joints)}; "
+            f"integrator driver for {args.robot}: command order {', '.join(joints)}; "
             f"state order {', '.join(names)}; add_gravity={args.add_gravity}"
         )
         self._publish()
 
     def _publish(self) -> None:
-        ns = round(self.arm.steps * self.arm.dt * 1e9)
-        self._msg.header.stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        self._msg.header.stamp = to_time(self.arm.steps * self.arm.dt)
 
         def arranged(values: np.ndarray) -> list[float]:
             out = values[self._order].tolist()
@@ -170,7 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     args = parse_args(remove_ros_args(argv)[1:])
     rclpy.init(args=argv)
-    node = FakeDriver(args)
+    node = IntegratorDriver(args)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:

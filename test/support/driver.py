@@ -1,0 +1,103 @@
+"""The test plays the robot driver: :class:`FakeDriver` publishes the joint states a
+test scripts (chosen stamps, names, values) and waits for the controller's answers."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from jointctl_ros.ros.stamps import to_time
+from test.support.client import RosClient
+from test.support.names import COMMANDS, HOME, JOINT_STATES, JOINTS
+from test.support.recorder import RECORD_QOS, Recorder
+
+
+class FakeDriver:
+    """Publishes joint states with chosen stamps; reads the answers from ``recorder``
+    (which must listen to the commands)."""
+
+    def __init__(self, client: RosClient, recorder: Recorder) -> None:
+        self.client = client
+        self.recorder = recorder
+        self.pub = client.node.create_publisher(JointState, JOINT_STATES, RECORD_QOS)
+        self.t = 1.0  # [s] stamp of the next good state
+        self.dt = 0.001
+
+    def message(
+        self,
+        names: Sequence[str] = JOINTS,
+        position: Iterable[float] = HOME,
+        velocity: Iterable[float] | None = None,
+        effort: Iterable[float] = (),
+        stamp: float | None = None,
+    ) -> JointState:
+        msg = JointState()
+        msg.header.stamp = to_time(self.t if stamp is None else stamp)
+        msg.name = list(names)
+        msg.position = [float(x) for x in position]
+        msg.velocity = (
+            [0.0] * len(msg.position) if velocity is None else [float(x) for x in velocity]
+        )
+        msg.effort = [float(x) for x in effort]
+        return msg
+
+    def publish(self, msg: JointState) -> None:
+        self.pub.publish(msg)
+
+    def connect(self, timeout: float = 20.0) -> None:
+        """Wait until the controller listens to us and we listen to its commands."""
+        node = self.client.node
+        self.client.wait_for(
+            lambda: self.pub.get_subscription_count() > 0 and node.count_publishers(COMMANDS) > 0,
+            timeout,
+            "the controller to match joint_states and commands",
+        )
+
+    def step(
+        self, q: Iterable[float] = HOME, dq: Iterable[float] | None = None, timeout: float = 5.0
+    ) -> np.ndarray:
+        """Publish one good state (next stamp) and return the command it produced."""
+        before = len(self.recorder.commands)
+        self.publish(self.message(position=q, velocity=dq))
+        self.t += self.dt
+        self.recorder.wait_commands(before + 1, timeout)
+        return self.recorder.commands[before][1]
+
+    def drain(self, timeout: float = 20.0) -> None:
+        """Wait until the answer to the last state published here has arrived.
+
+        ``prime`` may publish a second state while the answer to the first is still on its
+        way; that answer must not be counted later as one for another state. The
+        controller answers every state it gets, one writer delivers in order, and each
+        command names the state it answers: once the last state's answer is here, so is
+        every earlier one that will ever come. (The controller's own command count would
+        include answers sent before our reader was matched.)
+        """
+        last = self.t - self.dt
+
+        def arrived() -> bool:
+            answered = self.recorder.answered
+            return bool(answered) and abs(answered[-1] - last) < 1e-7
+
+        self.client.wait_for(arrived, timeout, f"the answer to the state of t = {last:.3f} s")
+
+    def prime(self, timeout: float = 20.0) -> None:
+        """Publish good states until one is answered (early ones may precede matching)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            before = len(self.recorder.commands)
+            self.publish(self.message())
+            self.t += self.dt
+
+            def answered(before: int = before) -> bool:
+                return len(self.recorder.commands) > before
+
+            try:
+                self.client.wait_for(answered, 0.5)
+                return
+            except AssertionError:
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"no command within {timeout} s of joint states") from None
