@@ -270,9 +270,13 @@ def test_bad_trajectories_are_rejected_and_motion_continues(ros_domain: int) -> 
         for k, (what, msg, _pattern) in enumerate(bad, start=1):
             offsets.append(len(ctl.output()))
             traj_pub.publish(msg)
+
             # The log line is written before the status that counts the rejection.
+            def counted(s: dict[str, Any], k: int = k) -> bool:
+                return int(s.get("rejected_trajectories", 0)) >= k
+
             status = rec.wait_status(
-                lambda s, k=k: s.get("rejected_trajectories", 0) >= k,
+                counted,
                 5.0,
                 f"{what} rejected (rejected_trajectories={k})",
             )
@@ -479,7 +483,7 @@ def _bad_urdf(tmp: Path) -> str:
     return str(path)
 
 
-CASES = {
+CASES: dict[str, Callable[[Path], tuple[dict[str, Any], str]]] = {
     "missing URDF": lambda tmp: ({"urdf_path": str(tmp / "no_such_robot.urdf")}, "no_such_robot"),
     "unparsable URDF": lambda tmp: ({"urdf_path": _bad_urdf(tmp)}, "broken.urdf"),
     "unknown joint": lambda tmp: (

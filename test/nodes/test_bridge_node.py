@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
@@ -34,7 +35,7 @@ from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.robots import default_joints, urdf_path
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.lockstep import answer_tag
-from jointctl_ros.ros.stamps import to_time
+from jointctl_ros.ros.stamps import seconds_of, to_time
 from jointctl_ros.tools.processes import NodeProcess as ManagedProcess
 from sim_bridge.config import PARAMETERS, BridgeConfig
 from test.support.client import RosClient, ros_client
@@ -99,7 +100,7 @@ class Probe:
 
     def _on_state(self, msg: JointState) -> None:
         s = Sample(
-            msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
+            seconds_of(msg.header.stamp),
             time.monotonic(),
             np.array(msg.position),
             np.array(msg.velocity),
@@ -118,8 +119,8 @@ class Probe:
             if status.name == f"{self.ns}/sim_bridge: simulation":
                 self.diags.append({kv.key: kv.value for kv in status.values})
 
-    def send(self, tau: Sequence[float]) -> None:
-        self.pub.publish(Float64MultiArray(data=[float(x) for x in tau]))
+    def send(self, tau: npt.ArrayLike) -> None:
+        self.pub.publish(Float64MultiArray(data=np.asarray(tau, dtype=float).tolist()))
 
     def wrench(
         self, link: str, force: Sequence[float], torque: Sequence[float] = (0, 0, 0)
@@ -169,9 +170,11 @@ def test_topic_contract(ros_domain: int) -> None:
     ):
         probe = Probe(client)
         clocks: list[float] = []
-        client.node.create_subscription(
-            Clock, "/clock", lambda m: clocks.append(m.clock.sec + 1e-9 * m.clock.nanosec), 100
-        )
+
+        def on_clock(m: Clock) -> None:
+            clocks.append(seconds_of(m.clock))
+
+        client.node.create_subscription(Clock, "/clock", on_clock, 100)
         states = probe.wait_states(10)
         assert probe.names[-1] == list(IIWA)
         for s in states:
@@ -192,9 +195,11 @@ def test_topic_contract(ros_domain: int) -> None:
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
             reliability=ReliabilityPolicy.RELIABLE,
         )
-        client.node.create_subscription(
-            String, "robot_description", lambda m: got.append(m.data), latched
-        )
+
+        def on_description(m: String) -> None:
+            got.append(m.data)
+
+        client.node.create_subscription(String, "robot_description", on_description, latched)
         client.wait_for(lambda: got, 15, "robot_description")
         assert got[0] == urdf_path("iiwa").read_text()
         d = probe.wait_diag(lambda d: True, timeout=15)
@@ -236,10 +241,11 @@ def test_bad_commands_are_rejected_and_huge_ones_clamped(ros_domain: int) -> Non
 
 
 # ---------------------------------------------------------------------- lockstep
-def tagged(tau: Sequence[float], label: str) -> Float64MultiArray:
+def tagged(tau: npt.ArrayLike, label: str) -> Float64MultiArray:
     """A command labelled (jointctl_ros.ros.lockstep) as the answer to one state."""
-    cmd = Float64MultiArray(data=[float(x) for x in tau])
-    cmd.layout.dim = [MultiArrayDimension(label=label, size=len(tau), stride=len(tau))]
+    data = np.asarray(tau, dtype=float).tolist()
+    cmd = Float64MultiArray(data=data)
+    cmd.layout.dim = [MultiArrayDimension(label=label, size=len(data), stride=len(data))]
     return cmd
 
 

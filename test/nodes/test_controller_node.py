@@ -54,28 +54,30 @@ class Driver:
         node = self.client.node
         self.pub = node.create_publisher(JointState, f"{NS}/joint_states", 10)
         node.create_subscription(
-            Float64MultiArray,
-            f"{NS}/effort_controller/commands",
-            lambda m: self.commands.append(np.array(m.data)),
-            10,
+            Float64MultiArray, f"{NS}/effort_controller/commands", self._on_command, 10
         )
         node.create_subscription(
             JointTrajectory, f"{NODE}/controller_state", self.states.append, 10
         )
-        node.create_subscription(
-            Float64, f"{NODE}/lyapunov", lambda m: self.lyapunov.append(m.data), 10
-        )
+        node.create_subscription(Float64, f"{NODE}/lyapunov", self._on_lyapunov, 10)
         latched = QoSProfile(
             depth=1,
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
         )
-        node.create_subscription(
-            String, f"{NODE}/status", lambda m: self.status.append(json.loads(m.data)), latched
-        )
+        node.create_subscription(String, f"{NODE}/status", self._on_status, latched)
         self.client.wait_for(
             lambda: self.pub.get_subscription_count() > 0 and self.status, 20, "controller up"
         )
+
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        self.commands.append(np.array(msg.data))
+
+    def _on_lyapunov(self, msg: Float64) -> None:
+        self.lyapunov.append(msg.data)
+
+    def _on_status(self, msg: String) -> None:
+        self.status.append(json.loads(msg.data))
 
     def send(
         self, q: np.ndarray, dq: np.ndarray | None = None, stamp: float | None = None, **kw: Any

@@ -8,6 +8,7 @@ from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from jointctl_ros.ros.stamps import to_duration
@@ -84,38 +85,45 @@ def assert_continuous(trace: LoopTrace, max_speed: float, what: str = "q_d") -> 
 
 def trajectory_point(
     t: float,
-    positions: Sequence[float],
-    velocities: Sequence[float] | None = None,
-    accelerations: Sequence[float] | None = None,
+    positions: npt.ArrayLike,
+    velocities: npt.ArrayLike | None = None,
+    accelerations: npt.ArrayLike | None = None,
 ) -> JointTrajectoryPoint:
-    """One trajectory_msgs point at ``t`` [s] from the goal's start."""
+    """One trajectory_msgs point at ``t`` [s] from the goal's start; shapes (n,)."""
     point = JointTrajectoryPoint()
-    point.positions = [float(x) for x in positions]
+    point.positions = np.asarray(positions, dtype=float).tolist()
     if velocities is not None:
-        point.velocities = [float(x) for x in velocities]
+        point.velocities = np.asarray(velocities, dtype=float).tolist()
     if accelerations is not None:
-        point.accelerations = [float(x) for x in accelerations]
+        point.accelerations = np.asarray(accelerations, dtype=float).tolist()
     point.time_from_start = to_duration(t)
     return point
 
 
 def trajectory_msg(
     joint_names: Sequence[str],
-    times: Sequence[float],
-    positions: Sequence[Sequence[float]],
-    velocities: Sequence[Sequence[float]] | None = None,
-    accelerations: Sequence[Sequence[float]] | None = None,
+    times: npt.ArrayLike,
+    positions: npt.ArrayLike,
+    velocities: npt.ArrayLike | None = None,
+    accelerations: npt.ArrayLike | None = None,
 ) -> JointTrajectory:
-    """trajectory_msgs/JointTrajectory, header stamp 0 ("start now")."""
+    """trajectory_msgs/JointTrajectory, header stamp 0 ("start now").
+
+    ``times`` has shape (k,) [s]; ``positions`` and the optional derivatives (k, n).
+    """
     msg = JointTrajectory()
     msg.joint_names = list(joint_names)
-    for i, t in enumerate(times):
+    t = np.asarray(times, dtype=float).reshape(-1)
+    q = np.asarray(positions, dtype=float).reshape(t.size, -1)
+    dq = None if velocities is None else np.asarray(velocities, dtype=float).reshape(q.shape)
+    ddq = None if accelerations is None else np.asarray(accelerations, dtype=float).reshape(q.shape)
+    for i in range(t.size):
         msg.points.append(
             trajectory_point(
-                t,
-                positions[i],
-                None if velocities is None else velocities[i],
-                None if accelerations is None else accelerations[i],
+                float(t[i]),
+                q[i],
+                None if dq is None else dq[i],
+                None if ddq is None else ddq[i],
             )
         )
     return msg

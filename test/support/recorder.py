@@ -73,6 +73,7 @@ class ControllerSample:
     dq: np.ndarray
     e: np.ndarray
     tau: np.ndarray
+    wall: float  # monotonic receive time [s]
 
 
 @dataclass
@@ -196,6 +197,7 @@ class Recorder:
                 np.array(fb.velocities, dtype=float),
                 np.array(err.positions, dtype=float),
                 np.array(out.effort, dtype=float),
+                time.monotonic(),
             )
         )
 
@@ -214,6 +216,11 @@ class Recorder:
     def sim_time(self) -> float:
         """Stamp of the last controller_state received [s]; -1 before any."""
         return self.controller_states[-1].stamp if self.controller_states else -1.0
+
+    def sim_time_at(self, wall: float) -> float:
+        """Stamp of the last controller_state received before monotonic time ``wall`` [s]
+        (-1 if none): the loop's simulated time when something else arrived."""
+        return max((s.stamp for s in list(self.controller_states) if s.wall < wall), default=-1.0)
 
     def trace(self, t0: float = -np.inf, t1: float = np.inf) -> LoopTrace:
         """The controller_state samples stamped in [t0, t1]."""

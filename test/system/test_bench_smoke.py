@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +40,15 @@ def test_synthetic_chain_is_a_30_dof_model_with_coupled_dynamics() -> None:
 
 def test_interleaved_rotates_the_order_and_summary_reports_the_tail() -> None:
     calls: list[str] = []
-    samples = interleaved({n: (lambda n=n: calls.append(n) or 1.0) for n in "abc"}, 3)
+
+    def timed(name: str) -> Callable[[], float]:
+        def run() -> float:
+            calls.append(name)
+            return 1.0
+
+        return run
+
+    samples = interleaved({n: timed(n) for n in "abc"}, 3)
     assert calls == ["a", "b", "c", "b", "c", "a", "c", "a", "b"]
     assert samples == {"a": [1.0] * 3, "b": [1.0] * 3, "c": [1.0] * 3}
     s = summary(list(range(1, 101)))

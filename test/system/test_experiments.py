@@ -8,11 +8,13 @@ import csv
 import dataclasses
 import math
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from jointctl_ros.analysis.numeric_sim import Trace as SimTrace
 from jointctl_ros.analysis.numeric_sim import simulate
 from jointctl_ros.analysis.second_order import msd_response
 from jointctl_ros.core import robots
@@ -47,7 +49,7 @@ def sampler() -> TrajectorySampler:
     return TrajectorySampler(m.joint_names, m.position_lower, m.position_upper, m.velocity_limit)
 
 
-def recording_from_trace(trace, ref) -> Recording:  # type: ignore[no-untyped-def]
+def recording_from_trace(trace: SimTrace, ref: Callable[[float], Reference]) -> Recording:
     """A Recording of a numeric_sim run (the controller_state stream only)."""
     refs = [ref(t) for t in trace.t]
     dq_d = np.array([r.dq for r in refs])
@@ -223,8 +225,10 @@ def test_report_writes_markdown_csv_and_checks(tmp_path: Path) -> None:
 
 # ---------------------------------------------------------------------- real processes
 def context(tmp_path: Path, domain: int, *laws: str) -> ExperimentContext:
-    kwargs = {"laws": laws} if laws else {}
-    return ExperimentContext(output=tmp_path, fast=True, domain_id=domain, stream=None, **kwargs)
+    ctx = ExperimentContext(output=tmp_path, fast=True, domain_id=domain, stream=None)
+    if laws:
+        ctx.laws = laws
+    return ctx
 
 
 def assert_checks(result: ScenarioResult) -> None:

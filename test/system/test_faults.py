@@ -17,13 +17,14 @@ import re
 import time
 
 import numpy as np
-from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import WrenchStamped
+from rclpy.publisher import Publisher
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
-from test.support.client import ros_client
+from test.support.client import RosClient, ros_client
 from test.support.commands import bridge_cmd, controller_cmd
+from test.support.loop import trajectory_msg
 from test.support.models import iiwa
 from test.support.names import BRIDGE, CONTROLLER, HOME, JOINTS
 from test.support.processes import (
@@ -41,18 +42,7 @@ STEP = 0.001  # [s] bridge time step = control period
 TOL = 1e-6  # [Nm] float formatting / arithmetic slack
 
 
-def trajectory(goal: np.ndarray, duration: float) -> JointTrajectory:
-    """One point ``goal`` reached ``duration`` s from now, positions only."""
-    msg = JointTrajectory()
-    msg.joint_names = list(JOINTS)
-    point = JointTrajectoryPoint()
-    point.positions = [float(x) for x in goal]
-    point.time_from_start = Duration(sec=int(duration), nanosec=round(duration % 1 * 1e9))
-    msg.points = [point]
-    return msg
-
-
-def trajectory_publisher(client, name: str = CONTROLLER):  # type: ignore[no-untyped-def]
+def trajectory_publisher(client: RosClient, name: str = CONTROLLER) -> Publisher:
     pub = client.node.create_publisher(JointTrajectory, f"/{name}/joint_trajectory", RECORD_QOS)
     client.wait_for(lambda: pub.get_subscription_count() > 0, 20.0, "the trajectory topic")
     return pub
@@ -78,7 +68,7 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         pub = trajectory_publisher(client)
         goal = np.array(HOME) + np.array([0.5, 0.3, 0.0, 0.3, 0.0, 0.0, 0.0])
-        pub.publish(trajectory(goal, 1.0))
+        pub.publish(trajectory_msg(JOINTS, [1.0], [goal]))
         client.wait_for(
             lambda: rec.controller_states and rec.controller_states[-1].q_d[0] > 0.05,
             30.0,
@@ -222,7 +212,7 @@ MAX_ERROR = 0.1  # [rad]
 FAULT_DAMPING = [5.0, 5.0, 5.0, 5.0, 2.0, 2.0, 0.5]
 
 
-def push(pub, force_y: float) -> None:  # type: ignore[no-untyped-def]
+def push(pub: Publisher, force_y: float) -> None:
     msg = WrenchStamped()
     msg.header.frame_id = LINK
     msg.wrench.force.y = force_y
@@ -253,17 +243,21 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
             status = rec.wait_status(lambda s: s["state"] == "fault", 30.0, "fault")
             push(wrench, 0.0)  # the obstacle is gone; the fault stays latched
             assert "tracking error" in status["fault_reason"], status
+
             # The status and the controller_state of one cycle arrive on two topics, in
             # either order: wait for the state that shows the error beyond the limit.
-            over = client.wait_for(
-                lambda t0=pushed_at: next(
+            def beyond(t0: float = pushed_at) -> ControllerSample | None:
+                return next(
                     (
                         s
                         for s in rec.controller_states
                         if s.stamp > t0 and np.max(np.abs(s.e)) > MAX_ERROR
                     ),
                     None,
-                ),
+                )
+
+            over = client.wait_for(
+                beyond,
                 10.0,
                 "a controller_state beyond max_tracking_error",
             )
@@ -297,7 +291,7 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
                 reply = client.call(Trigger, f"/{CONTROLLER}/hold", Trigger.Request())
                 assert reply.success, reply.message
             else:
-                traj.publish(trajectory(last.q + 0.02, 0.5))
+                traj.publish(trajectory_msg(JOINTS, [0.5], [last.q + 0.02]))
             rec.wait_status(lambda s: s["state"] == "running", 10.0, f"recovery by {recovery}")
             # The status overtakes the controller_state backlog of the fault hold on a busy
             # machine, so recovery is found in the stream itself: from some cycle on, 100
@@ -344,7 +338,7 @@ def test_reference_jump_is_rate_and_torque_limited(ros_domain: int) -> None:
         client.wait_for(lambda: len(rec.controller_states) > 20, 30.0, "cycles")
         start = len(rec.controller_states)
         far = np.array(HOME) + np.array([0.8, 0.6, 0.8, 0.6, 0.8, 0.6, 0.8])
-        pub.publish(trajectory(far, 0.05))  # 0.8 rad in 50 ms
+        pub.publish(trajectory_msg(JOINTS, [0.05], [far]))  # 0.8 rad in 50 ms
         client.wait_for(
             lambda: len(rec.controller_states) > start + 800, 90.0, "0.8 s after the jump"
         )
@@ -382,7 +376,7 @@ def test_lockstep_applies_each_answer_to_the_next_step(ros_domain: int) -> None:
     ):
         rec = Recorder(client).listen_states().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
-        trajectory_publisher(client).publish(trajectory(np.array(HOME) + 0.3, 2.0))
+        trajectory_publisher(client).publish(trajectory_msg(JOINTS, [2.0], [np.array(HOME) + 0.3]))
         client.wait_for(lambda: len(rec.controller_states) > 1200, 90.0, "1200 cycles")
         answers = {round(s.stamp / STEP): s.tau for s in rec.controller_states}
         lags = []

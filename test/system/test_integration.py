@@ -14,6 +14,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 from rcl_interfaces.srv import GetParameters
+from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
 from jointctl_ros.experiments.scenarios import common
 from jointctl_ros.ros.messages import trajectory_from_msg
@@ -70,7 +71,7 @@ def by_law(*laws: str) -> pytest.MarkDecorator:
 
 def multipoint_goal(
     sign: float = 1.0, times: tuple[float, ...] = MULTI_TIMES
-) -> tuple[np.ndarray, object]:
+) -> tuple[np.ndarray, JointTrajectoryMsg]:
     """(final positions, message) of a 3-point goal with via-point velocities."""
     positions = Q0_ARR + sign * MULTI_OFFSETS[:, None] * np.ones(len(Q0))
     velocities = np.zeros_like(positions)
@@ -80,13 +81,17 @@ def multipoint_goal(
     return positions[-1], msg
 
 
-def expected_reference(msg: object, start: float, q_hold: np.ndarray, t: np.ndarray) -> np.ndarray:
+def expected_reference(
+    msg: JointTrajectoryMsg, start: float, q_hold: np.ndarray, t: np.ndarray
+) -> np.ndarray:
     """q_d(t) of the stamp-0 goal ``msg`` taken at ``start`` from a hold at ``q_hold``."""
-    traj = trajectory_from_msg(msg)  # type: ignore[arg-type]
+    traj = trajectory_from_msg(msg)
     return common.expected_reference(iiwa(), traj, q_hold, t, received=start)
 
 
-def run_goal(loop: Loop, msg: object, duration: float, settle: float) -> tuple[float, float]:
+def run_goal(
+    loop: Loop, msg: JointTrajectoryMsg, duration: float, settle: float
+) -> tuple[float, float]:
     """Send a goal, wait until it has run plus ``settle`` [s]; returns (sent, end) sim time."""
     rec = loop.recorder
     sent = rec.send(msg)
@@ -240,29 +245,44 @@ def test_invalid_parameter_is_refused(loop: Loop) -> None:
     assert rec.status["law"] == "inverse_dynamics"
 
 
+#: the motion of the law-switch test [s]: long enough that the switch, requested 0.6 s in
+#: while the lockstep loop runs on during the SetParameters call, leaves a window of PD + g
+#: motion behind it even when that call takes a while on a busy machine
+SWITCH_MOTION = 3.0
+
+
 @by_law("inverse_dynamics")
 def test_runtime_law_switch_mid_motion(loop: Loop) -> None:
     """ID -> PD+g mid-motion: the reference stays continuous, τ within the rate limit."""
     rec = loop.recorder
     rec.hold()
-    goal = Q0_ARR + 0.2
-    sent = rec.send(trajectory_msg(JOINTS, [1.5], [goal], [np.zeros(7)]))
+    goal = Q0_ARR + 0.4
+    sent = rec.send(trajectory_msg(JOINTS, [SWITCH_MOTION], [goal], [np.zeros(7)]))
     try:
-        switch_at = rec.wait_sim_time(sent + 0.6)
+        requested = rec.wait_sim_time(sent + 0.6)
         [result] = rec.set_parameters({"law": "pd_gravity"})
         assert result.successful, result.reason
-        rec.client.wait_for(lambda: rec.status.get("law") == "pd_gravity", 10.0, "law pd_gravity")
-        end = rec.wait_sim_time(sent + 2.0)
+        status = rec.wait_status(lambda s: s.get("law") == "pd_gravity", 10.0, "law pd_gravity")
+        # The switch lands when the controller's status says so, not when it was asked for.
+        reported = next(t for t, s in rec.statuses if s is status)
+        switch_at = rec.sim_time_at(reported)
+        end = rec.wait_sim_time(sent + SWITCH_MOTION + 0.5)
     finally:
         rec.set_parameters({"law": "inverse_dynamics"})
     trace = rec.trace(sent, end)
     assert_continuous(trace, max_speed=1.0)
     worst_rate = assert_continuous(trace, max_speed=RATE_LIMIT * (1 + 1e-9), what="tau")
     # After the switch PD + gravity lags (no feedforward): the law really changed.
-    after = trace.between(switch_at + 0.1, sent + 1.5)
-    before = trace.between(sent + 0.2, switch_at)
+    after = trace.between(switch_at + 0.1, sent + SWITCH_MOTION)
+    before = trace.between(sent + 0.2, requested)
+    assert after.t.size and after.t[-1] - after.t[0] >= 0.4, (
+        f"the switch landed at {switch_at - sent:.3f} s of a {SWITCH_MOTION} s motion"
+    )
     e_before, e_after = np.abs(before.e).max(), np.abs(after.e).max()
-    print(f"switch: max |dτ/dt| {worst_rate:.0f} Nm/s; max |e| {e_before:.1e} -> {e_after:.1e} rad")
+    print(
+        f"switch at {switch_at - sent:.3f} s (asked at {requested - sent:.3f} s): "
+        f"max |dτ/dt| {worst_rate:.0f} Nm/s; max |e| {e_before:.1e} -> {e_after:.1e} rad"
+    )
     assert e_after > 3 * e_before
     assert np.abs(trace.q[-1] - goal).max() < 5e-3
 

@@ -25,6 +25,13 @@ Q0 = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
 DT = 1e-3
 
 
+def step(c: Controller, t: float, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """One cycle that must produce a command."""
+    command = c.update(t, q, dq)
+    assert command is not None, f"no command at t = {t} s (state {c.state})"
+    return command
+
+
 def make(**params: object) -> Controller:
     config, model = load({"law": "pd_gravity", **params})
     return Controller(config, model)
@@ -46,7 +53,7 @@ def test_startup_holds_the_measured_position_with_gravity_torque() -> None:
     assert c.state == "running"
     # Still g(q) while nothing moves: no jump after the first command either.
     for k in range(1, 5):
-        np.testing.assert_allclose(c.update(k * DT, q, np.zeros(7)), c.model.g(q), atol=1e-9)
+        np.testing.assert_allclose(step(c, k * DT, q, np.zeros(7)), c.model.g(q), atol=1e-9)
 
 
 def test_first_command_is_gravity_even_when_the_arm_moves() -> None:
@@ -93,7 +100,7 @@ def test_gravity_compensated_by_driver_leaves_g_out() -> None:
     q[0] -= 0.01
     kp = c.law.gains()["kp"]
     expected = kp * (Q0 - q)
-    np.testing.assert_allclose(c.update(DT, q, np.zeros(7)), expected, atol=1e-9)
+    np.testing.assert_allclose(step(c, DT, q, np.zeros(7)), expected, atol=1e-9)
 
 
 # ---------------------------------------------------------------------- law changes
@@ -126,7 +133,7 @@ def test_runtime_gain_change_is_validated_and_refusal_changes_nothing() -> None:
     q = Q0.copy()
     q[1] += 0.01
     expected = c.model.g(q) + 50.0 * (Q0 - q)
-    np.testing.assert_allclose(c.update(DT, q, np.zeros(7)), expected, atol=1e-9)
+    np.testing.assert_allclose(step(c, DT, q, np.zeros(7)), expected, atol=1e-9)
 
 
 def test_runtime_config_changes_are_validated_against_the_rules() -> None:
@@ -161,11 +168,11 @@ def test_fault_holds_with_damping_until_hold_or_a_new_trajectory() -> None:
     c.update(0.0, Q0, np.zeros(7))
     q, dq = Q0.copy(), np.full(7, 0.3)
     q[2] += 0.15  # beyond 0.1 rad
-    command = c.update(DT, q, dq)
+    command = step(c, DT, q, dq)
     assert c.state == "fault" and "lbr_iiwa_joint_3" in c.fault_reason
     np.testing.assert_allclose(command, c.model.g(q) - 2.0 * dq, atol=1e-9)
     # Latched, even when the error is gone.
-    np.testing.assert_allclose(c.update(2 * DT, Q0, dq), c.model.g(Q0) - 2.0 * dq, atol=1e-9)
+    np.testing.assert_allclose(step(c, 2 * DT, Q0, dq), c.model.g(Q0) - 2.0 * dq, atol=1e-9)
     assert c.state == "fault"
     # An invalid trajectory does not clear it.
     bad = JointTrajectory(("nope",), (TrajectoryPoint(1.0, (0.0,)),))
@@ -175,7 +182,7 @@ def test_fault_holds_with_damping_until_hold_or_a_new_trajectory() -> None:
     # hold() clears it and holds where the arm IS, not the old reference.
     c.update(3 * DT, q, np.zeros(7))
     assert "measured" in c.hold()
-    np.testing.assert_allclose(c.update(4 * DT, q, np.zeros(7)), c.model.g(q), atol=1e-9)
+    np.testing.assert_allclose(step(c, 4 * DT, q, np.zeros(7)), c.model.g(q), atol=1e-9)
     assert c.state == "running"
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -15,7 +17,7 @@ TIP = {"iiwa": "lbr_iiwa_link_7", "panda": "panda_link7"}
 HOLD_STEPS = 2000  # 2 s at 1 kHz
 
 
-def make(robot: str, **kwargs: object) -> Simulator:
+def make(robot: str, **kwargs: Any) -> Simulator:
     return Simulator(
         urdf_path(robot), default_joints(robot), locked_positions=LOCKED[robot], **kwargs
     )
@@ -112,7 +114,7 @@ def test_wrench_at_link_origin_matches_pinocchio_jacobian(robot: str, link: str)
     m = model(robot)
     wrench = np.array([12.0, -8.0, 15.0, 0.6, 0.4, -0.5])  # world [F; τ]
     with make(robot, initial_positions=pose(robot)) as sim:
-        sim.set_wrench(link, wrench[:3], wrench[3:])
+        sim.set_wrench(link, wrench[:3].tolist(), wrench[3:].tolist())
         assert sim.wrench_links == (link,)
         drift = hold_with(sim, lambda q: m.g(q) - m.frame_jacobian(q, link).T @ wrench)
         print(f"{robot}/{link}: drift with g − Jᵀw: {drift:.2e} rad")
@@ -242,7 +244,7 @@ def test_urdf_xml_string_gives_the_same_arm() -> None:
     q0 = pose("panda")
     with (
         make("panda", initial_positions=q0) as a,
-        Simulator(text, default_joints("panda"), q0, locked_positions=FINGERS) as b,
+        Simulator(text, default_joints("panda"), q0.tolist(), locked_positions=FINGERS) as b,
     ):
         for _ in range(300):
             a.step(np.zeros(7))
