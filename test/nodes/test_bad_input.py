@@ -19,8 +19,7 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import GetParameters, SetParameters
+from rcl_interfaces.srv import GetParameters
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -28,7 +27,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from jointctl_ros.ros.stamps import to_time
 from test.support.client import ros_client
 from test.support.commands import bridge_cmd, controller_cmd
-from test.support.driver import FakeDriver
+from test.support.driver import FakeDriver, driven_controller
 from test.support.models import iiwa
 from test.support.names import COMMANDS, CONTROLLER, HOME, JOINTS, N
 from test.support.processes import (
@@ -105,13 +104,7 @@ def _rejection_lines(text: str) -> list[str]:
 
 
 def test_bad_joint_states_are_rejected_and_logged(ros_domain: int) -> None:
-    with (
-        managed(controller_cmd(state_timeout=30.0), ros_domain, "controller") as ctl,
-        ros_client(ros_domain) as client,
-    ):
-        rec = Recorder(client).listen_commands().listen_status()
-        driver = FakeDriver(client, rec)
-        driver.connect()
+    with driven_controller(ros_domain) as (ctl, rec, driver):
         driver.prime()
         driver.drain()
         sent_bad = 0
@@ -243,16 +236,12 @@ def bad_trajectories(now: float) -> list[tuple[str, JointTrajectory, str]]:
 
 
 def test_bad_trajectories_are_rejected_and_motion_continues(ros_domain: int) -> None:
-    with (
-        managed(controller_cmd(state_timeout=30.0), ros_domain, "controller") as ctl,
-        ros_client(ros_domain) as client,
-    ):
-        rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
-        driver = FakeDriver(client, rec)
+    with driven_controller(ros_domain) as (ctl, rec, driver):
+        client = rec.client
+        rec.listen_controller_state()
         traj_pub = client.node.create_publisher(
             JointTrajectory, f"/{CONTROLLER}/joint_trajectory", RECORD_QOS
         )
-        driver.connect()
         client.wait_for(lambda: traj_pub.get_subscription_count() > 0, 10.0, "trajectory sub")
         driver.prime()
         driver.drain()
@@ -330,16 +319,6 @@ def _drive_until(driver: FakeDriver, done: Callable[[], bool]) -> None:
 
 
 # ====================================================================== parameters
-def _value(v: Any) -> ParameterValue:
-    if isinstance(v, str):
-        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
-    if isinstance(v, list):
-        return ParameterValue(
-            type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(x) for x in v]
-        )
-    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(v))
-
-
 BAD_PARAMETERS: list[tuple[str, Any, str]] = [
     ("law", "sliding_mode", r"law"),
     ("pd_gravity.kp", -1.0, r"kp"),
@@ -353,36 +332,24 @@ BAD_PARAMETERS: list[tuple[str, Any, str]] = [
 ]
 
 
-def _set(client: Any, name: str, value: Any) -> Any:
-    req = SetParameters.Request()
-    req.parameters = [Parameter(name=name, value=_value(value))]
-    return client.call(SetParameters, f"/{CONTROLLER}/set_parameters", req).results[0]
-
-
 def test_bad_parameters_are_refused_with_a_reason(ros_domain: int) -> None:
-    with (
-        managed(controller_cmd(state_timeout=30.0), ros_domain, "controller") as ctl,
-        ros_client(ros_domain) as client,
-    ):
-        rec = Recorder(client).listen_commands().listen_status()
-        driver = FakeDriver(client, rec)
-        driver.connect()
+    with driven_controller(ros_domain) as (ctl, rec, driver):
         driver.prime()
         driver.drain()
         law = rec.wait_status(lambda s: "law" in s, 5.0, "law")["law"]
         before = driver.step()
         for name, value, pattern in BAD_PARAMETERS:
-            result = _set(client, name, value)
+            result = rec.set_parameters({name: value})[0]
             assert not result.successful, f"{name}={value} was accepted"
             assert lines_matching(result.reason, pattern), f"{name}: reason {result.reason!r}"
             # Unaffected: same law, same torque for the same state.
             assert np.allclose(driver.step(), before, atol=1e-9), f"{name} changed the output"
         get = GetParameters.Request(names=["law", "pd_gravity.kp"])
-        values = client.call(GetParameters, f"/{CONTROLLER}/get_parameters", get).values
+        values = rec.client.call(GetParameters, f"/{CONTROLLER}/get_parameters", get).values
         assert values[0].string_value == law
         assert rec.wait_status(lambda s: "law" in s, 5.0, "law")["law"] == law
         # A valid change goes through (so the refusals above were about the values).
-        assert _set(client, "pd_gravity.kp", [50.0] * N).successful
+        assert rec.set_parameters({"pd_gravity.kp": [50.0] * N})[0].successful
         assert ctl.alive()
         assert_no_traceback(ctl)
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import itertools
 import math
 import re
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -36,9 +35,10 @@ from jointctl_ros.core.robots import default_joints, urdf_path
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.lockstep import answer_tag
 from jointctl_ros.ros.stamps import seconds_of, to_time
-from jointctl_ros.tools.processes import NodeProcess as ManagedProcess
+from jointctl_ros.tools.processes import NodeProcess
 from sim_bridge.config import PARAMETERS, BridgeConfig
 from test.support.client import RosClient, ros_client
+from test.support.commands import node_cmd
 from test.support.processes import managed
 
 IIWA = default_joints("iiwa")
@@ -47,15 +47,12 @@ IIWA_YAML = SOURCE_ROOT / "config" / "iiwa.yaml"
 Q_IIWA = [0.3, 0.6, -0.2, -1.1, 0.4, 0.7, 0.1]
 
 
-def bridge_cmd(
+def raw_bridge_cmd(
     *params: str, ros_args: Sequence[str] = (), params_file: Path | None = None
 ) -> list[str]:
-    cmd = [sys.executable, "-m", "sim_bridge.node", "--ros-args"]
-    if params_file is not None:
-        cmd += ["--params-file", str(params_file)]
-    for p in params:
-        cmd += ["-p", p]
-    return cmd + list(ros_args)
+    """The bridge with ``name:=value`` parameters written as a user types them."""
+    values = dict(p.split(":=", 1) for p in params)
+    return node_cmd("sim_bridge", params_file, ros_args, **values)
 
 
 def q_param(q: Sequence[float]) -> str:
@@ -150,11 +147,11 @@ class Probe:
 @contextmanager
 def running(
     domain: int, *params: str, name: str = "bridge", ns: str = "", **kwargs: Any
-) -> Iterator[ManagedProcess]:
+) -> Iterator[NodeProcess]:
     ros_args = list(kwargs.pop("ros_args", ()))
     if ns:
         ros_args += ["-r", f"__ns:={ns}"]
-    with managed(bridge_cmd(*params, ros_args=ros_args, **kwargs), domain, name) as proc:
+    with managed(raw_bridge_cmd(*params, ros_args=ros_args, **kwargs), domain, name) as proc:
         yield proc
 
 
@@ -257,7 +254,7 @@ def tag_of(stamp: float) -> str:
 
 def watchdog_bridge(
     domain: int, policy: str, diagnostics_period: float
-) -> AbstractContextManager[ManagedProcess]:
+) -> AbstractContextManager[NodeProcess]:
     """A real-time bridge at Q_IIWA whose watchdog trips after 0.1 s without a command."""
     return running(
         domain,
@@ -266,6 +263,19 @@ def watchdog_bridge(
         f"timeout_policy:={policy}",
         "command_timeout:=0.1",
         f"diagnostics_period:={diagnostics_period}",
+    )
+
+
+def lockstep_bridge(
+    domain: int, lockstep_timeout: float, command_timeout: float
+) -> AbstractContextManager[NodeProcess]:
+    """A lockstep bridge at Q_IIWA reporting its diagnostics every 0.2 s."""
+    return running(
+        domain,
+        q_param(Q_IIWA),
+        f"lockstep_timeout:={lockstep_timeout}",
+        f"command_timeout:={command_timeout}",
+        "diagnostics_period:=0.2",
     )
 
 
@@ -335,13 +345,7 @@ def test_lockstep_runs_are_bit_identical(ros_domain: int) -> None:
 def test_lockstep_misses_are_counted(ros_domain: int) -> None:
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     with (
-        running(
-            ros_domain,
-            q_param(Q_IIWA),
-            "lockstep_timeout:=0.02",
-            "command_timeout:=1.0",
-            "diagnostics_period:=0.2",
-        ),
+        lockstep_bridge(ros_domain, lockstep_timeout=0.02, command_timeout=1.0),
         ros_client(ros_domain, "missing") as client,
     ):
         probe = Probe(client)
@@ -569,13 +573,7 @@ def test_lockstep_reset_and_pause_keep_the_loop_in_step(ros_domain: int) -> None
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     stamps: list[int] = []
     with (
-        running(
-            ros_domain,
-            q_param(Q_IIWA),
-            "lockstep_timeout:=5.0",
-            "command_timeout:=30.0",
-            "diagnostics_period:=0.2",
-        ),
+        lockstep_bridge(ros_domain, lockstep_timeout=5.0, command_timeout=30.0),
         ros_client(ros_domain, "tagged") as client,
     ):
         probe = Probe(client)
@@ -653,7 +651,7 @@ def test_two_namespaced_bridges_in_one_domain(ros_domain: int) -> None:
 def test_invalid_parameter_exits_with_one_error_line(
     ros_domain: int, param: str, needle: str
 ) -> None:
-    with managed(bridge_cmd(param), ros_domain, "invalid") as proc:
+    with managed(raw_bridge_cmd(param), ros_domain, "invalid") as proc:
         proc.proc.wait(timeout=20)
         out = proc.output()
         assert proc.proc.returncode != 0

@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -26,6 +25,8 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from jointctl_ros.paths import SOURCE_ROOT
+from jointctl_ros.ros.parameter_msgs import set_parameters_request
+from jointctl_ros.ros.stamps import to_time
 from jointctl_ros.tools.processes import node_command, ros_env
 from test.support.client import RosClient, ros_client
 from test.support.models import iiwa
@@ -87,7 +88,7 @@ class Driver:
         t = self.tick * 1e-3 if stamp is None else stamp
         dq = np.zeros(7) if dq is None else dq
         msg = JointState()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), round((t % 1) * 1e9)
+        msg.header.stamp = to_time(t)
         msg.name = kw.get("names", [*JOINTS[::-1], "gripper_joint"])
         msg.position = kw.get("position", [*q[::-1].tolist(), 0.04])
         msg.velocity = kw.get("velocity", [*dq[::-1].tolist(), 0.0])
@@ -107,20 +108,8 @@ class Driver:
         )
 
     def set_parameters(self, **values: Any) -> Any:
-        request = SetParameters.Request()
-        request.parameters = [_parameter(k, v) for k, v in values.items()]
+        request = set_parameters_request(values)
         return self.client.call(SetParameters, f"{NODE}/set_parameters", request).results[0]
-
-
-def _parameter(name: str, value: Any) -> Parameter:
-    v = ParameterValue()
-    if isinstance(value, str):
-        v.type, v.string_value = ParameterType.PARAMETER_STRING, value
-    elif isinstance(value, list):
-        v.type, v.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, value
-    else:
-        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, float(value)
-    return Parameter(name=name, value=v)
 
 
 @contextmanager
@@ -227,11 +216,7 @@ def test_runtime_law_switch_gain_change_and_refusals(ros_domain: int) -> None:
             result = drv.set_parameters(**{name: value})
             assert not result.successful and words in result.reason, (name, result.reason)
         # Read-only at runtime.
-        request = SetParameters.Request()
-        strings = ParameterValue(
-            type=ParameterType.PARAMETER_STRING_ARRAY, string_array_value=["a"]
-        )
-        request.parameters = [Parameter(name="joints", value=strings)]
+        request = set_parameters_request({"joints": ["a"]})
         reply = drv.client.call(SetParameters, f"{NODE}/set_parameters", request)
         assert not reply.results[0].successful and reply.results[0].reason
         # The refusals changed nothing: still PD with kp = 40.

@@ -4,14 +4,19 @@ test scripts (chosen stamps, names, values) and waits for the controller's answe
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
 
 import numpy as np
 from sensor_msgs.msg import JointState
 
 from jointctl_ros.ros.stamps import to_time
-from test.support.client import RosClient
+from jointctl_ros.tools.processes import NodeProcess
+from test.support.client import RosClient, ros_client
+from test.support.commands import controller_cmd
 from test.support.names import COMMANDS, HOME, JOINT_STATES, JOINTS
+from test.support.processes import managed
 from test.support.recorder import RECORD_QOS, Recorder
 
 
@@ -101,3 +106,19 @@ class FakeDriver:
             except AssertionError:
                 if time.monotonic() > deadline:
                     raise AssertionError(f"no command within {timeout} s of joint states") from None
+
+
+@contextmanager
+def driven_controller(
+    domain: int, **params: Any
+) -> Iterator[tuple[NodeProcess, Recorder, FakeDriver]]:
+    """The controller on the iiwa (``params`` override) with the test as its driver:
+    matched both ways, its commands and status recorded."""
+    with (
+        managed(controller_cmd(**params), domain, "controller") as ctl,
+        ros_client(domain) as client,
+    ):
+        rec = Recorder(client).listen_commands().listen_status()
+        driver = FakeDriver(client, rec)
+        driver.connect()
+        yield ctl, rec, driver

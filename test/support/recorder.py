@@ -62,10 +62,10 @@ class StateSample:
 
 
 @dataclass
-class ControllerSample:
-    """One ``~/controller_state`` message: reference, feedback, error, output."""
+class ControlArrays:
+    """What ``~/controller_state`` carries: reference, feedback, error, output; each of
+    shape (n,) in one sample, (k, n) in a trace."""
 
-    stamp: float  # [s]
     q_d: np.ndarray
     dq_d: np.ndarray
     ddq_d: np.ndarray
@@ -73,25 +73,28 @@ class ControllerSample:
     dq: np.ndarray
     e: np.ndarray
     tau: np.ndarray
+
+
+@dataclass
+class ControllerSample(ControlArrays):
+    """One ``~/controller_state`` message."""
+
+    stamp: float  # [s]
     wall: float  # monotonic receive time [s]
 
 
 @dataclass
-class LoopTrace:
-    """Controller-state samples, arrays of shape (k, n) except ``t`` (k,) [s]."""
+class LoopTrace(ControlArrays):
+    """Controller-state samples over a time span; ``t`` (k,) [s]."""
 
     t: np.ndarray
-    q_d: np.ndarray
-    dq_d: np.ndarray
-    ddq_d: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    e: np.ndarray
-    tau: np.ndarray
 
     def between(self, t0: float, t1: float = np.inf) -> LoopTrace:
         keep = (self.t >= t0) & (self.t <= t1)
-        return LoopTrace(*(getattr(self, f.name)[keep] for f in fields(self)))
+        return LoopTrace(**{f.name: getattr(self, f.name)[keep] for f in fields(self)})
+
+
+_ARRAYS = [f.name for f in fields(ControlArrays)]
 
 
 class Recorder:
@@ -189,15 +192,15 @@ class Recorder:
         ref, fb, err, out = msg.points[:4]
         self.controller_states.append(
             ControllerSample(
-                seconds_of(msg.header.stamp),
-                np.array(ref.positions, dtype=float),
-                np.array(ref.velocities, dtype=float),
-                np.array(ref.accelerations, dtype=float),
-                np.array(fb.positions, dtype=float),
-                np.array(fb.velocities, dtype=float),
-                np.array(err.positions, dtype=float),
-                np.array(out.effort, dtype=float),
-                time.monotonic(),
+                q_d=np.array(ref.positions, dtype=float),
+                dq_d=np.array(ref.velocities, dtype=float),
+                ddq_d=np.array(ref.accelerations, dtype=float),
+                q=np.array(fb.positions, dtype=float),
+                dq=np.array(fb.velocities, dtype=float),
+                e=np.array(err.positions, dtype=float),
+                tau=np.array(out.effort, dtype=float),
+                stamp=seconds_of(msg.header.stamp),
+                wall=time.monotonic(),
             )
         )
 
@@ -227,10 +230,8 @@ class Recorder:
         rows = [s for s in list(self.controller_states) if t0 <= s.stamp <= t1]
         if not rows:
             raise AssertionError(f"no controller_state between {t0} and {t1} s")
-        return LoopTrace(
-            np.array([s.stamp for s in rows]),
-            *(np.vstack([getattr(s, f.name) for s in rows]) for f in fields(LoopTrace)[1:]),
-        )
+        arrays = {name: np.vstack([getattr(s, name) for s in rows]) for name in _ARRAYS}
+        return LoopTrace(t=np.array([s.stamp for s in rows]), **arrays)
 
     def joint_states(
         self, t0: float = -np.inf, t1: float = np.inf

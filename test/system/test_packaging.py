@@ -92,28 +92,23 @@ def test_install_has_what_ros2_run_and_launch_need(workspace: Path) -> None:
     assert sorted(p.name for p in (share / "config").glob("*.yaml")) == shipped
 
 
+def run_from(cwd: Path, env: dict[str, str], cmd: list[str]) -> subprocess.CompletedProcess[str]:
+    """Run ``cmd`` in ``cwd`` (outside the repository) with the installed workspace's env."""
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=60)
+
+
 def test_installed_controller_runs(workspace: Path, tmp_path: Path) -> None:
     prefix = package_prefix(workspace)
     env = installed_env(prefix)
     # From a folder outside the repository, the installed copy is what gets imported.
-    where = subprocess.run(
+    where = run_from(
+        tmp_path,
+        env,
         [sys.executable, "-c", "import jointctl_ros, sim_bridge; print(jointctl_ros.__file__)"],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
     )
     assert where.returncode == 0, where.stderr
     assert Path(where.stdout.strip()).is_relative_to(site_packages(prefix))
-    result = subprocess.run(
-        [str(prefix / "lib" / PACKAGE / "controller"), "--help"],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    result = run_from(tmp_path, env, [str(prefix / "lib" / PACKAGE / "controller"), "--help"])
     assert result.returncode == 0, result.stderr
     assert "joint_space_controller" in result.stdout and "pd_gravity.kp" in result.stdout
 
@@ -126,17 +121,14 @@ def test_installed_bringup_finds_the_share_config(
     env = installed_env(prefix)
     if not ament_index:
         env.pop("AMENT_PREFIX_PATH")
-    result = subprocess.run(
+    result = run_from(
+        tmp_path,
+        env,
         [
             sys.executable,
             "-c",
             "from jointctl_ros.tools.bringup import config_dir; print(config_dir())",
         ],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
     )
     assert result.returncode == 0, result.stderr
     assert (

@@ -15,6 +15,7 @@ from jointctl_ros.core.trajectory import JointTrajectory, TrajectorySampler
 from jointctl_ros.experiments import motions
 from jointctl_ros.experiments.context import DT
 from jointctl_ros.experiments.recording import Recording
+from jointctl_ros.experiments.results import Table
 from jointctl_ros.experiments.session import ExperimentError, Session
 
 #: simulated lead time [s] between sending a trajectory and its start: the message must
@@ -24,6 +25,12 @@ LEAD = 0.15
 #: a bent, singularity-free iiwa pose [rad]: the goal of the regulation and damping runs
 IIWA_HOME = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
 PANDA_HOME = np.array([0.0, -0.5, 0.0, -2.0, 0.0, 1.6, 0.8])
+
+
+def law_table(name: str, title: str, case: str, measures: list[str], note: str) -> Table:
+    """A table with one row per (case, law): the case column, the law, ``measures``, and
+    the peak torque every scenario reports last."""
+    return Table(name, title, [case, "law", *measures, "peak |τ| [Nm]"], note=note)
 
 
 def home(robot: str) -> np.ndarray:

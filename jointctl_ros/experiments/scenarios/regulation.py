@@ -16,7 +16,7 @@ from jointctl_ros.core.model import RobotModel
 from jointctl_ros.experiments import metrics, plots, render
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.recording import Recording
-from jointctl_ros.experiments.results import ScenarioResult, Table
+from jointctl_ros.experiments.results import ScenarioResult
 from jointctl_ros.experiments.scenarios import common, gain_sets
 
 NAME = "regulation"
@@ -59,18 +59,11 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
     gains = gain_sets.comparable(ctx.model, q_d)
     gains["impedance"] = dict(gain_sets.SEED_IMPEDANCE)
     laws = [law for law in LAWS if ctx.wants(law)]
-    table = Table(
+    table = common.law_table(
         NAME,
         "Regulation: step to a stationary q_d",
-        [
-            "q0",
-            "law",
-            "max |e0| [rad]",
-            "settling 2% [s]",
-            "overshoot [%]",
-            "final max |e| [rad]",
-            "peak |τ| [Nm]",
-        ],
+        "q0",
+        ["max |e0| [rad]", "settling 2% [s]", "overshoot [%]", "final max |e| [rad]"],
         note="Settling time and overshoot: the slowest / largest joint. Final error: mean of "
         "the last 0.1 s.",
     )

@@ -17,7 +17,7 @@ from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments import metrics, motions, plots
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.recording import Recording
-from jointctl_ros.experiments.results import ScenarioResult, Table
+from jointctl_ros.experiments.results import ScenarioResult
 from jointctl_ros.experiments.scenarios import common, gain_sets
 
 NAME = "tracking"
@@ -66,17 +66,11 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
         # Keep PD comparable to the (possibly overridden) inverse dynamics gains.
         gains["pd_gravity"] = gain_sets.comparable(ctx.model, q0, omega, zeta)["pd_gravity"]
     laws = [law for law in LAWS if ctx.wants(law)]
-    table = Table(
+    table = common.law_table(
         NAME,
         "Tracking: RMS and max error per law",
-        [
-            "trajectory",
-            "law",
-            "RMS ‖e‖ (all joints) [rad]",
-            "max |e_i| [rad]",
-            "worst joint RMS [rad]",
-            "peak |τ| [Nm]",
-        ],
+        "trajectory",
+        ["RMS ‖e‖ (all joints) [rad]", "max |e_i| [rad]", "worst joint RMS [rad]"],
         note=f"Gains of comparable stiffness: inverse dynamics ω = {omega:g} rad/s, ζ = {zeta:g}; "
         "PD + gravity kp_i = B_ii(q0)ω², kd_i = 2ζωB_ii(q0) (inertia-scaled at the home pose); "
         "impedance K_d = M_dω², D_d = 2ζωM_d with M_d = 1 kg m².",
