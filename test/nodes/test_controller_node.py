@@ -37,7 +37,10 @@ NS = f"/controller_test_{os.getpid()}"
 NODE = f"{NS}/joint_space_controller"
 JOINTS = list(iiwa().joint_names)
 Q0 = np.array([0.1, 0.5, -0.2, -1.2, 0.3, 0.8, 0.2])
-BASE = {"law": "pd_gravity", "max_torque_rate": float("inf"), "state_timeout": 0.4}
+#: state_timeout long: SetParameters calls and waits between two states take well over a
+#: second on a busy machine, and a stale spell resets the reference to the measured pose;
+#: only the staleness test sets a short one
+BASE = {"law": "pd_gravity", "max_torque_rate": float("inf"), "state_timeout": 30.0}
 
 
 @dataclass
@@ -233,7 +236,9 @@ def test_runtime_law_switch_gain_change_and_refusals(ros_domain: int) -> None:
 
 
 def test_fault_stale_and_resume(ros_domain: int) -> None:
-    with running_controller(ros_domain, max_tracking_error=0.05, fault_damping=1.5) as (
+    with running_controller(
+        ros_domain, max_tracking_error=0.05, fault_damping=1.5, state_timeout=0.4
+    ) as (
         proc,
         drv,
     ):
