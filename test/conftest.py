@@ -2,7 +2,8 @@
 temporary folder per run for every node log.
 
 The run folder is made by the xdist controller (or the only process) before any worker
-starts, so workers inherit it through ``JOINTCTL_LOG_DIR``. It is removed when every test
+starts, so workers inherit it through ``JOINTCTL_LOG_DIR``; pytest's ``tmp_path`` folders
+go under it too. It is removed when every test
 passed and kept, with its path printed, when one failed: the logs of the failing nodes
 are what to read then.
 """
@@ -33,6 +34,9 @@ def pytest_configure(config: pytest.Config) -> None:
         return  # a worker (inherited) or a caller who chose the folder
     _run_dir = Path(tempfile.mkdtemp(prefix="jointctl-test-run-"))
     os.environ[LOG_DIR_ENV] = str(_run_dir)
+    if config.option.basetemp is None:
+        # tmp_path folders too (xdist gives each worker a subfolder of it)
+        config.option.basetemp = str(_run_dir / "tmp")
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:

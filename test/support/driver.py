@@ -4,7 +4,7 @@ test scripts (chosen stamps, names, values) and waits for the controller's answe
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -15,37 +15,61 @@ from jointctl_ros.ros.stamps import to_time
 from jointctl_ros.tools.processes import NodeProcess
 from test.support.client import RosClient, ros_client
 from test.support.commands import controller_cmd
-from test.support.names import COMMANDS, HOME, JOINT_STATES, JOINTS
+from test.support.names import HOME, JOINTS
 from test.support.processes import managed
 from test.support.recorder import RECORD_QOS, Recorder
 
 
 class FakeDriver:
     """Publishes joint states with chosen stamps; reads the answers from ``recorder``
-    (which must listen to the commands)."""
+    (which must listen to the commands, in the same namespace).
 
-    def __init__(self, client: RosClient, recorder: Recorder) -> None:
+    Args:
+        order: the joints in the order the driver publishes them (a permutation of JOINTS:
+            a controller that maps by index would fail on another one).
+        extra: joints the controller does not know, published after ``order``, with their
+            positions [rad].
+    """
+
+    def __init__(
+        self,
+        client: RosClient,
+        recorder: Recorder,
+        order: Sequence[str] = JOINTS,
+        extra: Mapping[str, float] | None = None,
+    ) -> None:
         self.client = client
         self.recorder = recorder
-        self.pub = client.node.create_publisher(JointState, JOINT_STATES, RECORD_QOS)
+        self.order = tuple(order)
+        self.extra = dict(extra or {})
+        self._columns = [JOINTS.index(name) for name in self.order]
+        self.pub = client.node.create_publisher(JointState, recorder.states_topic, RECORD_QOS)
         self.t = 1.0  # [s] stamp of the next good state
         self.dt = 0.001
 
     def message(
         self,
-        names: Sequence[str] = JOINTS,
+        names: Sequence[str] | None = None,
         position: Iterable[float] = HOME,
         velocity: Iterable[float] | None = None,
         effort: Iterable[float] = (),
         stamp: float | None = None,
     ) -> JointState:
+        """One state stamped ``stamp`` (default: the next good stamp).
+
+        Without ``names``: the driver's own order and extra joints, ``position`` and
+        ``velocity`` given in JOINTS order. With ``names``: the arrays as they are.
+        """
         msg = JointState()
         msg.header.stamp = to_time(self.t if stamp is None else stamp)
-        msg.name = list(names)
-        msg.position = [float(x) for x in position]
-        msg.velocity = (
-            [0.0] * len(msg.position) if velocity is None else [float(x) for x in velocity]
-        )
+        q = [float(x) for x in position]
+        dq = [0.0] * len(q) if velocity is None else [float(x) for x in velocity]
+        if names is None:
+            msg.name = [*self.order, *self.extra]
+            msg.position = [*(q[i] for i in self._columns), *self.extra.values()]
+            msg.velocity = [*(dq[i] for i in self._columns), *([0.0] * len(self.extra))]
+        else:
+            msg.name, msg.position, msg.velocity = list(names), q, dq
         msg.effort = [float(x) for x in effort]
         return msg
 
@@ -54,19 +78,24 @@ class FakeDriver:
 
     def connect(self, timeout: float = 20.0) -> None:
         """Wait until the controller listens to us and we listen to its commands."""
-        node = self.client.node
+        node, commands = self.client.node, self.recorder.commands_topic
         self.client.wait_for(
-            lambda: self.pub.get_subscription_count() > 0 and node.count_publishers(COMMANDS) > 0,
+            lambda: self.pub.get_subscription_count() > 0 and node.count_publishers(commands) > 0,
             timeout,
             "the controller to match joint_states and commands",
         )
 
     def step(
-        self, q: Iterable[float] = HOME, dq: Iterable[float] | None = None, timeout: float = 5.0
+        self,
+        q: Iterable[float] = HOME,
+        dq: Iterable[float] | None = None,
+        timeout: float = 5.0,
+        stamp: float | None = None,
     ) -> np.ndarray:
-        """Publish one good state (next stamp) and return the command it produced."""
+        """Publish one good state (next stamp unless ``stamp``) and return the command it
+        produced."""
         before = len(self.recorder.commands)
-        self.publish(self.message(position=q, velocity=dq))
+        self.publish(self.message(position=q, velocity=dq, stamp=stamp))
         self.t += self.dt
         self.recorder.wait_commands(before + 1, timeout)
         return self.recorder.commands[before][1]

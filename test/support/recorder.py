@@ -27,7 +27,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -72,6 +72,7 @@ class ControlArrays:
     q: np.ndarray
     dq: np.ndarray
     e: np.ndarray
+    de: np.ndarray
     tau: np.ndarray
 
 
@@ -81,6 +82,7 @@ class ControllerSample(ControlArrays):
 
     stamp: float  # [s]
     wall: float  # monotonic receive time [s]
+    joint_names: list[str]  # the order of the arrays, as the controller sent it
 
 
 @dataclass
@@ -104,14 +106,23 @@ class Recorder:
         client: the test's node the subscriptions live on.
         joints: the order joint states are recorded in (mapped by name).
         controller: the controller's node name.
+        ns: the namespace of the driver's topics and the controller (``""``: the root).
     """
 
     def __init__(
-        self, client: RosClient, joints: Sequence[str] = JOINTS, controller: str = CONTROLLER
+        self,
+        client: RosClient,
+        joints: Sequence[str] = JOINTS,
+        controller: str = CONTROLLER,
+        ns: str = "",
     ) -> None:
         self.client = client
         self.joints = tuple(joints)
-        self.controller = controller
+        #: the controller's full node name, the prefix of its own topics and services
+        self.controller = f"{ns}/{controller}"
+        self.commands_topic = f"{ns}/{COMMANDS}" if ns else COMMANDS
+        self.states_topic = f"{ns}/{JOINT_STATES}" if ns else JOINT_STATES
+        self.lyapunov: list[float] = []
         self.commands: list[tuple[float, np.ndarray]] = []
         #: the stamp [s] each tagged command answers (jointctl_ros.ros.lockstep), in order
         self.answered: list[float] = []
@@ -124,28 +135,35 @@ class Recorder:
     # ---------------------------------------------------------------- listening
     def listen_commands(self) -> Recorder:
         self.client.node.create_subscription(
-            Float64MultiArray, COMMANDS, self._on_command, RECORD_QOS
+            Float64MultiArray, self.commands_topic, self._on_command, RECORD_QOS
         )
         return self
 
     def listen_states(self, reliable: bool = True) -> Recorder:
         """``joint_states``; ``reliable=False`` also hears a best-effort driver."""
         qos = RECORD_QOS if reliable else SENSOR_QOS
-        self.client.node.create_subscription(JointState, JOINT_STATES, self._on_state, qos)
+        self.client.node.create_subscription(JointState, self.states_topic, self._on_state, qos)
         return self
 
     def listen_status(self) -> Recorder:
         self.client.node.create_subscription(
-            String, f"/{self.controller}/status", self._on_status, LATCHED
+            String, f"{self.controller}/status", self._on_status, LATCHED
         )
         return self
 
     def listen_controller_state(self) -> Recorder:
         self.client.node.create_subscription(
             JointTrajectory,
-            f"/{self.controller}/controller_state",
+            f"{self.controller}/controller_state",
             self._on_controller_state,
             RECORD_QOS,
+        )
+        return self
+
+    def listen_lyapunov(self) -> Recorder:
+        """``~/lyapunov``: V of each cycle, published right after its controller_state."""
+        self.client.node.create_subscription(
+            Float64, f"{self.controller}/lyapunov", self._on_lyapunov, RECORD_QOS
         )
         return self
 
@@ -185,6 +203,9 @@ class Recorder:
             )
         )
 
+    def _on_lyapunov(self, msg: Float64) -> None:
+        self.lyapunov.append(msg.data)
+
     def _on_status(self, msg: String) -> None:
         self.statuses.append((time.monotonic(), json.loads(msg.data)))
 
@@ -198,9 +219,11 @@ class Recorder:
                 q=np.array(fb.positions, dtype=float),
                 dq=np.array(fb.velocities, dtype=float),
                 e=np.array(err.positions, dtype=float),
+                de=np.array(err.velocities, dtype=float),
                 tau=np.array(out.effort, dtype=float),
                 stamp=seconds_of(msg.header.stamp),
                 wall=time.monotonic(),
+                joint_names=list(msg.joint_names),
             )
         )
 
@@ -258,10 +281,12 @@ class Recorder:
         timeout: float = 30.0,
         what: str = "",
         since: float = -math.inf,
+        latest: bool = True,
     ) -> Status:
-        """Wait for a latest status received after ``since`` (monotonic [s]) whose state
-        is ``want`` (or which satisfies it); return it. ``since`` keeps a dead node's
-        latched status from answering for its successor."""
+        """Wait for the latest status received after ``since`` (monotonic [s]) to have the
+        state ``want`` (or to satisfy it); return it. ``latest=False``: the newest status
+        that does, of all received since. ``since`` keeps a dead node's latched status from
+        answering for its successor."""
         if isinstance(want, str):
             what = what or f"state {want!r}"
 
@@ -269,10 +294,13 @@ class Recorder:
             return status.get("state") == want if isinstance(want, str) else want(status)
 
         def fresh() -> Status | None:
-            if not self.statuses:
-                return None
-            received, status = self.statuses[-1]
-            return status if received > since and satisfied(status) else None
+            candidates = self.statuses[-1:] if latest else self.statuses[::-1]
+            for received, status in candidates:
+                if received <= since:
+                    return None
+                if satisfied(status):
+                    return status
+            return None
 
         return self.client.wait_for(fresh, timeout, f"status {what} (last: {self.status})")
 
@@ -304,7 +332,7 @@ class Recorder:
         """The publisher of goals (created on first use: most tests send none)."""
         if self._trajectory_pub is None:
             self._trajectory_pub = self.client.node.create_publisher(
-                JointTrajectory, f"/{self.controller}/joint_trajectory", 10
+                JointTrajectory, f"{self.controller}/joint_trajectory", 10
             )
         return self._trajectory_pub
 
@@ -338,11 +366,11 @@ class Recorder:
         return float(status["goal_start"])
 
     def hold(self) -> None:
-        reply = self.client.call(Trigger, f"/{self.controller}/hold", Trigger.Request())
+        reply = self.client.call(Trigger, f"{self.controller}/hold", Trigger.Request())
         assert reply.success, reply.message
 
     def set_parameters(self, values: Mapping[str, Any]) -> list[SetParametersResult]:
         """SetParameters on the controller; returns the per-parameter results."""
         request = set_parameters_request(values)
-        reply = self.client.call(SetParameters, f"/{self.controller}/set_parameters", request)
+        reply = self.client.call(SetParameters, f"{self.controller}/set_parameters", request)
         return list(reply.results)
