@@ -133,39 +133,31 @@ class Recorder:
         self._trajectory_pub: Publisher | None = None
 
     # ---------------------------------------------------------------- listening
-    def listen_commands(self) -> Recorder:
-        self.client.node.create_subscription(
-            Float64MultiArray, self.commands_topic, self._on_command, RECORD_QOS
-        )
+    def _listen(
+        self, msg_type: Any, topic: str, callback: Callable[[Any], None], qos: QoSProfile
+    ) -> Recorder:
+        self.client.node.create_subscription(msg_type, topic, callback, qos)
         return self
+
+    def listen_commands(self) -> Recorder:
+        return self._listen(Float64MultiArray, self.commands_topic, self._on_command, RECORD_QOS)
 
     def listen_states(self, reliable: bool = True) -> Recorder:
         """``joint_states``; ``reliable=False`` also hears a best-effort driver."""
         qos = RECORD_QOS if reliable else SENSOR_QOS
-        self.client.node.create_subscription(JointState, self.states_topic, self._on_state, qos)
-        return self
+        return self._listen(JointState, self.states_topic, self._on_state, qos)
 
     def listen_status(self) -> Recorder:
-        self.client.node.create_subscription(
-            String, f"{self.controller}/status", self._on_status, LATCHED
-        )
-        return self
+        return self._listen(String, f"{self.controller}/status", self._on_status, LATCHED)
 
     def listen_controller_state(self) -> Recorder:
-        self.client.node.create_subscription(
-            JointTrajectory,
-            f"{self.controller}/controller_state",
-            self._on_controller_state,
-            RECORD_QOS,
-        )
-        return self
+        topic = f"{self.controller}/controller_state"
+        return self._listen(JointTrajectory, topic, self._on_controller_state, RECORD_QOS)
 
     def listen_lyapunov(self) -> Recorder:
         """``~/lyapunov``: V of each cycle, published right after its controller_state."""
-        self.client.node.create_subscription(
-            Float64, f"{self.controller}/lyapunov", self._on_lyapunov, RECORD_QOS
-        )
-        return self
+        topic = f"{self.controller}/lyapunov"
+        return self._listen(Float64, topic, self._on_lyapunov, RECORD_QOS)
 
     def listen_loop(self) -> Recorder:
         """What the whole-loop tests read: controller state, status, the driver's states."""
