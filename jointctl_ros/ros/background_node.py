@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, Self, TypeVar
 
 import rclpy
 from rclpy.context import Context
@@ -28,6 +28,7 @@ class BackgroundNode:
     Subclasses may create their subscriptions after ``super().__init__``: the executor
     picks new entities up on its next turn. :attr:`timeout_error` is the exception
     :meth:`wait_for` raises (AssertionError in tests, a tool's own error elsewhere).
+    As a context manager it is closed at the end of the ``with`` block.
     """
 
     timeout_error: type[Exception] = TimeoutError
@@ -78,6 +79,12 @@ class BackgroundNode:
             return future.result()
         finally:
             self.node.destroy_client(client)
+
+    def __enter__(self: Self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def close(self) -> None:
         # Stop the spin thread before destroying what it waits on: an executor shut down

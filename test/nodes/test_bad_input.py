@@ -25,7 +25,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from jointctl_ros.ros.stamps import to_time
-from test.support.client import ros_client
+from test.support.client import RosClient
 from test.support.commands import bridge_cmd, controller_cmd
 from test.support.driver import FakeDriver, driven_controller
 from test.support.models import iiwa
@@ -361,7 +361,7 @@ def test_bad_commands_to_the_bridge(ros_domain: int) -> None:
         # 60 rejected sends, each stepped by the lockstep timer (lockstep_timeout 0.1 s):
         # the command timeout must outlast them, or 'brake' replaces the kept command.
         managed(bridge_cmd(command_timeout=30.0), ros_domain, "bridge") as bridge,
-        ros_client(ros_domain) as client,
+        RosClient(ros_domain) as client,
     ):
         rec = Recorder(client).listen_states()
         diagnostics: list[DiagnosticArray] = []

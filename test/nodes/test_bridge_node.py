@@ -37,7 +37,7 @@ from jointctl_ros.ros.lockstep import answer_tag
 from jointctl_ros.ros.stamps import seconds_of, to_time
 from jointctl_ros.tools.processes import NodeProcess
 from sim_bridge.config import PARAMETERS, BridgeConfig
-from test.support.client import RosClient, ros_client
+from test.support.client import RosClient
 from test.support.commands import node_cmd
 from test.support.processes import managed
 
@@ -163,7 +163,7 @@ def drift(samples: Sequence[Sample], q0: np.ndarray) -> float:
 def test_topic_contract(ros_domain: int) -> None:
     with (
         running(ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.01") as proc,
-        ros_client(ros_domain, "contract") as client,
+        RosClient(ros_domain, "contract") as client,
     ):
         probe = Probe(client)
         clocks: list[float] = []
@@ -211,7 +211,7 @@ def test_bad_commands_are_rejected_and_huge_ones_clamped(ros_domain: int) -> Non
         running(
             ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.01", "diagnostics_period:=0.2"
         ) as proc,
-        ros_client(ros_domain, "bad_commands") as client,
+        RosClient(ros_domain, "bad_commands") as client,
     ):
         probe = Probe(client)
         probe.wait_states(2)
@@ -299,7 +299,7 @@ def lockstep_run(
             "diagnostics_period:=0.2",
             params_file=PANDA_YAML,
         ),
-        ros_client(domain, "lockstep_controller") as client,
+        RosClient(domain, "lockstep_controller") as client,
     ):
         probe = Probe(client)
         first = probe.wait_states(1)[0]
@@ -346,7 +346,7 @@ def test_lockstep_misses_are_counted(ros_domain: int) -> None:
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     with (
         lockstep_bridge(ros_domain, lockstep_timeout=0.02, command_timeout=1.0),
-        ros_client(ros_domain, "missing") as client,
+        RosClient(ros_domain, "missing") as client,
     ):
         probe = Probe(client)
         count = [0]
@@ -373,7 +373,7 @@ def test_a_late_answer_does_not_shift_later_commands(ros_domain: int) -> None:
         # The one miss is the held answer; the timeout leaves a busy machine's ordinary
         # answers (well under 0.5 s) on time, so no other miss blurs the pairing.
         running(ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.5", "command_timeout:=5.0"),
-        ros_client(ros_domain, "tagged") as client,
+        RosClient(ros_domain, "tagged") as client,
     ):
         pub = client.node.create_publisher(Float64MultiArray, "effort_controller/commands", 100)
 
@@ -413,7 +413,7 @@ def test_realtime_mode_is_paced_to_the_wall_clock(ros_domain: int) -> None:
             q_param(Q_IIWA),
             "diagnostics_period:=0.25",
         ),
-        ros_client(ros_domain, "pacing") as client,
+        RosClient(ros_domain, "pacing") as client,
     ):
         probe = Probe(client)
         probe.wait_states(50)
@@ -434,7 +434,7 @@ def test_watchdog_policies_and_resume(ros_domain: int, policy: str) -> None:
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     with (
         watchdog_bridge(ros_domain, policy, diagnostics_period=0.2) as proc,
-        ros_client(ros_domain, "watchdog") as client,
+        RosClient(ros_domain, "watchdog") as client,
     ):
         probe = Probe(client)
         probe.wait_states(10)
@@ -478,7 +478,7 @@ def test_realtime_watchdog_judges_tagged_commands_by_the_state_they_answer(
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     with (
         watchdog_bridge(ros_domain, "brake", diagnostics_period=0.1) as proc,
-        ros_client(ros_domain, "stale") as client,
+        RosClient(ros_domain, "stale") as client,
     ):
         probe = Probe(client)
         first = probe.wait_states(1)[0]
@@ -511,7 +511,7 @@ def test_apply_wrench_moves_the_arm(ros_domain: int) -> None:
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     with (
         running(ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.5") as proc,
-        ros_client(ros_domain, "wrench") as client,
+        RosClient(ros_domain, "wrench") as client,
     ):
         probe = Probe(client)
         probe.wait_states(1)
@@ -536,7 +536,7 @@ def test_reset_and_pause_services(ros_domain: int) -> None:
             "command_timeout:=0.1",
             "diagnostics_period:=0.1",
         ),
-        ros_client(ros_domain, "services") as client,
+        RosClient(ros_domain, "services") as client,
     ):
         probe = Probe(client)
         probe.wait_states(10)
@@ -574,7 +574,7 @@ def test_lockstep_reset_and_pause_keep_the_loop_in_step(ros_domain: int) -> None
     stamps: list[int] = []
     with (
         lockstep_bridge(ros_domain, lockstep_timeout=5.0, command_timeout=30.0),
-        ros_client(ros_domain, "tagged") as client,
+        RosClient(ros_domain, "tagged") as client,
     ):
         probe = Probe(client)
         pub = client.node.create_publisher(Float64MultiArray, "effort_controller/commands", 100)
@@ -626,7 +626,7 @@ def test_two_namespaced_bridges_in_one_domain(ros_domain: int) -> None:
             ns="/robot2",
             ros_args=["-r", "/clock:=/robot2/clock"],
         ),
-        ros_client(ros_domain, "namespaces") as client,
+        RosClient(ros_domain, "namespaces") as client,
     ):
         one, two = Probe(client, "/robot1"), Probe(client, "/robot2", best_effort=True)
         one.wait_states(3)

@@ -21,7 +21,7 @@ from std_srvs.srv import Trigger
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.stamps import seconds_of
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
-from test.support.client import ros_client
+from test.support.client import RosClient
 from test.support.driver import FakeDriver
 from test.support.models import iiwa
 from test.support.names import JOINTS
@@ -48,7 +48,7 @@ def running_controller(domain: int, **params: Any) -> Iterator[tuple[NodeProcess
             domain,
             "controller",
         ) as p,
-        ros_client(domain) as client,
+        RosClient(domain) as client,
     ):
         rec = Recorder(client, ns=NS).listen_commands().listen_status()
         rec.listen_controller_state().listen_lyapunov()

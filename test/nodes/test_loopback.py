@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from test.support.client import ros_client
+from test.support.client import RosClient
 from test.support.commands import bridge_cmd, controller_cmd
 from test.support.processes import managed
 from test.support.recorder import Recorder
@@ -224,7 +224,7 @@ def test_dds_traffic_stays_on_loopback(ros_domain: int) -> None:
         with (
             managed(bridge_cmd(), ros_domain, "bridge") as bridge,
             managed(controller_cmd(), ros_domain, "controller") as ctl,
-            ros_client(ros_domain) as client,
+            RosClient(ros_domain) as client,
         ):
             rec = Recorder(client).listen_commands().listen_status()
             rec.wait_status(lambda s: s["state"] == "running", 60.0, "running")

@@ -1,13 +1,11 @@
 """The test's own rclpy node: its own context and domain, spun in a background thread.
 
-Tests wait on conditions with :meth:`RosClient.wait_for` (a timeout fails the test),
-never on sleeps.
+Use it as a context manager (``with RosClient(domain) as client``): it is closed at the
+end of the block, also when the test fails. Tests wait on conditions with
+:meth:`RosClient.wait_for` (a timeout fails the test), never on sleeps.
 """
 
 from __future__ import annotations
-
-from collections.abc import Iterator
-from contextlib import contextmanager
 
 from jointctl_ros.ros.background_node import BackgroundNode
 
@@ -19,12 +17,3 @@ class RosClient(BackgroundNode):
 
     def __init__(self, domain: int, name: str = "test_client") -> None:
         super().__init__(domain, name)
-
-
-@contextmanager
-def ros_client(domain: int, name: str = "test_client") -> Iterator[RosClient]:
-    client = RosClient(domain, name)
-    try:
-        yield client
-    finally:
-        client.close()

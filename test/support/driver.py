@@ -13,7 +13,7 @@ from sensor_msgs.msg import JointState
 
 from jointctl_ros.ros.stamps import to_time
 from jointctl_ros.tools.processes import NodeProcess
-from test.support.client import RosClient, ros_client
+from test.support.client import RosClient
 from test.support.commands import controller_cmd
 from test.support.names import HOME, JOINTS
 from test.support.processes import managed
@@ -145,7 +145,7 @@ def driven_controller(
     matched both ways, its commands and status recorded."""
     with (
         managed(controller_cmd(**params), domain, "controller") as ctl,
-        ros_client(domain) as client,
+        RosClient(domain) as client,
     ):
         rec = Recorder(client).listen_commands().listen_status()
         driver = FakeDriver(client, rec)

@@ -13,7 +13,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from jointctl_ros.ros.stamps import to_duration
 from jointctl_ros.tools.processes import NodeProcess
-from test.support.client import RosClient, ros_client
+from test.support.client import RosClient
 from test.support.names import JOINTS
 from test.support.processes import managed
 from test.support.recorder import LoopTrace, Recorder
@@ -47,7 +47,7 @@ def running_loop(
     with ExitStack() as stack:
         driver = stack.enter_context(managed(driver_cmd, domain, driver_name))
         controller = stack.enter_context(managed(controller_cmd, domain, "controller"))
-        client = stack.enter_context(ros_client(domain))
+        client = stack.enter_context(RosClient(domain))
         recorder = Recorder(client, joints).listen_loop()
         try:
             recorder.wait_status("running", startup_timeout)

@@ -123,15 +123,6 @@ def lines_matching(text: str, pattern: str) -> list[str]:
     return [line for line in text.splitlines() if regex.search(line)]
 
 
-def rss_kib(pid: int) -> int:
-    """Resident memory of a process [KiB] (VmRSS of /proc/<pid>/status)."""
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    raise AssertionError(f"no VmRSS for pid {pid}")
-
-
 def assert_no_traceback(proc: NodeProcess) -> None:
     out = proc.output()
     assert "Traceback" not in out, f"{proc.name} printed a Python traceback:\n{out}"

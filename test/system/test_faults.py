@@ -22,7 +22,7 @@ from rclpy.publisher import Publisher
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from test.support.client import RosClient, ros_client
+from test.support.client import RosClient
 from test.support.commands import bridge_cmd, controller_cmd
 from test.support.loop import trajectory_msg
 from test.support.models import iiwa
@@ -62,7 +62,7 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
     with (
         managed(ctl_cmd, ros_domain, "controller") as ctl,
         managed(bridge_cmd(), ros_domain, "bridge1", **crash_victim_env()) as bridge1,
-        ros_client(ros_domain) as client,
+        RosClient(ros_domain) as client,
     ):
         rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
@@ -135,7 +135,7 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
         managed(
             controller_cmd(max_torque_rate=RATE), ros_domain, "controller1", **crash_victim_env()
         ) as ctl1,
-        ros_client(ros_domain) as client,
+        RosClient(ros_domain) as client,
     ):
         rec = Recorder(client).listen_commands().listen_states().listen_status()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
@@ -226,7 +226,7 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
     with (
         managed(bridge_cmd(), ros_domain, "bridge") as br,
         managed(ctl_cmd, ros_domain, "controller") as ctl,
-        ros_client(ros_domain) as client,
+        RosClient(ros_domain) as client,
     ):
         rec = Recorder(client).listen_status().listen_controller_state()
         wrench = client.node.create_publisher(WrenchStamped, f"/{BRIDGE}/apply_wrench", 10)
@@ -330,7 +330,7 @@ def test_reference_jump_is_rate_and_torque_limited(ros_domain: int) -> None:
     with (
         managed(bridge_cmd(), ros_domain, "bridge") as br,
         managed(ctl_cmd, ros_domain, "controller") as ctl,
-        ros_client(ros_domain) as client,
+        RosClient(ros_domain) as client,
     ):
         rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
@@ -372,7 +372,7 @@ def test_lockstep_applies_each_answer_to_the_next_step(ros_domain: int) -> None:
     with (
         managed(bridge_cmd(), ros_domain, "bridge") as br,
         managed(controller_cmd(), ros_domain, "controller") as ctl,
-        ros_client(ros_domain) as client,
+        RosClient(ros_domain) as client,
     ):
         rec = Recorder(client).listen_states().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
