@@ -35,7 +35,7 @@ import yaml
 
 from jointctl_ros.core.laws import LAWS
 from jointctl_ros.paths import PACKAGE, SOURCE_ROOT, is_source_checkout
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
 
 ROBOT_CONFIGS = ("iiwa", "panda")
 CONTROLLER = "/joint_space_controller"
@@ -394,7 +394,9 @@ class Bringup:
         args = self.args
         env = self.environment()
         domain = int(env["ROS_DOMAIN_ID"])
-        log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix="jointctl-bringup-"))
+        log_dir = args.log_dir or Path(
+            tempfile.mkdtemp(prefix="jointctl-bringup-", dir=scratch_root())
+        )
         log_dir.mkdir(parents=True, exist_ok=True)
         print(f"bringup: params file {self.config}, ROS_DOMAIN_ID={domain}, logs in {log_dir}")
 

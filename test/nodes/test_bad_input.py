@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import GetParameters
 from sensor_msgs.msg import JointState
@@ -28,6 +27,7 @@ from jointctl_ros.ros.stamps import to_time
 from test.support.client import RosClient
 from test.support.commands import bridge_cmd, controller_cmd
 from test.support.driver import FakeDriver, driven_controller
+from test.support.loop import trajectory_point
 from test.support.models import iiwa
 from test.support.names import COMMANDS, CONTROLLER, HOME, JOINTS, N
 from test.support.processes import (
@@ -172,15 +172,6 @@ def test_bad_joint_states_are_rejected_and_logged(ros_domain: int) -> None:
 
 
 # ====================================================================== trajectories
-def _point(t: float, q: list[float], dq: list[float] | None = None) -> JointTrajectoryPoint:
-    p = JointTrajectoryPoint()
-    p.positions = [float(x) for x in q]
-    if dq is not None:
-        p.velocities = [float(x) for x in dq]
-    p.time_from_start = Duration(sec=int(t), nanosec=round((t - int(t)) * 1e9))
-    return p
-
-
 def _traj(
     points: list[JointTrajectoryPoint], names: tuple[str, ...] = JOINTS, stamp: float = 0.0
 ) -> JointTrajectory:
@@ -212,26 +203,26 @@ def bad_trajectories(now: float) -> list[tuple[str, JointTrajectory, str]]:
     nan[3] = math.nan
     return [
         ("no points", _traj([]), r"no points|empty"),
-        ("no joint names", _traj([_point(1.0, [])], names=()), r"joint"),
+        ("no joint names", _traj([trajectory_point(1.0, [])], names=()), r"joint"),
         (
             "non-increasing times",
-            _traj([_point(1.0, away), _point(1.0, away)]),
+            _traj([trajectory_point(1.0, away), trajectory_point(1.0, away)]),
             r"increas",
         ),
-        ("NaN position", _traj([_point(1.0, nan)]), r"finite|nan"),
-        ("wrong length", _traj([_point(1.0, away[:5])]), r"\b5\b"),
+        ("NaN position", _traj([trajectory_point(1.0, nan)]), r"finite|nan"),
+        ("wrong length", _traj([trajectory_point(1.0, away[:5])]), r"\b5\b"),
         (
             "unknown joint",
-            _traj([_point(1.0, away)], names=(*JOINTS[:6], "elbow_of_another_robot")),
+            _traj([trajectory_point(1.0, away)], names=(*JOINTS[:6], "elbow_of_another_robot")),
             r"elbow_of_another_robot",
         ),
-        ("position beyond the URDF limit", _traj([_point(1.0, beyond)]), JOINTS[1]),
+        ("position beyond the URDF limit", _traj([trajectory_point(1.0, beyond)]), JOINTS[1]),
         (
             "velocity beyond the limit",
-            _traj([_point(1.0, away, [VMAX * 1.5] + [0.0] * (N - 1))]),
+            _traj([trajectory_point(1.0, away, [VMAX * 1.5] + [0.0] * (N - 1))]),
             r"velocity",
         ),
-        ("stamp in the past", _traj([_point(0.5, away)], stamp=now - 2.0), r"past"),
+        ("stamp in the past", _traj([trajectory_point(0.5, away)], stamp=now - 2.0), r"past"),
     ]
 
 
@@ -249,7 +240,7 @@ def test_bad_trajectories_are_rejected_and_motion_continues(ros_domain: int) -> 
             driver.step()
         # The good motion: joint 1 from HOME to HOME + 0.4 rad in 1 s (the test's driver
         # keeps the measured pose at HOME; max_tracking_error 0.5 rad is not reached).
-        traj_pub.publish(_traj([_point(1.0, _goal(0.4))]))
+        traj_pub.publish(_traj([trajectory_point(1.0, _goal(0.4))]))
         rec.wait_status(lambda s: s.get("rejected_trajectories") == 0, 5.0, "no rejection")
         start_stamp = driver.t
         _drive_until(driver, lambda: _moving(rec))
