@@ -17,33 +17,27 @@ from typing import Any
 
 import numpy as np
 import pytest
-from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import GetParameters, SetParameters
+from rcl_interfaces.srv import GetParameters
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from test.support.fault_harness import (
-    COMMANDS,
-    CONTROLLER,
-    HOME,
-    JOINTS,
-    RECORD_QOS,
-    FakeDriver,
-    N,
-    Recorder,
+from jointctl_ros.ros.stamps import to_time
+from test.support.client import RosClient
+from test.support.commands import bridge_cmd, controller_cmd
+from test.support.driver import FakeDriver, driven_controller
+from test.support.loop import trajectory_point
+from test.support.models import iiwa
+from test.support.names import COMMANDS, CONTROLLER, HOME, JOINTS, N
+from test.support.processes import (
     assert_no_traceback,
-    bridge_cmd,
-    controller_cmd,
     lines_matching,
-    model,
+    managed,
     run_to_exit,
-    stamp_of,
     wait_output,
 )
-from test.support.ros_harness import managed, ros_client
+from test.support.recorder import RECORD_QOS, Recorder
 
 # ====================================================================== joint states
 # (name, how the bad message differs from a good one, what its log line must contain)
@@ -54,7 +48,7 @@ def _with(driver: FakeDriver, **changes: Any) -> JointState:
     msg = driver.message()
     for key, value in changes.items():
         if key == "stamp":
-            msg.header.stamp = stamp_of(value)
+            msg.header.stamp = to_time(value)
         else:
             setattr(msg, key, value)
     return msg
@@ -110,13 +104,7 @@ def _rejection_lines(text: str) -> list[str]:
 
 
 def test_bad_joint_states_are_rejected_and_logged(ros_domain: int) -> None:
-    with (
-        managed(controller_cmd(state_timeout=30.0), ros_domain, "controller") as ctl,
-        ros_client(ros_domain) as client,
-    ):
-        rec = Recorder(client).listen_commands().listen_status()
-        driver = FakeDriver(client, rec)
-        driver.connect()
+    with driven_controller(ros_domain) as (ctl, rec, driver):
         driver.prime()
         driver.drain()
         sent_bad = 0
@@ -184,20 +172,11 @@ def test_bad_joint_states_are_rejected_and_logged(ros_domain: int) -> None:
 
 
 # ====================================================================== trajectories
-def _point(t: float, q: list[float], dq: list[float] | None = None) -> JointTrajectoryPoint:
-    p = JointTrajectoryPoint()
-    p.positions = [float(x) for x in q]
-    if dq is not None:
-        p.velocities = [float(x) for x in dq]
-    p.time_from_start = Duration(sec=int(t), nanosec=round((t - int(t)) * 1e9))
-    return p
-
-
 def _traj(
     points: list[JointTrajectoryPoint], names: tuple[str, ...] = JOINTS, stamp: float = 0.0
 ) -> JointTrajectory:
     msg = JointTrajectory()
-    msg.header.stamp = stamp_of(stamp)
+    msg.header.stamp = to_time(stamp)
     msg.joint_names = list(names)
     msg.points = points
     return msg
@@ -210,8 +189,8 @@ def _goal(delta: float) -> list[float]:
     return q
 
 
-UPPER = float(model().position_upper[1])
-VMAX = float(model().velocity_limit[0])
+UPPER = float(iiwa().position_upper[1])
+VMAX = float(iiwa().velocity_limit[0])
 
 
 def bad_trajectories(now: float) -> list[tuple[str, JointTrajectory, str]]:
@@ -224,40 +203,36 @@ def bad_trajectories(now: float) -> list[tuple[str, JointTrajectory, str]]:
     nan[3] = math.nan
     return [
         ("no points", _traj([]), r"no points|empty"),
-        ("no joint names", _traj([_point(1.0, [])], names=()), r"joint"),
+        ("no joint names", _traj([trajectory_point(1.0, [])], names=()), r"joint"),
         (
             "non-increasing times",
-            _traj([_point(1.0, away), _point(1.0, away)]),
+            _traj([trajectory_point(1.0, away), trajectory_point(1.0, away)]),
             r"increas",
         ),
-        ("NaN position", _traj([_point(1.0, nan)]), r"finite|nan"),
-        ("wrong length", _traj([_point(1.0, away[:5])]), r"\b5\b"),
+        ("NaN position", _traj([trajectory_point(1.0, nan)]), r"finite|nan"),
+        ("wrong length", _traj([trajectory_point(1.0, away[:5])]), r"\b5\b"),
         (
             "unknown joint",
-            _traj([_point(1.0, away)], names=(*JOINTS[:6], "elbow_of_another_robot")),
+            _traj([trajectory_point(1.0, away)], names=(*JOINTS[:6], "elbow_of_another_robot")),
             r"elbow_of_another_robot",
         ),
-        ("position beyond the URDF limit", _traj([_point(1.0, beyond)]), JOINTS[1]),
+        ("position beyond the URDF limit", _traj([trajectory_point(1.0, beyond)]), JOINTS[1]),
         (
             "velocity beyond the limit",
-            _traj([_point(1.0, away, [VMAX * 1.5] + [0.0] * (N - 1))]),
+            _traj([trajectory_point(1.0, away, [VMAX * 1.5] + [0.0] * (N - 1))]),
             r"velocity",
         ),
-        ("stamp in the past", _traj([_point(0.5, away)], stamp=now - 2.0), r"past"),
+        ("stamp in the past", _traj([trajectory_point(0.5, away)], stamp=now - 2.0), r"past"),
     ]
 
 
 def test_bad_trajectories_are_rejected_and_motion_continues(ros_domain: int) -> None:
-    with (
-        managed(controller_cmd(state_timeout=30.0), ros_domain, "controller") as ctl,
-        ros_client(ros_domain) as client,
-    ):
-        rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
-        driver = FakeDriver(client, rec)
+    with driven_controller(ros_domain) as (ctl, rec, driver):
+        client = rec.client
+        rec.listen_controller_state()
         traj_pub = client.node.create_publisher(
             JointTrajectory, f"/{CONTROLLER}/joint_trajectory", RECORD_QOS
         )
-        driver.connect()
         client.wait_for(lambda: traj_pub.get_subscription_count() > 0, 10.0, "trajectory sub")
         driver.prime()
         driver.drain()
@@ -265,7 +240,7 @@ def test_bad_trajectories_are_rejected_and_motion_continues(ros_domain: int) -> 
             driver.step()
         # The good motion: joint 1 from HOME to HOME + 0.4 rad in 1 s (the test's driver
         # keeps the measured pose at HOME; max_tracking_error 0.5 rad is not reached).
-        traj_pub.publish(_traj([_point(1.0, _goal(0.4))]))
+        traj_pub.publish(_traj([trajectory_point(1.0, _goal(0.4))]))
         rec.wait_status(lambda s: s.get("rejected_trajectories") == 0, 5.0, "no rejection")
         start_stamp = driver.t
         _drive_until(driver, lambda: _moving(rec))
@@ -275,9 +250,13 @@ def test_bad_trajectories_are_rejected_and_motion_continues(ros_domain: int) -> 
         for k, (what, msg, _pattern) in enumerate(bad, start=1):
             offsets.append(len(ctl.output()))
             traj_pub.publish(msg)
+
             # The log line is written before the status that counts the rejection.
+            def counted(s: dict[str, Any], k: int = k) -> bool:
+                return int(s.get("rejected_trajectories", 0)) >= k
+
             status = rec.wait_status(
-                lambda s, k=k: s.get("rejected_trajectories", 0) >= k,
+                counted,
                 5.0,
                 f"{what} rejected (rejected_trajectories={k})",
             )
@@ -331,16 +310,6 @@ def _drive_until(driver: FakeDriver, done: Callable[[], bool]) -> None:
 
 
 # ====================================================================== parameters
-def _value(v: Any) -> ParameterValue:
-    if isinstance(v, str):
-        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
-    if isinstance(v, list):
-        return ParameterValue(
-            type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[float(x) for x in v]
-        )
-    return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(v))
-
-
 BAD_PARAMETERS: list[tuple[str, Any, str]] = [
     ("law", "sliding_mode", r"law"),
     ("pd_gravity.kp", -1.0, r"kp"),
@@ -354,48 +323,36 @@ BAD_PARAMETERS: list[tuple[str, Any, str]] = [
 ]
 
 
-def _set(client: Any, name: str, value: Any) -> Any:
-    req = SetParameters.Request()
-    req.parameters = [Parameter(name=name, value=_value(value))]
-    return client.call(SetParameters, f"/{CONTROLLER}/set_parameters", req).results[0]
-
-
 def test_bad_parameters_are_refused_with_a_reason(ros_domain: int) -> None:
-    with (
-        managed(controller_cmd(state_timeout=30.0), ros_domain, "controller") as ctl,
-        ros_client(ros_domain) as client,
-    ):
-        rec = Recorder(client).listen_commands().listen_status()
-        driver = FakeDriver(client, rec)
-        driver.connect()
+    with driven_controller(ros_domain) as (ctl, rec, driver):
         driver.prime()
         driver.drain()
         law = rec.wait_status(lambda s: "law" in s, 5.0, "law")["law"]
         before = driver.step()
         for name, value, pattern in BAD_PARAMETERS:
-            result = _set(client, name, value)
+            result = rec.set_parameters({name: value})[0]
             assert not result.successful, f"{name}={value} was accepted"
             assert lines_matching(result.reason, pattern), f"{name}: reason {result.reason!r}"
             # Unaffected: same law, same torque for the same state.
             assert np.allclose(driver.step(), before, atol=1e-9), f"{name} changed the output"
         get = GetParameters.Request(names=["law", "pd_gravity.kp"])
-        values = client.call(GetParameters, f"/{CONTROLLER}/get_parameters", get).values
+        values = rec.client.call(GetParameters, f"/{CONTROLLER}/get_parameters", get).values
         assert values[0].string_value == law
         assert rec.wait_status(lambda s: "law" in s, 5.0, "law")["law"] == law
         # A valid change goes through (so the refusals above were about the values).
-        assert _set(client, "pd_gravity.kp", [50.0] * N).successful
+        assert rec.set_parameters({"pd_gravity.kp": [50.0] * N})[0].successful
         assert ctl.alive()
         assert_no_traceback(ctl)
 
 
 # ====================================================================== bridge commands
 def test_bad_commands_to_the_bridge(ros_domain: int) -> None:
-    limit = np.asarray(model().effort_limit)
+    limit = np.asarray(iiwa().effort_limit)
     with (
         # 60 rejected sends, each stepped by the lockstep timer (lockstep_timeout 0.1 s):
         # the command timeout must outlast them, or 'brake' replaces the kept command.
         managed(bridge_cmd(command_timeout=30.0), ros_domain, "bridge") as bridge,
-        ros_client(ros_domain) as client,
+        RosClient(ros_domain) as client,
     ):
         rec = Recorder(client).listen_states()
         diagnostics: list[DiagnosticArray] = []
@@ -484,7 +441,7 @@ def _bad_urdf(tmp: Path) -> str:
     return str(path)
 
 
-CASES = {
+CASES: dict[str, Callable[[Path], tuple[dict[str, Any], str]]] = {
     "missing URDF": lambda tmp: ({"urdf_path": str(tmp / "no_such_robot.urdf")}, "no_such_robot"),
     "unparsable URDF": lambda tmp: ({"urdf_path": _bad_urdf(tmp)}, "broken.urdf"),
     "unknown joint": lambda tmp: (

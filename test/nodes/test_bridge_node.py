@@ -9,7 +9,6 @@ from __future__ import annotations
 import itertools
 import math
 import re
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -19,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
@@ -32,27 +32,27 @@ from std_srvs.srv import SetBool, Trigger
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.robots import default_joints, urdf_path
+from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.lockstep import answer_tag
-from jointctl_ros.tools.processes import NodeProcess as ManagedProcess
+from jointctl_ros.ros.stamps import seconds_of, to_time
+from jointctl_ros.tools.processes import NodeProcess
 from sim_bridge.config import PARAMETERS, BridgeConfig
-from test.support.fault_harness import stamp_of
-from test.support.ros_harness import REPO, RosClient, managed, ros_client
+from test.support.client import RosClient
+from test.support.commands import node_cmd
+from test.support.processes import managed
 
 IIWA = default_joints("iiwa")
-PANDA_YAML = REPO / "config" / "panda.yaml"
-IIWA_YAML = REPO / "config" / "iiwa.yaml"
+PANDA_YAML = SOURCE_ROOT / "config" / "panda.yaml"
+IIWA_YAML = SOURCE_ROOT / "config" / "iiwa.yaml"
 Q_IIWA = [0.3, 0.6, -0.2, -1.1, 0.4, 0.7, 0.1]
 
 
-def bridge_cmd(
+def raw_bridge_cmd(
     *params: str, ros_args: Sequence[str] = (), params_file: Path | None = None
 ) -> list[str]:
-    cmd = [sys.executable, "-m", "sim_bridge.node", "--ros-args"]
-    if params_file is not None:
-        cmd += ["--params-file", str(params_file)]
-    for p in params:
-        cmd += ["-p", p]
-    return cmd + list(ros_args)
+    """The bridge with ``name:=value`` parameters written as a user types them."""
+    values = dict(p.split(":=", 1) for p in params)
+    return node_cmd("sim_bridge", params_file, ros_args, **values)
 
 
 def q_param(q: Sequence[float]) -> str:
@@ -97,7 +97,7 @@ class Probe:
 
     def _on_state(self, msg: JointState) -> None:
         s = Sample(
-            msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
+            seconds_of(msg.header.stamp),
             time.monotonic(),
             np.array(msg.position),
             np.array(msg.velocity),
@@ -116,8 +116,8 @@ class Probe:
             if status.name == f"{self.ns}/sim_bridge: simulation":
                 self.diags.append({kv.key: kv.value for kv in status.values})
 
-    def send(self, tau: Sequence[float]) -> None:
-        self.pub.publish(Float64MultiArray(data=[float(x) for x in tau]))
+    def send(self, tau: npt.ArrayLike) -> None:
+        self.pub.publish(Float64MultiArray(data=np.asarray(tau, dtype=float).tolist()))
 
     def wrench(
         self, link: str, force: Sequence[float], torque: Sequence[float] = (0, 0, 0)
@@ -147,11 +147,11 @@ class Probe:
 @contextmanager
 def running(
     domain: int, *params: str, name: str = "bridge", ns: str = "", **kwargs: Any
-) -> Iterator[ManagedProcess]:
+) -> Iterator[NodeProcess]:
     ros_args = list(kwargs.pop("ros_args", ()))
     if ns:
         ros_args += ["-r", f"__ns:={ns}"]
-    with managed(bridge_cmd(*params, ros_args=ros_args, **kwargs), domain, name) as proc:
+    with managed(raw_bridge_cmd(*params, ros_args=ros_args, **kwargs), domain, name) as proc:
         yield proc
 
 
@@ -163,13 +163,15 @@ def drift(samples: Sequence[Sample], q0: np.ndarray) -> float:
 def test_topic_contract(ros_domain: int) -> None:
     with (
         running(ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.01") as proc,
-        ros_client(ros_domain, "contract") as client,
+        RosClient(ros_domain, "contract") as client,
     ):
         probe = Probe(client)
         clocks: list[float] = []
-        client.node.create_subscription(
-            Clock, "/clock", lambda m: clocks.append(m.clock.sec + 1e-9 * m.clock.nanosec), 100
-        )
+
+        def on_clock(m: Clock) -> None:
+            clocks.append(seconds_of(m.clock))
+
+        client.node.create_subscription(Clock, "/clock", on_clock, 100)
         states = probe.wait_states(10)
         assert probe.names[-1] == list(IIWA)
         for s in states:
@@ -190,9 +192,11 @@ def test_topic_contract(ros_domain: int) -> None:
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
             reliability=ReliabilityPolicy.RELIABLE,
         )
-        client.node.create_subscription(
-            String, "robot_description", lambda m: got.append(m.data), latched
-        )
+
+        def on_description(m: String) -> None:
+            got.append(m.data)
+
+        client.node.create_subscription(String, "robot_description", on_description, latched)
         client.wait_for(lambda: got, 15, "robot_description")
         assert got[0] == urdf_path("iiwa").read_text()
         d = probe.wait_diag(lambda d: True, timeout=15)
@@ -207,7 +211,7 @@ def test_bad_commands_are_rejected_and_huge_ones_clamped(ros_domain: int) -> Non
         running(
             ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.01", "diagnostics_period:=0.2"
         ) as proc,
-        ros_client(ros_domain, "bad_commands") as client,
+        RosClient(ros_domain, "bad_commands") as client,
     ):
         probe = Probe(client)
         probe.wait_states(2)
@@ -234,22 +238,23 @@ def test_bad_commands_are_rejected_and_huge_ones_clamped(ros_domain: int) -> Non
 
 
 # ---------------------------------------------------------------------- lockstep
-def tagged(tau: Sequence[float], label: str) -> Float64MultiArray:
+def tagged(tau: npt.ArrayLike, label: str) -> Float64MultiArray:
     """A command labelled (jointctl_ros.ros.lockstep) as the answer to one state."""
-    cmd = Float64MultiArray(data=[float(x) for x in tau])
-    cmd.layout.dim = [MultiArrayDimension(label=label, size=len(tau), stride=len(tau))]
+    data = np.asarray(tau, dtype=float).tolist()
+    cmd = Float64MultiArray(data=data)
+    cmd.layout.dim = [MultiArrayDimension(label=label, size=len(data), stride=len(data))]
     return cmd
 
 
 def tag_of(stamp: float) -> str:
     """The answer tag of the state stamped ``stamp`` [s]."""
-    t = stamp_of(stamp)
+    t = to_time(stamp)
     return answer_tag(t.sec, t.nanosec)
 
 
 def watchdog_bridge(
     domain: int, policy: str, diagnostics_period: float
-) -> AbstractContextManager[ManagedProcess]:
+) -> AbstractContextManager[NodeProcess]:
     """A real-time bridge at Q_IIWA whose watchdog trips after 0.1 s without a command."""
     return running(
         domain,
@@ -258,6 +263,19 @@ def watchdog_bridge(
         f"timeout_policy:={policy}",
         "command_timeout:=0.1",
         f"diagnostics_period:={diagnostics_period}",
+    )
+
+
+def lockstep_bridge(
+    domain: int, lockstep_timeout: float, command_timeout: float
+) -> AbstractContextManager[NodeProcess]:
+    """A lockstep bridge at Q_IIWA reporting its diagnostics every 0.2 s."""
+    return running(
+        domain,
+        q_param(Q_IIWA),
+        f"lockstep_timeout:={lockstep_timeout}",
+        f"command_timeout:={command_timeout}",
+        "diagnostics_period:=0.2",
     )
 
 
@@ -281,7 +299,7 @@ def lockstep_run(
             "diagnostics_period:=0.2",
             params_file=PANDA_YAML,
         ),
-        ros_client(domain, "lockstep_controller") as client,
+        RosClient(domain, "lockstep_controller") as client,
     ):
         probe = Probe(client)
         first = probe.wait_states(1)[0]
@@ -327,14 +345,8 @@ def test_lockstep_runs_are_bit_identical(ros_domain: int) -> None:
 def test_lockstep_misses_are_counted(ros_domain: int) -> None:
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     with (
-        running(
-            ros_domain,
-            q_param(Q_IIWA),
-            "lockstep_timeout:=0.02",
-            "command_timeout:=1.0",
-            "diagnostics_period:=0.2",
-        ),
-        ros_client(ros_domain, "missing") as client,
+        lockstep_bridge(ros_domain, lockstep_timeout=0.02, command_timeout=1.0),
+        RosClient(ros_domain, "missing") as client,
     ):
         probe = Probe(client)
         count = [0]
@@ -361,7 +373,7 @@ def test_a_late_answer_does_not_shift_later_commands(ros_domain: int) -> None:
         # The one miss is the held answer; the timeout leaves a busy machine's ordinary
         # answers (well under 0.5 s) on time, so no other miss blurs the pairing.
         running(ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.5", "command_timeout:=5.0"),
-        ros_client(ros_domain, "tagged") as client,
+        RosClient(ros_domain, "tagged") as client,
     ):
         pub = client.node.create_publisher(Float64MultiArray, "effort_controller/commands", 100)
 
@@ -401,7 +413,7 @@ def test_realtime_mode_is_paced_to_the_wall_clock(ros_domain: int) -> None:
             q_param(Q_IIWA),
             "diagnostics_period:=0.25",
         ),
-        ros_client(ros_domain, "pacing") as client,
+        RosClient(ros_domain, "pacing") as client,
     ):
         probe = Probe(client)
         probe.wait_states(50)
@@ -422,7 +434,7 @@ def test_watchdog_policies_and_resume(ros_domain: int, policy: str) -> None:
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     with (
         watchdog_bridge(ros_domain, policy, diagnostics_period=0.2) as proc,
-        ros_client(ros_domain, "watchdog") as client,
+        RosClient(ros_domain, "watchdog") as client,
     ):
         probe = Probe(client)
         probe.wait_states(10)
@@ -466,7 +478,7 @@ def test_realtime_watchdog_judges_tagged_commands_by_the_state_they_answer(
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     with (
         watchdog_bridge(ros_domain, "brake", diagnostics_period=0.1) as proc,
-        ros_client(ros_domain, "stale") as client,
+        RosClient(ros_domain, "stale") as client,
     ):
         probe = Probe(client)
         first = probe.wait_states(1)[0]
@@ -499,7 +511,7 @@ def test_apply_wrench_moves_the_arm(ros_domain: int) -> None:
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     with (
         running(ros_domain, q_param(Q_IIWA), "lockstep_timeout:=0.5") as proc,
-        ros_client(ros_domain, "wrench") as client,
+        RosClient(ros_domain, "wrench") as client,
     ):
         probe = Probe(client)
         probe.wait_states(1)
@@ -524,7 +536,7 @@ def test_reset_and_pause_services(ros_domain: int) -> None:
             "command_timeout:=0.1",
             "diagnostics_period:=0.1",
         ),
-        ros_client(ros_domain, "services") as client,
+        RosClient(ros_domain, "services") as client,
     ):
         probe = Probe(client)
         probe.wait_states(10)
@@ -561,14 +573,8 @@ def test_lockstep_reset_and_pause_keep_the_loop_in_step(ros_domain: int) -> None
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
     stamps: list[int] = []
     with (
-        running(
-            ros_domain,
-            q_param(Q_IIWA),
-            "lockstep_timeout:=5.0",
-            "command_timeout:=30.0",
-            "diagnostics_period:=0.2",
-        ),
-        ros_client(ros_domain, "tagged") as client,
+        lockstep_bridge(ros_domain, lockstep_timeout=5.0, command_timeout=30.0),
+        RosClient(ros_domain, "tagged") as client,
     ):
         probe = Probe(client)
         pub = client.node.create_publisher(Float64MultiArray, "effort_controller/commands", 100)
@@ -620,7 +626,7 @@ def test_two_namespaced_bridges_in_one_domain(ros_domain: int) -> None:
             ns="/robot2",
             ros_args=["-r", "/clock:=/robot2/clock"],
         ),
-        ros_client(ros_domain, "namespaces") as client,
+        RosClient(ros_domain, "namespaces") as client,
     ):
         one, two = Probe(client, "/robot1"), Probe(client, "/robot2", best_effort=True)
         one.wait_states(3)
@@ -645,7 +651,7 @@ def test_two_namespaced_bridges_in_one_domain(ros_domain: int) -> None:
 def test_invalid_parameter_exits_with_one_error_line(
     ros_domain: int, param: str, needle: str
 ) -> None:
-    with managed(bridge_cmd(param), ros_domain, "invalid") as proc:
+    with managed(raw_bridge_cmd(param), ros_domain, "invalid") as proc:
         proc.proc.wait(timeout=20)
         out = proc.output()
         assert proc.proc.returncode != 0

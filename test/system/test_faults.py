@@ -17,46 +17,32 @@ import re
 import time
 
 import numpy as np
-from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import WrenchStamped
+from rclpy.publisher import Publisher
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
-from test.support.fault_harness import (
-    BRIDGE,
-    CONTROLLER,
-    HOME,
-    JOINTS,
-    RECORD_QOS,
-    ControllerSample,
-    Recorder,
+from test.support.client import RosClient
+from test.support.commands import bridge_cmd, controller_cmd
+from test.support.loop import trajectory_msg
+from test.support.models import iiwa
+from test.support.names import BRIDGE, CONTROLLER, HOME, JOINTS
+from test.support.processes import (
+    SHM_PUBLISH_BLOCK,
     assert_no_traceback,
-    bridge_cmd,
-    controller_cmd,
-    gravity,
+    crash_victim_env,
     lines_matching,
-    model,
+    managed,
     wait_output,
 )
-from test.support.ros_harness import SHM_PUBLISH_BLOCK, crash_victim_env, managed, ros_client
+from test.support.recorder import RECORD_QOS, ControllerSample, Recorder
 
 RATE = 1000.0  # [Nm/s] max_torque_rate used below (the controller's default)
 STEP = 0.001  # [s] bridge time step = control period
 TOL = 1e-6  # [Nm] float formatting / arithmetic slack
 
 
-def trajectory(goal: np.ndarray, duration: float) -> JointTrajectory:
-    """One point ``goal`` reached ``duration`` s from now, positions only."""
-    msg = JointTrajectory()
-    msg.joint_names = list(JOINTS)
-    point = JointTrajectoryPoint()
-    point.positions = [float(x) for x in goal]
-    point.time_from_start = Duration(sec=int(duration), nanosec=round(duration % 1 * 1e9))
-    msg.points = [point]
-    return msg
-
-
-def trajectory_publisher(client, name: str = CONTROLLER):  # type: ignore[no-untyped-def]
+def trajectory_publisher(client: RosClient, name: str = CONTROLLER) -> Publisher:
     pub = client.node.create_publisher(JointTrajectory, f"/{name}/joint_trajectory", RECORD_QOS)
     client.wait_for(lambda: pub.get_subscription_count() > 0, 20.0, "the trajectory topic")
     return pub
@@ -76,13 +62,13 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
     with (
         managed(ctl_cmd, ros_domain, "controller") as ctl,
         managed(bridge_cmd(), ros_domain, "bridge1", **crash_victim_env()) as bridge1,
-        ros_client(ros_domain) as client,
+        RosClient(ros_domain) as client,
     ):
         rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         pub = trajectory_publisher(client)
         goal = np.array(HOME) + np.array([0.5, 0.3, 0.0, 0.3, 0.0, 0.0, 0.0])
-        pub.publish(trajectory(goal, 1.0))
+        pub.publish(trajectory_msg(JOINTS, [1.0], [goal]))
         client.wait_for(
             lambda: rec.controller_states and rec.controller_states[-1].q_d[0] > 0.05,
             30.0,
@@ -98,7 +84,7 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
         heartbeats = len(rec.statuses)
         client.wait_for(lambda: len(rec.statuses) > heartbeats, 5.0, "a status heartbeat")
         assert len(rec.commands) == commands_at_stale, "commands while stale"
-        assert rec.status()["state"] == "stale"
+        assert rec.status["state"] == "stale"
         # The controller's last command goes to the dead bridge: that publish may block
         # (SHM_PUBLISH_BLOCK), and with it the controller's watchdog.
         assert stale_at - killed_at < timeout + 0.5 + SHM_PUBLISH_BLOCK, "stale reported late"
@@ -118,7 +104,7 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
             assert after[0].stamp < last_stamp_before, "expected the new bridge's clock"
             q0, tau0 = after[0].q, after[0].tau
             np.testing.assert_allclose(q0, RESTART_POSE, atol=1e-9)
-            jump = np.abs(tau0 - gravity(q0))
+            jump = np.abs(tau0 - iiwa().g(q0))
             assert np.all(jump <= RATE * STEP + TOL), f"first command − g(q) = {jump} Nm"
             # Then it holds the measured pose (not the old trajectory), rate-limited.
             q_d = np.array([s.q_d for s in after])
@@ -149,7 +135,7 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
         managed(
             controller_cmd(max_torque_rate=RATE), ros_domain, "controller1", **crash_victim_env()
         ) as ctl1,
-        ros_client(ros_domain) as client,
+        RosClient(ros_domain) as client,
     ):
         rec = Recorder(client).listen_commands().listen_states().listen_status()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
@@ -201,7 +187,7 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
             )
             client.wait_for(lambda: len(rec.controller_states) >= 300, 30.0, "300 cycles")
             c0 = rec.controller_states[0]
-            jump = np.abs(c0.tau - gravity(c0.q))
+            jump = np.abs(c0.tau - iiwa().g(c0.q))
             assert np.all(jump <= RATE * STEP + 0.05), f"first command − g(q) = {jump} Nm"
             held = np.array([s.q for s in rec.states[first_state:]])
             drift_after = float(np.max(np.abs(held - q_kill)))
@@ -226,7 +212,7 @@ MAX_ERROR = 0.1  # [rad]
 FAULT_DAMPING = [5.0, 5.0, 5.0, 5.0, 2.0, 2.0, 0.5]
 
 
-def push(pub, force_y: float) -> None:  # type: ignore[no-untyped-def]
+def push(pub: Publisher, force_y: float) -> None:
     msg = WrenchStamped()
     msg.header.frame_id = LINK
     msg.wrench.force.y = force_y
@@ -240,7 +226,7 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
     with (
         managed(bridge_cmd(), ros_domain, "bridge") as br,
         managed(ctl_cmd, ros_domain, "controller") as ctl,
-        ros_client(ros_domain) as client,
+        RosClient(ros_domain) as client,
     ):
         rec = Recorder(client).listen_status().listen_controller_state()
         wrench = client.node.create_publisher(WrenchStamped, f"/{BRIDGE}/apply_wrench", 10)
@@ -257,17 +243,21 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
             status = rec.wait_status(lambda s: s["state"] == "fault", 30.0, "fault")
             push(wrench, 0.0)  # the obstacle is gone; the fault stays latched
             assert "tracking error" in status["fault_reason"], status
+
             # The status and the controller_state of one cycle arrive on two topics, in
             # either order: wait for the state that shows the error beyond the limit.
-            over = client.wait_for(
-                lambda t0=pushed_at: next(
+            def beyond(t0: float = pushed_at) -> ControllerSample | None:
+                return next(
                     (
                         s
                         for s in rec.controller_states
                         if s.stamp > t0 and np.max(np.abs(s.e)) > MAX_ERROR
                     ),
                     None,
-                ),
+                )
+
+            over = client.wait_for(
+                beyond,
                 10.0,
                 "a controller_state beyond max_tracking_error",
             )
@@ -292,8 +282,8 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
             assert rests[-1] < 10.0, f"at rest only {rests[-1]:.1f} s after the fault"
             states_since = [st["state"] for t, st in rec.statuses if t > fault_seen]
             assert set(states_since) <= {"fault"}, f"the fault did not stay latched: {states_since}"
-            assert rec.status()["state"] == "fault", "the fault did not stay latched"
-            expected = gravity(last.q) - np.array(FAULT_DAMPING) * last.dq
+            assert rec.status["state"] == "fault", "the fault did not stay latched"
+            expected = iiwa().g(last.q) - np.array(FAULT_DAMPING) * last.dq
             np.testing.assert_allclose(last.tau, expected, atol=1e-3)
             assert np.all(np.isfinite(last.tau))
 
@@ -301,7 +291,7 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
                 reply = client.call(Trigger, f"/{CONTROLLER}/hold", Trigger.Request())
                 assert reply.success, reply.message
             else:
-                traj.publish(trajectory(last.q + 0.02, 0.5))
+                traj.publish(trajectory_msg(JOINTS, [0.5], [last.q + 0.02]))
             rec.wait_status(lambda s: s["state"] == "running", 10.0, f"recovery by {recovery}")
             # The status overtakes the controller_state backlog of the fault hold on a busy
             # machine, so recovery is found in the stream itself: from some cycle on, 100
@@ -318,7 +308,7 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
             assert error < MAX_ERROR, f"error {error} rad after recovery by {recovery}"
 
         taus = np.array([s.tau for s in rec.controller_states])
-        limit = np.asarray(model().effort_limit)
+        limit = np.asarray(iiwa().effort_limit)
         assert np.all(np.isfinite(taus)) and np.all(np.abs(taus) <= limit + TOL)
         print(
             f"\nfault latched {', '.join(f'{t * 1e3:.0f}' for t in latencies)} ms (sim) after "
@@ -340,7 +330,7 @@ def test_reference_jump_is_rate_and_torque_limited(ros_domain: int) -> None:
     with (
         managed(bridge_cmd(), ros_domain, "bridge") as br,
         managed(ctl_cmd, ros_domain, "controller") as ctl,
-        ros_client(ros_domain) as client,
+        RosClient(ros_domain) as client,
     ):
         rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
@@ -348,7 +338,7 @@ def test_reference_jump_is_rate_and_torque_limited(ros_domain: int) -> None:
         client.wait_for(lambda: len(rec.controller_states) > 20, 30.0, "cycles")
         start = len(rec.controller_states)
         far = np.array(HOME) + np.array([0.8, 0.6, 0.8, 0.6, 0.8, 0.6, 0.8])
-        pub.publish(trajectory(far, 0.05))  # 0.8 rad in 50 ms
+        pub.publish(trajectory_msg(JOINTS, [0.05], [far]))  # 0.8 rad in 50 ms
         client.wait_for(
             lambda: len(rec.controller_states) > start + 800, 90.0, "0.8 s after the jump"
         )
@@ -382,11 +372,11 @@ def test_lockstep_applies_each_answer_to_the_next_step(ros_domain: int) -> None:
     with (
         managed(bridge_cmd(), ros_domain, "bridge") as br,
         managed(controller_cmd(), ros_domain, "controller") as ctl,
-        ros_client(ros_domain) as client,
+        RosClient(ros_domain) as client,
     ):
         rec = Recorder(client).listen_states().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
-        trajectory_publisher(client).publish(trajectory(np.array(HOME) + 0.3, 2.0))
+        trajectory_publisher(client).publish(trajectory_msg(JOINTS, [2.0], [np.array(HOME) + 0.3]))
         client.wait_for(lambda: len(rec.controller_states) > 1200, 90.0, "1200 cycles")
         answers = {round(s.stamp / STEP): s.tau for s in rec.controller_states}
         lags = []

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from test.support.ros_harness import REPO
+from jointctl_ros.paths import SOURCE_ROOT
 
 PACKAGE = "jointctl_ros"
 EXECUTABLES = ("controller", "sim_bridge", "bringup")
@@ -40,14 +40,14 @@ def venv_bin() -> Path:
 def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A colcon workspace (build/, install/, log/) built from the repository."""
     ws = tmp_path_factory.mktemp("colcon_ws")
-    before = {p.name for p in REPO.iterdir()}
+    before = {p.name for p in SOURCE_ROOT.iterdir()}
     env = dict(os.environ, PATH=f"{venv_bin()}{os.pathsep}{os.environ.get('PATH', '')}")
     env.pop("AMENT_PREFIX_PATH", None)
     cmd = [
         str(venv_bin() / "colcon"),
         "build",
         "--base-paths",
-        str(REPO),
+        str(SOURCE_ROOT),
         "--build-base",
         str(ws / "build"),
         "--install-base",
@@ -55,7 +55,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     ]
     result = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=240)
     assert result.returncode == 0, f"colcon build failed:\n{result.stdout}\n{result.stderr}"
-    added = {p.name for p in REPO.iterdir()} - before
+    added = {p.name for p in SOURCE_ROOT.iterdir()} - before
     assert not added, f"the build wrote into the repository: {sorted(added)}"
     return ws / "install"
 
@@ -87,33 +87,28 @@ def test_install_has_what_ros2_run_and_launch_need(workspace: Path) -> None:
     assert (prefix / "share/ament_index/resource_index/packages" / PACKAGE).is_file()
     share = prefix / "share" / PACKAGE
     assert ET.parse(share / "package.xml").getroot().findtext("name") == PACKAGE
-    shipped = sorted(p.name for p in (REPO / "config").glob("*.yaml"))
+    shipped = sorted(p.name for p in (SOURCE_ROOT / "config").glob("*.yaml"))
     assert {"iiwa.yaml", "panda.yaml"} <= set(shipped)
     assert sorted(p.name for p in (share / "config").glob("*.yaml")) == shipped
+
+
+def run_from(cwd: Path, env: dict[str, str], cmd: list[str]) -> subprocess.CompletedProcess[str]:
+    """Run ``cmd`` in ``cwd`` (outside the repository) with the installed workspace's env."""
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=60)
 
 
 def test_installed_controller_runs(workspace: Path, tmp_path: Path) -> None:
     prefix = package_prefix(workspace)
     env = installed_env(prefix)
     # From a folder outside the repository, the installed copy is what gets imported.
-    where = subprocess.run(
+    where = run_from(
+        tmp_path,
+        env,
         [sys.executable, "-c", "import jointctl_ros, sim_bridge; print(jointctl_ros.__file__)"],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
     )
     assert where.returncode == 0, where.stderr
     assert Path(where.stdout.strip()).is_relative_to(site_packages(prefix))
-    result = subprocess.run(
-        [str(prefix / "lib" / PACKAGE / "controller"), "--help"],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    result = run_from(tmp_path, env, [str(prefix / "lib" / PACKAGE / "controller"), "--help"])
     assert result.returncode == 0, result.stderr
     assert "joint_space_controller" in result.stdout and "pd_gravity.kp" in result.stdout
 
@@ -126,17 +121,14 @@ def test_installed_bringup_finds_the_share_config(
     env = installed_env(prefix)
     if not ament_index:
         env.pop("AMENT_PREFIX_PATH")
-    result = subprocess.run(
+    result = run_from(
+        tmp_path,
+        env,
         [
             sys.executable,
             "-c",
             "from jointctl_ros.tools.bringup import config_dir; print(config_dir())",
         ],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
     )
     assert result.returncode == 0, result.stderr
     assert (
@@ -148,7 +140,7 @@ def imported_top_level_modules() -> set[str]:
     """Top-level modules imported anywhere in the package's code (not the tests)."""
     modules: set[str] = set()
     for folder in OWN_PACKAGES:
-        for path in (REPO / folder).rglob("*.py"):
+        for path in (SOURCE_ROOT / folder).rglob("*.py"):
             for node in ast.walk(ast.parse(path.read_text(), str(path))):
                 if isinstance(node, ast.Import):
                     modules |= {alias.name.split(".")[0] for alias in node.names}
@@ -164,7 +156,7 @@ def ros_package_names() -> set[str]:
 
 
 def test_package_xml_declares_every_runtime_dependency() -> None:
-    root = ET.parse(REPO / "package.xml").getroot()
+    root = ET.parse(SOURCE_ROOT / "package.xml").getroot()
     declared = {e.text.strip() for e in root if e.tag in ("exec_depend", "depend") and e.text}
     ros = ros_package_names()
     assert "rclpy" in ros, "the ament index of this environment is not where expected"

@@ -131,8 +131,13 @@ def test_readme_module_table_names_every_module_and_only_real_ones() -> None:
     assert listed, "the README's module table is missing"
     for entry in listed:
         assert (SOURCE_ROOT / entry).exists(), f"README lists {entry}, which does not exist"
-    # A folder entry covers the modules inside it (e.g. one module per law).
-    folders = [e for e in listed if e.endswith("/")]
+    # A folder entry covers the modules inside it (e.g. one module per law), unless the
+    # table lists entries inside that folder itself: then it is a layer heading.
+    folders = [
+        e
+        for e in listed
+        if e.endswith("/") and not any(o != e and o.startswith(e) for o in listed)
+    ]
     missing = [
         m
         for m in package_modules()
