@@ -28,7 +28,7 @@ from typing import IO
 import numpy as np
 import pytest
 
-from test.support.ros_harness import REPO
+from jointctl_ros.paths import SOURCE_ROOT as REPO
 
 SCREEN = (1024, 768)
 #: smallest fraction of the screen the robot must cover

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 import jointctl_ros
-from test.support.ros_harness import REPO
+from jointctl_ros.paths import SOURCE_ROOT as REPO
 
 PACKAGE = "jointctl_ros"
 SHIPPED = ("LICENSE", "CHANGELOG.rst", "package.xml", "resource/jointctl_ros")

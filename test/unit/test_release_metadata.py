@@ -17,7 +17,7 @@ import xml.etree.ElementTree as ET
 import pytest
 
 import jointctl_ros
-from test.support.ros_harness import REPO
+from jointctl_ros.paths import SOURCE_ROOT as REPO
 
 #: a version heading as catkin_generate_changelog writes it
 HEADING = re.compile(r"^(\d+\.\d+\.\d+) \((\d{4}-\d{2}-\d{2})\)$")
