@@ -3,6 +3,11 @@ PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# control_msgs has no wheel: interfaces/build.py builds it into .venv (its own stamp
+# skips the build when these files are unchanged).
+INTERFACES := $(wildcard interfaces/control_msgs/msg/*.msg interfaces/control_msgs/action/*.action) \
+	interfaces/control_msgs/CMakeLists.txt interfaces/control_msgs/package.xml \
+	interfaces/build.py interfaces/requirements.txt
 # DDS stays on this machine unless the caller deliberately says otherwise.
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 PYTEST_WORKERS ?= 2
@@ -12,10 +17,11 @@ DURATION ?= 12
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml
+$(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml $(INTERFACES)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements-dev.txt
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	$(BIN)/python interfaces/build.py
 	touch $(STAMP)
 
 run: $(STAMP)

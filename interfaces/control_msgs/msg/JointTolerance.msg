@@ -1,0 +1,7 @@
+# Limits on how far a joint may be from its set point; see FollowJointTrajectory.
+# 0: keep the server's default; -1: no limit for this quantity.
+
+string name
+float64 position  # [rad] or [m]
+float64 velocity  # [rad/s] or [m/s]
+float64 acceleration  # [rad/s^2] or [m/s^2]
