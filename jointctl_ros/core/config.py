@@ -10,7 +10,8 @@ the value and the rule. No ROS in here.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -24,6 +25,7 @@ from jointctl_ros.core.gains import joint_vector
 from jointctl_ros.core.laws import LAWS, law_class, make_law
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.param_types import ParamSpec, typed
+from jointctl_ros.core.trajectory.tolerances import Tolerances
 
 NODE_NAME = "joint_space_controller"
 DEFAULT_LAW = "inverse_dynamics"
@@ -99,7 +101,46 @@ PARAMETERS: dict[str, ParamSpec] = {
         "bool",
         "joint_states and commands best-effort, keep-last 1 (default: reliable, depth 10).",
     ),
+    # joint_trajectory_controller's names and meanings; a goal's own tolerances override them.
+    "constraints.stopped_velocity_tolerance": ParamSpec(
+        0.01,
+        "float",
+        "|q̇| [rad/s] every joint must be below for a goal to succeed, ≥ 0 (0: not checked).",
+        True,
+    ),
+    "constraints.goal_time": ParamSpec(
+        0.0,
+        "float",
+        "Time [s] after a goal's last point to meet its goal tolerance, ≥ 0 (0: no limit).",
+        True,
+    ),
 }
+
+#: per-joint parameters constraints.<joint>.trajectory / .goal (declared once the joints
+#: are known): the path and the goal position tolerance [rad], ≥ 0 (0: not checked)
+JOINT_CONSTRAINTS = {
+    "trajectory": "Path tolerance |q_d − q| [rad] of the joint while a goal runs",
+    "goal": "Goal tolerance |q_d − q| [rad] of the joint at the end of a goal",
+}
+_JOINT_CONSTRAINT = re.compile(r"^constraints\.(.+)\.(trajectory|goal)$")
+
+
+def joint_constraint(name: str) -> str | None:
+    """The joint a ``constraints.<joint>.trajectory|goal`` parameter is for, else None."""
+    match = _JOINT_CONSTRAINT.match(name)
+    return match.group(1) if match else None
+
+
+def joint_constraint_parameters(joints: Sequence[str]) -> dict[str, ParamSpec]:
+    """The per-joint constraint parameters of ``joints``, all runtime, default 0."""
+    return {
+        f"constraints.{joint}.{kind}": ParamSpec(
+            0.0, "float", f"{doc}, ≥ 0 (0: not checked).", True
+        )
+        for joint in joints
+        for kind, doc in JOINT_CONSTRAINTS.items()
+    }
+
 
 #: parameters that need a restart (they define the model or the topics)
 READ_ONLY = tuple(name for name, spec in PARAMETERS.items() if not spec.runtime)
@@ -126,6 +167,8 @@ class ControllerConfig:
     gravity_compensated_by_driver: bool
     state_decimation: int
     qos_best_effort: bool
+    #: default path/goal tolerances of trajectory goals (the constraints.* parameters)
+    tolerances: Tolerances
     #: the typed parameter values this config was built from (for runtime updates)
     values: Mapping[str, Any]
 
@@ -139,13 +182,16 @@ class ControllerConfig:
         Parameters that define the model or the topics (:data:`READ_ONLY`) are refused.
         """
         for name, value in changes.items():
-            if name not in PARAMETERS:
+            if joint_constraint(name) is not None:
+                _check_joint_constraint(name, value, self.joints)
+            elif name not in PARAMETERS:
                 raise ConfigError(name, value, "is not a parameter of the controller")
-            if name in READ_ONLY:
+            elif name in READ_ONLY:
                 raise ConfigError(name, value, "cannot change at runtime; restart the node")
         merged = dict(self.values)
         for name, value in changes.items():
-            merged[name] = typed(name, value, PARAMETERS[name].kind)
+            kind = "float" if joint_constraint(name) is not None else PARAMETERS[name].kind
+            merged[name] = typed(name, value, kind)
         return _build(merged, model)
 
 
@@ -156,7 +202,8 @@ def load(params: Mapping[str, Any] | None = None) -> tuple[ControllerConfig, Rob
         ConfigError: a value breaks its rule, the URDF is unusable or a joint is unknown.
     """
     params = dict(params or {})
-    unknown = sorted(set(params) - set(PARAMETERS))
+    per_joint = {name: value for name, value in params.items() if joint_constraint(name)}
+    unknown = sorted(set(params) - set(PARAMETERS) - set(per_joint))
     if unknown:
         raise ConfigError(unknown[0], params[unknown[0]], "is not a parameter of the controller")
     values = {
@@ -164,7 +211,16 @@ def load(params: Mapping[str, Any] | None = None) -> tuple[ControllerConfig, Rob
         for name, spec in PARAMETERS.items()
     }
     model = _model(values)
+    for name, value in per_joint.items():
+        _check_joint_constraint(name, value, model.joint_names)
+    for name, spec in joint_constraint_parameters(model.joint_names).items():
+        values[name] = typed(name, per_joint.get(name, spec.default), spec.kind)
     return _build(values, model), model
+
+
+def _check_joint_constraint(name: str, value: Any, joints: Sequence[str]) -> None:
+    if joint_constraint(name) not in joints:
+        raise ConfigError(name, value, f"names no controlled joint ({', '.join(joints)})")
 
 
 def usage() -> str:
@@ -175,6 +231,10 @@ def usage() -> str:
         text = str(default).lower() if isinstance(default, bool) else repr(default)
         flag = "" if spec.runtime else " (restart to change)"
         lines.append(f"  {name} [{spec.kind}] = {text}{flag}\n      {spec.description}")
+    for kind, doc in JOINT_CONSTRAINTS.items():
+        lines.append(
+            f"  constraints.<joint>.{kind} [float] = 0.0\n      {doc}, ≥ 0 (0: not checked)."
+        )
     return "\n".join(lines)
 
 
@@ -246,6 +306,7 @@ def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
     decimation = values["state_decimation"]
     if decimation < 0:
         raise ConfigError("state_decimation", decimation, "must be >= 0 (0: off)")
+    tolerances = _tolerances(values, model.joint_names)
     return ControllerConfig(
         urdf_source=(
             "robot_description" if values["robot_description"] else values["urdf_path"] or "iiwa"
@@ -264,7 +325,26 @@ def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
         gravity_compensated_by_driver=gbd,
         state_decimation=decimation,
         qos_best_effort=values["qos_best_effort"],
+        tolerances=tolerances,
         values=MappingProxyType(dict(values)),
+    )
+
+
+def _tolerances(values: Mapping[str, Any], joints: Sequence[str]) -> Tolerances:
+    def nonnegative(name: str) -> float:
+        value = values.get(name, 0.0)
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ConfigError(name, value, "must be finite and >= 0 (0: not checked)")
+        return float(value)
+
+    stopped = nonnegative("constraints.stopped_velocity_tolerance")
+    n = len(joints)
+    return Tolerances.create(
+        path_position=[nonnegative(f"constraints.{j}.trajectory") for j in joints],
+        path_velocity=np.zeros(n),
+        goal_position=[nonnegative(f"constraints.{j}.goal") for j in joints],
+        goal_velocity=np.full(n, stopped),
+        goal_time=nonnegative("constraints.goal_time"),
     )
 
 

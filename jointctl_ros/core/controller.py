@@ -24,10 +24,23 @@ from jointctl_ros.core.laws.pd_gravity import PDGravity, lyapunov
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.reference import Reference
 from jointctl_ros.core.safety import TorqueFilter, TrackingMonitor, check_finite
-from jointctl_ros.core.trajectory import JointTrajectory, TrajectorySampler
+from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint, TrajectorySampler
+from jointctl_ros.core.trajectory.tolerances import (
+    PATH_TOLERANCE_VIOLATED,
+    SUCCESSFUL,
+    Outcome,
+    ToleranceMonitor,
+    Tolerances,
+)
 
 WAITING, RUNNING, STALE, FAULT = "waiting", "running", "stale", "fault"
 _add = np.add.reduce
+#: deceleration [rad/s²] of the stop that ends a canceled goal (per joint, from its
+#: reference velocity), and the shortest such stop [s]
+STOP_DECELERATION = 4.0
+MIN_STOP_TIME = 0.1
+#: outcomes kept for :meth:`Controller.outcome` (goals that ended, newest last)
+KEPT_OUTCOMES = 16
 
 
 class Controller:
@@ -76,6 +89,11 @@ class Controller:
         # or the state stamp at its arrival for stamp 0): tells a client when it started.
         self.goal_start: float | None = None
         self.last_rejection = ""
+        # Goals: every accepted trajectory is goal number goal_id; its tolerances are
+        # checked each cycle and its end is recorded in outcomes.
+        self.goal_monitor = ToleranceMonitor(model.joint_names)
+        self.goal_id = 0
+        self.outcomes: dict[int, Outcome] = {}
 
     # ------------------------------------------------------------------ status
     @property
@@ -103,7 +121,31 @@ class Controller:
             "accepted_trajectories": self.accepted_trajectories,
             "goal_start": self.goal_start,
             "last_rejection": self.last_rejection,
+            "goal": self._goal_status(),
         }
+
+    def _goal_status(self) -> dict[str, Any] | None:
+        if not self.goal_id:
+            return None
+        outcome = self.outcomes.get(self.goal_id)
+        if outcome is None:
+            return {"id": self.goal_id, "state": "running", "error_code": 0, "error_string": ""}
+        return {
+            "id": self.goal_id,
+            "state": outcome.state,
+            "error_code": outcome.code,
+            "error_string": outcome.message,
+        }
+
+    def outcome(self, goal_id: int) -> Outcome | None:
+        """How goal ``goal_id`` ended; None while it runs (or if it is long forgotten)."""
+        return self.outcomes.get(goal_id)
+
+    def _end_goal(self, outcome: Outcome) -> None:
+        self.goal_monitor.disarm()
+        self.outcomes[self.goal_id] = outcome
+        while len(self.outcomes) > KEPT_OUTCOMES:
+            del self.outcomes[next(iter(self.outcomes))]
 
     def reject_state(self, reason: str) -> None:
         """Count a state rejected before it reached :meth:`update` (e.g. by the reader)."""
@@ -140,8 +182,21 @@ class Controller:
         np.subtract(ref.dq, self.dq, out=self.de)
         tau = self._tau
         if self.monitor.fault or self.monitor.check(self.e):
+            if self.goal_monitor.active:
+                reason = f"tracking fault: {self.monitor.reason}"
+                self._end_goal(Outcome(PATH_TOLERANCE_VIOLATED, reason, "aborted"))
             self._fault_torque(tau)
         else:
+            if self.goal_monitor.active:
+                outcome = self.goal_monitor.check(stamp, self.e, self.de)
+                if outcome is not None:
+                    self._end_goal(outcome)
+                    if not outcome.succeeded:
+                        # Abort: hold where the arm is, under the active law (no collapse).
+                        self.sampler.hold(self.q)
+                        ref = self.sampler.sample(stamp, self.ref)
+                        np.subtract(ref.q, self.q, out=self.e)
+                        np.subtract(ref.dq, self.dq, out=self.de)
             self.law.compute_into(self.q, self.dq, ref, tau)
         self.filter.apply(tau, dt, out=self.command)
         self.last_stamp = stamp
@@ -200,15 +255,25 @@ class Controller:
         if now - self._last_wall > self.config.state_timeout:
             self._stale = True
             self._restart = True
+            if self.goal_monitor.active:
+                reason = f"no joint state for {self.config.state_timeout} s (stale)"
+                self._end_goal(Outcome(PATH_TOLERANCE_VIOLATED, reason, "aborted"))
             return True
         return False
 
     # ------------------------------------------------------------------ commands
-    def set_trajectory(self, traj: JointTrajectory, now: float | None = None) -> None:
-        """Start ``traj`` (time base: state stamps); raises TrajectoryError if refused.
+    def set_trajectory(
+        self,
+        traj: JointTrajectory,
+        now: float | None = None,
+        tolerances: Tolerances | None = None,
+    ) -> int:
+        """Start ``traj`` (time base: state stamps) as a new goal; return its goal id.
 
-        ``now`` defaults to the last state's stamp. A latched fault is cleared, and then
-        the motion starts from the current measured position (no jump).
+        ``now`` defaults to the last state's stamp; ``tolerances`` to the configured
+        defaults. A running goal is preempted. A latched fault is cleared, and then the
+        motion starts from the current measured position (no jump). Raises
+        TrajectoryError and changes nothing if refused.
         """
         try:
             if self.last_stamp is None:
@@ -229,6 +294,39 @@ class Controller:
         self.monitor.clear()
         self.accepted_trajectories += 1
         self.goal_start = now if traj.start_time == 0.0 else traj.start_time
+        if self.goal_monitor.active:
+            self._end_goal(Outcome(SUCCESSFUL, "preempted by a newer goal", "preempted"))
+        self.goal_id += 1
+        end = self.sampler.end_time
+        self.goal_monitor.arm(tolerances or self.config.tolerances, now if end is None else end)
+        return self.goal_id
+
+    def cancel(self, goal_id: int, now: float | None = None) -> str:
+        """End goal ``goal_id`` if it still runs: stop smoothly and hold. Returns what it did.
+
+        The stop is one quintic segment from the current reference (position, velocity,
+        acceleration) to rest, at most STOP_DECELERATION per joint: no reference jump.
+        """
+        if goal_id != self.goal_id or not self.goal_monitor.active:
+            return "goal is not running"
+        self._end_goal(Outcome(SUCCESSFUL, "canceled", "canceled"))
+        if self._restart or self.last_stamp is None:
+            return "no current joint state; the next state will be held"
+        now = self.last_stamp if now is None else now
+        current = self.sampler.sample(now, Reference.zeros(self.n))
+        speed = float(np.max(np.abs(current.dq)))
+        if speed == 0.0 and not np.any(current.ddq):
+            self.sampler.hold(current.q)
+            return "holding the current reference"
+        duration = max(MIN_STOP_TIME, 2.0 * speed / STOP_DECELERATION)
+        lower, upper = self.model.position_lower, self.model.position_upper
+        target = np.clip(current.q + 0.5 * duration * current.dq, lower, upper)
+        stop = JointTrajectory(
+            self.joint_names,
+            (TrajectoryPoint(duration, tuple(target), (0.0,) * self.n, (0.0,) * self.n),),
+        )
+        self.sampler.set_trajectory(stop, now, self.q)
+        return f"stopping within {duration:.2f} s, then holding"
 
     def hold(self, now: float | None = None) -> str:
         """Stop the trajectory and hold; clears a fault. Returns what is held.
@@ -240,6 +338,8 @@ class Controller:
             raise TrajectoryError("no joint state received yet")
         if self._restart:
             return "no current joint state (stale): the next state will be held"
+        if self.goal_monitor.active:
+            self._end_goal(Outcome(SUCCESSFUL, "stopped by ~/hold", "canceled"))
         if self.monitor.fault:
             self.sampler.hold(self.q)
             self.monitor.clear()
