@@ -23,7 +23,15 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
-from jointctl_ros.core.config import NODE_NAME, PARAMETERS, READ_ONLY, load, usage
+from jointctl_ros.core.config import (
+    NODE_NAME,
+    PARAMETERS,
+    READ_ONLY,
+    joint_constraint,
+    joint_constraint_parameters,
+    load,
+    usage,
+)
 from jointctl_ros.core.controller import FAULT, STALE, Controller
 from jointctl_ros.core.exceptions import JointCtlError, StateError, TrajectoryError
 from jointctl_ros.ros.lockstep import answer_tag
@@ -35,6 +43,7 @@ from jointctl_ros.ros.messages import (
 )
 from jointctl_ros.ros.qos import LATCHED, MONITOR_HISTORY, deep, io_qos
 from jointctl_ros.ros.runner import declare_from_table, run_node
+from jointctl_ros.ros.trajectory_action import TrajectoryAction
 
 _LEVELS = {
     "running": DiagnosticStatus.OK,
@@ -52,9 +61,15 @@ class JointSpaceController(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        values = declare_from_table(self, PARAMETERS, "controller", READ_ONLY)
+        values = declare_from_table(self, PARAMETERS, "controller", READ_ONLY, joint_constraint)
+        # constraints.<joint>.* exist once the joints are known: validated by load, then declared.
+        overrides = getattr(self, "_parameter_overrides", {}) or {}
+        values.update({k: p.value for k, p in overrides.items() if joint_constraint(k)})
         self.config, self.model = load(values)
         cfg = self.config
+        declare_from_table(
+            self, joint_constraint_parameters(cfg.joints), "controller", (), lambda _name: True
+        )
         self.controller = Controller(cfg, self.model)
         self.reader = JointStateReader(cfg.joints)
         self._state_msg = ControllerStateMessage(cfg.joints)
@@ -86,6 +101,9 @@ class JointSpaceController(Node):
         )
         self.create_subscription(JointTrajectoryMsg, "~/joint_trajectory", self._on_trajectory, 10)
         self.create_service(Trigger, "~/hold", self._on_hold)
+        self.trajectory_action = TrajectoryAction(
+            self, self.controller, cfg.action_monitor_rate, self._publish_status
+        )
         # Staleness and status are judged on the wall clock, whatever the node's ROS time.
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(STALE_CHECK_PERIOD, self._on_stale_check, clock=wall)
@@ -103,7 +121,9 @@ class JointSpaceController(Node):
     # ------------------------------------------------------------------ parameters
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate the whole change first; adopt it atomically or refuse with the reason."""
-        changes = {p.name: p.value for p in params if p.name in PARAMETERS}
+        changes = {
+            p.name: p.value for p in params if p.name in PARAMETERS or joint_constraint(p.name)
+        }
         if not changes:
             return SetParametersResult(successful=True)
         try:
@@ -232,6 +252,7 @@ class JointSpaceController(Node):
             status["rejected_trajectories"],
             status["accepted_trajectories"],  # a client learns when its goal started
             _kind(status["last_rejection"]),
+            str(status["goal"]),  # a topic goal's outcome, for clients without the action
         )
         if not force and key == self._last_status:
             return

@@ -108,6 +108,11 @@ PARAMETERS: dict[str, ParamSpec] = {
         "|q̇| [rad/s] every joint must be below for a goal to succeed, ≥ 0 (0: not checked).",
         True,
     ),
+    "action_monitor_rate": ParamSpec(
+        20.0,
+        "float",
+        "Rate [Hz] of ~/follow_joint_trajectory feedback and goal-end checks, in (0, 1000].",
+    ),
     "constraints.goal_time": ParamSpec(
         0.0,
         "float",
@@ -169,6 +174,7 @@ class ControllerConfig:
     qos_best_effort: bool
     #: default path/goal tolerances of trajectory goals (the constraints.* parameters)
     tolerances: Tolerances
+    action_monitor_rate: float  # [Hz]
     #: the typed parameter values this config was built from (for runtime updates)
     values: Mapping[str, Any]
 
@@ -307,6 +313,9 @@ def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
     if decimation < 0:
         raise ConfigError("state_decimation", decimation, "must be >= 0 (0: off)")
     tolerances = _tolerances(values, model.joint_names)
+    monitor_rate = values["action_monitor_rate"]
+    if not (math.isfinite(monitor_rate) and 0 < monitor_rate <= 1000):
+        raise ConfigError("action_monitor_rate", monitor_rate, "must be > 0 and <= 1000 Hz")
     return ControllerConfig(
         urdf_source=(
             "robot_description" if values["robot_description"] else values["urdf_path"] or "iiwa"
@@ -326,6 +335,7 @@ def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
         state_decimation=decimation,
         qos_best_effort=values["qos_best_effort"],
         tolerances=tolerances,
+        action_monitor_rate=float(monitor_rate),
         values=MappingProxyType(dict(values)),
     )
 

@@ -33,13 +33,18 @@ StartupError = tuple[type[Exception] | tuple[type[Exception], ...], str]
 
 
 def declare_from_table(
-    node: Node, table: Mapping[str, ParamSpec], owner: str, read_only: Collection[str] = ()
+    node: Node,
+    table: Mapping[str, ParamSpec],
+    owner: str,
+    read_only: Collection[str] = (),
+    declared_later: Callable[[str], object] | None = None,
 ) -> dict[str, Any]:
     """Declare every parameter of ``table`` on ``node``; return {name: value as given}.
 
     Strings, booleans and ints are strictly typed; numbers and lists are dynamically
     typed, so that ints are accepted where floats are meant and a scalar where a list
-    may be. Overrides that are not in the table are logged as "not a <owner> parameter".
+    may be. Overrides that are not in the table, nor ``declared_later(name)``, are logged
+    as "not a <owner> parameter".
     """
     values: dict[str, Any] = {}
     for name, spec in table.items():
@@ -53,6 +58,8 @@ def declare_from_table(
         values[name] = node.declare_parameter(name, spec.default, descriptor).value
     overrides = getattr(node, "_parameter_overrides", {}) or {}
     for name in sorted(set(overrides) - set(table) - {"use_sim_time"}):
+        if declared_later is not None and declared_later(name):
+            continue
         node.get_logger().warning(f"parameter {name!r} is not a {owner} parameter; ignored")
     return values
 

@@ -1,0 +1,225 @@
+"""``~/follow_joint_trajectory``: control_msgs/action/FollowJointTrajectory on the controller.
+
+Runs on the node's executor, apart from the per-state hot path: a goal is checked and
+handed to :meth:`Controller.set_trajectory` (which preempts the running one), and a wall
+timer at ``action_monitor_rate`` publishes feedback and turns the goal's recorded
+:class:`~jointctl_ros.core.trajectory.tolerances.Outcome` into the action's result.
+
+Every goal is accepted at the protocol level and an invalid one ends at once, aborted
+with JTC's error code and the reason in ``error_string`` (a bare rejection carries no
+reason); the running motion is left as it was. The outcome table is in
+docs/controller.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from control_msgs.action import FollowJointTrajectory
+from control_msgs.msg import JointTolerance
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action.server import ServerGoalHandle
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.task import Future
+from trajectory_msgs.msg import JointTrajectoryPoint
+
+from jointctl_ros.core.controller import Controller
+from jointctl_ros.core.exceptions import TrajectoryError
+from jointctl_ros.core.trajectory import JointTrajectory
+from jointctl_ros.core.trajectory.tolerances import (
+    INVALID_GOAL,
+    INVALID_JOINTS,
+    OLD_HEADER_TIMESTAMP,
+    SUCCESSFUL,
+    JointToleranceOverride,
+    Outcome,
+    Tolerances,
+    with_overrides,
+)
+from jointctl_ros.ros.messages import doubles, stamp_to_sec, trajectory_from_msg
+
+ACTION_NAME = "~/follow_joint_trajectory"
+Result = FollowJointTrajectory.Result
+
+
+class InvalidGoalError(Exception):
+    """A goal refused before it reached the controller, with its error code."""
+
+    def __init__(self, code: int, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass
+class _Running:
+    handle: ServerGoalHandle
+    done: Future  # its result: the goal's Outcome
+
+
+def _overrides(entries: list[JointTolerance]) -> list[JointToleranceOverride]:
+    return [JointToleranceOverride(e.name, e.position, e.velocity, e.acceleration) for e in entries]
+
+
+def goal_from_msg(goal: Any, controller: Controller) -> tuple[JointTrajectory, Tolerances]:
+    """Check a FollowJointTrajectory goal and convert it; raises :class:`InvalidGoalError`.
+
+    The joint-name and header-stamp checks come first so that they get their own codes
+    (INVALID_JOINTS, OLD_HEADER_TIMESTAMP); everything else is INVALID_GOAL.
+    """
+    known = controller.joint_names
+    msg = goal.trajectory
+    names = list(msg.joint_names)
+    multi = goal.multi_dof_trajectory
+    if (
+        multi.joint_names
+        or multi.points
+        or goal.component_path_tolerance
+        or (goal.component_goal_tolerance)
+    ):
+        raise InvalidGoalError(INVALID_JOINTS, "multi-DOF joints are not controlled here")
+    if not names:
+        raise InvalidGoalError(INVALID_JOINTS, "trajectory has no joint_names")
+    unknown = [name for name in names if name not in known]
+    if unknown:
+        raise InvalidGoalError(
+            INVALID_JOINTS,
+            f"unknown joint(s) {', '.join(map(repr, unknown))}; known joints: {', '.join(known)}",
+        )
+    duplicates = sorted({name for name in names if names.count(name) > 1})
+    if duplicates:
+        raise InvalidGoalError(INVALID_JOINTS, f"duplicate joint name(s): {', '.join(duplicates)}")
+    traj = trajectory_from_msg(msg)
+    now = controller.last_stamp
+    if traj.start_time != 0.0 and traj.points and now is not None:
+        end = traj.start_time + traj.points[-1].time_from_start
+        if end <= now:
+            raise InvalidGoalError(
+                OLD_HEADER_TIMESTAMP,
+                f"trajectory ends at {end:.3f} s (header stamp + last time_from_start), "
+                f"not after now ({now:.3f} s)",
+            )
+    try:
+        tolerances = with_overrides(
+            controller.config.tolerances,
+            known,
+            _overrides(goal.path_tolerance),
+            _overrides(goal.goal_tolerance),
+            stamp_to_sec(goal.goal_time_tolerance),
+        )
+    except TrajectoryError as exc:
+        raise InvalidGoalError(INVALID_GOAL, str(exc)) from None
+    return traj, tolerances
+
+
+class TrajectoryAction:
+    """The action server of one controller node.
+
+    Args:
+        node: the controller node (the server and its timer live on its executor).
+        controller: the node's core controller.
+        rate: feedback and goal-end check rate [Hz] (``action_monitor_rate``).
+        on_change: called when a goal (action or topic) starts or ends, for ``~/status``.
+    """
+
+    def __init__(
+        self, node: Node, controller: Controller, rate: float, on_change: Callable[[], None]
+    ) -> None:
+        self._node = node
+        self._ctrl = controller
+        self._on_change = on_change
+        self._running: dict[int, _Running] = {}
+        self._last_goal: tuple[int, bool] = (0, False)
+        self._feedback = FollowJointTrajectory.Feedback()
+        self._feedback.joint_names = list(controller.joint_names)
+        self._feedback.desired = JointTrajectoryPoint()
+        self._feedback.actual = JointTrajectoryPoint()
+        self._feedback.error = JointTrajectoryPoint()
+        self.server = ActionServer(
+            node,
+            FollowJointTrajectory,
+            ACTION_NAME,
+            execute_callback=self._execute,
+            goal_callback=lambda _request: GoalResponse.ACCEPT,
+            cancel_callback=self._on_cancel,
+        )
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timer = node.create_timer(1.0 / rate, self._on_tick, clock=wall)
+
+    # ------------------------------------------------------------------ goals
+    async def _execute(self, handle: ServerGoalHandle) -> Any:
+        ctrl = self._ctrl
+        try:
+            traj, tolerances = goal_from_msg(handle.request, ctrl)
+            goal_id = ctrl.set_trajectory(traj, tolerances=tolerances)
+        except (InvalidGoalError, TrajectoryError) as exc:
+            code = exc.code if isinstance(exc, InvalidGoalError) else INVALID_GOAL
+            self._node.get_logger().warning(f"follow_joint_trajectory goal refused: {exc}")
+            handle.abort()
+            self._on_change()
+            return Result(error_code=code, error_string=str(exc))
+        done = Future()
+        self._running[goal_id] = _Running(handle, done)
+        self._tick_status()
+        outcome: Outcome = await done
+        del self._running[goal_id]
+        if outcome.state == "succeeded":
+            handle.succeed()
+        elif outcome.state == "canceled" and handle.is_cancel_requested:
+            handle.canceled()
+        else:
+            handle.abort()
+        if outcome.code != SUCCESSFUL:
+            self._node.get_logger().warning(
+                f"follow_joint_trajectory goal aborted: {outcome.message}"
+            )
+        return Result(error_code=outcome.code, error_string=outcome.message)
+
+    def _on_cancel(self, handle: ServerGoalHandle) -> CancelResponse:
+        for goal_id, running in self._running.items():
+            if running.handle is handle and self._ctrl.outcome(goal_id) is None:
+                what = self._ctrl.cancel(goal_id)
+                self._node.get_logger().info(f"follow_joint_trajectory goal canceled: {what}")
+                return CancelResponse.ACCEPT
+        return CancelResponse.REJECT
+
+    # ------------------------------------------------------------------ monitoring
+    def _on_tick(self) -> None:
+        ctrl = self._ctrl
+        for goal_id, running in list(self._running.items()):
+            if running.done.done():
+                continue
+            outcome = ctrl.outcome(goal_id)
+            if outcome is None and goal_id != ctrl.goal_id:
+                # Ended so long ago that its record is gone: it was preempted.
+                outcome = Outcome(SUCCESSFUL, "preempted by a newer goal", "preempted")
+            if outcome is not None:
+                running.done.set_result(outcome)
+            else:
+                running.handle.publish_feedback(self._fill_feedback())
+        self._tick_status()
+
+    def _tick_status(self) -> None:
+        ctrl = self._ctrl
+        goal = (ctrl.goal_id, ctrl.outcome(ctrl.goal_id) is not None)
+        if goal != self._last_goal:
+            self._last_goal = goal
+            self._on_change()
+
+    def _fill_feedback(self) -> Any:
+        c, fb = self._ctrl, self._feedback
+        if c.last_stamp is not None:
+            sec = int(c.last_stamp // 1)
+            fb.header.stamp.sec, fb.header.stamp.nanosec = sec, int((c.last_stamp - sec) * 1e9)
+        ref = c.ref
+        fb.desired.positions, fb.desired.velocities = doubles(ref.q), doubles(ref.dq)
+        fb.desired.accelerations = doubles(ref.ddq)
+        fb.actual.positions, fb.actual.velocities = doubles(c.q), doubles(c.dq)
+        fb.error.positions, fb.error.velocities = doubles(c.e), doubles(c.de)
+        return fb
+
+    def destroy(self) -> None:
+        self._node.destroy_timer(self._timer)
+        self.server.destroy()

@@ -1,0 +1,352 @@
+"""``~/follow_joint_trajectory`` through real processes: the bridge, the controller and a
+typed control_msgs action client.
+
+One lockstep bridge + controller pair serves every test of the module; each test starts
+from what the previous left (a hold near Q0) and sends absolute goals near Q0. Waits are
+on simulated time and on action futures, with wall-clock timeouts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import numpy as np
+import pytest
+from action_msgs.msg import GoalStatus
+from control_msgs.action import FollowJointTrajectory
+from control_msgs.msg import JointTolerance
+from geometry_msgs.msg import WrenchStamped
+from rclpy.action import ActionClient
+
+from test.support.loop_harness import (
+    CONTROLLER,
+    IIWA_JOINTS,
+    Q0,
+    WALL_PER_SIM,
+    Loop,
+    assert_continuous,
+    bridge_command,
+    controller_command,
+    running_loop,
+    trajectory_msg,
+)
+from test.support.ros_harness import claim_domain
+
+pytestmark = pytest.mark.xdist_group("follow_joint_trajectory")
+
+Result = FollowJointTrajectory.Result
+RATE_LIMIT = 1000.0  # max_torque_rate [Nm/s]
+GOAL_TOLERANCE = 0.01  # constraints.<joint>.goal [rad]
+GOAL_TIME = 1.0  # constraints.goal_time [s]
+Q0_ARR = np.array(Q0)
+
+
+class Client:
+    """A typed FollowJointTrajectory client on the loop's test node."""
+
+    def __init__(self, loop: Loop) -> None:
+        self.loop = loop
+        self.node = loop.client.node
+        self.action = ActionClient(
+            self.node, FollowJointTrajectory, f"{CONTROLLER}/follow_joint_trajectory"
+        )
+        loop.client.wait_for(lambda: self.action.server_is_ready(), 30.0, "the action server")
+        self.feedback: list[Any] = []
+        self.wrench = self.node.create_publisher(WrenchStamped, "/sim_bridge/apply_wrench", 10)
+
+    def send(self, goal: Any) -> Any:
+        """Send ``goal``; returns the accepted goal handle."""
+        future = self.action.send_goal_async(goal, feedback_callback=self.feedback.append)
+        self.loop.client.wait_for(future.done, 30.0, "the goal response")
+        handle = future.result()
+        assert handle.accepted
+        return handle
+
+    def result(self, handle: Any, sim_seconds: float = 5.0) -> tuple[int, Any]:
+        """(status, result) of a goal expected to end within ``sim_seconds`` of sim time."""
+        future = handle.get_result_async()
+        self.loop.client.wait_for(future.done, WALL_PER_SIM * sim_seconds + 20.0, "the result")
+        reply = future.result()
+        return reply.status, reply.result
+
+    def run(self, goal: Any, sim_seconds: float = 5.0) -> tuple[int, Any]:
+        return self.result(self.send(goal), sim_seconds)
+
+    def push(self, link: str, force: Sequence[float]) -> None:
+        self.loop.client.wait_for(
+            lambda: self.wrench.get_subscription_count() > 0, 20.0, "apply_wrench"
+        )
+        msg = WrenchStamped()
+        msg.header.frame_id = link
+        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(f) for f in force)
+        self.wrench.publish(msg)
+
+
+def goal_msg(
+    offsets: Sequence[float] | float,
+    duration: float,
+    joints: Sequence[str] = IIWA_JOINTS,
+    **fields: Any,
+) -> Any:
+    """A one-point goal to Q0 + offsets at rest after ``duration`` [s] (cubic)."""
+    index = [IIWA_JOINTS.index(j) for j in joints]
+    target = Q0_ARR[index] + np.broadcast_to(np.asarray(offsets, dtype=float), (len(joints),))
+    goal = FollowJointTrajectory.Goal()
+    goal.trajectory = trajectory_msg(joints, [duration], [target.tolist()], [[0.0] * len(joints)])
+    for name, value in fields.items():
+        setattr(goal, name, value)
+    return goal
+
+
+def tolerances(position: float, velocity: float = 0.0) -> list[JointTolerance]:
+    return [JointTolerance(name=j, position=position, velocity=velocity) for j in IIWA_JOINTS]
+
+
+@pytest.fixture(scope="module")
+def loop() -> Iterator[Loop]:
+    extra: dict[str, Any] = {
+        "max_torque_rate": RATE_LIMIT,
+        "constraints.goal_time": GOAL_TIME,
+        "action_monitor_rate": 50.0,
+        **{f"constraints.{j}.goal": GOAL_TOLERANCE for j in IIWA_JOINTS},
+    }
+    with (
+        claim_domain() as domain,
+        running_loop(domain, bridge_command(), controller_command("inverse_dynamics", extra)) as lp,
+    ):
+        yield lp
+
+
+@pytest.fixture
+def client(loop: Loop) -> Client:
+    loop.recorder.hold()
+    return Client(loop)
+
+
+def at_rest(loop: Loop, seconds: float = 0.3) -> tuple[np.ndarray, float]:
+    """Wait ``seconds`` of sim time; returns (last q, largest drift over that time)."""
+    rec = loop.recorder
+    t0 = rec.sim_time
+    rec.wait_sim_time(t0 + seconds)
+    _t, q = rec.joint_states(t0, t0 + seconds)
+    return q[-1], float(np.abs(q - q[0]).max())
+
+
+def assert_holds(loop: Loop, settle: float = 0.4, seconds: float = 0.2) -> np.ndarray:
+    """After ``settle`` [s]: the reference stays put and the arm rests on it; returns q."""
+    rec = loop.recorder
+    rec.wait_sim_time(rec.sim_time + settle)
+    q, drift = at_rest(loop, seconds)
+    held = rec.trace(rec.sim_time - seconds)
+    assert np.abs(held.q_d - held.q_d[0]).max() < 1e-9, "the hold reference moved"
+    assert np.abs(q - held.q_d[-1]).max() < 5e-3, "the arm is not where it is held"
+    assert drift < 1e-3, f"drifted {drift:.2e} rad while holding"
+    return q
+
+
+# ---------------------------------------------------------------------- outcomes
+def test_goal_within_tolerance_succeeds_with_feedback(client: Client, loop: Loop) -> None:
+    status, result = client.run(goal_msg(0.05, 0.5))
+    assert (status, result.error_code) == (GoalStatus.STATUS_SUCCEEDED, Result.SUCCESSFUL)
+    assert result.error_string == ""
+    q, _drift = at_rest(loop, 0.05)
+    assert np.abs(q - (Q0_ARR + 0.05)).max() < GOAL_TOLERANCE
+    assert client.feedback, "no feedback during the goal"
+    fb = client.feedback[-1].feedback
+    assert list(fb.joint_names) == list(IIWA_JOINTS)
+    np.testing.assert_allclose(
+        np.array(fb.error.positions),
+        np.array(fb.desired.positions) - np.array(fb.actual.positions),
+        atol=1e-9,
+    )
+    assert loop.recorder.status is not None and loop.recorder.status["goal"]["state"] == "succeeded"
+
+
+def test_a_push_beyond_the_path_tolerance_aborts_and_holds(client: Client, loop: Loop) -> None:
+    handle = client.send(goal_msg(0.1, 1.5, path_tolerance=tolerances(0.005)))
+    loop.recorder.wait_sim_time(loop.recorder.sim_time + 0.2)
+    client.push("lbr_iiwa_link_7", (0.0, 60.0, 0.0))
+    try:
+        status, result = client.result(handle, 3.0)
+    finally:
+        client.push("lbr_iiwa_link_7", (0.0, 0.0, 0.0))
+    assert (status, result.error_code) == (
+        GoalStatus.STATUS_ABORTED,
+        Result.PATH_TOLERANCE_VIOLATED,
+    )
+    assert (
+        "path tolerance violated" in result.error_string
+        and "rad exceeds ±0.005" in result.error_string
+    )
+    # Held where the push had taken it, under the active law (no collapse).
+    assert_holds(loop)
+    loop.assert_alive()
+
+
+def test_an_impossible_goal_time_aborts_with_goal_tolerance_violated(
+    client: Client, loop: Loop
+) -> None:
+    goal = goal_msg(0.1, 0.02, goal_tolerance=tolerances(0.001))
+    goal.goal_time_tolerance.nanosec = 10_000_000  # 0.01 s to arrive within 1 mrad
+    status, result = client.run(goal, 2.0)
+    assert (status, result.error_code) == (
+        GoalStatus.STATUS_ABORTED,
+        Result.GOAL_TOLERANCE_VIOLATED,
+    )
+    assert "after the last point (goal_time 0.01 s)" in result.error_string
+    assert_holds(loop, settle=0.6)
+
+
+def test_cancel_stops_smoothly_and_holds(client: Client, loop: Loop) -> None:
+    rec = loop.recorder
+    handle = client.send(goal_msg(0.3, 1.5))
+    start = rec.sim_time
+    rec.wait_sim_time(start + 0.5)
+    cancel = handle.cancel_goal_async()
+    loop.client.wait_for(cancel.done, 30.0, "the cancel response")
+    assert len(cancel.result().goals_canceling) == 1
+    canceled_at = rec.sim_time
+    status, result = client.result(handle, 2.0)
+    assert (status, result.error_code) == (GoalStatus.STATUS_CANCELED, Result.SUCCESSFUL)
+    rec.wait_sim_time(canceled_at + 0.5)
+    trace = rec.trace(start, canceled_at + 0.5)
+    # No torque step beyond the rate limit, no reference jump, then a hold at rest.
+    assert_continuous(trace, RATE_LIMIT * 1.0001, what="tau")
+    assert_continuous(trace, 1.0, what="q_d")
+    q = assert_holds(loop, settle=0.0)
+    assert np.all(np.abs(q - Q0_ARR) < 0.3 - 0.02), "stopped before the goal"
+
+
+def test_a_second_goal_preempts_without_a_reference_jump(client: Client, loop: Loop) -> None:
+    rec = loop.recorder
+    first = client.send(goal_msg(0.2, 1.0))
+    start = rec.sim_time
+    rec.wait_sim_time(start + 0.3)
+    status, result = client.run(goal_msg(-0.05, 0.6))
+    assert status == GoalStatus.STATUS_SUCCEEDED
+    status, result = client.result(first, 0.5)
+    assert status == GoalStatus.STATUS_ABORTED
+    assert result.error_string == "preempted by a newer goal"
+    assert_continuous(rec.trace(start, rec.sim_time), 1.0, what="q_d")
+
+
+def test_a_goal_for_a_subset_of_the_joints_holds_the_others(client: Client, loop: Loop) -> None:
+    rec = loop.recorder
+    before = np.array(rec.trace(rec.sim_time - 0.01).q_d[-1])
+    joints = [IIWA_JOINTS[1], IIWA_JOINTS[3]]
+    status, result = client.run(goal_msg(0.04, 0.4, joints=joints))
+    assert (status, result.error_code) == (GoalStatus.STATUS_SUCCEEDED, Result.SUCCESSFUL)
+    after = np.array(rec.trace(rec.sim_time - 0.01).q_d[-1])
+    others = [i for i in range(7) if i not in (1, 3)]
+    np.testing.assert_allclose(after[others], before[others], atol=1e-9)
+    np.testing.assert_allclose(after[[1, 3]], Q0_ARR[[1, 3]] + 0.04, atol=1e-9)
+
+
+def test_topic_and_action_goals_preempt_each_other_the_later_wins(
+    client: Client, loop: Loop
+) -> None:
+    rec = loop.recorder
+    handle = client.send(goal_msg(0.1, 1.0))
+    rec.wait_sim_time(rec.sim_time + 0.1)
+    topic_goal = goal_msg(-0.05, 0.4).trajectory
+    rec.send(topic_goal)
+    status, result = client.result(handle, 0.5)
+    assert (status, result.error_string) == (GoalStatus.STATUS_ABORTED, "preempted by a newer goal")
+    assert rec.status is not None  # rec.send waited for the status that accepts it
+    topic_id = int(rec.status["goal"]["id"])
+    # The topic goal's own outcome (JTC's tolerances, default ones) appears in ~/status.
+    final = loop.client.wait_for(
+        lambda: rec.status if rec.status and rec.status["goal"]["state"] != "running" else None,
+        WALL_PER_SIM * 1.5 + 20.0,
+        "the topic goal's outcome in ~/status",
+    )
+    assert final["goal"] == {
+        "id": topic_id,
+        "state": "succeeded",
+        "error_code": 0,
+        "error_string": "",
+    }
+    # And an action goal preempts a running topic goal.
+    rec.send(goal_msg(0.05, 1.0).trajectory)
+    status, _result = client.run(goal_msg(0.0, 0.4))
+    assert status == GoalStatus.STATUS_SUCCEEDED
+    assert rec.status is not None and rec.status["goal"]["id"] == topic_id + 2
+
+
+# ---------------------------------------------------------------------- invalid goals
+def _named(joints: Sequence[str]) -> Any:
+    """A goal whose joint names are ``joints`` (known or not), 0.05 rad off Q0's first."""
+    goal = FollowJointTrajectory.Goal()
+    target = [[Q0[0] + 0.05] * len(joints)]
+    goal.trajectory = trajectory_msg(joints, [0.5], target, [[0.0] * len(joints)])
+    return goal
+
+
+def _old_stamp(loop: Loop) -> Any:
+    goal = goal_msg(0.05, 0.1)
+    goal.trajectory.header.stamp.sec = 0
+    goal.trajectory.header.stamp.nanosec = 1  # 1 ns + 0.1 s: long over
+    return goal
+
+
+def _bad_point_time() -> Any:
+    goal = goal_msg(0.05, 0.5)
+    goal.trajectory.points[0].time_from_start.sec = 0
+    goal.trajectory.points[0].time_from_start.nanosec = 0
+    return goal
+
+
+def _unknown_tolerance_joint() -> Any:
+    return goal_msg(0.05, 0.5, goal_tolerance=[JointTolerance(name="elbow", position=0.1)])
+
+
+INVALID = [
+    (
+        "unknown joint",
+        lambda lp: _named(["elbow"]),
+        Result.INVALID_JOINTS,
+        "unknown joint(s) 'elbow'",
+    ),
+    ("no joints", lambda lp: FollowJointTrajectory.Goal(), Result.INVALID_JOINTS, "no joint_names"),
+    (
+        "duplicate joint",
+        lambda lp: _named([IIWA_JOINTS[0], IIWA_JOINTS[0]]),
+        Result.INVALID_JOINTS,
+        "duplicate joint name(s)",
+    ),
+    ("old header stamp", _old_stamp, Result.OLD_HEADER_TIMESTAMP, "not after now"),
+    (
+        "point 0 at time 0",
+        lambda lp: _bad_point_time(),
+        Result.INVALID_GOAL,
+        "point 0: time_from_start must be > 0",
+    ),
+    ("beyond a limit", lambda lp: goal_msg(5.0, 0.5), Result.INVALID_GOAL, "outside its limits"),
+    (
+        "illegal tolerance",
+        lambda lp: goal_msg(0.05, 0.5, path_tolerance=tolerances(-0.5)),
+        Result.INVALID_GOAL,
+        "is not a tolerance",
+    ),
+    (
+        "tolerance for an unknown joint",
+        lambda lp: _unknown_tolerance_joint(),
+        Result.INVALID_GOAL,
+        "unknown joint 'elbow'",
+    ),
+]
+
+
+def test_invalid_goals_end_at_once_with_the_reason_and_leave_the_motion_alone(
+    client: Client, loop: Loop
+) -> None:
+    running = client.send(goal_msg(0.05, 1.0))
+    for what, make, code, words in INVALID:
+        status, result = client.run(make(loop), 0.5)
+        assert (status, result.error_code) == (GoalStatus.STATUS_ABORTED, code), what
+        assert words in result.error_string, f"{what}: {result.error_string!r}"
+    status, result = client.result(running, 2.0)
+    assert (status, result.error_code) == (GoalStatus.STATUS_SUCCEEDED, Result.SUCCESSFUL), (
+        result.error_string
+    )
