@@ -261,6 +261,7 @@ def test_topic_and_action_goals_preempt_each_other_the_later_wins(
         WALL_PER_SIM * 1.5 + 20.0,
         "the topic goal's outcome in ~/status",
     )
+    assert final is not None
     assert final["goal"] == {
         "id": topic_id,
         "state": "succeeded",
