@@ -21,6 +21,7 @@ from std_msgs.msg import Float64MultiArray
 from bench.stats import interleaved, summary
 from jointctl_ros.core.config import load
 from jointctl_ros.core.controller import Controller
+from jointctl_ros.core.trajectory.tolerances import Tolerances
 from jointctl_ros.ros.messages import ControllerStateMessage, JointStateReader, doubles
 
 
@@ -58,6 +59,10 @@ def measure(robot: str, rounds: int, calls: int = 50) -> dict[str, Any]:
         ctl.update(stamp[0], q, dq, 0.0)
 
     update()
+    # A goal whose path tolerances are checked every cycle and never end it, so that the
+    # per-cycle tolerance check is part of "Controller.update (all)".
+    wide = [1e3] * model.n
+    ctl.goal_monitor.arm(Tolerances.create(wide, wide, wide, wide, 0.0), end_time=float("inf"))
     command = Float64MultiArray()
     state_msg = ControllerStateMessage(config.joints)
     ros_stamp = Time()
@@ -77,6 +82,7 @@ def measure(robot: str, rounds: int, calls: int = 50) -> dict[str, Any]:
         "Controller.update (all)": update,
         "update › sampler.sample": lambda: ctl.sampler.sample(stamp[0], ctl.ref),
         "update › monitor.check": lambda: ctl.monitor.check(ctl.e),
+        "update › goal_monitor.check": lambda: ctl.goal_monitor.check(stamp[0], ctl.e, ctl.de),
         "update › law.compute_into": lambda: ctl.law.compute_into(ctl.q, ctl.dq, ctl.ref, ctl._tau),
         "update › filter.apply": lambda: ctl.filter.apply(ctl._tau, 1e-3, out=ctl.command),
         "command.data = doubles(τ)": assign_command,

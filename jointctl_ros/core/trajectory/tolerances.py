@@ -173,13 +173,25 @@ class ToleranceMonitor:
         self.end_time = 0.0  # [s] absolute time of the last point
         self._abs = np.zeros(n)
         self._over = np.zeros(n, dtype=bool)
-        self._checked = np.zeros(n, dtype=bool)
+        # The limits with "not checked" (0) as +inf: one comparison per quantity per cycle.
+        self._limits = np.full((4, n), np.inf)
 
     def arm(self, tolerances: Tolerances, end_time: float) -> None:
         if tolerances.n != len(self.joint_names):
             raise ValueError(
                 f"tolerances for {tolerances.n} joints, expected {len(self.joint_names)}"
             )
+        for row, limit in zip(
+            self._limits,
+            (
+                tolerances.path_position,
+                tolerances.path_velocity,
+                tolerances.goal_position,
+                tolerances.goal_velocity,
+            ),
+            strict=True,
+        ):
+            row[:] = np.where(limit > 0.0, limit, np.inf)
         self.tolerances, self.end_time, self.active = tolerances, end_time, True
 
     def disarm(self) -> None:
@@ -194,13 +206,14 @@ class ToleranceMonitor:
         tol = self.tolerances
         if not self.active or tol is None:
             return None
+        path_q, path_dq, goal_q, goal_dq = self._limits
         if now < self.end_time:
-            if self._exceeds(e, tol.path_position) or self._exceeds(de, tol.path_velocity):
+            if self._exceeds(e, path_q) or self._exceeds(de, path_dq):
                 return self._finish(
                     PATH_TOLERANCE_VIOLATED, self._describe("path", now, e, de, tol)
                 )
             return None
-        if not (self._exceeds(e, tol.goal_position) or self._exceeds(de, tol.goal_velocity)):
+        if not (self._exceeds(e, goal_q) or self._exceeds(de, goal_dq)):
             return self._finish(SUCCESSFUL, "")
         late = now - self.end_time
         if tol.goal_time > 0.0 and late > tol.goal_time:
@@ -210,8 +223,6 @@ class ToleranceMonitor:
     def _exceeds(self, error: np.ndarray, limit: np.ndarray) -> bool:
         np.abs(error, out=self._abs)
         np.greater(self._abs, limit, out=self._over)
-        np.greater(limit, 0.0, out=self._checked)
-        np.logical_and(self._over, self._checked, out=self._over)
         return bool(self._over.any())
 
     def _finish(self, code: int, message: str) -> Outcome:
