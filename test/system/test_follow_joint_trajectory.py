@@ -233,14 +233,22 @@ def test_a_second_goal_preempts_without_a_reference_jump(client: Client, loop: L
 
 def test_a_goal_for_a_subset_of_the_joints_holds_the_others(client: Client, loop: Loop) -> None:
     rec = loop.recorder
-    before = np.array(rec.trace(rec.sim_time - 0.01).q_d[-1])
     joints = [IIWA_JOINTS[1], IIWA_JOINTS[3]]
+    named, others = [1, 3], [0, 2, 4, 5, 6]
+    client.feedback.clear()
     status, result = client.run(goal_msg(0.04, 0.4, joints=joints))
     assert (status, result.error_code) == (GoalStatus.STATUS_SUCCEEDED, Result.SUCCESSFUL)
-    after = np.array(rec.trace(rec.sim_time - 0.01).q_d[-1])
-    others = [i for i in range(7) if i not in (1, 3)]
-    np.testing.assert_allclose(after[others], before[others], atol=1e-9)
-    np.testing.assert_allclose(after[[1, 3]], Q0_ARR[[1, 3]] + 0.04, atol=1e-9)
+    # The feedback (taken during the goal, by the controller itself) shows the others held.
+    desired = np.array([f.feedback.desired.positions for f in client.feedback])
+    assert len(desired) >= 2, "too little feedback"
+    np.testing.assert_allclose(desired[:, others], desired[[0]][:, others].repeat(len(desired), 0))
+    # The recorder may trail the result: read the reference once it has passed the end.
+    stamp = client.feedback[-1].feedback.header.stamp
+    end = stamp.sec + stamp.nanosec * 1e-9 + 0.45
+    loop.client.wait_for(lambda: rec.control_time() >= end, 30.0, "controller_state after the end")
+    final = rec.trace(end).q_d[0]
+    np.testing.assert_allclose(final[named], Q0_ARR[named] + 0.04, atol=1e-9)
+    np.testing.assert_allclose(final[others], desired[0, others], atol=1e-9)
 
 
 def test_topic_and_action_goals_preempt_each_other_the_later_wins(
@@ -285,6 +293,7 @@ def _named(joints: Sequence[str]) -> Any:
 
 
 def _old_stamp(loop: Loop) -> Any:
+    loop.recorder.wait_sim_time(0.2)  # a fresh loop may still be before 0.1 s
     goal = goal_msg(0.05, 0.1)
     goal.trajectory.header.stamp.sec = 0
     goal.trajectory.header.stamp.nanosec = 1  # 1 ns + 0.1 s: long over
@@ -343,8 +352,10 @@ def test_invalid_goals_end_at_once_with_the_reason_and_leave_the_motion_alone(
     client: Client, loop: Loop
 ) -> None:
     running = client.send(goal_msg(0.05, 1.0))
-    for what, make, code, words in INVALID:
-        status, result = client.run(make(loop), 0.5)
+    # All at once: each ends at once, and none may disturb the running goal.
+    handles = [client.send(make(loop)) for _what, make, _code, _words in INVALID]
+    for (what, _make, code, words), handle in zip(INVALID, handles, strict=True):
+        status, result = client.result(handle, 0.5)
         assert (status, result.error_code) == (GoalStatus.STATUS_ABORTED, code), what
         assert words in result.error_string, f"{what}: {result.error_string!r}"
     status, result = client.result(running, 2.0)

@@ -44,6 +44,10 @@ control_msgs/msg/JointComponentTolerance
 739ea7566931944d33830fa10f1bf5e7a7fbdc3172bce7a7eaac642bd6e3ffa4
 """
 _words = PUBLISHED_TABLE.split()
+#: about 20 s on an idle 2-core machine, minutes when it is loaded [s]
+BUILD_TIMEOUT = 800
+#: pytest-timeout counts the fixture's build into the first test that uses it
+build_timeout = pytest.mark.timeout(BUILD_TIMEOUT + 60)
 PUBLISHED = dict(zip(_words[::2], _words[1::2], strict=True))
 
 
@@ -88,7 +92,7 @@ def built(clean_checkout: Path, tmp_path_factory: pytest.TempPathFactory) -> Pat
     """control_msgs built from the clean checkout into a fresh prefix, with the venv's wheels."""
     prefix = tmp_path_factory.mktemp("prefix")
     cmd = [sys.executable, str(clean_checkout / "interfaces" / "build.py"), "--prefix", str(prefix)]
-    result = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=BUILD_TIMEOUT)
     log = prefix / "control_msgs-build.log"
     assert result.returncode == 0, result.stderr + (log.read_text()[-4000:] if log.exists() else "")
     return prefix
@@ -99,12 +103,14 @@ def test_colcon_skips_the_interface_package() -> None:
     assert (REPO / "interfaces" / "COLCON_IGNORE").is_file()
 
 
+@build_timeout
 def test_clean_checkout_builds_with_the_published_type_hashes(built: Path) -> None:
     hashes = type_hashes(built)
     assert {name: hashes.get(name) for name in PUBLISHED} == PUBLISHED
     assert (built / "lib" / "libcontrol_msgs__rosidl_typesupport_c.so").is_file()
 
 
+@build_timeout
 def test_the_stamp_skips_an_unchanged_build_and_notices_a_changed_definition(
     clean_checkout: Path, built: Path
 ) -> None:
