@@ -101,17 +101,17 @@ PARAMETERS: dict[str, ParamSpec] = {
         "bool",
         "joint_states and commands best-effort, keep-last 1 (default: reliable, depth 10).",
     ),
+    "action_monitor_rate": ParamSpec(
+        20.0,
+        "float",
+        "Rate [Hz] of ~/follow_joint_trajectory feedback and goal-end checks, in (0, 1000].",
+    ),
     # joint_trajectory_controller's names and meanings; a goal's own tolerances override them.
     "constraints.stopped_velocity_tolerance": ParamSpec(
         0.01,
         "float",
         "|q̇| [rad/s] every joint must be below for a goal to succeed, ≥ 0 (0: not checked).",
         True,
-    ),
-    "action_monitor_rate": ParamSpec(
-        20.0,
-        "float",
-        "Rate [Hz] of ~/follow_joint_trajectory feedback and goal-end checks, in (0, 1000].",
     ),
     "constraints.goal_time": ParamSpec(
         0.0,
