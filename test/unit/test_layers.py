@@ -134,9 +134,7 @@ def test_readme_module_table_names_every_module_and_only_real_ones() -> None:
     # A folder entry covers the modules inside it (e.g. one module per law), unless the
     # table lists entries inside that folder itself: then it is a layer heading.
     folders = [
-        e
-        for e in listed
-        if e.endswith("/") and not any(o != e and o.startswith(e) for o in listed)
+        e for e in listed if e.endswith("/") and not any(o != e and o.startswith(e) for o in listed)
     ]
     missing = [
         m
