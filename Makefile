@@ -8,7 +8,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 PYTEST_WORKERS ?= 2
 DURATION ?= 12
 
-.PHONY: run test lint unit bench bench-smoke experiments soak venv clean
+.PHONY: run test lint unit bench bench-smoke experiments soak network venv clean
 
 venv: $(STAMP)
 
@@ -45,6 +45,11 @@ experiments: $(STAMP)
 
 soak: $(STAMP)
 	$(BIN)/python -m bench.soak --output bench/soak.json
+
+# Controller and robot on two hosts (network namespaces, root): the table in
+# docs/reliability.md ("Over a network link"), about 4 minutes.
+network: $(STAMP)
+	$(BIN)/python -m bench.network --output bench/network.json
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info

@@ -1,0 +1,237 @@
+"""The operator's tool on the controller's host of a two-host run (bench/network.py).
+
+Runs inside the controller's network namespace, so everything it reads from the robot's
+host (the bridge's ``/diagnostics``) comes through the link, like the controller's
+``joint_states``, while ``~/controller_state`` and ``~/status`` are local. For each phase
+of the plan it sets the link's condition (delay line, nftables loss or partition), sends
+the same motion (out and back, two rest-to-rest quintics), records until the motion is over, and at the end writes what it saw
+(``<output>.npz`` arrays and ``<output>.json`` events) and exits.
+
+A partition phase cuts the link ``partition_at`` s of simulated time into the motion,
+heals it ``partition`` s of wall time later (the controller's clock stops with the link),
+and records ``after_heal`` s of the loop holding the pose it resumed at.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
+from trajectory_msgs.msg import JointTrajectoryPoint
+
+from jointctl_ros.core.trajectory import JointTrajectory
+from jointctl_ros.experiments.motions import via_points
+from jointctl_ros.ros.background_node import BackgroundNode
+from jointctl_ros.ros.messages import stamp_to_sec
+from jointctl_ros.ros.qos import LATCHED, deep
+from jointctl_ros.tools import netlab
+
+CONTROLLER = "/joint_space_controller"
+
+
+def trajectory_msg(traj: JointTrajectory) -> JointTrajectoryMsg:
+    msg = JointTrajectoryMsg()
+    ns = round(traj.start_time * 1e9)
+    msg.header.stamp = Time(sec=ns // 10**9, nanosec=ns % 10**9)
+    msg.joint_names = list(traj.joint_names)
+    for p in traj.points:
+        point = JointTrajectoryPoint()
+        point.positions = [float(x) for x in p.positions]
+        point.velocities = [float(x) for x in p.velocities]
+        point.accelerations = [float(x) for x in p.accelerations]
+        ns = round(p.time_from_start * 1e9)
+        point.time_from_start = Duration(sec=ns // 10**9, nanosec=ns % 10**9)
+        msg.points.append(point)
+    return msg
+
+
+class Probe(BackgroundNode):
+    """Records the loop; callbacks run in the spin thread, the plan in the main thread."""
+
+    timeout_error = RuntimeError
+
+    def __init__(self, domain: int) -> None:
+        super().__init__(domain, "network_probe")
+        self.lock = threading.Lock()
+        self.rows: list[
+            tuple[float, float, list[float], list[float], list[float], list[float]]
+        ] = []
+        self.statuses: list[tuple[float, str]] = []
+        self.status: dict[str, Any] = {}
+        self.diagnostics: list[tuple[float, dict[str, str]]] = []
+        node = self.node
+        node.create_subscription(
+            JointTrajectoryMsg, f"{CONTROLLER}/controller_state", self._on_state, deep(2000)
+        )
+        node.create_subscription(String, f"{CONTROLLER}/status", self._on_status, LATCHED)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep(100))
+        self.goal_pub = node.create_publisher(
+            JointTrajectoryMsg, f"{CONTROLLER}/joint_trajectory", deep(10)
+        )
+
+    def _on_state(self, msg: JointTrajectoryMsg) -> None:
+        ref, fb, err, out = msg.points[:4]
+        row = (
+            time.monotonic(),
+            stamp_to_sec(msg.header.stamp),
+            list(ref.positions),
+            list(fb.positions),
+            list(err.positions),
+            list(out.effort),
+        )
+        with self.lock:
+            self.rows.append(row)
+
+    def _on_status(self, msg: String) -> None:
+        self.status = json.loads(msg.data)
+        self.statuses.append((time.monotonic(), str(self.status.get("state"))))
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.endswith("simulation"):
+                values = {kv.key: kv.value for kv in status.values}
+                self.diagnostics.append((time.monotonic(), values))
+
+    @property
+    def sim_time(self) -> float:
+        with self.lock:
+            return self.rows[-1][1] if self.rows else -1.0
+
+    def wait_sim(self, t: float, timeout: float) -> None:
+        self.wait_for(lambda: self.sim_time >= t, timeout, f"simulated time {t:.3f} s")
+
+    def last_q_d(self) -> np.ndarray:
+        with self.lock:
+            return np.array(self.rows[-1][2])
+
+
+def starved(probe: Probe, record: dict[str, Any]) -> bool:
+    """A phase without loss or partition in which the controller went stale or the
+    bridge's watchdog fired: with a link that loses nothing, a gap of hundreds of ms
+    means a process got no CPU (a busy machine), so the phase is run again. Loss and
+    partition phases are never repeated: gaps are what they measure."""
+    if record.get("loss") or record.get("partition"):
+        return False
+    w0, w1 = record["wall_start"], record["wall_end"]
+    if any(s == "stale" for w, s in probe.statuses if w0 <= w <= w1):
+        return True
+    timeouts = [float(d.get("timeouts", "nan")) for w, d in probe.diagnostics if w0 <= w <= w1]
+    return len(timeouts) >= 2 and timeouts[-1] > timeouts[0]
+
+
+def apply_condition(lab: dict[str, Any], phase: dict[str, Any]) -> None:
+    netlab.set_delay(lab, float(phase.get("delay", 0.0)), float(phase.get("jitter", 0.0)))
+    netlab.set_loss(lab, float(phase.get("loss", 0.0)))
+
+
+def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
+    lab = plan["netlab"]
+    motion = plan["motion"]
+    probe = Probe(int(plan["domain"]))
+    phases_out: list[dict[str, Any]] = []
+    error = ""
+    pause = threading.Event()
+    try:
+        probe.wait_for(
+            lambda: probe.status.get("state") == "running" and probe.sim_time >= 0,
+            float(plan.get("startup_timeout", 60.0)),
+            "the controller running on the bridge's states",
+        )
+        probe.wait_for(lambda: probe.diagnostics, 30.0, "the bridge's diagnostics over the link")
+        queue = [(phase, 1) for phase in plan["phases"]]
+        while queue:
+            phase, attempt = queue.pop(0)
+            apply_condition(lab, phase)
+            pause.wait(float(plan.get("settle", 0.3)))  # queues of the previous setting drain
+            start = probe.sim_time + float(plan.get("lead", 0.3))
+            q0 = probe.last_q_d()
+            duration = float(motion["duration"])
+            out = q0 + np.asarray(motion["amplitude"])
+            traj = via_points(plan["joints"], q0, [out, q0], [duration / 2, duration], start)
+            record: dict[str, Any] = {**phase, "start": start, "end": start + duration}
+            record["attempt"] = attempt
+            record["wall_start"] = time.monotonic()
+            probe.goal_pub.publish(trajectory_msg(traj))
+            margin = 30.0 + 20.0 * (duration + 1.0)  # wall per simulated second, busy machine
+            if phase.get("partition"):
+                probe.wait_sim(start + float(phase["partition_at"]), margin)
+                record["last_before"] = probe.sim_time
+                netlab.partition(lab)
+                record["partition_wall"] = time.monotonic()
+                pause.wait(float(phase["partition"]))
+                heal_rows = len(probe.rows)
+                netlab.heal(lab)
+                record["heal_wall"] = time.monotonic()
+
+                def resumed_rows(n: int = heal_rows) -> bool:
+                    return len(probe.rows) > n
+
+                probe.wait_for(resumed_rows, 30.0, "states after heal")
+                with probe.lock:
+                    resumed = probe.rows[heal_rows][1]
+                record["resumed"] = resumed
+                record["end"] = resumed + float(phase.get("after_heal", 1.0))
+                probe.wait_sim(record["end"], margin)
+            else:
+                probe.wait_sim(record["end"] + float(plan.get("tail", 0.2)), margin)
+            record["wall_end"] = time.monotonic()
+            phases_out.append(record)
+            if starved(probe, record) and attempt < int(plan.get("attempts", 3)):
+                record["discarded"] = "starved"
+                queue.insert(0, (phase, attempt + 1))
+        apply_condition(lab, {})
+        # One more diagnostics message closes the last phase's counters.
+        count = len(probe.diagnostics)
+        probe.wait_for(lambda: len(probe.diagnostics) > count, 10.0, "closing diagnostics")
+    except Exception as exc:  # reported in the output, the caller decides
+        error = f"{type(exc).__name__}: {exc}"
+    finally:
+        with probe.lock:
+            rows = list(probe.rows)
+        statuses = list(probe.statuses)
+        diagnostics = list(probe.diagnostics)
+        probe.close()
+    arrays = {
+        "wall": np.array([r[0] for r in rows]),
+        "t": np.array([r[1] for r in rows]),
+        "q_d": np.array([r[2] for r in rows]),
+        "q": np.array([r[3] for r in rows]),
+        "e": np.array([r[4] for r in rows]),
+        "tau": np.array([r[5] for r in rows]),
+    }
+    return {
+        "arrays": arrays,
+        "events": {
+            "phases": phases_out,
+            "statuses": statuses,
+            "diagnostics": diagnostics,
+            "error": error,
+        },
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.network_probe")
+    parser.add_argument("--plan", required=True, help="JSON plan written by bench.network")
+    parser.add_argument("--output", required=True, help="path prefix of .npz and .json")
+    args = parser.parse_args(argv)
+    plan = json.loads(Path(args.plan).read_text())
+    result = run_plan(plan)
+    np.savez(f"{args.output}.npz", **result["arrays"])
+    Path(f"{args.output}.json").write_text(json.dumps(result["events"]))
+    return 1 if result["events"]["error"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

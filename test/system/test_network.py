@@ -1,0 +1,131 @@
+"""Controller and robot on two hosts: the real-time loop over a network link.
+
+Two network namespaces made by the test (jointctl_ros.tools.netlab) stand for the robot's
+PC (the bridge, real time) and the controller's PC (the controller and
+bench/network_probe.py, which sets the link's condition and records). One session runs
+the inverse-dynamics motion with no impairment, with 1 ms one-way delay and with 5 %
+loss each way, then cuts the link for 1 s in the middle of a fourth motion. Meanwhile
+raw sockets capture every interface of both namespaces and of the machine itself.
+
+Checked: DDS uses the link and nothing else; tracking on the unimpaired link never trips
+the fault; loss never gives a non-finite torque and the bridge applies no stale one; in
+the partition the controller goes ``stale``, the bridge brakes within its watchdog, and
+after healing the same processes resume by holding the measured pose with τ ≈ g(q).
+
+The full table (500 Hz and 1 kHz, all conditions, both QoS) is ``make network``. Here the
+bridge runs at a tenth of real time (the delays and timeouts stay wall time): on this shared 2-core machine a loaded minute
+gives each process a fraction of a core, and at full speed the loop then starves and
+brakes whatever the link does (a link test that fails under load is a failing test).
+Needs root; outside CI it says why it cannot run, in CI (CI=true) it fails.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from bench import network
+from jointctl_ros.tools import netlab
+
+RTF = 0.1
+SESSION = network.Session(
+    1000.0,
+    False,
+    (
+        network.NONE,
+        network.DELAYS[1],
+        network.LOSSES[1],
+        network.Condition("partition 1 s", partition=1.0, partition_at=0.2, after_heal=0.3),
+    ),
+    real_time_factor=RTF,
+    duration=0.5,  # simulated = 5 s of wall at RTF 0.1
+    # Jerk grows as A / T³: at a quarter of the motion's time a sixth of its size keeps
+    # |B d³q_d/dt³| well below max_torque_rate, as the full motion does.
+    amplitude=1 / 6,
+)
+
+
+def require_root_tools() -> None:
+    problems = netlab.missing_requirements()
+    if not problems:
+        return
+    reason = "test_network cannot run: " + "; ".join(problems)
+    if os.environ.get("CI") == "true":
+        pytest.fail(reason)
+    pytest.skip(reason)
+
+
+def test_loop_over_a_link_with_delay_loss_and_partition(ros_domain: int) -> None:
+    require_root_tools()
+    root_interfaces = netlab.interfaces(None)
+    result = network.run_session(SESSION, ros_domain, capture=True, probe_timeout=150.0)
+    rows = {r["condition"]: r for r in network.phase_rows(result)}
+
+    # Nothing outlives the run: namespaces, interfaces (nft tables live in the namespaces).
+    assert not [ns for ns in netlab.namespaces() if ns.startswith(result.events["prefix"])]
+    assert netlab.interfaces(None) == root_interfaces
+
+    print(f"\n{SESSION.label}: {result.wall:.1f} s wall; link round trips {result.round_trips}")
+    print(f"delay line at 0 ms: {result.forwarder}; CPU [s] {result.cpu}")
+    for name, r in rows.items():
+        print(
+            f"  {name}: RMS {r['rms_e'] * 1e3:.2f} mrad, max {r['max_e'] * 1e3:.2f} mrad, "
+            f"late {r['late_fraction']:.3f}, stale {r['stale_commands']:g}, "
+            f"timeouts {r['timeouts']:g}, samples {r['samples']}/{r['expected_samples']}, "
+            f"{r['controller_states']}, attempts {r['attempts']}"
+        )
+    assert not result.events["error"], f"{result.events['error']}\n{result.probe_log[-3000:]}"
+
+    # DDS stays on the link. Each namespace has lo and link0 only; RTPS of this domain on
+    # any other interface (or on a namespace's lo between different addresses) is a leak.
+    assert result.interfaces["a"] == ["lo", netlab.LINK] == result.interfaces["b"]
+    leaks = network.link_only(result, ros_domain)
+    print(f"RTPS per interface: {result.captures}")
+    assert not leaks, f"RTPS outside the link: {leaks}"
+    for ns in (result.events["prefix"] + "a", result.events["prefix"] + "b"):
+        assert sum(result.captures[f"{ns}:{netlab.LINK}"].values()) > 100, "no RTPS on the link"
+    assert result.events["marker_seen"]["root:lo"] >= 1, "the capture on lo missed its marker"
+
+    # Processes: the same bridge and controller all along, no crash.
+    assert result.alive == {"bridge": True, "controller": True}, result.alive
+    assert result.exit_codes["bridge"] == 0 and result.exit_codes["controller"] == 0
+    for name, log in (("bridge", result.bridge_log), ("controller", result.controller_log)):
+        assert "Traceback" not in log, f"{name}:\n{log[-3000:]}"
+
+    # Unimpaired link: tracks, no fault, no stale (measured: RMS ~0.1-0.3 mrad; 10 mrad
+    # leaves room for a starved machine, and is still 1/30 of the fault limit).
+    none = rows["none"]
+    assert none["controller_states"] == ["running"], none
+    assert none["rms_e"] < 0.01, none
+    delay = rows["delay 1 ms"]
+    assert "fault" not in delay["controller_states"], delay
+    assert delay["rms_e"] < 0.01, delay
+    # The delay line delays: the bare link's round trip grows by the two 1 ms legs.
+    assert result.round_trips["1±0 ms"]["median"] > result.round_trips["0±0 ms"]["median"] + 0.0015
+
+    # Loss: every torque finite; the bridge's tag check refuses stale commands (counted),
+    # so what it applies always answers a state younger than command_timeout.
+    loss = rows["loss 5 %"]
+    assert all(r["all_finite"] for r in rows.values())
+    assert "fault" not in loss["controller_states"], loss
+    assert loss["samples"] > 0.5 * loss["expected_samples"], loss
+
+    # Partition: stale, brake within the watchdog, resume holding the measured pose.
+    report = network.partition_report(result)
+    print(f"partition: {report}")
+    assert report["stale_seen"], "the controller did not go stale during the partition"
+    # The watchdog counts command_timeout of wall time from the last command read: in
+    # simulated time ×RTF; the last answered state may be read up to command_timeout
+    # late (older ones are refused), and a stall of the stepping thread catches up at most
+    # 50 ms without sleeping; +0.1 s of wall for time slices.
+    bound = RTF * (2 * network.COMMAND_TIMEOUT + 0.05 + 0.1)
+    assert 0.0 <= report["brake_reaction"] <= bound, report
+    assert report["bridge_resumed"], "the bridge did not resume torque control after healing"
+    assert report["resumed"] > report["last_answered"], "the bridge's clock went back"
+    # First command after the stale spell: the torque filter restarts at g(q); one period
+    # of rate limit plus 0.05 Nm, as in the restart tests (test_faults.py).
+    assert report["first_tau_minus_g"] <= report["rate_bound"] + 0.05, report
+    assert report["held_offset"] <= 1e-9, report
+    assert report["drift_after"] < 0.01, report
+    assert report["samples_after"] > 100, report
