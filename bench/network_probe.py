@@ -4,8 +4,9 @@ Runs inside the controller's network namespace, so everything it reads from the 
 host (the bridge's ``/diagnostics``) comes through the link, like the controller's
 ``joint_states``, while ``~/controller_state`` and ``~/status`` are local. For each phase
 of the plan it sets the link's condition (delay line, nftables loss or partition), sends
-the same motion (out and back, two rest-to-rest quintics), records until the motion is over, and at the end writes what it saw
-(``<output>.npz`` arrays and ``<output>.json`` events) and exits.
+the same motion (out and back, two rest-to-rest quintics), records until the motion is
+over, and at the end writes what it saw (``<output>.npz`` arrays and ``<output>.json``
+events) and exits.
 
 A partition phase cuts the link ``partition_at`` s of simulated time into the motion,
 heals it ``partition`` s of wall time later (the controller's clock stops with the link),

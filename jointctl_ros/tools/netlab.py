@@ -463,6 +463,7 @@ class DelayLine:
         self.lateness = array("d")
         self.rng = random.Random()
         self.running = True
+        self.realtime = False
 
     def _due(self, side: int, now: float) -> float:
         due = now + self.delay
@@ -522,6 +523,7 @@ class DelayLine:
             "frames_a_to_b": self.frames[0],
             "frames_b_to_a": self.frames[1],
             "dropped": self.dropped,
+            "realtime_priority": self.realtime,
             "lateness_median": pct(0.5),
             "lateness_p99": pct(0.99),
             "lateness_max": late[-1] if late else 0.0,
@@ -532,6 +534,13 @@ def _forward(args: argparse.Namespace) -> int:
     fd_a = open_tap(args.ns[0])
     fd_b = open_tap(args.ns[1])
     line = DelayLine(fd_a, fd_b)
+    # The delay line stands for a cable and a switch, which no CPU load delays: a
+    # real-time priority keeps a busy machine's scheduling out of the link's figures. It
+    # needs ~3 % of a core at 1 kHz and sleeps in select otherwise; the kernel's RT
+    # throttling bounds it anyway.
+    with contextlib.suppress(OSError):
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        line.realtime = True
     control = Path(args.control)
 
     def reload(*_: object) -> None:

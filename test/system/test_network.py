@@ -13,9 +13,11 @@ the partition the controller goes ``stale``, the bridge brakes within its watchd
 after healing the same processes resume by holding the measured pose with τ ≈ g(q).
 
 The full table (500 Hz and 1 kHz, all conditions, both QoS) is ``make network``. Here the
-bridge runs at a tenth of real time (the delays and timeouts stay wall time): on this shared 2-core machine a loaded minute
-gives each process a fraction of a core, and at full speed the loop then starves and
-brakes whatever the link does (a link test that fails under load is a failing test).
+bridge runs at a tenth of real time (delays and timeouts stay wall time): on this shared
+2-core machine a loaded minute gives each process a fraction of a core, and at full
+speed the loop then starves and brakes whatever the link does (measured: late fraction
+0.9 and tracking faults with no impairment at load 15), and a link test that fails under
+load is a failing test.
 Needs root; outside CI it says why it cannot run, in CI (CI=true) it fails.
 """
 
