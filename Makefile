@@ -47,9 +47,11 @@ soak: $(STAMP)
 	$(BIN)/python -m bench.soak --output bench/soak.json
 
 # Controller and robot on two hosts (network namespaces, root): the table in
-# docs/reliability.md ("Over a network link"), about 4 minutes.
+# docs/reliability.md ("Over a network link"), about 4 minutes. RTF=1 runs the bridge at
+# full speed, which a busy machine starves (docs/network.md).
+RTF ?= 0.2
 network: $(STAMP)
-	$(BIN)/python -m bench.network --output bench/network.json
+	$(BIN)/python -m bench.network --real-time-factor $(RTF) --output bench/network.json
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info

@@ -59,8 +59,8 @@ class Condition:
     """One phase: the link's state while the motion runs."""
 
     name: str
-    delay: float = 0.0  # [s] one way, each direction
-    jitter: float = 0.0  # [s] ± uniform, order kept
+    delay: float = 0.0  # [s simulated] one way, each direction
+    jitter: float = 0.0  # [s simulated] ± uniform, order kept
     loss: float = 0.0  # [%] each direction
     partition: float = 0.0  # [s wall] of a cut, 0: none
     partition_at: float = 0.8  # [s simulated] into the motion
@@ -82,9 +82,12 @@ class Session:
     best_effort: bool
     phases: tuple[Condition, ...]
     link: str = "tap"
-    #: simulated s per wall s; below 1 leaves a starved machine room (delays stay wall time)
+    #: simulated s per wall s. Below 1 the delay line stretches every delay by 1 / rtf,
+    #: so in simulated time the loop sees the delay of the table on a computer 1 / rtf
+    #: times faster: the link's effect without a busy machine's starvation. Timeouts and
+    #: the partition stay wall time (both nodes' watchdogs count wall time).
     real_time_factor: float = 1.0
-    duration: float = 2.0  # [s simulated] of the motion out and back
+    duration: float = 1.0  # [s simulated] of the motion out and back
     amplitude: float = 1.0  # scale of AMPLITUDE
 
     @property
@@ -94,12 +97,12 @@ class Session:
         return f"{self.rate:g} Hz, {qos}, {self.link}{rtf}"
 
 
-def full_table() -> list[Session]:
+def full_table(rtf: float = 1.0) -> list[Session]:
     sessions = []
     for rate in (500.0, 1000.0):
-        sessions.append(Session(rate, False, (NONE, *DELAYS, JITTER, *LOSSES, CUT)))
-        sessions.append(Session(rate, True, (NONE, *LOSSES)))
-        sessions.append(Session(rate, False, (NONE,), link="veth"))
+        sessions.append(Session(rate, False, (NONE, *DELAYS, JITTER, *LOSSES, CUT), "tap", rtf))
+        sessions.append(Session(rate, True, (NONE, *LOSSES), "tap", rtf))
+        sessions.append(Session(rate, False, (NONE,), "veth", rtf))
     return sessions
 
 
@@ -175,9 +178,10 @@ def run_session(
     ):
         # Round trip of the bare link at each delay setting, before DDS loads it.
         trips = {}
+        stretch = 1.0 / session.real_time_factor
         for delay, jitter in _delay_settings(session):
             if session.link == "tap":
-                lab.set_delay(delay, jitter)
+                lab.set_delay(delay * stretch, jitter * stretch)
             trips[f"{delay * 1e3:g}±{jitter * 1e3:g} ms"] = netlab.round_trip(lab)
         lab.set_delay(0.0)
         captures: list[netlab.Capture] = []
@@ -199,8 +203,10 @@ def run_session(
             procs[name] = proc
         plan = {
             "domain": domain,
+            "delay_stretch": 1.0 / session.real_time_factor,
             "netlab": lab.describe(),
             "joints": list(JOINTS),
+            "home": list(Q0),
             "motion": {
                 "amplitude": [a * session.amplitude for a in AMPLITUDE],
                 "duration": session.duration,
@@ -301,6 +307,7 @@ def phase_rows(result: SessionResult) -> list[dict[str, Any]]:
         delta = {}
         for key in ("steps", "late_commands", "stale_commands", "timeouts", "overruns"):
             delta[key] = _diag_value(d1, key) - _diag_value(d0, key) if d0 and d1 else math.nan
+        age = command_ages(a, phase["start"], phase["end"])
         states = sorted(
             {
                 s
@@ -328,9 +335,34 @@ def phase_rows(result: SessionResult) -> list[dict[str, Any]]:
                 "overruns": delta["overruns"],
                 "controller_states": states,
                 "all_finite": bool(np.all(np.isfinite(a["tau"][keep]))) if a else False,
+                "age_median": float(np.median(age)) if age.size else math.nan,
+                "age_max": float(age.max()) if age.size else math.nan,
+                "age_samples": int(age.size),
             }
         )
     return rows
+
+
+def command_ages(a: dict[str, np.ndarray], t0: float, t1: float) -> np.ndarray:
+    """Age of the command the bridge applied in each step of [t0, t1] [s simulated].
+
+    Independent of the bridge's own bookkeeping: ``joint_states.effort`` of the state at
+    t is the torque applied in the step that led to it, from t − dt; the command with
+    exactly those values names the state it answers (its tag). Age = (t − dt) − that
+    stamp; steps whose effort matches no recorded command (the brake, or a command the
+    probe did not get) are left out.
+    """
+    if "js_t" not in a or not a["js_t"].size or not a["cmd_t"].size:
+        return np.zeros(0)
+    answered = {tuple(row): t for t, row in zip(a["cmd_t"], a["cmd"], strict=True)}
+    keep = (a["js_t"] >= t0) & (a["js_t"] <= t1)
+    dt = float(np.median(np.diff(a["js_t"]))) if a["js_t"].size > 1 else 0.0
+    ages = [
+        t - dt - answered[key]
+        for t, row in zip(a["js_t"][keep], a["js_effort"][keep], strict=True)
+        if (key := tuple(row)) in answered
+    ]
+    return np.array(ages)
 
 
 def _brake_events(log: str) -> list[tuple[str, float]]:
@@ -415,8 +447,8 @@ def _fmt(x: float, scale: float = 1.0, digits: int = 3) -> str:
 def markdown(rows: list[dict[str, Any]], baseline: dict[tuple[str, str, str], float]) -> str:
     head = (
         "| rate | QoS | link | condition | RMS e [mrad] | × none | max e [mrad] "
-        "| late fraction | stale cmds | timeouts | controller |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|\n"
+        "| late fraction | command age median / max [ms] | stale cmds | timeouts | controller |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
     lines = []
     for r in rows:
@@ -425,7 +457,9 @@ def markdown(rows: list[dict[str, Any]], baseline: dict[tuple[str, str, str], fl
         lines.append(
             f"| {r['rate']:g} Hz | {r['qos']} | {r['link']} | {r['condition']} "
             f"| {_fmt(r['rms_e'], 1e3)} | {_fmt(ratio)} | {_fmt(r['max_e'], 1e3)} "
-            f"| {_fmt(r['late_fraction'])} | {_fmt(r['stale_commands'])} "
+            f"| {_fmt(r['late_fraction'])} "
+            f"| {_fmt(r['age_median'], 1e3)} / {_fmt(r['age_max'], 1e3)} "
+            f"| {_fmt(r['stale_commands'])} "
             f"| {_fmt(r['timeouts'])} | {', '.join(r['controller_states'])} |"
         )
     return head + "\n".join(lines) + "\n"
@@ -435,6 +469,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.network", description=__doc__)
     parser.add_argument("--output", default="bench/network.json")
     parser.add_argument("--domain", type=int, default=150, help="first ROS_DOMAIN_ID")
+    parser.add_argument(
+        "--real-time-factor",
+        type=float,
+        default=1.0,
+        help="bridge speed; below 1 the delays stretch by 1/rtf (see Session)",
+    )
     args = parser.parse_args(argv)
     problems = netlab.missing_requirements()
     if problems:
@@ -445,7 +485,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows: list[dict[str, Any]] = []
     partitions = []
     sessions = []
-    for k, session in enumerate(full_table()):
+    for k, session in enumerate(full_table(args.real_time_factor)):
         print(f"session {session.label} ...", flush=True)
         load_before = os.getloadavg()
         result = run_session(session, args.domain + k)
@@ -488,6 +528,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(table)
     out = {
         "machine": machine_info(),
+        "real_time_factor": args.real_time_factor,
         "rows": rows,
         "partitions": partitions,
         "sessions": sessions,

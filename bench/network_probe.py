@@ -27,13 +27,16 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray
-from std_msgs.msg import String
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.core.trajectory import JointTrajectory
-from jointctl_ros.experiments.motions import via_points
+from jointctl_ros.experiments.motions import move, via_points
 from jointctl_ros.ros.background_node import BackgroundNode
+from jointctl_ros.ros.lockstep import answered_stamp
 from jointctl_ros.ros.messages import stamp_to_sec
 from jointctl_ros.ros.qos import LATCHED, deep
 from jointctl_ros.tools import netlab
@@ -62,8 +65,11 @@ class Probe(BackgroundNode):
 
     timeout_error = RuntimeError
 
-    def __init__(self, domain: int) -> None:
+    def __init__(self, domain: int, joints: list[str]) -> None:
         super().__init__(domain, "network_probe")
+        self.joints = joints
+        self.commands: list[tuple[float, list[float]]] = []
+        self.joint_states: list[tuple[float, list[float]]] = []
         self.lock = threading.Lock()
         self.rows: list[
             tuple[float, float, list[float], list[float], list[float], list[float]]
@@ -77,6 +83,14 @@ class Probe(BackgroundNode):
         )
         node.create_subscription(String, f"{CONTROLLER}/status", self._on_status, LATCHED)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep(100))
+        # The commands as sent (local) and the torques the bridge reports it applied
+        # (through the link; best effort matches either QoS of the bridge): which state
+        # each applied torque answers, independently of the bridge's counters.
+        node.create_subscription(
+            Float64MultiArray, "effort_controller/commands", self._on_command, deep(2000)
+        )
+        sensor = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+        node.create_subscription(JointState, "joint_states", self._on_joint_state, sensor)
         self.goal_pub = node.create_publisher(
             JointTrajectoryMsg, f"{CONTROLLER}/joint_trajectory", deep(10)
         )
@@ -93,6 +107,17 @@ class Probe(BackgroundNode):
         )
         with self.lock:
             self.rows.append(row)
+
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        stamp = answered_stamp(msg.layout.dim[0].label) if msg.layout.dim else None
+        if stamp is not None:
+            self.commands.append((stamp, list(msg.data)))
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        names = list(msg.name)
+        if len(msg.effort) == len(names) and all(j in names for j in self.joints):
+            effort = [msg.effort[names.index(j)] for j in self.joints]
+            self.joint_states.append((stamp_to_sec(msg.header.stamp), effort))
 
     def _on_status(self, msg: String) -> None:
         self.status = json.loads(msg.data)
@@ -131,15 +156,17 @@ def starved(probe: Probe, record: dict[str, Any]) -> bool:
     return len(timeouts) >= 2 and timeouts[-1] > timeouts[0]
 
 
-def apply_condition(lab: dict[str, Any], phase: dict[str, Any]) -> None:
-    netlab.set_delay(lab, float(phase.get("delay", 0.0)), float(phase.get("jitter", 0.0)))
+def apply_condition(lab: dict[str, Any], phase: dict[str, Any], stretch: float = 1.0) -> None:
+    """The phase's link; delays in simulated time, stretched to wall time by ``stretch``."""
+    delay, jitter = float(phase.get("delay", 0.0)), float(phase.get("jitter", 0.0))
+    netlab.set_delay(lab, delay * stretch, jitter * stretch)
     netlab.set_loss(lab, float(phase.get("loss", 0.0)))
 
 
 def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
     lab = plan["netlab"]
     motion = plan["motion"]
-    probe = Probe(int(plan["domain"]))
+    probe = Probe(int(plan["domain"]), list(plan["joints"]))
     phases_out: list[dict[str, Any]] = []
     error = ""
     pause = threading.Event()
@@ -153,10 +180,19 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
         queue = [(phase, 1) for phase in plan["phases"]]
         while queue:
             phase, attempt = queue.pop(0)
-            apply_condition(lab, phase)
+            apply_condition(lab, phase, float(plan.get("delay_stretch", 1.0)))
             pause.wait(float(plan.get("settle", 0.3)))  # queues of the previous setting drain
+            q0 = np.asarray(plan["home"], dtype=float)
+            if (
+                probe.status.get("state") != "running"
+                or np.max(np.abs(probe.last_q_d() - q0)) > 1e-6
+            ):
+                # After a fault (or a partition) the arm is elsewhere, and a goal from there
+                # may leave the joint limits: a rest-to-rest move home first, unrecorded.
+                back = probe.sim_time + float(plan.get("lead", 0.3))
+                probe.goal_pub.publish(trajectory_msg(move(plan["joints"], q0, back, 1.0)))
+                probe.wait_sim(back + 1.2, 60.0)
             start = probe.sim_time + float(plan.get("lead", 0.3))
-            q0 = probe.last_q_d()
             duration = float(motion["duration"])
             out = q0 + np.asarray(motion["amplitude"])
             traj = via_points(plan["joints"], q0, [out, q0], [duration / 2, duration], start)
@@ -171,9 +207,11 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
                 netlab.partition(lab)
                 record["partition_wall"] = time.monotonic()
                 pause.wait(float(phase["partition"]))
+                # Stamped before the nft calls: states flow again while they still run.
+                record["heal_wall"] = time.monotonic()
                 heal_rows = len(probe.rows)
                 netlab.heal(lab)
-                record["heal_wall"] = time.monotonic()
+                record["healed_wall"] = time.monotonic()
 
                 def resumed_rows(n: int = heal_rows) -> bool:
                     return len(probe.rows) > n
@@ -202,6 +240,8 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
             rows = list(probe.rows)
         statuses = list(probe.statuses)
         diagnostics = list(probe.diagnostics)
+        commands = list(probe.commands)
+        joint_states = list(probe.joint_states)
         probe.close()
     arrays = {
         "wall": np.array([r[0] for r in rows]),
@@ -210,6 +250,10 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
         "q": np.array([r[3] for r in rows]),
         "e": np.array([r[4] for r in rows]),
         "tau": np.array([r[5] for r in rows]),
+        "cmd_t": np.array([c[0] for c in commands]),
+        "cmd": np.array([c[1] for c in commands]),
+        "js_t": np.array([j[0] for j in joint_states]),
+        "js_effort": np.array([j[1] for j in joint_states]),
     }
     return {
         "arrays": arrays,

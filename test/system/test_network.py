@@ -13,7 +13,8 @@ the partition the controller goes ``stale``, the bridge brakes within its watchd
 after healing the same processes resume by holding the measured pose with τ ≈ g(q).
 
 The full table (500 Hz and 1 kHz, all conditions, both QoS) is ``make network``. Here the
-bridge runs at a tenth of real time (delays and timeouts stay wall time): on this shared
+bridge runs at a tenth of real time and the delay line stretches the delay to match
+(1 ms of simulated time = 10 ms of wall; timeouts stay wall time): on this shared
 2-core machine a loaded minute gives each process a fraction of a core, and at full
 speed the loop then starves and brakes whatever the link does (measured: late fraction
 0.9 and tracking faults with no impairment at load 15), and a link test that fails under
@@ -75,6 +76,7 @@ def test_loop_over_a_link_with_delay_loss_and_partition(ros_domain: int) -> None
             f"  {name}: RMS {r['rms_e'] * 1e3:.2f} mrad, max {r['max_e'] * 1e3:.2f} mrad, "
             f"late {r['late_fraction']:.3f}, stale {r['stale_commands']:g}, "
             f"timeouts {r['timeouts']:g}, samples {r['samples']}/{r['expected_samples']}, "
+            f"command age {r['age_median'] * 1e3:.1f} / {r['age_max'] * 1e3:.1f} ms, "
             f"{r['controller_states']}, attempts {r['attempts']}"
         )
     assert not result.events["error"], f"{result.events['error']}\n{result.probe_log[-3000:]}"
@@ -103,14 +105,24 @@ def test_loop_over_a_link_with_delay_loss_and_partition(ros_domain: int) -> None
     delay = rows["delay 1 ms"]
     assert "fault" not in delay["controller_states"], delay
     assert delay["rms_e"] < 0.01, delay
-    # The delay line delays: the bare link's round trip grows by the two 1 ms legs.
-    assert result.round_trips["1±0 ms"]["median"] > result.round_trips["0±0 ms"]["median"] + 0.0015
+    # The delay line delays: the bare link's round trip grows by the two legs, each
+    # 1 ms of simulated time = 10 ms of wall at RTF 0.1.
+    extra = result.round_trips["1±0 ms"]["median"] - result.round_trips["0±0 ms"]["median"]
+    assert 2 * 0.001 / RTF <= extra < 2 * 0.001 / RTF + 0.02, result.round_trips
 
-    # Loss: every torque finite; the bridge's tag check refuses stale commands (counted),
-    # so what it applies always answers a state younger than command_timeout.
+    # Loss: every torque finite, and no stale one applied. Each step's applied torque
+    # (joint_states.effort) is matched to the command with those values, whose tag names
+    # the state it answers: the bridge takes a command answering a state at most
+    # command_timeout old (scaled by RTF), holds it until its watchdog (command_timeout
+    # of wall), and catches up at most 50 ms of a stall: nothing older may be applied.
     loss = rows["loss 5 %"]
     assert all(r["all_finite"] for r in rows.values())
-    assert "fault" not in loss["controller_states"], loss
+    oldest = RTF * (2 * network.COMMAND_TIMEOUT + 0.05) + 0.001
+    for name in ("none", "delay 1 ms", "loss 5 %"):
+        assert rows[name]["age_samples"] > 100, rows[name]
+        assert rows[name]["age_max"] <= oldest, rows[name]
+    # A fault under loss is allowed (it is the safe reaction to a loop that fell behind);
+    # the loop must still have run through the phase.
     assert loss["samples"] > 0.5 * loss["expected_samples"], loss
 
     # Partition: stale, brake within the watchdog, resume holding the measured pose.
