@@ -465,6 +465,103 @@ def markdown(rows: list[dict[str, Any]], baseline: dict[tuple[str, str, str], fl
     return head + "\n".join(lines) + "\n"
 
 
+BEGIN, END = "<!-- bench.network: begin -->", "<!-- bench.network: end -->"
+
+
+def render(out: dict[str, Any]) -> str:
+    """The measured part of docs/reliability.md's section, from a bench.network JSON."""
+    m = out["machine"]
+    loads = [s["load_average_before"][0] for s in out["sessions"]]
+    rtf = float(out.get("real_time_factor", 1.0))
+    lines = [
+        f"Measured by `make network` (`python -m bench.network --real-time-factor {rtf:g}`) "
+        f"on {m['cpu']}, {m['cores']} cores, kernel {m['kernel']}, Python {m['python']}, "
+        f"rclpy {m['rclpy']}, {m['rmw']}; shared with other work: 1-minute load average "
+        f"{min(loads):.0f}–{max(loads):.0f} during the sessions. Bridge real-time factor "
+        f"{rtf:g}, delays stretched by {1 / rtf:g} (so the simulated loop sees the delays "
+        f"of the table); command_timeout {COMMAND_TIMEOUT} s, state_timeout "
+        f"{STATE_TIMEOUT} s (wall); motion q0 → q0 + A → q0, A = {AMPLITUDE} rad, "
+        f"{Session(1, False, ()).duration:g} s simulated, inverse dynamics ω = 20 rad/s, "
+        f"ζ = 1 (config/iiwa.yaml). One session per rate and QoS; its phases run in this "
+        "order in the same processes; a phase without loss or partition that met a stale "
+        "spell or a watchdog timeout (no CPU for hundreds of ms) is run again, up to 3 "
+        "times (column ‘runs’).",
+        "",
+    ]
+    rows = out["rows"]
+    base = {(r["rate"], r["qos"]): r["rms_e"] for r in rows if r["condition"] == "none"}
+    base.update(
+        {
+            (r["rate"], r["qos"]): r["rms_e"]
+            for r in rows
+            if r["condition"] == "none" and r["link"] == "tap"
+        }
+    )
+    lines += [
+        "| rate | QoS | link | condition | RMS e [mrad] | × none | max e [mrad] | late "
+        "fraction | applied command age, median / max [ms] | stale refused | watchdog "
+        "timeouts | controller states | runs |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        ref = base.get((r["rate"], r["qos"]))
+        ratio = r["rms_e"] / ref if ref else math.nan
+        lines.append(
+            f"| {r['rate']:g} Hz | {r['qos']} | {r['link']} | {r['condition']} "
+            f"| {_fmt(r['rms_e'], 1e3)} | {_fmt(ratio)} | {_fmt(r['max_e'], 1e3)} "
+            f"| {_fmt(r['late_fraction'], 1, 2)} "
+            f"| {_fmt(r.get('age_median', math.nan), 1e3)} / "
+            f"{_fmt(r.get('age_max', math.nan), 1e3)} "
+            f"| {_fmt(r['stale_commands'])} | {_fmt(r['timeouts'])} "
+            f"| {', '.join(r['controller_states'])} | {r.get('attempts', 1)} |"
+        )
+    lines += [
+        "",
+        "| partition (1 s wall) | stale after [s wall] | brake after the last answered state "
+        "[ms sim] | first τ − g(q) after healing [Nm] | reference after healing − first q "
+        "[rad] | drift while holding [rad] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for p in out["partitions"]:
+        lines.append(
+            f"| {p['session']} | {p['stale_after']:.2f} | {p['brake_reaction'] * 1e3:.0f} "
+            f"| {p['first_tau_minus_g']:.1e} | {p['held_offset']:.1e} "
+            f"| {p['drift_after']:.1e} |"
+        )
+    lines += [
+        "",
+        "| session | bare link round trip, median / p99 [ms], per delay setting (wall) "
+        "| delay line: lateness median / p99 [µs] | CPU [s]: bridge / controller / delay "
+        "line | wall [s] |",
+        "|---|---|---|---|---|",
+    ]
+    for s in out["sessions"]:
+        trips = "; ".join(
+            f"{k}: {v['median'] * 1e3:.2f} / {v['p99'] * 1e3:.2f}"
+            for k, v in s["round_trips"].items()
+        )
+        fwd = s["forwarder"]
+        late = (
+            f"{fwd['lateness_median'] * 1e6:.0f} / {fwd['lateness_p99'] * 1e6:.0f}"
+            if fwd.get("lateness_median") is not None
+            else "– (veth)"
+        )
+        cpu = s.get("cpu", {})
+        cpus = " / ".join(
+            _fmt(cpu.get(k, math.nan), 1, 3) for k in ("bridge", "controller", "delay line")
+        )
+        lines.append(f"| {s['session']} | {trips} | {late} | {cpus} | {s['wall']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_docs(out: dict[str, Any], path: Path) -> None:
+    """Replace the measured part of ``path`` (between the BEGIN and END markers)."""
+    text = path.read_text()
+    head, rest = text.split(BEGIN, 1)
+    _old, tail = rest.split(END, 1)
+    path.write_text(f"{head}{BEGIN}\n{render(out)}{END}{tail}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.network", description=__doc__)
     parser.add_argument("--output", default="bench/network.json")
@@ -475,7 +572,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=1.0,
         help="bridge speed; below 1 the delays stretch by 1/rtf (see Session)",
     )
+    parser.add_argument("--docs", type=Path, help="rewrite the measured part of this file")
+    parser.add_argument("--from-json", type=Path, help="only render an earlier --output")
     args = parser.parse_args(argv)
+    if args.from_json is not None:
+        if args.docs is not None:
+            write_docs(json.loads(args.from_json.read_text()), args.docs)
+        print(render(json.loads(args.from_json.read_text())))
+        return 0
     problems = netlab.missing_requirements()
     if problems:
         print("cannot run: " + "; ".join(problems), file=sys.stderr)
@@ -535,6 +639,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "table": table,
     }
     Path(args.output).write_text(json.dumps(out, indent=1, default=str))
+    if args.docs is not None:
+        write_docs(json.loads(Path(args.output).read_text()), args.docs)
     return 0
 
 

@@ -685,7 +685,7 @@ def round_trip(lab: Netlab, count: int = 200, size: int = 200) -> dict[str, floa
     client = netns_socket(lab.ns_b, socket.AF_INET, socket.SOCK_DGRAM)
     server.bind((ADDRESS["a"], 0))
     server.settimeout(0.5)
-    client.settimeout(0.05)
+    client.settimeout(0.2)
     port = server.getsockname()[1]
     stop = threading.Event()
 
@@ -700,14 +700,21 @@ def round_trip(lab: Netlab, count: int = 200, size: int = 200) -> dict[str, floa
     thread = threading.Thread(target=echo, daemon=True)
     thread.start()
     times = []
-    payload = bytes(size)
     try:
-        for _ in range(count):
+        for seq in range(count):
+            # Numbered, so that a reply that outlived its timeout is not taken for the
+            # next request's (which would report a near-zero round trip).
+            payload = seq.to_bytes(4, "big") + bytes(max(size - 4, 0))
             t0 = time.monotonic()
             client.sendto(payload, (ADDRESS["a"], port))
-            with contextlib.suppress(TimeoutError):
-                client.recvfrom(65535)
-                times.append(time.monotonic() - t0)
+            while time.monotonic() - t0 < 0.2:
+                try:
+                    data, _ = client.recvfrom(65535)
+                except TimeoutError:
+                    break
+                if data[:4] == payload[:4]:
+                    times.append(time.monotonic() - t0)
+                    break
     finally:
         stop.set()
         thread.join(2.0)
