@@ -63,7 +63,7 @@ class Condition:
     jitter: float = 0.0  # [s simulated] ± uniform, order kept
     loss: float = 0.0  # [%] each direction
     partition: float = 0.0  # [s wall] of a cut, 0: none
-    partition_at: float = 0.8  # [s simulated] into the motion
+    partition_at: float = 0.3  # [s simulated] into the motion (moving out, near full speed)
     after_heal: float = 1.0  # [s simulated] recorded after the loop resumed
 
 
@@ -384,7 +384,8 @@ def partition_report(result: SessionResult) -> dict[str, Any]:
     a = result.arrays
     before = a["wall"] < phase["heal_wall"]
     s_last = float(a["t"][before].max())  # the last state answered before the cut healed
-    after = (a["wall"] >= phase["heal_wall"]) & (a["t"] > s_last)
+    # The holding window: from the first state answered after healing to the phase's end.
+    after = (a["wall"] >= phase["heal_wall"]) & (a["t"] > s_last) & (a["t"] <= phase["end"])
     first = int(np.argmax(after))
     q0, tau0 = a["q"][first], a["tau"][first]
     model = RobotModel.from_urdf(robots.urdf_path("iiwa"), JOINTS)

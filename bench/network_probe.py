@@ -84,10 +84,11 @@ class Probe(BackgroundNode):
         node.create_subscription(String, f"{CONTROLLER}/status", self._on_status, LATCHED)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep(100))
         # The commands as sent (local) and the torques the bridge reports it applied
-        # (through the link; best effort matches either QoS of the bridge): which state
-        # each applied torque answers, independently of the bridge's counters.
+        # (through the link): which state each applied torque answers, independently of
+        # the bridge's counters. Best effort matches either QoS of the writers.
+        sensor_deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
         node.create_subscription(
-            Float64MultiArray, "effort_controller/commands", self._on_command, deep(2000)
+            Float64MultiArray, "effort_controller/commands", self._on_command, sensor_deep
         )
         sensor = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
         node.create_subscription(JointState, "joint_states", self._on_joint_state, sensor)
