@@ -25,6 +25,7 @@ Needs root; outside CI it says why it cannot run, in CI (CI=true) it fails.
 from __future__ import annotations
 
 import os
+import subprocess
 
 import pytest
 
@@ -143,3 +144,35 @@ def test_loop_over_a_link_with_delay_loss_and_partition(ros_domain: int) -> None
     assert report["held_offset"] <= 1e-9, report
     assert report["drift_after"] < 0.01, report
     assert report["samples_after"] > 100, report
+
+
+def exited_pid() -> int:
+    """The pid of a process that has already exited (as a crashed run's would be)."""
+    proc = subprocess.Popen(["true"])
+    proc.wait()
+    return proc.pid
+
+
+def test_a_crashed_run_and_a_failed_setup_leave_nothing() -> None:
+    """Namespaces of a run whose process is gone are removed by the next run; a set-up
+    that fails half-way removes what it had made."""
+    require_root_tools()
+    orphan = f"{netlab.PREFIX}{exited_pid()}x0000a"
+    netlab.run(["ip", "netns", "add", orphan])
+    try:
+        assert orphan in netlab.remove_leftovers()
+        assert orphan not in netlab.namespaces()
+    finally:
+        if orphan in netlab.namespaces():
+            netlab.run(["ip", "netns", "del", orphan])
+
+    class Broken(netlab.Netlab):
+        def _start_forwarder(self) -> None:
+            raise netlab.NetlabError("injected: the delay line does not start")
+
+    before = netlab.interfaces(None)
+    lab = Broken()
+    with pytest.raises(netlab.NetlabError, match="injected"), lab:
+        pass
+    assert not [ns for ns in netlab.namespaces() if ns.startswith(lab.prefix)]
+    assert netlab.interfaces(None) == before
