@@ -13,7 +13,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 PYTEST_WORKERS ?= 2
 DURATION ?= 12
 
-.PHONY: run test lint unit bench bench-smoke experiments soak venv clean hooks
+.PHONY: run test lint unit bench bench-smoke experiments soak network venv clean hooks
 
 venv: $(STAMP)
 
@@ -55,6 +55,13 @@ experiments: $(STAMP)
 
 soak: $(STAMP)
 	$(BIN)/python -m bench.soak --output bench/soak.json
+
+# Controller and robot on two hosts (network namespaces, root): the table in
+# docs/reliability.md ("Over a network link"), about 4 minutes. RTF=1 runs the bridge at
+# full speed, which a busy machine starves (docs/network.md).
+RTF ?= 0.2
+network: $(STAMP)
+	$(BIN)/python -m bench.network --real-time-factor $(RTF) --output bench/network.json
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info
