@@ -1,8 +1,14 @@
 """ROS 2 node ``joint_space_controller``: a thin shell around :class:`Controller`.
 
-One command per accepted joint state, computed in the state callback (no timer); the
-state's header.stamp is the time base. See docs/controller.md for topics, parameters and
-the fault behaviour.
+One command per accepted joint state (no timer); the state's header.stamp is the time
+base. See docs/controller.md for topics, parameters and the fault behaviour.
+
+Threads: ``joint_states`` is served by a loop thread of its own
+(:class:`~jointctl_ros.ros.wait_loop.WaitLoop`): it takes the serialized state, decodes it
+into the preallocated buffers, runs :meth:`Controller.update` and publishes the command
+as CDR bytes. The executor thread serves everything else (trajectory, parameters, hold,
+timers, status, diagnostics). Both change the controller only under ``self._lock``, so a
+goal, a parameter change or a law switch lands between two cycles, whole.
 """
 
 from __future__ import annotations
@@ -10,31 +16,31 @@ from __future__ import annotations
 import json
 import re
 import sys
+import threading
 import time
 from typing import Any
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
 from jointctl_ros.core.config import NODE_NAME, PARAMETERS, READ_ONLY, load, usage
 from jointctl_ros.core.controller import FAULT, STALE, Controller
 from jointctl_ros.core.exceptions import JointCtlError, StateError, TrajectoryError
+from jointctl_ros.ros.codec import CommandEncoder, JointStateDecoder
 from jointctl_ros.ros.lockstep import answer_tag
-from jointctl_ros.ros.messages import (
-    ControllerStateMessage,
-    JointStateReader,
-    doubles,
-    trajectory_from_msg,
-)
+from jointctl_ros.ros.loop_stats import CycleStats, GcWatch, set_fifo_priority
+from jointctl_ros.ros.messages import ControllerStateMessage, trajectory_from_msg
 from jointctl_ros.ros.qos import LATCHED, MONITOR_HISTORY, deep, io_qos
 from jointctl_ros.ros.runner import declare_from_table, run_node
+from jointctl_ros.ros.wait_loop import LoopThread, WaitLoop, raw_publisher
 
 _LEVELS = {
     "running": DiagnosticStatus.OK,
@@ -45,6 +51,8 @@ _LEVELS = {
 STALE_CHECK_PERIOD = 0.05  # [s] wall clock
 STATUS_PERIOD = 1.0  # [s] wall clock; also the diagnostics period
 LOG_THROTTLE = 2.0  # [s] between repeats of the same kind of rejection
+CYCLE_BUDGET = 0.001  # [s] a cycle longer than one 1 kHz period counts as an overrun
+WAIT_TIMEOUT = 0.5  # [s] the loop wakes at least this often (shutdown is signalled anyway)
 
 
 class JointSpaceController(Node):
@@ -56,23 +64,24 @@ class JointSpaceController(Node):
         self.config, self.model = load(values)
         cfg = self.config
         self.controller = Controller(cfg, self.model)
-        self.reader = JointStateReader(cfg.joints)
+        # Held by the loop for a whole cycle and by every executor callback that changes
+        # the controller: changes land between cycles. Re-entrant: a cycle publishes status.
+        self._lock = threading.RLock()
+        self._decoder = JointStateDecoder(cfg.joints)
+        self._encoder = CommandEncoder(cfg.n)
         self._state_msg = ControllerStateMessage(cfg.joints)
-        self._command_msg = Float64MultiArray()
-        self._command_dim = MultiArrayDimension(
-            label="", size=len(cfg.joints), stride=len(cfg.joints)
-        )
-        self._command_msg.layout.dim = [self._command_dim]
         self._lyapunov_msg = Float64()
         self._decimation_count = 0
         self._last_status: tuple[Any, ...] = ()
         self._last_state = ""
         self._logged_kinds: dict[str, float] = {}
-        self._cycle_times: list[float] = []  # [s] callback durations since the last report
+        self._cycles = CycleStats(CYCLE_BUDGET)
+        self._gc = GcWatch()
+        self.skipped_states = 0  # older states not answered because a newer one waited
 
         io = io_qos(cfg.qos_best_effort)
-        self._command_pub = self.create_publisher(
-            Float64MultiArray, "effort_controller/commands", io
+        self._publish_command = raw_publisher(
+            self, Float64MultiArray, "effort_controller/commands", io
         )
         monitor = deep(MONITOR_HISTORY)
         self._controller_state_pub = self.create_publisher(
@@ -81,9 +90,6 @@ class JointSpaceController(Node):
         self._lyapunov_pub = self.create_publisher(Float64, "~/lyapunov", monitor)
         self._status_pub = self.create_publisher(String, "~/status", LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._state_sub = self.create_subscription(
-            JointState, "joint_states", self._on_joint_state, io
-        )
         self.create_subscription(JointTrajectoryMsg, "~/joint_trajectory", self._on_trajectory, 10)
         self.create_service(Trigger, "~/hold", self._on_hold)
         # Staleness and status are judged on the wall clock, whatever the node's ROS time.
@@ -93,11 +99,19 @@ class JointSpaceController(Node):
         # Registered after declaring, so the declarations themselves are not "changes".
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
+        self._state_loop = WaitLoop(self, JointState, "joint_states", io)
+        self._loop = LoopThread(
+            self._state_loop, self._serve, self._on_loop_error, "joint_states", self._on_loop_start
+        )
+        self._priority = int(cfg.values.get("loop_priority", 0))
         self.get_logger().info(
             f"controlling {', '.join(cfg.joints)} of {cfg.urdf_source} with law {cfg.law}; "
-            f"waiting for {self._state_sub.topic_name}, commands on "
-            f"{self._command_pub.topic_name}"
+            f"waiting for {self._state_loop.topic_name}, commands on "
+            f"{self.resolve_topic_name('effort_controller/commands')}"
         )
+        # Everything alive now lives as long as the node: no full collection walks it again.
+        self._gc.freeze()
+        self._loop.start()
         self._publish_status(force=True)
 
     # ------------------------------------------------------------------ parameters
@@ -108,7 +122,8 @@ class JointSpaceController(Node):
             return SetParametersResult(successful=True)
         try:
             config = self.config.with_changes(changes, self.model)
-            self.controller.apply_config(config)
+            with self._lock:
+                self.controller.apply_config(config)
         except JointCtlError as exc:
             reason = str(exc)
             self.get_logger().warning(f"parameter change refused: {reason}")
@@ -124,36 +139,61 @@ class JointSpaceController(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ cycle
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _serve(self, loop: WaitLoop) -> None:
+        """One turn of the loop thread: wait, answer the newest waiting state."""
+        if not loop.wait(WAIT_TIMEOUT):
+            return
+        raw, skipped = loop.take_newest()
+        if raw is None:
+            return
         start = time.perf_counter()
-        try:
-            q, dq = self.reader.read(msg)
-        except StateError as exc:
-            self.controller.reject_state(str(exc))
-            self._reject(str(exc))
-            return
+        self.skipped_states += skipped
+        with self._lock:
+            command = self._cycle(raw)
+            if command is not None:
+                self._publish_command(command)
+            self._cycles.add(time.perf_counter() - start)
+
+    def _on_loop_start(self) -> None:
+        warning = set_fifo_priority(self._priority)
+        if warning:
+            self.get_logger().warning(warning)
+
+    def _cycle(self, raw: bytes) -> bytes | None:
+        """Decode, control, encode: the command's bytes, or None (state refused, logged)."""
         ctrl = self.controller
-        stamp = msg.header.stamp
-        command = ctrl.update(stamp.sec + stamp.nanosec * 1e-9, q, dq, time.monotonic())
-        if command is None:
+        dec = self._decoder
+        try:
+            q, dq = dec.decode(raw)
+        except StateError as exc:
+            ctrl.reject_state(str(exc))
+            self._reject(str(exc))
+            return None
+        sec, nanosec = dec.sec, dec.nanosec
+        tau = ctrl.update(sec + nanosec * 1e-9, q, dq, time.monotonic())
+        if tau is None:
             self._reject(ctrl.last_rejection)
-            return
-        self._command_msg.data = doubles(command)
-        self._command_dim.label = answer_tag(stamp.sec, stamp.nanosec)
-        self._command_pub.publish(self._command_msg)
+            return None
+        command = self._encoder.encode(tau, answer_tag(sec, nanosec))
         decimation = self.config.state_decimation
         if decimation:
             self._decimation_count += 1
             if self._decimation_count >= decimation:
                 self._decimation_count = 0
-                self._publish_controller_state(stamp)
+                self._publish_controller_state(sec, nanosec)
         if ctrl.state != self._last_state:
             self._publish_status()
-        self._cycle_times.append(time.perf_counter() - start)
+        return command
 
-    def _publish_controller_state(self, stamp: Any) -> None:
+    def _on_loop_error(self, exc: BaseException) -> None:
+        # A bug, not bad input (bad input is a StateError, refused in _cycle): say so
+        # loudly, keep serving; the controller's staleness check covers a lost state.
+        self._log_throttled(f"joint-state loop error: {type(exc).__name__}: {exc}", error=True)
+
+    def _publish_controller_state(self, sec: int, nanosec: int) -> None:
         c = self.controller
         ref = c.ref
+        stamp = Time(sec=sec, nanosec=nanosec)
         self._controller_state_pub.publish(
             self._state_msg.fill(stamp, ref.q, ref.dq, ref.ddq, c.q, c.dq, c.e, c.de, c.command)
         )
@@ -186,7 +226,8 @@ class JointSpaceController(Node):
     def _on_trajectory(self, msg: JointTrajectoryMsg) -> None:
         try:
             traj = trajectory_from_msg(msg)
-            self.controller.set_trajectory(traj)
+            with self._lock:
+                self.controller.set_trajectory(traj)
         except TrajectoryError as exc:
             self._log_throttled(f"trajectory rejected, motion unchanged: {exc}")
             self._publish_status()
@@ -201,7 +242,8 @@ class JointSpaceController(Node):
 
     def _on_hold(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         try:
-            response.message = self.controller.hold()
+            with self._lock:
+                response.message = self.controller.hold()
             response.success = True
             self.get_logger().info(f"hold: {response.message}")
         except TrajectoryError as exc:
@@ -211,7 +253,9 @@ class JointSpaceController(Node):
 
     # ------------------------------------------------------------------ timers
     def _on_stale_check(self) -> None:
-        if self.controller.check_stale():
+        with self._lock:
+            stale = self.controller.check_stale()
+        if stale:
             self.get_logger().warning(
                 f"no joint state for {self.config.state_timeout} s: stale, no commands; "
                 "the next state resumes by holding its measured position"
@@ -224,6 +268,10 @@ class JointSpaceController(Node):
 
     def _publish_status(self, force: bool = False) -> None:
         """Publish ~/status when something but a counter changed (or when forced)."""
+        with self._lock:
+            self._publish_status_locked(force)
+
+    def _publish_status_locked(self, force: bool) -> None:
         status = self.controller.status()
         key = (
             status["law"],
@@ -248,22 +296,27 @@ class JointSpaceController(Node):
         status.message = c.fault_reason if state == FAULT else state
         if state == STALE:
             status.message = f"stale: no joint state for > {self.config.state_timeout} s"
-        times = self._cycle_times
-        self._cycle_times = []
-        values = {
-            **c.status(),
-            "torque_clamped": c.filter.clamped,
-            "torque_rate_limited": c.filter.rate_limited,
-            "nonfinite_torques": c.filter.nonfinite_count,
-            "cycles_in_period": len(times),
-            "cycle_time_mean_us": round(1e6 * sum(times) / len(times), 1) if times else 0.0,
-            "cycle_time_max_us": round(1e6 * max(times), 1) if times else 0.0,
-        }
+        with self._lock:
+            values = {
+                **c.status(),
+                "torque_clamped": c.filter.clamped,
+                "torque_rate_limited": c.filter.rate_limited,
+                "nonfinite_torques": c.filter.nonfinite_count,
+                "skipped_states": self.skipped_states,
+                **self._cycles.report(),
+                **self._gc.report(),
+            }
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         array.status = [status]
         self._diag_pub.publish(array)
+
+    def destroy_node(self) -> None:
+        # The loop thread first: it publishes through this node's entities.
+        self._loop.close()
+        self._gc.close()
+        super().destroy_node()
 
 
 def _kind(reason: str) -> str:

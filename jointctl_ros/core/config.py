@@ -99,6 +99,12 @@ PARAMETERS: dict[str, ParamSpec] = {
         "bool",
         "joint_states and commands best-effort, keep-last 1 (default: reliable, depth 10).",
     ),
+    "loop_priority": ParamSpec(
+        0,
+        "int",
+        "SCHED_FIFO priority 1..99 of the joint-state loop thread (needs CAP_SYS_NICE or "
+        "an rtprio limit; a warning where refused); 0: normal scheduling.",
+    ),
 }
 
 #: parameters that need a restart (they define the model or the topics)
@@ -246,6 +252,8 @@ def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
     decimation = values["state_decimation"]
     if decimation < 0:
         raise ConfigError("state_decimation", decimation, "must be >= 0 (0: off)")
+    if not 0 <= values["loop_priority"] <= 99:
+        raise ConfigError("loop_priority", values["loop_priority"], "must be in 0..99 (0: off)")
     return ControllerConfig(
         urdf_source=(
             "robot_description" if values["robot_description"] else values["urdf_path"] or "iiwa"

@@ -1,0 +1,111 @@
+"""Real-time hygiene of a per-step loop: cycle-time statistics, GC pauses, SCHED_FIFO.
+
+No rclpy here: the nodes report these figures in ``/diagnostics``.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+
+class CycleStats:
+    """Cycle times [s] of a loop in a preallocated ring, summarised per report period.
+
+    Args:
+        budget: a cycle longer than this [s] is an overrun.
+        capacity: cycles held per period (older ones are overwritten, still counted).
+    """
+
+    def __init__(self, budget: float, capacity: int = 8192) -> None:
+        self.budget = budget
+        self._ring = np.zeros(capacity)
+        self._capacity = capacity
+        self._count = 0  # cycles in this period
+        self._overruns = 0
+        self._max = 0.0
+
+    def add(self, seconds: float) -> None:
+        self._ring[self._count % self._capacity] = seconds
+        self._count += 1
+        if seconds > self._max:
+            self._max = seconds
+            if seconds > self.budget:
+                self._overruns += 1
+        elif seconds > self.budget:
+            self._overruns += 1
+
+    def report(self) -> dict[str, Any]:
+        """Median, p99, max [µs] and overruns of the cycles since the last report; resets."""
+        count = self._count
+        held = self._ring[: min(count, self._capacity)]
+        out: dict[str, Any] = {
+            "cycles_in_period": count,
+            "cycle_time_median_us": round(1e6 * float(np.median(held)), 1) if count else 0.0,
+            "cycle_time_p99_us": round(1e6 * float(np.percentile(held, 99)), 1) if count else 0.0,
+            "cycle_time_max_us": round(1e6 * self._max, 1),
+            "cycle_overruns": self._overruns,
+            "cycle_budget_us": round(1e6 * self.budget, 1),
+        }
+        self._count = self._overruns = 0
+        self._max = 0.0
+        return out
+
+
+class GcWatch:
+    """Times every garbage collection of the process (gc.callbacks); frees start-up objects.
+
+    :meth:`freeze` moves everything alive after start-up into the permanent generation,
+    so that the full collections a long run still triggers do not walk it again.
+    """
+
+    def __init__(self) -> None:
+        self.collections = 0
+        self.max_pause = 0.0  # [s] over the process's life
+        self.period_max = 0.0  # [s] since the last report
+        self._start = 0.0
+        gc.callbacks.append(self._on_gc)
+
+    def _on_gc(self, phase: str, info: dict[str, Any]) -> None:
+        if phase == "start":
+            self._start = time.perf_counter()
+            return
+        pause = time.perf_counter() - self._start
+        self.collections += 1
+        self.period_max = max(self.period_max, pause)
+        self.max_pause = max(self.max_pause, pause)
+
+    def freeze(self) -> None:
+        gc.collect()
+        gc.freeze()
+
+    def report(self) -> dict[str, Any]:
+        out = {
+            "gc_collections": self.collections,
+            "gc_pause_max_us": round(1e6 * self.period_max, 1),
+            "gc_pause_max_ever_us": round(1e6 * self.max_pause, 1),
+        }
+        self.period_max = 0.0
+        return out
+
+    def close(self) -> None:
+        if self._on_gc in gc.callbacks:
+            gc.callbacks.remove(self._on_gc)
+
+
+def set_fifo_priority(priority: int) -> str | None:
+    """Give the calling thread SCHED_FIFO ``priority``; None if done, else why not."""
+    if priority <= 0:
+        return None
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        return (
+            f"SCHED_FIFO priority {priority} refused ({exc}); the loop runs with normal "
+            "scheduling (grant CAP_SYS_NICE or an rtprio limit in /etc/security/limits.conf)"
+        )
+    return None
