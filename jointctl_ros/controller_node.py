@@ -144,10 +144,13 @@ class JointSpaceController(Node):
         if not loop.wait(WAIT_TIMEOUT):
             return
         raw, skipped = loop.take_newest()
-        if raw is None:
-            return
+        if raw is not None:
+            self.skipped_states += skipped
+            self.handle_state(raw)
+
+    def handle_state(self, raw: bytes) -> None:
+        """One cycle on a serialized joint state: at most one command published."""
         start = time.perf_counter()
-        self.skipped_states += skipped
         with self._lock:
             command = self._cycle(raw)
             if command is not None:

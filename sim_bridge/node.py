@@ -2,12 +2,17 @@
 
 Thin by design: it declares the parameters, validates them into a
 :class:`~sim_bridge.config.BridgeConfig`, converts messages and calls
-:class:`~sim_bridge.simulator.Simulator`. See docs/bridge.md for the contract.
+:class:`~sim_bridge.simulator.Simulator`; when to step, and with what, is
+:class:`~sim_bridge.stepping.Stepping`. See docs/bridge.md for the contract.
 
-Threads: one SingleThreadedExecutor runs every callback. In lockstep mode all stepping
-happens in those callbacks (command arrival, lockstep timer). In realtime mode a
-dedicated stepping thread with absolute deadlines steps the physics; it shares the
-simulator and the command with the callbacks under one lock.
+Threads: the per-step traffic runs in a stepping thread of its own that waits on one
+rcl wait set holding only the command subscription
+(:class:`~jointctl_ros.ros.wait_loop.WaitLoop`) and publishes states and ``/clock`` as CDR
+bytes. Lockstep: publish the state, wait for its answer (or the lockstep timeout), step.
+Real time: absolute deadlines on the monotonic clock; commands are taken as they arrive,
+the newest one is applied at each deadline. The executor thread serves ``~/reset``,
+``~/pause``, ``~/apply_wrench`` and diagnostics; it shares the simulator and the stepping
+state with the stepping thread under one lock, so its changes land between two steps.
 """
 
 from __future__ import annotations
@@ -15,7 +20,6 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from array import array
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -29,16 +33,21 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
-from jointctl_ros.ros.lockstep import PREFIX as LOCKSTEP_PREFIX
-from jointctl_ros.ros.lockstep import answer_tag, answered_stamp
+from jointctl_ros.core.exceptions import StateError
+from jointctl_ros.ros.codec import CommandDecoder, JointStateEncoder, encode_clock
+from jointctl_ros.ros.lockstep import answer_tag
+from jointctl_ros.ros.loop_stats import CycleStats, GcWatch
 from jointctl_ros.ros.qos import LATCHED, io_qos
 from jointctl_ros.ros.runner import declare_from_table, run_node
+from jointctl_ros.ros.wait_loop import WaitLoop, raw_publisher
 from sim_bridge.config import PARAMETERS, BridgeConfig
+from sim_bridge.stepping import COMMAND, POLICY, STALE, STEP, Stepping
 
 if TYPE_CHECKING:
     from sim_bridge.simulator import Simulator
 
 NODE_NAME = "sim_bridge"
+RESYNC = 0.05  # [s] real time: this far behind (machine stalled), resync instead of bursting
 
 
 class SimBridge(Node):
@@ -55,240 +64,197 @@ class SimBridge(Node):
         self._lock = threading.RLock()
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._dt_ns = round(cfg.time_step * 1e9)
-        self._command = np.zeros(cfg.n)
-        self._last_command_wall: float | None = None  # None: never commanded
-        self._fresh = False  # a command arrived since the previous step
-        self._expected_tag = ""  # answer_tag of the last published state (lockstep)
-        self._answer_waiting = False  # lockstep: that answer arrived while paused
-        self._timed_out = False
-        self._paused = False
+        self._lockstep = cfg.mode == "lockstep"
+        self.stepping = Stepping(cfg.n, self._lockstep, cfg.command_timeout, cfg.real_time_factor)
         self._closing = False
-        self.stats = {
-            "commands_received": 0,
-            "commands_rejected": 0,
-            "lockstep_misses": 0,
-            "late_answers": 0,
-            "late_commands": 0,
-            "stale_commands": 0,
-            "timeout_steps": 0,
-            "timeouts": 0,
-            "overruns": 0,
-        }
+        self._deadline = 0.0  # lockstep: when the wait for the current answer ends
+        self._cycles = CycleStats(cfg.time_step / cfg.real_time_factor)
+        self._gc = GcWatch()
 
         # ---- topics (relative names: remapping and namespaces work)
         io = io_qos(cfg.qos_best_effort)
-        self._state_pub = self.create_publisher(JointState, "joint_states", io)
-        self._clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
+        self._publish_state_bytes = raw_publisher(self, JointState, "joint_states", io)
+        self._publish_clock = raw_publisher(self, ClockMsg, "/clock", 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._description_pub = self.create_publisher(String, "robot_description", LATCHED)
-        self.create_subscription(
-            Float64MultiArray, "effort_controller/commands", self._on_command, io
-        )
         self.create_subscription(WrenchStamped, "~/apply_wrench", self._on_wrench, 10)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/pause", self._on_pause)
         self._description_pub.publish(String(data=cfg.urdf_text))
+        self._commands = WaitLoop(self, Float64MultiArray, "effort_controller/commands", io)
+        self._decoder = CommandDecoder(cfg.n, cfg.joints)
+        self._encoder = JointStateEncoder(cfg.joints)
 
-        self._state_msg = JointState()
-        self._state_msg.name = list(cfg.joints)
-        self._clock_msg = ClockMsg()
         self._diag_last = (time.monotonic(), 0.0)
         self._next_log = time.monotonic() + cfg.log_period
         self.create_timer(cfg.diagnostics_period, self._on_diagnostics, clock=self._wall)
-
-        self._thread: threading.Thread | None = None
-        self._lockstep_timer = None
-        if cfg.mode == "lockstep":
-            self._lockstep_timer = self.create_timer(
-                cfg.lockstep_timeout, self._on_lockstep_timeout, clock=self._wall
-            )
         self.get_logger().info(
             f"simulating {cfg.urdf_source} ({', '.join(cfg.joints)}), {cfg.mode} mode, "
             f"dt={cfg.time_step} s, timeout policy {cfg.timeout_policy}; "
             "arm held at its initial position until the first command"
         )
-        self._publish_state()
-        if cfg.mode == "realtime":
-            self._thread = threading.Thread(target=self._realtime_loop, name="stepper", daemon=True)
-            self._thread.start()
+        self._gc.freeze()
+        with self._lock:
+            self._publish_state()
+            self._deadline = time.monotonic() + cfg.lockstep_timeout
+        target = self._lockstep_loop if self._lockstep else self._realtime_loop
+        self._thread = threading.Thread(target=target, name="stepper", daemon=True)
+        self._thread.start()
 
     # ------------------------------------------------------------------ stepping
-    def _now(self) -> float:
-        return time.monotonic()
-
-    def _policy_kind(self, now: float) -> str:
-        """'idle' (never commanded), 'command' or 'policy' (watchdog timed out)."""
-        if self._last_command_wall is None:
-            return "idle"
-        if now - self._last_command_wall > self.config.command_timeout:
-            if not self._timed_out:
-                self._timed_out = True
-                self.stats["timeouts"] += 1
-                self.get_logger().warning(
-                    f"no valid command for {self.config.command_timeout} s: applying timeout "
-                    f"policy '{self.config.timeout_policy}' from t = {self.sim.sim_time:.6f} s "
-                    "until the next valid command"
-                )
-            return "policy"
-        return "command"
-
     def _step(self, kind: str) -> None:
         """One physics step of the given kind, then publish. Caller holds the lock."""
         sim = self.sim
-        if kind == "idle":
-            sim.idle_step()
-        elif kind == "policy":
-            self.stats["timeout_steps"] += 1
+        if kind == COMMAND:
+            sim.step(self.stepping.command)
+        elif kind == POLICY:
             sim.step_timeout(self.config.timeout_policy, self.config.timeout_damping)
         else:
-            sim.step(self._command)
-        self._fresh = False
-        self._answer_waiting = False
-        self._publish_state()
+            sim.idle_step()
+        self.stepping.stepped(kind, self._publish_state())
 
-    def _publish_state(self) -> None:
-        # Messages are reused: building them anew costs more than the physics step.
-        ns = self.sim.step_count * self._dt_ns
-        sec, nanosec = divmod(ns, 1_000_000_000)
-        clock = self._clock_msg.clock
-        clock.sec, clock.nanosec = sec, nanosec
-        self._clock_pub.publish(self._clock_msg)
+    def _publish_state(self) -> str:
+        """Publish /clock and the state of the current step; return the state's answer tag."""
+        sec, nanosec = divmod(self.sim.step_count * self._dt_ns, 1_000_000_000)
+        self._publish_clock(encode_clock(sec, nanosec))
         q, dq, tau = self.sim.state()
-        msg = self._state_msg
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-        self._expected_tag = answer_tag(sec, nanosec)
-        msg.position = array("d", q.tobytes())
-        msg.velocity = array("d", dq.tobytes())
-        msg.effort = array("d", tau.tobytes())
-        self._state_pub.publish(msg)
+        self._publish_state_bytes(self._encoder.encode(sec, nanosec, q, dq, tau))
+        tag = answer_tag(sec, nanosec)
+        self.stepping.expected_tag = tag
+        return tag
 
-    def _on_lockstep_timeout(self) -> None:
-        """No answer within lockstep_timeout: step anyway (a miss, or the policy)."""
+    def _timeout_started(self) -> None:
+        self.get_logger().warning(
+            f"no valid command for {self.config.command_timeout} s: applying timeout "
+            f"policy '{self.config.timeout_policy}' from t = {self.sim.sim_time:.6f} s "
+            "until the next valid command"
+        )
+
+    def _take_commands(self) -> bool:
+        """Offer every waiting command in arrival order; True if one asks for a step now.
+
+        Caller holds the lock. Each is checked, so a late answer does not hide the right
+        one behind it; real time applies the newest at the next deadline.
+        """
+        step_now = False
+        take = self._commands.take
+        while (raw := take()) is not None:
+            if step_now:
+                self.stepping.counters.skipped_commands += 1
+            step_now = self._offer(raw) or step_now
+        return step_now
+
+    def handle_command(self, raw: bytes) -> None:
+        """One serialized command, as the stepping thread handles it (lockstep: it may step)."""
         with self._lock:
-            if self._paused or self._closing:
-                return
-            kind = self._policy_kind(self._now())
-            if kind == "command":
-                self.stats["lockstep_misses"] += 1
-            self._step(kind)
+            if self._offer(raw) and not self._closing:
+                self._step(COMMAND)
+                self._deadline = time.monotonic() + self.config.lockstep_timeout
+
+    def _offer(self, raw: bytes) -> bool:
+        """Decode and offer one command; True if it is the lockstep answer to step with."""
+        stepping = self.stepping
+        try:
+            data, label = self._decoder.decode(raw)
+        except StateError as exc:
+            stepping.reject()
+            line = f"rejected command on {exc}; last command kept"
+            # rclpy throttles per call site: one site per kind, so that one kind of bad
+            # command does not hide another.
+            if "non-finite" in line:
+                self.get_logger().warning(line, throttle_duration_sec=1.0)
+            elif "malformed" in line:
+                self.get_logger().warning(line, throttle_duration_sec=1.0)
+            else:
+                self.get_logger().warning(line, throttle_duration_sec=1.0)
+            return False
+        was_timed_out = stepping.timed_out
+        verdict = stepping.offer(data, label, time.monotonic(), self.sim.sim_time)
+        if verdict == STALE:
+            why = stepping.stale_reason(label, self.sim.sim_time)
+            self.get_logger().warning(
+                f"ignored a stale command on effort_controller/commands: {why}; the "
+                "watchdog keeps counting",
+                throttle_duration_sec=1.0,
+            )
+            return False
+        if was_timed_out:
+            self.get_logger().info(
+                f"valid command received: torque control resumed at t = {self.sim.sim_time:.6f} s"
+            )
+        return verdict == STEP
+
+    def _lockstep_loop(self) -> None:
+        loop = self._commands
+        timeout = self.config.lockstep_timeout
+        while not loop.stopped:
+            try:
+                with self._lock:
+                    left = self._deadline - time.monotonic()
+                    paused = self.stepping.paused
+                ready = loop.wait(None if paused else max(left, 0.0))
+                if loop.stopped:
+                    return
+                start = time.perf_counter()
+                with self._lock:
+                    if self._closing:
+                        return
+                    if ready and self._take_commands():
+                        self._step(COMMAND)
+                    elif not ready and not self.stepping.paused:
+                        if time.monotonic() < self._deadline:
+                            continue  # woken early (reset, pause): wait on
+                        due = self.stepping.lockstep_timeout(time.monotonic())
+                        if due is not None:
+                            if due[1]:
+                                self._timeout_started()
+                            self._step(due[0])
+                    else:
+                        continue
+                    self._deadline = time.monotonic() + timeout
+                    self._cycles.add(time.perf_counter() - start)
+            except Exception as exc:  # keep the process alive, say why
+                if self._closing or not self.context.ok():
+                    return  # shutting down: the publishers are gone
+                self.get_logger().error(f"step failed: {exc}", throttle_duration_sec=1.0)
 
     def _realtime_loop(self) -> None:
+        loop = self._commands
         period = self.config.time_step / self.config.real_time_factor
         deadline = time.monotonic()
-        while not self._closing:
+        while not loop.stopped:
             deadline += period
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -0.05:  # far behind (machine stalled): do not burst, resync
-                self.stats["overruns"] += 1
-                deadline = time.monotonic()
-            with self._lock:
-                if self._closing:
+            # Until the deadline, take commands as they come (their arrival times feed
+            # the watchdog); the step then uses the newest.
+            while (left := deadline - time.monotonic()) > 0:
+                if loop.wait(left):
+                    with self._lock:
+                        self._take_commands()
+                if loop.stopped:
                     return
-                if self._paused:
-                    deadline = time.monotonic()
-                    continue
-                kind = self._policy_kind(time.monotonic())
-                if kind == "command" and not self._fresh:
-                    self.stats["late_commands"] += 1
-                try:
-                    self._step(kind)
-                except Exception as exc:  # keep the process alive, say why
-                    if self._closing or not self.context.ok():
-                        return  # shutting down: the publishers are gone
-                    self.get_logger().error(f"step failed: {exc}")
+            if left < -RESYNC:
+                self.stepping.counters.overruns += 1
+                deadline = time.monotonic()
+            start = time.perf_counter()
+            try:
+                with self._lock:
+                    if self._closing:
+                        return
+                    self._take_commands()
+                    due = self.stepping.tick(time.monotonic())
+                    if due is None:  # paused
+                        deadline = time.monotonic()
+                        continue
+                    if due[1]:
+                        self._timeout_started()
+                    self._step(due[0])
+                    self._cycles.add(time.perf_counter() - start)
+            except Exception as exc:
+                if self._closing or not self.context.ok():
+                    return
+                self.get_logger().error(f"step failed: {exc}", throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------------ callbacks
-    def _on_command(self, msg: Float64MultiArray) -> None:
-        data = np.asarray(msg.data, dtype=float)
-        n = self.config.n
-        if data.shape != (n,):
-            self.stats["commands_rejected"] += 1
-            self.get_logger().warning(
-                f"rejected command on effort_controller/commands: {data.size} values, expected "
-                f"{n} (one per joint: {', '.join(self.config.joints)}); last command kept",
-                throttle_duration_sec=1.0,
-            )
-            return
-        bad = np.flatnonzero(~np.isfinite(data))
-        if bad.size:
-            self.stats["commands_rejected"] += 1
-            self.get_logger().warning(
-                f"rejected command on effort_controller/commands: non-finite value "
-                f"{data[bad[0]]} for joint {self.config.joints[bad[0]]}; last command kept",
-                throttle_duration_sec=1.0,
-            )
-            return
-        with self._lock:
-            if self._lockstep_timer is None and self._is_stale(msg):
-                return
-            self._command = data
-            self._last_command_wall = self._now()
-            self._fresh = True
-            self.stats["commands_received"] += 1
-            if self._timed_out:
-                self._timed_out = False
-                self.get_logger().info(
-                    f"valid command received: torque control resumed at t = "
-                    f"{self.sim.sim_time:.6f} s"
-                )
-            if self._lockstep_timer is not None and not self._closing:
-                if not self._answers_last_state(msg):
-                    # A late answer to an earlier state: it becomes the held command,
-                    # but the step waits for the answer to the state just published.
-                    self.stats["late_answers"] += 1
-                    return
-                if self._paused:
-                    self._answer_waiting = True  # step with it as soon as we resume
-                    return
-                self._step("command")
-                self._lockstep_timer.reset()
-
-    def _answers_last_state(self, msg: Float64MultiArray) -> bool:
-        """True if ``msg`` answers the last published state (see jointctl_ros.ros.lockstep).
-
-        An untagged command (a controller that does not label its answers) counts as the
-        answer to the last state, the plain "first command after the state" rule.
-        """
-        dims = msg.layout.dim
-        if not dims or not dims[0].label.startswith(LOCKSTEP_PREFIX):
-            return True
-        return bool(dims[0].label == self._expected_tag)
-
-    def _is_stale(self, msg: Float64MultiArray) -> bool:
-        """Real time: True (counted, warned) if a tagged command answers a state older than
-        ``command_timeout`` or one never published. Caller holds the lock.
-
-        The watchdog times the arrival of commands, but arrival is when the executor reads
-        one: a starved bridge works through its queue late, and a killed controller's
-        queued commands would otherwise keep the arm under torque control after its death
-        (seen once: 3 s). The tag says how old a command really is, in simulated time.
-        """
-        dims = msg.layout.dim
-        if not dims or dims[0].label == self._expected_tag:
-            return False  # untagged, or the answer to the latest state (the usual case)
-        answered = answered_stamp(dims[0].label)
-        if answered is None:
-            return False  # not a tag of ours: judged like an untagged command
-        now = self.sim.sim_time
-        age = (now - answered) / self.config.real_time_factor
-        if -1e-9 <= age <= self.config.command_timeout:  # tolerance: float stamps
-            return False
-        self.stats["stale_commands"] += 1
-        why = (
-            f"it answers the state of t = {answered:.6f} s, {age:.3f} s old "
-            f"(command_timeout {self.config.command_timeout} s)"
-            if age > 0
-            else f"it answers t = {answered:.6f} s, a state not yet published (now {now:.6f} s)"
-        )
-        self.get_logger().warning(
-            f"ignored a stale command on effort_controller/commands: {why}; the watchdog "
-            "keeps counting",
-            throttle_duration_sec=1.0,
-        )
-        return True
-
     def _on_wrench(self, msg: WrenchStamped) -> None:
         f, t = msg.wrench.force, msg.wrench.torque
         force, torque = (f.x, f.y, f.z), (t.x, t.y, t.z)
@@ -315,14 +281,13 @@ class SimBridge(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._lock:
             self.sim.reset()
-            if self._lockstep_timer is not None and not self._paused:
+            if self._lockstep and not self.stepping.paused:
                 # The reset state gets a stamp of its own: the controller refuses a
                 # repeated stamp, and an answer in flight for the old pose must count
                 # as late, not as the answer to the new one.
                 self.sim.idle_step()
-                self._answer_waiting = False
-                self._publish_state()  # answer this one next
-                self._lockstep_timer.reset()
+                self.stepping.reset(self._publish_state())  # answer this one next
+                self._restart_wait()
             # Lockstep: the stamp of the reset state just published; real time: the
             # simulated time of the reset, the next state follows one step later.
             stamp = self.sim.step_count * self._dt_ns * 1e-9
@@ -334,21 +299,22 @@ class SimBridge(Node):
 
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         with self._lock:
-            was = self._paused
-            self._paused = bool(request.data)
-            if was and not self._paused:
-                if self._last_command_wall is not None:  # the pause is not a timeout
-                    self._last_command_wall = self._now()
-                if self._lockstep_timer is not None:
-                    # The last state is still the one to answer: step at once if its
-                    # answer came during the pause, else keep waiting for it.
-                    if self._answer_waiting:
-                        self._step("command")
-                    self._lockstep_timer.reset()
+            paused = bool(request.data)
+            # The last state is still the one to answer: step at once if its answer came
+            # during the pause, else keep waiting for it.
+            if self.stepping.set_paused(paused, time.monotonic()):
+                self._step(COMMAND)
+            if self._lockstep and not paused:
+                self._restart_wait()
         response.success = True
-        response.message = "paused" if self._paused else "running"
+        response.message = "paused" if paused else "running"
         self.get_logger().info(f"simulation {response.message}")
         return response
+
+    def _restart_wait(self) -> None:
+        """Lockstep: the wait for the current answer starts now. Caller holds the lock."""
+        self._deadline = time.monotonic() + self.config.lockstep_timeout
+        self._commands.wake()
 
     # ------------------------------------------------------------------ diagnostics
     def diagnostics(self) -> dict[str, Any]:
@@ -358,17 +324,20 @@ class SimBridge(Node):
             sim_time = self.sim.sim_time
             rtf = (sim_time - sim0) / (now - wall0) if now > wall0 else 0.0
             self._diag_last = (now, sim_time)
+            st = self.stepping
             return {
                 "mode": self.config.mode,
                 "steps": self.sim.step_count,
                 "sim_time": round(sim_time, 6),
                 "real_time_factor": round(rtf, 4),
-                **self.stats,
-                "timeout_active": self._timed_out,
+                **st.counters.as_dict(),
+                "timeout_active": st.timed_out,
                 "timeout_policy": self.config.timeout_policy,
-                "commanded": self._last_command_wall is not None,
-                "paused": self._paused,
+                "commanded": st.last_command_wall is not None,
+                "paused": st.paused,
                 "braked": self.sim.braked,
+                **self._cycles.report(),
+                **self._gc.report(),
             }
 
     def _on_diagnostics(self) -> None:
@@ -404,8 +373,11 @@ class SimBridge(Node):
     def destroy_node(self) -> None:
         with self._lock:
             self._closing = True
-        if self._thread is not None:
-            self._thread.join(2.0)
+        self._commands.stop()
+        self._thread.join(2.0)
+        if not self._thread.is_alive():
+            self._commands.destroy()
+        self._gc.close()
         with self._lock:
             self.sim.close()
         super().destroy_node()

@@ -416,8 +416,9 @@ class CommandDecoder:
             raise StateError(
                 f"effort_controller/commands: {data.shape[0]} values, expected {self.n}{names}"
             )
-        if not math.isfinite(_add(data)):
-            i = int(np.flatnonzero(~np.isfinite(data))[0])
+        finite = np.isfinite(data)
+        if not finite.all():
+            i = int(np.flatnonzero(~finite)[0])
             joint = self.joints[i] if i < len(self.joints) else f"#{i}"
             raise StateError(
                 f"effort_controller/commands: non-finite value {data[i]} for joint {joint}"

@@ -32,7 +32,7 @@ _NS = 1_000_000_000
 
 
 def raw_publisher(
-    node: Node, msg_type: Any, topic: str, qos: QoSProfile
+    node: Node, msg_type: Any, topic: str, qos: QoSProfile | int
 ) -> Callable[[bytes], None]:
     """A publisher made on ``node``; returns its bare ``publish_raw(bytes)``.
 
@@ -100,6 +100,10 @@ class WaitLoop:
     def publisher_count(self) -> int:
         """How many publishers the subscription is matched with."""
         return int(self._sub.get_publisher_count())
+
+    def wake(self) -> None:
+        """Make the current (or next) :meth:`wait` return early, without stopping."""
+        self._guard.trigger_guard_condition()
 
     def stop(self) -> None:
         """Make :meth:`wait` return False now and from now on."""

@@ -21,6 +21,7 @@ from rclpy.context import Context
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -103,10 +104,27 @@ def context(ros_domain: int) -> Iterator[Context]:
         rclpy.shutdown(context=ctx)
 
 
+#: topics the nodes publish as CDR bytes from their loop threads: the publishing attribute
+RAW_PUBLISHED = {
+    "/effort_controller/commands": ("_publish_command", Float64MultiArray),
+    "/joint_states": ("_publish_state_bytes", JointState),
+}
+
+
 def capture(node: Node, topic: str) -> list[Any]:
     """Record every message ``node`` publishes on ``topic`` (the publisher is wrapped)."""
-    pub = next(p for p in node.publishers if p.topic_name == topic)
     sent: list[Any] = []
+    if topic in RAW_PUBLISHED:
+        attribute, msg_type = RAW_PUBLISHED[topic]
+        publish_raw = getattr(node, attribute)
+
+        def recording_raw(raw: bytes) -> None:
+            sent.append(deserialize_message(raw, msg_type))
+            publish_raw(raw)
+
+        setattr(node, attribute, recording_raw)
+        return sent
+    pub = next(p for p in node.publishers if p.topic_name == topic)
     publish = pub.publish
 
     def recording(msg: Any) -> None:
@@ -118,6 +136,12 @@ def capture(node: Node, topic: str) -> list[Any]:
 
 
 def callback(node: Node, topic: str) -> Callable[[Any], None]:
+    """The node's handler of ``topic``; the loop threads' byte handlers take the message
+    serialized, as they receive it."""
+    if isinstance(node, JointSpaceController) and topic == "/joint_states":
+        return lambda msg: node.handle_state(serialize_message(msg))
+    if isinstance(node, SimBridge) and topic == "/effort_controller/commands":
+        return lambda msg: node.handle_command(serialize_message(msg))
     return next(s for s in node.subscriptions if s.topic_name == topic).callback
 
 
@@ -320,7 +344,7 @@ def test_bridge_survives_random_commands(context: Context) -> None:
             node.sim.reset()
 
         commands()
-        print(f"\nbridge fuzz: {len(states)} states published, stats {node.stats}")
-        assert node.stats["commands_rejected"] > 0
+        print(f"\nbridge fuzz: {len(states)} states published, stats {node.stepping.counters}")
+        assert node.stepping.counters.commands_rejected > 0
     finally:
         node.destroy_node()

@@ -1,0 +1,220 @@
+"""jointctl_ros.ros.codec against rclpy.serialization, both ways.
+
+rclpy's ``serialize_message`` leaves CDR padding bytes uninitialised and returns a few
+bytes past the end of the message; so "byte-identical" is checked as: every byte of the
+codec's encoding equals rclpy's at the same offset, except padding, which the codec
+writes as zero; rclpy decodes the codec's bytes to an equal message, and the codec
+decodes rclpy's bytes to equal fields. Lengths 0..4 of names and labels cover every
+alignment of the fields after them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+
+from jointctl_ros.core.exceptions import StateError
+from jointctl_ros.ros import codec
+
+FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+# Joint names: any Unicode but NUL and surrogates (a ROS string is NUL-terminated UTF-8).
+names_text = st.text(
+    st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=6
+)
+floats = st.floats(allow_nan=False, width=64)
+stamps = st.tuples(st.integers(-(2**31), 2**31 - 1), st.integers(0, 2**32 - 1))
+
+
+def assert_same_bytes(ours: bytes, theirs: bytes) -> None:
+    assert len(theirs) >= len(ours)
+    differ = [i for i in range(len(ours)) if ours[i] != theirs[i]]
+    # Only padding may differ, and the codec zeroes padding; a data byte that differed
+    # would also break the decoding checks next to every call of this helper.
+    assert all(ours[i] == 0 for i in differ), (ours.hex(), theirs.hex())
+    assert ours[:4] == codec.ENCAPSULATION
+
+
+def joint_state(sec: int, nanosec: int, frame: str, names: list[str], p, v, e) -> JointState:
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+    msg.header.frame_id = frame
+    msg.name = names
+    msg.position, msg.velocity, msg.effort = list(p), list(v), list(e)
+    return msg
+
+
+@FAST
+@given(
+    stamps,
+    names_text,
+    st.lists(names_text, max_size=5),
+    st.lists(floats, max_size=5),
+    st.lists(floats, max_size=5),
+    st.lists(floats, max_size=5),
+)
+def test_joint_state_both_ways(stamp, frame, names, p, v, e) -> None:
+    msg = joint_state(*stamp, frame, names, p, v, e)
+    ours = codec.encode_joint_state(*stamp, names, p, v, e, frame_id=frame)
+    theirs = serialize_message(msg)
+    assert_same_bytes(ours, theirs)
+    assert deserialize_message(ours, JointState) == msg
+    for raw in (ours, theirs):
+        fields = codec.decode_joint_state(raw)
+        assert (fields.sec, fields.nanosec, fields.frame_id, fields.name) == (*stamp, frame, names)
+        for got, want in ((fields.position, p), (fields.velocity, v), (fields.effort, e)):
+            assert got.tolist() == list(want)
+
+
+@FAST
+@given(stamps, st.lists(names_text, min_size=0, max_size=5, unique=True), st.data())
+def test_joint_state_encoder_is_the_message(stamp, names, data) -> None:
+    n = len(names)
+    q, dq, tau = (np.array(data.draw(st.lists(floats, min_size=n, max_size=n))) for _ in range(3))
+    ours = codec.JointStateEncoder(names).encode(*stamp, q, dq, tau)
+    msg = joint_state(*stamp, "", names, q, dq, tau)
+    assert ours == codec.encode_joint_state(*stamp, names, q, dq, tau)
+    assert_same_bytes(ours, serialize_message(msg))
+    assert deserialize_message(ours, JointState) == msg
+
+
+@FAST
+@given(
+    st.lists(st.tuples(names_text, st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1)), max_size=3),
+    st.integers(0, 2**32 - 1),
+    st.lists(floats, max_size=6),
+)
+def test_float64_array_both_ways(dims, data_offset, data) -> None:
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=l, size=s, stride=t) for l, s, t in dims]
+    msg.layout.data_offset = data_offset
+    msg.data = data
+    dim = [codec.Dimension(*d) for d in dims]
+    ours = codec.encode_float64_array(data, dim, data_offset)
+    theirs = serialize_message(msg)
+    assert_same_bytes(ours, theirs)
+    assert deserialize_message(ours, Float64MultiArray) == msg
+    for raw in (ours, theirs):
+        fields = codec.decode_float64_array(raw)
+        assert fields.dim == dim and fields.data_offset == data_offset
+        assert fields.data.tolist() == data
+
+
+@FAST
+@given(st.integers(0, 9), names_text, st.data())
+def test_command_encoder_and_decoder(n, label, data) -> None:
+    finite = st.floats(allow_nan=False, allow_infinity=False)
+    tau = np.array(data.draw(st.lists(finite, min_size=n, max_size=n)))
+    ours = codec.CommandEncoder(n).encode(tau, label)
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=label, size=n, stride=n)]
+    msg.data = tau.tolist()
+    assert_same_bytes(ours, serialize_message(msg))
+    assert deserialize_message(ours, Float64MultiArray) == msg
+    got, got_label = codec.CommandDecoder(n).decode(serialize_message(msg))
+    assert got.tolist() == tau.tolist() and got_label == label
+
+
+@FAST
+@given(stamps, floats)
+def test_clock_and_float64(stamp, value) -> None:
+    clock = Clock(clock=Time(sec=stamp[0], nanosec=stamp[1]))
+    assert_same_bytes(codec.encode_clock(*stamp), serialize_message(clock))
+    assert deserialize_message(codec.encode_clock(*stamp), Clock) == clock
+    assert codec.decode_clock(serialize_message(clock)) == stamp
+    assert codec.encode_float64(value) == serialize_message(Float64(data=value))[:12]
+    assert codec.decode_float64(serialize_message(Float64(data=value))) == value
+
+
+# ---------------------------------------------------------------------- the decoder's checks
+JOINTS = ("j1", "j2", "j3")
+
+
+def state_bytes(names=JOINTS, p=(0.1, 0.2, 0.3), v=(1.0, 2.0, 3.0), sec=1, nanosec=5) -> bytes:
+    return codec.encode_joint_state(sec, nanosec, list(names), list(p), list(v))
+
+
+def test_decoder_maps_by_name_and_caches_the_block() -> None:
+    dec = codec.JointStateDecoder(JOINTS)
+    q, dq = dec.decode(state_bytes(("x", "j3", "j1", "j2"), (9, 3, 1, 2), (9, 30, 10, 20)))
+    assert q.tolist() == [1, 2, 3] and dq.tolist() == [10, 20, 30]
+    assert (dec.sec, dec.nanosec) == (1, 5)
+    q, _ = dec.decode(state_bytes(("x", "j3", "j1", "j2"), (9, 6, 4, 5), (0, 0, 0, 0)))
+    assert q.tolist() == [4, 5, 6]
+    q, _ = dec.decode(state_bytes())  # other names: the index is rebuilt
+    assert q.tolist() == [0.1, 0.2, 0.3]
+
+
+@pytest.mark.parametrize(
+    ("raw", "text"),
+    [
+        (state_bytes(("j1", "j2")), "controlled joint(s) 'j3' missing"),
+        (state_bytes(("j1", "j2", "j3", "j1"), (0,) * 4, (0,) * 4), "appears twice"),
+        (state_bytes(p=(0, 0)), "position has 2 values for 3 names"),
+        (state_bytes(v=()), "velocity has 0 values for 3 names"),
+        (state_bytes(v=(0, math.nan, 0)), "velocity of joint 'j2' is not finite (nan)"),
+        (state_bytes(p=(math.inf, 0, 0)), "position of joint 'j1' is not finite (inf)"),
+        (b"", "not little-endian CDR"),
+        (b"\x00\x00\x00\x00" + bytes(40), "not little-endian CDR"),
+    ],
+)
+def test_decoder_refuses_bad_states(raw: bytes, text: str) -> None:
+    with pytest.raises(StateError, match=None) as info:
+        codec.JointStateDecoder(JOINTS).decode(raw)
+    assert text in str(info.value)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.data())
+def test_malformed_bytes_raise_state_error_only(data) -> None:
+    """Truncated, cut or overwritten bytes: a StateError or a valid decoding, nothing else."""
+    good = [
+        state_bytes(),
+        codec.encode_float64_array([1.0, 2.0, 3.0], [codec.Dimension("answers:1.5", 3, 3)]),
+        codec.encode_clock(3, 4),
+    ]
+    raw = bytearray(data.draw(st.sampled_from(good)))
+    cut = data.draw(st.integers(0, len(raw)))
+    raw = raw[:cut] if data.draw(st.booleans()) else raw
+    for _ in range(data.draw(st.integers(0, 3))):
+        if raw:
+            raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
+    blob = bytes(raw)
+    decoders = [
+        codec.JointStateDecoder(JOINTS).decode,
+        codec.decode_joint_state,
+        codec.decode_float64_array,
+        codec.CommandDecoder(3).decode,
+        codec.decode_clock,
+        codec.decode_float64,
+    ]
+    for decode in decoders:
+        try:
+            decode(blob)
+        except StateError:
+            pass
+
+
+def test_wrong_counts_are_named() -> None:
+    raw = bytearray(state_bytes())
+    # The name count sits after the stamp and the 1-byte frame_id (padded to 4).
+    raw[20:24] = (1000).to_bytes(4, "little")
+    with pytest.raises(StateError, match="name claims 1000 strings"):
+        codec.JointStateDecoder(JOINTS).decode(bytes(raw))
+    command = bytearray(codec.encode_float64_array([1.0, 2.0, 3.0]))
+    command[12:16] = (10**6).to_bytes(4, "little")  # data count
+    with pytest.raises(StateError, match="data claims 1000000 values"):
+        codec.CommandDecoder(3).decode(bytes(command))
+    with pytest.raises(StateError, match="2 values, expected 3"):
+        codec.CommandDecoder(3, JOINTS).decode(codec.encode_float64_array([1.0, 2.0]))
+    with pytest.raises(StateError, match="non-finite value nan for joint j2"):
+        codec.CommandDecoder(3, JOINTS).decode(codec.encode_float64_array([1.0, math.nan, 2.0]))
