@@ -24,6 +24,7 @@ COUNTERS = (
     "commands_received",
     "commands_rejected",
     "timeout_steps",
+    "skipped_commands",
 )
 
 

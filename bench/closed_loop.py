@@ -54,6 +54,8 @@ LOCKSTEP = {
         controller_params(state_decimation=1), ns
     ),
     "echo": lambda ns: echo_command(ns),
+    # the product's lean loop without the control: the floor of the controller pair
+    "lean_echo": lambda ns: echo_command(ns, executor="lean"),
 }
 
 
@@ -100,27 +102,39 @@ def lockstep(
             "real_time_factor_median": summary(rates[name])["median"] * dt,
             "lockstep_misses": misses[name],
         }
-    for name in (n for n in names if n != "echo"):
-        per_round = [a / b for a, b in zip(rates[name], rates["echo"], strict=True)]
-        out[name]["ratio_to_echo"] = summary(per_round)["median"]
+    for base, key in (("echo", "ratio_to_echo"), ("lean_echo", "ratio_to_lean_echo")):
+        if base not in names:
+            continue
+        for name in (n for n in names if n != base):
+            per_round = [a / b for a, b in zip(rates[name], rates[base], strict=True)]
+            out[name][key] = summary(per_round)["median"]
     return out
 
 
 def realtime(
-    domain: int, rate_hz: float, counted: float, recorded: float, best_effort: bool = False
+    domain: int,
+    rate_hz: float,
+    counted: float,
+    recorded: float,
+    best_effort: bool = False,
+    answering: str = "controller",
 ) -> dict[str, Any]:
     """Late fraction from the bridge's counters (probe idle), then ages from outside.
 
     ``best_effort``: bridge and controller with ``qos_best_effort`` (keep-last 1), so a
-    slow cycle drops states instead of queueing them.
+    slow cycle drops states instead of queueing them. ``answering``: ``controller``, or
+    ``lean_echo`` for the floor pair (the same lean loops, no control).
     """
-    ns = "/rt_be" if best_effort else "/rt"
+    ns = ("/rt_be" if best_effort else "/rt") + ("" if answering == "controller" else "_lean")
     qos = {"qos_best_effort": best_effort}
     with Fleet(domain) as fleet, probe(domain, "realtime_probe") as pr:
         watch = BridgeWatch(pr, [ns])
         params = {**bridge_params("realtime", 1.0 / rate_hz), **qos}
         fleet.start(bridge_command(params, ns), "bridge_rt")
-        fleet.start(controller_command(controller_params(**qos), ns), "controller_rt")
+        if answering == "controller":
+            fleet.start(controller_command(controller_params(**qos), ns), "controller_rt")
+        else:
+            fleet.start(echo_command(ns, best_effort, executor="lean"), "lean_echo_rt")
         watch.wait_running(ns, 60.0, fleet)
         # Until the controller's first command the bridge idles; wait for commands.
         if not pr.spin_until(
@@ -140,12 +154,14 @@ def realtime(
         fleet.check_alive()
     steps = counters["steps"]
     return {
+        "answering": answering,
         "rate_hz": rate_hz,
         "qos": "best effort, depth 1" if best_effort else "reliable, depth 10",
         "counted_s": counters["wall"],
         "steps": steps,
         "achieved_rate_hz": counters["rate"],
         "late_fraction_bridge": counters["late_commands"] / steps if steps else float("nan"),
+        "skipped_commands": counters.get("skipped_commands", 0),
         "overruns": counters["overruns"],
         "timeout_steps": counters["timeout_steps"],
         "outside": recorder.result(),

@@ -6,7 +6,12 @@ SingleThreadedExecutor, a prebuilt outgoing message. Its command is zero torque,
 per position in the incoming state. The controller's extra cost over this node is the
 cost of control.
 
-Run: ``python -m bench.echo_node [--executor events] --ros-args [-r __ns:=/echo]
+``--executor lean`` serves joint_states the way both product nodes do (one rcl wait set
+in a thread of its own, CDR bytes in and out, jointctl_ros.ros.wait_loop): it reads the
+stamp and the size of the state and answers zeros labelled with the answer tag, so it is
+the floor of the product's transport, without the control.
+
+Run: ``python -m bench.echo_node [--executor events|lean] --ros-args [-r __ns:=/echo]
 [-p qos_best_effort:=true]``. ``--executor events`` spins rclpy's experimental
 EventsExecutor instead, to check whether it works in this build (docs/performance.md).
 """
@@ -16,26 +21,25 @@ from __future__ import annotations
 import sys
 from array import array
 
+import numpy as np
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+
+from jointctl_ros.core.exceptions import StateError
+from jointctl_ros.ros.codec import CommandEncoder, decode_joint_state
+from jointctl_ros.ros.lockstep import answer_tag
+from jointctl_ros.ros.qos import io_qos
+from jointctl_ros.ros.wait_loop import LoopThread, WaitLoop, raw_publisher
 
 
 class EchoNode(Node):
     def __init__(self) -> None:
         super().__init__("echo")
         best_effort = bool(self.declare_parameter("qos_best_effort", False).value)
-        if best_effort:
-            qos = QoSProfile(
-                depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT
-            )
-        else:
-            qos = QoSProfile(
-                depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE
-            )
+        qos = io_qos(best_effort)
         self._msg = Float64MultiArray()
         self._n = -1
         self._pub = self.create_publisher(Float64MultiArray, "effort_controller/commands", qos)
@@ -47,6 +51,43 @@ class EchoNode(Node):
             self._n = n
             self._msg.data = array("d", bytes(8 * n))
         self._pub.publish(self._msg)
+
+
+class LeanEchoNode(Node):
+    """The echo on the product's lean loop: bytes in, zeros with the answer tag out."""
+
+    def __init__(self) -> None:
+        super().__init__("echo")
+        qos = io_qos(bool(self.declare_parameter("qos_best_effort", False).value))
+        self._publish = raw_publisher(self, Float64MultiArray, "effort_controller/commands", qos)
+        self._encoder = CommandEncoder(0)
+        self._zeros = np.zeros(0)
+        loop = WaitLoop(self, JointState, "joint_states", qos)
+        self._thread = LoopThread(loop, self._serve, self._failed, "echo")
+        self._thread.start()
+
+    def _serve(self, loop: WaitLoop) -> None:
+        if not loop.wait(0.5):
+            return
+        raw, _ = loop.take_newest()
+        if raw is None:
+            return
+        try:
+            state = decode_joint_state(raw)
+        except StateError as exc:
+            self.get_logger().warning(str(exc), throttle_duration_sec=1.0)
+            return
+        n = state.position.shape[0]
+        if n != self._encoder.n:  # rebuilt only when the state's size changes
+            self._encoder, self._zeros = CommandEncoder(n), np.zeros(n)
+        self._publish(self._encoder.encode(self._zeros, answer_tag(state.sec, state.nanosec)))
+
+    def _failed(self, exc: BaseException) -> None:
+        self.get_logger().error(f"echo loop: {exc}", throttle_duration_sec=1.0)
+
+    def destroy_node(self) -> None:
+        self._thread.close()
+        super().destroy_node()
 
 
 def _executor(kind: str) -> Executor:
@@ -64,14 +105,15 @@ def main(args: list[str] | None = None) -> int:
         i = argv.index("--executor")
         kind = argv[i + 1]
         del argv[i : i + 2]
-    if kind not in ("single", "events"):
-        print(f"[echo] --executor must be single or events, got {kind!r}", file=sys.stderr)
+    if kind not in ("single", "events", "lean"):
+        print(f"[echo] --executor must be single, events or lean, got {kind!r}", file=sys.stderr)
         return 2
     rclpy.init(args=argv)
-    node: EchoNode | None = None
+    node: Node | None = None
     try:
-        node = EchoNode()
-        executor = _executor(kind)
+        node = LeanEchoNode() if kind == "lean" else EchoNode()
+        # The lean echo's loop thread serves joint_states; the executor idles for it.
+        executor = _executor("single" if kind == "lean" else kind)
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -1,9 +1,10 @@
-"""Where the controller's state callback spends its time, stage by stage, in process.
+"""Where the controller's cycle spends its time, stage by stage, in process.
 
-The stages of ``JointSpaceController._on_joint_state`` are timed on the real objects
-(JointStateReader, Controller and its parts, the message helpers, rclpy's serialiser),
-interleaved in rounds like every benchmark here. What it cannot see is rclpy's executor
-and the DDS write; the node-latency benchmark measures those against the echo node.
+The stages of ``JointSpaceController.handle_state`` are timed on the real objects (the
+codec, Controller and its parts, the controller-state message), interleaved in rounds
+like every benchmark here; beside them, what the typed rclpy path costs for the same
+messages (deserialize + convert, assign + serialize). What it cannot see is the wait and
+the DDS write; the node-latency benchmark measures those against the echo nodes.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from std_msgs.msg import Float64MultiArray
 from bench.stats import interleaved, summary
 from jointctl_ros.core.config import load
 from jointctl_ros.core.controller import Controller
+from jointctl_ros.ros.codec import CommandEncoder, JointStateDecoder
+from jointctl_ros.ros.lockstep import answer_tag
 from jointctl_ros.ros.messages import ControllerStateMessage, JointStateReader, doubles
 
 
@@ -51,6 +54,9 @@ def measure(robot: str, rounds: int, calls: int = 50) -> dict[str, Any]:
     wire = serialize_message(msg)
     received = deserialize_message(wire, JointState)
     q, dq = reader.read(received)
+    decoder = JointStateDecoder(config.joints)
+    decoder.decode(wire)
+    encoder = CommandEncoder(config.n)
     stamp = [0.0]
 
     def update() -> None:
@@ -72,15 +78,19 @@ def measure(robot: str, rounds: int, calls: int = 50) -> dict[str, Any]:
     assign_command()
     fill_state()
     stages: dict[str, Callable[[], Any]] = {
-        "deserialize JointState": lambda: deserialize_message(wire, JointState),
-        "reader.read": lambda: reader.read(received),
+        "decode JointState bytes (codec)": lambda: decoder.decode(wire),
+        "typed: deserialize JointState": lambda: deserialize_message(wire, JointState),
+        "typed: JointStateReader.read": lambda: reader.read(received),
         "Controller.update (all)": update,
         "update › sampler.sample": lambda: ctl.sampler.sample(stamp[0], ctl.ref),
         "update › monitor.check": lambda: ctl.monitor.check(ctl.e),
         "update › law.compute_into": lambda: ctl.law.compute_into(ctl.q, ctl.dq, ctl.ref, ctl._tau),
         "update › filter.apply": lambda: ctl.filter.apply(ctl._tau, 1e-3, out=ctl.command),
-        "command.data = doubles(τ)": assign_command,
-        "serialize command": lambda: serialize_message(command),
+        "encode command bytes with tag (codec)": lambda: encoder.encode(
+            ctl.command, answer_tag(5, 1000)
+        ),
+        "typed: command.data = doubles(τ)": assign_command,
+        "typed: serialize command": lambda: serialize_message(command),
         "controller_state fill": fill_state,
         "serialize controller_state": lambda: serialize_message(state_msg.msg),
         "lyapunov (pd_gravity only)": lambda: ctl.lyapunov(),

@@ -21,7 +21,6 @@ import yaml
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
@@ -29,17 +28,6 @@ from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
 # DDS stays on this machine, in the probe (this process) as in every child.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 CONFIG = REPO / "config"
-
-
-def io_qos(best_effort: bool = False) -> QoSProfile:
-    """The QoS of joint_states and commands, as the controller and the bridge use it."""
-    if best_effort:
-        return QoSProfile(
-            depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT
-        )
-    return QoSProfile(
-        depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE
-    )
 
 
 def config_params(robot: str, node: str) -> dict[str, Any]:

@@ -24,7 +24,6 @@ from bench import (
     machine,
     node_latency,
     pipeline,
-    proposals_ab,
     report,
 )
 from bench.events_executor_check import check as check_events_executor
@@ -64,7 +63,7 @@ FULL = Plan(
     latency_rounds=30,
     latency_burst=20,
     lockstep_rounds=4,
-    lockstep_candidates=("controller", "controller_every_cycle", "echo"),
+    lockstep_candidates=("controller", "controller_every_cycle", "echo", "lean_echo"),
     lockstep_segment=3.0,
     realtime_rates=(1000.0, 500.0),
     realtime_best_effort=True,
@@ -83,7 +82,7 @@ SMOKE = Plan(
     latency_rounds=3,
     latency_burst=5,
     lockstep_rounds=1,
-    lockstep_candidates=("controller", "echo"),
+    lockstep_candidates=("controller", "echo", "lean_echo"),
     lockstep_segment=1.0,
     realtime_rates=(1000.0,),
     realtime_best_effort=False,
@@ -117,7 +116,6 @@ def run(plan: Plan, domain: int) -> dict[str, Any]:
     results: dict[str, Any] = {"machine": machine.info(), "durations_s": {}, "failed": []}
     _timed(results, "law_compute", law_compute.run, plan.compute_subjects, plan.compute_rounds)
     _timed(results, "pipeline", pipeline.measure, "iiwa", plan.pipeline_rounds)
-    _timed(results, "proposals", proposals_ab.measure, plan.pipeline_rounds)
     _timed(
         results,
         "node_latency",
@@ -136,22 +134,28 @@ def run(plan: Plan, domain: int) -> dict[str, Any]:
         domain,
         plan.lockstep_rounds,
         plan.lockstep_segment,
+        plan.lockstep_candidates,
     )
     results["realtime"] = {}
     variants = (False, True) if plan.realtime_best_effort else (False,)
     for best_effort in variants:
         for rate in plan.realtime_rates:
-            _timed(
-                results,
-                f"{rate:g}hz" + ("/be" if best_effort else ""),
-                closed_loop.realtime,
-                domain,
-                rate,
-                plan.realtime_counted,
-                plan.realtime_recorded,
-                best_effort,
-                into=results["realtime"],
-            )
+            # The floor pair (bridge + lean echo) right after the controller pair, so both
+            # see the machine as it is then; best effort is measured for the controller only.
+            for answering in ("controller",) if best_effort else ("controller", "lean_echo"):
+                suffix = "/be" if best_effort else "/lean" if answering == "lean_echo" else ""
+                _timed(
+                    results,
+                    f"{rate:g}hz{suffix}",
+                    closed_loop.realtime,
+                    domain,
+                    rate,
+                    plan.realtime_counted,
+                    plan.realtime_recorded,
+                    best_effort,
+                    answering,
+                    into=results["realtime"],
+                )
     _timed(results, "pairs", closed_loop.pairs, domain, plan.pair_counts, plan.pair_segment)
     if plan.events_executor:
         _timed(results, "events_executor", check_events_executor, domain, 15.0, 2.0, 200)

@@ -241,8 +241,18 @@ class Demo:
         )
         self.node.create_subscription(String, f"{CONTROLLER}/status", self._on_status, latched)
         self.node.create_subscription(String, "robot_description", self._on_description, latched)
-        self.node.create_subscription(
-            JointTrajectory, f"{CONTROLLER}/controller_state", self._on_state, 50
+        # The monitor reads every controller_state in a thread of its own (lean reader:
+        # one wait set, bytes deserialized there), not through the executor.
+        from rclpy.serialization import deserialize_message
+
+        from jointctl_ros.ros.qos import deep
+        from jointctl_ros.ros.wait_loop import TopicReader
+
+        def on_state(raw: bytes) -> None:
+            self._on_state(deserialize_message(raw, JointTrajectory))
+
+        self._state_reader = TopicReader(
+            self.node, JointTrajectory, f"{CONTROLLER}/controller_state", deep(50), on_state, 1
         )
         self._goal_pub = self.node.create_publisher(
             JointTrajectory, f"{CONTROLLER}/joint_trajectory", 10
@@ -352,6 +362,7 @@ class Demo:
         )
 
     def close(self) -> None:
+        self._state_reader.close()
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)

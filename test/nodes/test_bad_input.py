@@ -150,14 +150,18 @@ def test_bad_joint_states_are_rejected_and_logged(ros_domain: int) -> None:
             )
 
         # Extra (uncontrolled) joints and another order are fine: one command per state.
+        # Each waits for its answer: a state still unread when the next arrives is skipped
+        # (the controller answers the newest), which is not what is tested here.
         before = len(rec.commands)
-        for names, q in (
-            ((*JOINTS, "gripper_joint"), (*HOME, 0.01)),
-            (tuple(reversed(JOINTS)), tuple(reversed(HOME))),
+        for i, (names, q) in enumerate(
+            (
+                ((*JOINTS, "gripper_joint"), (*HOME, 0.01)),
+                (tuple(reversed(JOINTS)), tuple(reversed(HOME))),
+            )
         ):
             driver.publish(driver.message(names=names, position=q))
             driver.t += driver.dt
-        rec.wait_commands(before + 2, 5.0)
+            rec.wait_commands(before + i + 1, 5.0)
         # The same pose in another order gives the same torque as in the controller's order.
         assert np.allclose(rec.commands[-1][1], rec.commands[-2][1], atol=1e-6)
 

@@ -13,18 +13,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from bench import report
-from bench.proposals import RawCommandEncoder, RawJointStateReader
-from bench.proposals_ab import sample_state
 from bench.stats import interleaved, summary
 from bench.synthetic_chain import chain_urdf, joint_names
-from jointctl_ros.core.exceptions import StateError
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.paths import SOURCE_ROOT as REPO
-from jointctl_ros.ros.lockstep import answer_tag
-from jointctl_ros.ros.messages import JointStateReader
 from jointctl_ros.tools.processes import ros_env
 
 
@@ -45,32 +39,6 @@ def test_interleaved_rotates_the_order_and_summary_reports_the_tail() -> None:
     s = summary(list(range(1, 101)))
     assert (s["median"], s["max"]) == (50.5, 100.0)
     assert 99.0 < s["p99"] < 100.0
-
-
-def test_raw_reader_and_encoder_agree_with_rclpy_and_the_current_reader() -> None:
-    from rclpy.serialization import deserialize_message, serialize_message
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-
-    names = [f"j{i}" for i in range(7)]
-    msg = sample_state(names)
-    raw, current = RawJointStateReader(names), JointStateReader(names)
-    t, q, dq = raw.read(serialize_message(msg))
-    q_ref, dq_ref = current.read(deserialize_message(serialize_message(msg), JointState))
-    assert t == 5.000001
-    np.testing.assert_array_equal(q, q_ref)
-    np.testing.assert_array_equal(dq, dq_ref)
-    msg.name = msg.name[:-1]  # j0 (last in the message) goes missing
-    msg.position, msg.velocity = msg.position[:-1], msg.velocity[:-1]
-    with pytest.raises(StateError, match="'j0' missing"):
-        raw.read(serialize_message(msg))
-    encoder = RawCommandEncoder(7)
-    tau = np.linspace(-3, 3, 7)
-    for sec, nanosec in ((3, 5), (1234567, 999999999)):
-        back = deserialize_message(encoder.encode(tau, answer_tag(sec, nanosec)), Float64MultiArray)
-        np.testing.assert_array_equal(back.data, tau)
-        assert back.layout.dim[0].label == answer_tag(sec, nanosec)
-        assert (back.layout.dim[0].size, back.layout.dim[0].stride) == (7, 7)
 
 
 def test_smoke_run_measures_every_section(ros_domain: int, tmp_path: Path) -> None:
@@ -104,15 +72,18 @@ def test_smoke_run_measures_every_section(ros_domain: int, tmp_path: Path) -> No
         for law in ("pd_gravity", "inverse_dynamics", "impedance"):
             assert math.isfinite(subject["speedup_vs_seed"][law])
     lat = r["node_latency"]["subjects"]["iiwa"]
-    assert lat["lost"] == {"controller": 0, "echo": 0}
+    assert lat["lost"] == {"controller": 0, "lean_echo": 0, "echo": 0}
     assert lat["wrong_size_replies"] == 0
-    assert lat["echo_us"]["median"] > 0 and lat["controller_us"]["median"] > 0
-    for name in ("controller", "echo"):
+    for name in ("controller_us", "lean_echo_us", "echo_us"):
+        assert lat[name]["median"] > 0
+    for name in ("controller", "echo", "lean_echo"):
         assert r["lockstep"][name]["steps_per_s"]["median"] > 0
     assert r["lockstep"]["controller"]["ratio_to_echo"] > 0
-    rt = r["realtime"]["1000hz"]
-    assert rt["steps"] > 0 and 0.0 <= rt["late_fraction_bridge"] <= 1.0
-    assert rt["outside"]["age_ms"]["median"] >= 0.0, rt["outside"]
+    assert r["lockstep"]["controller"]["ratio_to_lean_echo"] > 0
+    for key in ("1000hz", "1000hz/lean"):
+        rt = r["realtime"][key]
+        assert rt["steps"] > 0 and 0.0 <= rt["late_fraction_bridge"] <= 1.0
+        assert rt["outside"]["age_ms"]["median"] >= 0.0, rt["outside"]
     assert r["pairs"]["1"]["per_pair_median"] > 0
     assert r["targets"] and all(isinstance(t["met"], bool) for t in r["targets"])
     text = docs.read_text()

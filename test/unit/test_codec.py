@@ -10,7 +10,10 @@ alignment of the fields after them.
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import pytest
@@ -29,7 +32,8 @@ FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthChe
 
 # Joint names: any Unicode but NUL and surrogates (a ROS string is NUL-terminated UTF-8).
 names_text = st.text(
-    st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=6
+    st.characters(exclude_categories=["Cs"], exclude_characters="\x00"),
+    max_size=6,
 )
 floats = st.floats(allow_nan=False, width=64)
 stamps = st.tuples(st.integers(-(2**31), 2**31 - 1), st.integers(0, 2**32 - 1))
@@ -44,7 +48,9 @@ def assert_same_bytes(ours: bytes, theirs: bytes) -> None:
     assert ours[:4] == codec.ENCAPSULATION
 
 
-def joint_state(sec: int, nanosec: int, frame: str, names: list[str], p, v, e) -> JointState:
+def joint_state(
+    sec: int, nanosec: int, frame: str, names: list[str], p: Any, v: Any, e: Any
+) -> JointState:
     msg = JointState()
     msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
     msg.header.frame_id = frame
@@ -62,9 +68,17 @@ def joint_state(sec: int, nanosec: int, frame: str, names: list[str], p, v, e) -
     st.lists(floats, max_size=5),
     st.lists(floats, max_size=5),
 )
-def test_joint_state_both_ways(stamp, frame, names, p, v, e) -> None:
-    msg = joint_state(*stamp, frame, names, p, v, e)
-    ours = codec.encode_joint_state(*stamp, names, p, v, e, frame_id=frame)
+def test_joint_state_both_ways(
+    stamp: tuple[int, int],
+    frame: str,
+    names: list[str],
+    p: list[float],
+    v: list[float],
+    e: list[float],
+) -> None:
+    sec, nanosec = stamp
+    msg = joint_state(sec, nanosec, frame, names, p, v, e)
+    ours = codec.encode_joint_state(sec, nanosec, names, p, v, e, frame_id=frame)
     theirs = serialize_message(msg)
     assert_same_bytes(ours, theirs)
     assert deserialize_message(ours, JointState) == msg
@@ -77,25 +91,32 @@ def test_joint_state_both_ways(stamp, frame, names, p, v, e) -> None:
 
 @FAST
 @given(stamps, st.lists(names_text, min_size=0, max_size=5, unique=True), st.data())
-def test_joint_state_encoder_is_the_message(stamp, names, data) -> None:
+def test_joint_state_encoder_is_the_message(
+    stamp: tuple[int, int], names: list[str], data: st.DataObject
+) -> None:
     n = len(names)
+    sec, nanosec = stamp
     q, dq, tau = (np.array(data.draw(st.lists(floats, min_size=n, max_size=n))) for _ in range(3))
-    ours = codec.JointStateEncoder(names).encode(*stamp, q, dq, tau)
-    msg = joint_state(*stamp, "", names, q, dq, tau)
-    assert ours == codec.encode_joint_state(*stamp, names, q, dq, tau)
+    ours = codec.JointStateEncoder(names).encode(sec, nanosec, q, dq, tau)
+    msg = joint_state(sec, nanosec, "", names, q, dq, tau)
+    assert ours == codec.encode_joint_state(sec, nanosec, names, q, dq, tau)
     assert_same_bytes(ours, serialize_message(msg))
     assert deserialize_message(ours, JointState) == msg
 
 
 @FAST
 @given(
-    st.lists(st.tuples(names_text, st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1)), max_size=3),
+    st.lists(
+        st.tuples(names_text, st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1)), max_size=3
+    ),
     st.integers(0, 2**32 - 1),
     st.lists(floats, max_size=6),
 )
-def test_float64_array_both_ways(dims, data_offset, data) -> None:
+def test_float64_array_both_ways(
+    dims: list[tuple[str, int, int]], data_offset: int, data: list[float]
+) -> None:
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=l, size=s, stride=t) for l, s, t in dims]
+    msg.layout.dim = [MultiArrayDimension(label=a, size=b, stride=c) for a, b, c in dims]
     msg.layout.data_offset = data_offset
     msg.data = data
     dim = [codec.Dimension(*d) for d in dims]
@@ -111,7 +132,7 @@ def test_float64_array_both_ways(dims, data_offset, data) -> None:
 
 @FAST
 @given(st.integers(0, 9), names_text, st.data())
-def test_command_encoder_and_decoder(n, label, data) -> None:
+def test_command_encoder_and_decoder(n: int, label: str, data: st.DataObject) -> None:
     finite = st.floats(allow_nan=False, allow_infinity=False)
     tau = np.array(data.draw(st.lists(finite, min_size=n, max_size=n)))
     ours = codec.CommandEncoder(n).encode(tau, label)
@@ -126,7 +147,7 @@ def test_command_encoder_and_decoder(n, label, data) -> None:
 
 @FAST
 @given(stamps, floats)
-def test_clock_and_float64(stamp, value) -> None:
+def test_clock_and_float64(stamp: tuple[int, int], value: float) -> None:
     clock = Clock(clock=Time(sec=stamp[0], nanosec=stamp[1]))
     assert_same_bytes(codec.encode_clock(*stamp), serialize_message(clock))
     assert deserialize_message(codec.encode_clock(*stamp), Clock) == clock
@@ -139,7 +160,13 @@ def test_clock_and_float64(stamp, value) -> None:
 JOINTS = ("j1", "j2", "j3")
 
 
-def state_bytes(names=JOINTS, p=(0.1, 0.2, 0.3), v=(1.0, 2.0, 3.0), sec=1, nanosec=5) -> bytes:
+def state_bytes(
+    names: Sequence[str] = JOINTS,
+    p: Sequence[float] = (0.1, 0.2, 0.3),
+    v: Sequence[float] = (1.0, 2.0, 3.0),
+    sec: int = 1,
+    nanosec: int = 5,
+) -> bytes:
     return codec.encode_joint_state(sec, nanosec, list(names), list(p), list(v))
 
 
@@ -175,7 +202,7 @@ def test_decoder_refuses_bad_states(raw: bytes, text: str) -> None:
 
 @settings(max_examples=150, deadline=None)
 @given(st.data())
-def test_malformed_bytes_raise_state_error_only(data) -> None:
+def test_malformed_bytes_raise_state_error_only(data: st.DataObject) -> None:
     """Truncated, cut or overwritten bytes: a StateError or a valid decoding, nothing else."""
     good = [
         state_bytes(),
@@ -189,7 +216,7 @@ def test_malformed_bytes_raise_state_error_only(data) -> None:
         if raw:
             raw[data.draw(st.integers(0, len(raw) - 1))] = data.draw(st.integers(0, 255))
     blob = bytes(raw)
-    decoders = [
+    decoders: list[Callable[[bytes], object]] = [
         codec.JointStateDecoder(JOINTS).decode,
         codec.decode_joint_state,
         codec.decode_float64_array,
@@ -198,10 +225,8 @@ def test_malformed_bytes_raise_state_error_only(data) -> None:
         codec.decode_float64,
     ]
     for decode in decoders:
-        try:
+        with contextlib.suppress(StateError):
             decode(blob)
-        except StateError:
-            pass
 
 
 def test_wrong_counts_are_named() -> None:
