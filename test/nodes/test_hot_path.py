@@ -1,0 +1,173 @@
+"""The controller's hot path in process: changes land between cycles, whole.
+
+A driver thread feeds serialized joint states to the node's cycle (``handle_state``, the
+code its loop thread runs) back to back, while this thread hammers it with parameter
+changes (gain sets and law switches, several parameters at once) and goals. Every
+operation on the controller is logged in the order it was applied; replaying that log
+offline on a fresh :class:`Controller` must give every published command bit for bit.
+A change applied in the middle of a cycle (half a gain set, a goal half set) would give
+a command that no whole-change order produces.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+import rclpy
+from builtin_interfaces.msg import Duration
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from jointctl_ros.controller_node import JointSpaceController
+from jointctl_ros.core.controller import Controller
+from jointctl_ros.core.exceptions import TrajectoryError
+from jointctl_ros.ros.codec import CommandEncoder, encode_joint_state
+from jointctl_ros.ros.lockstep import answer_tag
+from test.support.fault_harness import HOME, JOINTS, URDF, N
+
+STATES = 1500
+GAIN_SETS = [
+    [
+        Parameter("law", value="pd_gravity"),
+        Parameter("pd_gravity.kp", value=[300.0, 500.0, 100.0, 100.0, 5.0, 3.0, 0.4]),
+        Parameter("pd_gravity.kd", value=[30.0, 50.0, 10.0, 10.0, 0.5, 0.3, 0.04]),
+    ],
+    [
+        Parameter("law", value="inverse_dynamics"),
+        Parameter("inverse_dynamics.omega", value=15.0),
+        Parameter("inverse_dynamics.zeta", value=0.9),
+    ],
+    [
+        Parameter("law", value="pd_gravity"),
+        Parameter("pd_gravity.kp", value=[600.0, 900.0, 200.0, 200.0, 6.0, 4.0, 0.5]),
+        Parameter("pd_gravity.kd", value=[60.0, 90.0, 20.0, 20.0, 0.6, 0.4, 0.05]),
+    ],
+]
+
+
+@pytest.fixture
+def context(ros_domain: int) -> Iterator[Context]:
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=ros_domain)
+    try:
+        yield ctx
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def goal(k: int) -> JointTrajectory:
+    msg = JointTrajectory()
+    msg.joint_names = list(JOINTS)
+    point = JointTrajectoryPoint()
+    point.positions = [h + 0.05 * ((k % 3) - 1) for h in HOME]
+    point.time_from_start = Duration(sec=0, nanosec=200_000_000)
+    msg.points = [point]
+    return msg
+
+
+def test_changes_land_between_cycles_whole(context: Context) -> None:
+    node = JointSpaceController(
+        context=context,
+        parameter_overrides=[
+            Parameter("urdf_path", value=URDF),
+            Parameter("joints", value=list(JOINTS)),
+            Parameter("state_timeout", value=3600.0),
+        ],
+    )
+    log: list[tuple[str, Any]] = []  # appended under the node's lock, in applied order
+    ctl = node.controller
+    first_config = node.config
+    update, apply_config, set_trajectory = ctl.update, ctl.apply_config, ctl.set_trajectory
+
+    def logged_update(stamp: float, q: Any, dq: Any, wall: float | None = None) -> Any:
+        log.append(("update", (stamp, q.copy(), dq.copy(), wall)))
+        return update(stamp, q, dq, wall)
+
+    def logged_apply(config: Any) -> None:
+        log.append(("config", config))
+        apply_config(config)
+
+    def logged_trajectory(traj: Any, now: float | None = None) -> None:
+        log.append(("goal", traj))
+        set_trajectory(traj, now)
+
+    ctl.update = logged_update  # type: ignore[method-assign,assignment]
+    ctl.apply_config = logged_apply  # type: ignore[method-assign]
+    ctl.set_trajectory = logged_trajectory  # type: ignore[method-assign]
+    sent: list[bytes] = []
+    publish = node._publish_command
+
+    def recording(raw: bytes) -> None:
+        sent.append(raw)
+        publish(raw)
+
+    node._publish_command = recording
+    rng = np.random.default_rng(3)
+    states = [
+        encode_joint_state(
+            1 + i // 1000,
+            (i % 1000) * 1_000_000,
+            list(JOINTS),
+            np.asarray(HOME) + rng.normal(0.0, 0.02, N),
+            rng.normal(0.0, 0.1, N),
+        )
+        for i in range(STATES)
+    ]
+    done = threading.Event()
+
+    def drive() -> None:
+        try:
+            for raw in states[1:]:
+                node.handle_state(raw)
+        finally:
+            done.set()
+
+    try:
+        node.handle_state(states[0])  # a state first: goals need one
+        driver = threading.Thread(target=drive, name="driver")
+        driver.start()
+        changes = 0
+        while not done.is_set():
+            result = node.set_parameters_atomically(GAIN_SETS[changes % len(GAIN_SETS)])
+            assert result.successful, result.reason
+            node._on_trajectory(goal(changes))
+            changes += 1
+        driver.join(60.0)
+        assert not driver.is_alive()
+    finally:
+        node.destroy_node()
+
+    assert changes >= 3, f"only {changes} change rounds while {STATES} states ran"
+    # Offline: the same operations in the same order, on a fresh controller.
+    reference = Controller(first_config, node.model)
+    expected: list[bytes] = []
+    encoder = CommandEncoder(N)
+    for kind, item in log:
+        if kind == "config":
+            reference.apply_config(item)
+        elif kind == "goal":
+            with contextlib.suppress(TrajectoryError):
+                reference.set_trajectory(item)
+        else:
+            stamp, q, dq, wall = item
+            tau = reference.update(stamp, q, dq, wall)
+            if tau is not None:
+                sec = round(stamp * 1e9) // 1_000_000_000
+                nanosec = round(stamp * 1e9) % 1_000_000_000
+                expected.append(encoder.encode(tau, answer_tag(sec, nanosec)))
+    assert len(sent) == len(expected) == STATES
+    mismatched = [i for i, (a, b) in enumerate(zip(sent, expected, strict=True)) if a != b]
+    assert not mismatched, (
+        f"{len(mismatched)} command(s) differ from the replay, first #{mismatched[0]}: "
+        f"{deserialize_message(sent[mismatched[0]], Float64MultiArray).data} vs "
+        f"{deserialize_message(expected[mismatched[0]], Float64MultiArray).data}"
+    )
+    assert len({raw[-8 * N :] for raw in sent}) > STATES // 2  # the commands did vary
