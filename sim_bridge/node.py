@@ -67,6 +67,7 @@ class SimBridge(Node):
         self._lockstep = cfg.mode == "lockstep"
         self.stepping = Stepping(cfg.n, self._lockstep, cfg.command_timeout, cfg.real_time_factor)
         self._closing = False
+        self._warned: dict[str, float] = {}  # kind of rejected command -> last warning
         self._deadline = 0.0  # lockstep: when the wait for the current answer ends
         self._cycles = CycleStats(cfg.time_step / cfg.real_time_factor)
         self._gc = GcWatch()
@@ -158,15 +159,16 @@ class SimBridge(Node):
             data, label = self._decoder.decode(raw)
         except StateError as exc:
             stepping.reject()
-            line = f"rejected command on {exc}; last command kept"
-            # rclpy throttles per call site: one site per kind, so that one kind of bad
-            # command does not hide another.
-            if "non-finite" in line:
-                self.get_logger().warning(line, throttle_duration_sec=1.0)
-            elif "malformed" in line:
-                self.get_logger().warning(line, throttle_duration_sec=1.0)
-            else:
-                self.get_logger().warning(line, throttle_duration_sec=1.0)
+            # Throttled per kind, not per call site: one kind of bad command must not hide
+            # another.
+            text = str(exc)
+            kind = (
+                "non-finite" if "non-finite" in text else "malformed" if "malformed" in text else ""
+            )
+            now = time.monotonic()
+            if now - self._warned.get(kind, -1e9) >= 1.0:
+                self._warned[kind] = now
+                self.get_logger().warning(f"rejected command on {text}; last command kept")
             return False
         was_timed_out = stepping.timed_out
         verdict = stepping.offer(data, label, time.monotonic(), self.sim.sim_time)
@@ -374,7 +376,7 @@ class SimBridge(Node):
         with self._lock:
             self._closing = True
         self._commands.stop()
-        self._thread.join(2.0)
+        self._thread.join(5.0)  # it must not outlive the node (see LoopThread.close)
         if not self._thread.is_alive():
             self._commands.destroy()
         self._gc.close()

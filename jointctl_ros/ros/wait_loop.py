@@ -16,6 +16,7 @@ its own thread.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Callable
@@ -58,6 +59,7 @@ class WaitLoop:
     def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> None:
         check_is_valid_msg_type(msg_type)  # loads the type support the rcl layer needs
         self._msg_type = msg_type
+        self._context = node.context
         context = node.context.handle
         with node.handle:
             self._sub = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
@@ -72,6 +74,9 @@ class WaitLoop:
         Returns True if the subscription has data; False on a timeout or once stopped.
         """
         if self.stopped:
+            return False
+        if not self._context.ok():
+            self.stopped = True  # shut down (a signal): nothing more will arrive
             return False
         ws = self._wait_set
         ws.clear_entities()
@@ -108,14 +113,17 @@ class WaitLoop:
     def stop(self) -> None:
         """Make :meth:`wait` return False now and from now on."""
         self.stopped = True
-        self._guard.trigger_guard_condition()
+        # The context may be shut down already (a signal): then the wait ends by itself
+        # (stopped is checked after every wait, at the latest after its timeout).
+        with contextlib.suppress(Exception):
+            self._guard.trigger_guard_condition()
 
     def destroy(self) -> None:
         """Free the rcl entities; the waiting thread must have left :meth:`wait`."""
         self.stopped = True
-        self._sub.destroy_when_not_in_use()
-        self._guard.destroy_when_not_in_use()
-        self._wait_set.destroy_when_not_in_use()
+        for entity in (self._sub, self._guard, self._wait_set):
+            with contextlib.suppress(Exception):
+                entity.destroy_when_not_in_use()
 
 
 class LoopThread:
@@ -160,7 +168,9 @@ class LoopThread:
     def ident(self) -> int | None:
         return self._thread.native_id
 
-    def close(self, timeout: float = 2.0) -> None:
+    def close(self, timeout: float = 5.0) -> None:
+        """Stop the loop and join its thread; the thread must not outlive the node (a
+        daemon thread still inside rcl at interpreter exit aborts the process)."""
         self.loop.stop()
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout)
