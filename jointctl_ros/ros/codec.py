@@ -252,6 +252,9 @@ class JointStateDecoder:
             StateError: malformed bytes, a controlled joint missing, a name twice, a field
                 of the wrong length or a value NaN/Inf; the message says which.
         """
+        fast = self._fast(raw)
+        if fast is not None:
+            return fast
         r = _open(raw, "joint_states")
         self.sec, self.nanosec = r.stamp("header.stamp")
         r.string("header.frame_id")
@@ -288,6 +291,51 @@ class JointStateDecoder:
                     f"({values[i]})"
                 )
         return self.q, self.dq
+
+    def _fast(self, raw: bytes) -> tuple[np.ndarray, np.ndarray] | None:
+        """The steady case in a few calls: known names, lengths right, all finite.
+
+        None for anything else (or any doubt); :meth:`decode`'s checked path then gives
+        the answer or the precise error.
+        """
+        block = self._block
+        count = self._count
+        if not (block and count) or raw[:2] not in _LE_ENCAPSULATIONS:
+            return None
+        try:
+            sec, nanosec = _STAMP.unpack_from(raw, 4)
+            start = 16 + _U32.unpack_from(raw, 12)[0]
+            start += _pad(start, 4)
+            if not raw.startswith(block, start):
+                return None
+            offset = start + len(block)
+            offset += _pad(offset, 4)
+            if _U32.unpack_from(raw, offset)[0] != count:
+                return None
+            offset += 4
+            offset += _pad(offset, 8)
+            position = np.frombuffer(raw, "<f8", count, offset)
+            offset += 8 * count
+            offset += _pad(offset, 4)
+            if _U32.unpack_from(raw, offset)[0] != count:
+                return None
+            offset += 4
+            offset += _pad(offset, 8)
+            velocity = np.frombuffer(raw, "<f8", count, offset)
+            offset += 8 * count
+            offset += _pad(offset, 4)
+            effort = _U32.unpack_from(raw, offset)[0]
+            if effort and effort > (len(raw) - offset - 4) // 8:
+                return None
+        except (struct.error, ValueError):
+            return None
+        q, dq = self.q, self.dq
+        np.take(position, self._index, out=q)
+        np.take(velocity, self._index, out=dq)
+        if not math.isfinite(_add(q) + _add(dq)):
+            return None
+        self.sec, self.nanosec = sec, nanosec
+        return q, dq
 
     @property
     def stamp(self) -> float:

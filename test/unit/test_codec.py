@@ -243,3 +243,29 @@ def test_wrong_counts_are_named() -> None:
         codec.CommandDecoder(3, JOINTS).decode(codec.encode_float64_array([1.0, 2.0]))
     with pytest.raises(StateError, match="non-finite value nan for joint j2"):
         codec.CommandDecoder(3, JOINTS).decode(codec.encode_float64_array([1.0, math.nan, 2.0]))
+
+
+@FAST
+@given(st.permutations(JOINTS), st.data(), names_text)
+def test_decoder_fast_path_equals_the_checked_path(
+    order: list[str], data: st.DataObject, frame: str
+) -> None:
+    """The second state with the same names takes the fast path: same values, same errors."""
+    finite = st.floats(allow_nan=False, allow_infinity=False)
+    dec = codec.JointStateDecoder(JOINTS)
+    dec.decode(codec.encode_joint_state(0, 0, order, [0.0] * 3, [0.0] * 3, frame_id=frame))
+    p = data.draw(st.lists(st.one_of(finite, st.just(math.nan)), min_size=3, max_size=3))
+    v = data.draw(st.lists(finite, min_size=data.draw(st.sampled_from([0, 3, 3])), max_size=3))
+    e = data.draw(st.lists(finite, max_size=4))
+    raw = codec.encode_joint_state(7, 9, order, p, v, e, frame_id=frame)
+    fresh = codec.JointStateDecoder(JOINTS)
+    outcomes: list[Any] = []
+    for decoder in (dec, fresh):
+        try:
+            q, dq = decoder.decode(raw)
+            outcomes.append((q.tolist(), dq.tolist(), decoder.sec, decoder.nanosec))
+        except StateError as exc:
+            outcomes.append(str(exc))
+    assert outcomes[0] == outcomes[1]
+    if not isinstance(outcomes[0], str):
+        assert outcomes[0][0] == [p[order.index(j)] for j in JOINTS]
