@@ -223,6 +223,35 @@ class JointStateEncoder:
         )
 
 
+def joint_index(joint_names: Sequence[str], names: Sequence[str]) -> list[int]:
+    """Where each of ``joint_names`` is in a message's ``names``.
+
+    Raises:
+        StateError: a controlled joint is missing, or a name appears twice.
+    """
+    lookup = {name: i for i, name in enumerate(names)}
+    missing = [name for name in joint_names if name not in lookup]
+    if missing:
+        raise StateError(
+            f"joint_states: controlled joint(s) {', '.join(map(repr, missing))} missing "
+            f"(message names: {', '.join(names) or 'none'})"
+        )
+    if len(lookup) != len(names):
+        raise StateError("joint_states: a joint name appears twice")
+    return [lookup[name] for name in joint_names]
+
+
+def check_finite_state(joint_names: Sequence[str], q: np.ndarray, dq: np.ndarray) -> None:
+    """Raise a StateError naming the first NaN/Inf of q, then of q̇ (in joint order)."""
+    for field, values in (("position", q), ("velocity", dq)):
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            i = int(bad[0])
+            raise StateError(
+                f"joint_states: {field} of joint {joint_names[i]!r} is not finite ({values[i]})"
+            )
+
+
 class JointStateDecoder:
     """JointState bytes -> stamp, q [rad], q̇ [rad/s] in the controller's joint order.
 
@@ -281,15 +310,8 @@ class JointStateDecoder:
             )
         np.take(position, self._index, out=self.q)
         np.take(velocity, self._index, out=self.dq)
-        if math.isfinite(_add(self.q) + _add(self.dq)):
-            return self.q, self.dq
-        for field, values in (("position", self.q), ("velocity", self.dq)):
-            if not np.all(np.isfinite(values)):
-                i = int(np.flatnonzero(~np.isfinite(values))[0])
-                raise StateError(
-                    f"joint_states: {field} of joint {self.joint_names[i]!r} is not finite "
-                    f"({values[i]})"
-                )
+        if not math.isfinite(_add(self.q) + _add(self.dq)):
+            check_finite_state(self.joint_names, self.q, self.dq)
         return self.q, self.dq
 
     def _fast(self, raw: bytes) -> tuple[np.ndarray, np.ndarray] | None:
@@ -309,20 +331,16 @@ class JointStateDecoder:
             if not raw.startswith(block, start):
                 return None
             offset = start + len(block)
-            offset += _pad(offset, 4)
-            if _U32.unpack_from(raw, offset)[0] != count:
-                return None
-            offset += 4
-            offset += _pad(offset, 8)
-            position = np.frombuffer(raw, "<f8", count, offset)
-            offset += 8 * count
-            offset += _pad(offset, 4)
-            if _U32.unpack_from(raw, offset)[0] != count:
-                return None
-            offset += 4
-            offset += _pad(offset, 8)
-            velocity = np.frombuffer(raw, "<f8", count, offset)
-            offset += 8 * count
+            fields = []
+            for _ in range(2):  # position, velocity: count, then the doubles
+                offset += _pad(offset, 4)
+                if _U32.unpack_from(raw, offset)[0] != count:
+                    return None
+                offset += 4
+                offset += _pad(offset, 8)
+                fields.append(np.frombuffer(raw, "<f8", count, offset))
+                offset += 8 * count
+            position, velocity = fields
             offset += _pad(offset, 4)
             effort = _U32.unpack_from(raw, offset)[0]
             if effort and effort > (len(raw) - offset - 4) // 8:
@@ -349,16 +367,7 @@ class JointStateDecoder:
         if count > len(r.raw) // 4:
             raise r.fail(f"name claims {count} strings, more than the bytes hold")
         names = [r.string(f"name[{i}]") for i in range(count)]
-        lookup = {name: i for i, name in enumerate(names)}
-        missing = [name for name in self.joint_names if name not in lookup]
-        if missing:
-            raise StateError(
-                f"joint_states: controlled joint(s) {', '.join(map(repr, missing))} missing "
-                f"(message names: {', '.join(names) or 'none'})"
-            )
-        if len(lookup) != len(names):
-            raise StateError("joint_states: a joint name appears twice")
-        self._index[:] = [lookup[name] for name in self.joint_names]
+        self._index[:] = joint_index(self.joint_names, names)
         self._count = count
         self._block = r.raw[start : r.offset]
 

@@ -19,6 +19,7 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.core.exceptions import StateError
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
+from jointctl_ros.ros.codec import check_finite_state, joint_index
 
 _add = np.add.reduce
 
@@ -79,30 +80,13 @@ class JointStateReader:
             )
         np.take(position, self._index, out=self.q)
         np.take(velocity, self._index, out=self.dq)
-        if math.isfinite(_add(self.q) + _add(self.dq)):  # one reduction each, usually
-            return self.q, self.dq
-        for field, values in (("position", self.q), ("velocity", self.dq)):
-            if not np.all(np.isfinite(values)):
-                i = int(np.flatnonzero(~np.isfinite(values))[0])
-                raise StateError(
-                    f"joint_states: {field} of joint {self.joint_names[i]!r} is not finite "
-                    f"({values[i]})"
-                )
+        if not math.isfinite(_add(self.q) + _add(self.dq)):  # one reduction each, usually
+            check_finite_state(self.joint_names, self.q, self.dq)
         return self.q, self.dq
 
     def _rebuild(self, names: Sequence[str]) -> None:
-        lookup = {name: i for i, name in enumerate(names)}
-        missing = [name for name in self.joint_names if name not in lookup]
-        if missing:
-            self._names = None  # keep checking: the next message may be complete
-            raise StateError(
-                f"joint_states: controlled joint(s) {', '.join(map(repr, missing))} missing "
-                f"(message names: {', '.join(names) or 'none'})"
-            )
-        if len(lookup) != len(names):
-            self._names = None
-            raise StateError("joint_states: a joint name appears twice")
-        self._index[:] = [lookup[name] for name in self.joint_names]
+        self._names = None  # until the new names pass the checks
+        self._index[:] = joint_index(self.joint_names, names)
         self._names = list(names)
 
 

@@ -13,12 +13,9 @@ from __future__ import annotations
 
 import contextlib
 import threading
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
-import pytest
-import rclpy
 from builtin_interfaces.msg import Duration
 from rclpy.context import Context
 from rclpy.parameter import Parameter
@@ -31,6 +28,7 @@ from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.exceptions import TrajectoryError
 from jointctl_ros.ros.codec import CommandEncoder, encode_joint_state
 from jointctl_ros.ros.lockstep import answer_tag
+from test.nodes.test_fuzz import context  # noqa: F401  (the in-process node's context)
 from test.support.fault_harness import HOME, JOINTS, URDF, N
 
 STATES = 1500
@@ -53,16 +51,6 @@ GAIN_SETS = [
 ]
 
 
-@pytest.fixture
-def context(ros_domain: int) -> Iterator[Context]:
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
-    try:
-        yield ctx
-    finally:
-        rclpy.shutdown(context=ctx)
-
-
 def goal(k: int) -> JointTrajectory:
     msg = JointTrajectory()
     msg.joint_names = list(JOINTS)
@@ -73,7 +61,7 @@ def goal(k: int) -> JointTrajectory:
     return msg
 
 
-def test_changes_land_between_cycles_whole(context: Context) -> None:
+def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F811
     node = JointSpaceController(
         context=context,
         parameter_overrides=[
