@@ -33,10 +33,10 @@ from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
 
+from jointctl_ros.core.lockstep import answered_stamp
 from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments.motions import move, via_points
 from jointctl_ros.ros.background_node import BackgroundNode
-from jointctl_ros.ros.lockstep import answered_stamp
 from jointctl_ros.ros.qos import LATCHED, deep
 from jointctl_ros.ros.stamps import seconds_of
 from jointctl_ros.tools import netlab

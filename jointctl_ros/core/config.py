@@ -118,6 +118,12 @@ PARAMETERS: dict[str, ParamSpec] = {
         "Time [s] after a goal's last point to meet its goal tolerance, ≥ 0 (0: no limit).",
         True,
     ),
+    "loop_priority": ParamSpec(
+        0,
+        "int",
+        "SCHED_FIFO priority 1..99 of the joint-state loop thread (needs CAP_SYS_NICE or "
+        "an rtprio limit; a warning where refused); 0: normal scheduling.",
+    ),
 }
 
 #: per-joint parameters constraints.<joint>.trajectory / .goal (declared once the joints
@@ -315,6 +321,8 @@ def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
     monitor_rate = values["action_monitor_rate"]
     if not (math.isfinite(monitor_rate) and 0 < monitor_rate <= 1000):
         raise ConfigError("action_monitor_rate", monitor_rate, "must be > 0 and <= 1000 Hz")
+    if not 0 <= values["loop_priority"] <= 99:
+        raise ConfigError("loop_priority", values["loop_priority"], "must be in 0..99 (0: off)")
     return ControllerConfig(
         urdf_source=(
             "robot_description" if values["robot_description"] else values["urdf_path"] or "iiwa"

@@ -1,4 +1,5 @@
-"""builtin_interfaces Time/Duration <-> seconds, the one place a stamp is split.
+"""Stamps <-> seconds (builtin_interfaces Time/Duration, or their two fields): the one
+place a stamp is split or joined.
 
 Seconds are rounded to whole nanoseconds once, so ``seconds_of(to_time(t))`` is ``t`` to
 within 0.5 ns and two stamps built from the same float are equal field by field (the
@@ -9,11 +10,11 @@ from __future__ import annotations
 
 from builtin_interfaces.msg import Duration, Time
 
-_NS_PER_S = 1_000_000_000
+from jointctl_ros.core.nanoseconds import NS_PER_S, seconds_from, split_ns
 
 
 def _split(seconds: float) -> tuple[int, int]:
-    return divmod(round(seconds * _NS_PER_S), _NS_PER_S)
+    return split_ns(round(seconds * NS_PER_S))
 
 
 def to_time(seconds: float) -> Time:
@@ -30,4 +31,4 @@ def to_duration(seconds: float) -> Duration:
 
 def seconds_of(stamp: Time | Duration) -> float:
     """A Time or Duration (or anything with ``sec``/``nanosec``) in seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
+    return seconds_from(stamp.sec, stamp.nanosec)

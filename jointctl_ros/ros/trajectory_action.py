@@ -14,6 +14,7 @@ docs/controller.md.
 from __future__ import annotations
 
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Any
 
@@ -40,7 +41,7 @@ from jointctl_ros.core.trajectory.tolerances import (
     with_overrides,
 )
 from jointctl_ros.ros.messages import doubles, trajectory_from_msg
-from jointctl_ros.ros.stamps import seconds_of
+from jointctl_ros.ros.stamps import seconds_of, to_time
 
 ACTION_NAME = "~/follow_joint_trajectory"
 Result = FollowJointTrajectory.Result
@@ -123,13 +124,21 @@ class TrajectoryAction:
         controller: the node's core controller.
         rate: feedback and goal-end check rate [Hz] (``action_monitor_rate``).
         on_change: called when a goal (action or topic) starts or ends, for ``~/status``.
+        lock: held by the node's joint-state loop for each cycle; every read or change of
+            the controller here takes it, so a goal lands between two cycles, whole.
     """
 
     def __init__(
-        self, node: Node, controller: Controller, rate: float, on_change: Callable[[], None]
+        self,
+        node: Node,
+        controller: Controller,
+        rate: float,
+        on_change: Callable[[], None],
+        lock: AbstractContextManager[Any],
     ) -> None:
         self._node = node
         self._ctrl = controller
+        self._lock = lock
         self._on_change = on_change
         self._running: dict[int, _Running] = {}
         self._last_goal: tuple[int, bool] = (0, False)
@@ -153,8 +162,9 @@ class TrajectoryAction:
     async def _execute(self, handle: ServerGoalHandle) -> Any:
         ctrl = self._ctrl
         try:
-            traj, tolerances = goal_from_msg(handle.request, ctrl)
-            goal_id = ctrl.set_trajectory(traj, tolerances=tolerances)
+            with self._lock:
+                traj, tolerances = goal_from_msg(handle.request, ctrl)
+                goal_id = ctrl.set_trajectory(traj, tolerances=tolerances)
         except (InvalidGoalError, TrajectoryError) as exc:
             code = exc.code if isinstance(exc, InvalidGoalError) else INVALID_GOAL
             self._node.get_logger().warning(f"follow_joint_trajectory goal refused: {exc}")
@@ -163,7 +173,8 @@ class TrajectoryAction:
             return Result(error_code=code, error_string=str(exc))
         done = Future()
         self._running[goal_id] = _Running(handle, done)
-        self._tick_status()
+        with self._lock:
+            self._tick_status()
         outcome: Outcome = await done
         del self._running[goal_id]
         if outcome.state == "succeeded":
@@ -179,15 +190,20 @@ class TrajectoryAction:
         return Result(error_code=outcome.code, error_string=outcome.message)
 
     def _on_cancel(self, handle: ServerGoalHandle) -> CancelResponse:
-        for goal_id, running in self._running.items():
-            if running.handle is handle and self._ctrl.outcome(goal_id) is None:
-                what = self._ctrl.cancel(goal_id)
-                self._node.get_logger().info(f"follow_joint_trajectory goal canceled: {what}")
-                return CancelResponse.ACCEPT
+        with self._lock:
+            for goal_id, running in self._running.items():
+                if running.handle is handle and self._ctrl.outcome(goal_id) is None:
+                    what = self._ctrl.cancel(goal_id)
+                    self._node.get_logger().info(f"follow_joint_trajectory goal canceled: {what}")
+                    return CancelResponse.ACCEPT
         return CancelResponse.REJECT
 
     # ------------------------------------------------------------------ monitoring
     def _on_tick(self) -> None:
+        with self._lock:
+            self._check_goals()
+
+    def _check_goals(self) -> None:
         ctrl = self._ctrl
         for goal_id, running in list(self._running.items()):
             if running.done.done():
@@ -212,8 +228,7 @@ class TrajectoryAction:
     def _fill_feedback(self) -> Any:
         c, fb = self._ctrl, self._feedback
         if c.last_stamp is not None:
-            sec = int(c.last_stamp // 1)
-            fb.header.stamp.sec, fb.header.stamp.nanosec = sec, int((c.last_stamp - sec) * 1e9)
+            fb.header.stamp = to_time(c.last_stamp)
         ref = c.ref
         fb.desired.positions, fb.desired.velocities = doubles(ref.q), doubles(ref.dq)
         fb.desired.accelerations = doubles(ref.ddq)

@@ -36,6 +36,7 @@ import yaml
 from jointctl_ros import version_text
 from jointctl_ros.core.laws import LAWS
 from jointctl_ros.paths import PACKAGE, SOURCE_ROOT, is_source_checkout
+from jointctl_ros.ros.stamps import seconds_of
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
 
 ROBOT_CONFIGS = ("iiwa", "panda")
@@ -255,8 +256,18 @@ class Demo:
         )
         self.node.create_subscription(String, f"{CONTROLLER}/status", self._on_status, latched)
         self.node.create_subscription(String, "robot_description", self._on_description, latched)
-        self.node.create_subscription(
-            JointTrajectory, f"{CONTROLLER}/controller_state", self._on_state, 50
+        # The monitor reads every controller_state in a thread of its own (lean reader:
+        # one wait set, bytes deserialized there), not through the executor.
+        from rclpy.serialization import deserialize_message
+
+        from jointctl_ros.ros.qos import deep
+        from jointctl_ros.ros.wait_loop import TopicReader
+
+        def on_state(raw: bytes) -> None:
+            self._on_state(deserialize_message(raw, JointTrajectory))
+
+        self._state_reader = TopicReader(
+            self.node, JointTrajectory, f"{CONTROLLER}/controller_state", deep(50), on_state, 1
         )
         self._goal_pub = self.node.create_publisher(
             JointTrajectory, f"{CONTROLLER}/joint_trajectory", 10
@@ -285,7 +296,7 @@ class Demo:
         self._description = msg.data
 
     def _on_state(self, msg: Any) -> None:
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        t = seconds_of(msg.header.stamp)
         ref, _fb, err, out = msg.points[:4]
         e = [abs(x) for x in err.positions]
         sq = sum(x * x for x in e) / max(len(e), 1)
@@ -366,6 +377,7 @@ class Demo:
         )
 
     def close(self) -> None:
+        self._state_reader.close()
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         self._rclpy.try_shutdown(context=self.context)

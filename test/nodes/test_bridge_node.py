@@ -30,10 +30,10 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import SetBool, Trigger
 
 from jointctl_ros.core.exceptions import ConfigError
+from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.robots import default_joints, urdf_path
 from jointctl_ros.paths import SOURCE_ROOT
-from jointctl_ros.ros.lockstep import answer_tag
 from jointctl_ros.ros.stamps import seconds_of, to_time
 from jointctl_ros.tools.processes import NodeProcess
 from sim_bridge.config import PARAMETERS, BridgeConfig
@@ -239,7 +239,7 @@ def test_bad_commands_are_rejected_and_huge_ones_clamped(ros_domain: int) -> Non
 
 # ---------------------------------------------------------------------- lockstep
 def tagged(tau: npt.ArrayLike, label: str) -> Float64MultiArray:
-    """A command labelled (jointctl_ros.ros.lockstep) as the answer to one state."""
+    """A command labelled (jointctl_ros.core.lockstep) as the answer to one state."""
     data = np.asarray(tau, dtype=float).tolist()
     cmd = Float64MultiArray(data=data)
     cmd.layout.dim = [MultiArrayDimension(label=label, size=len(data), stride=len(data))]

@@ -31,7 +31,7 @@ from std_msgs.msg import Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from jointctl_ros.ros.lockstep import answered_stamp
+from jointctl_ros.core.lockstep import answered_stamp
 from jointctl_ros.ros.parameter_msgs import set_parameters_request
 from jointctl_ros.ros.qos import LATCHED, deep
 from jointctl_ros.ros.stamps import seconds_of
@@ -124,7 +124,7 @@ class Recorder:
         self.states_topic = f"{ns}/{JOINT_STATES}" if ns else JOINT_STATES
         self.lyapunov: list[float] = []
         self.commands: list[tuple[float, np.ndarray]] = []
-        #: the stamp [s] each tagged command answers (jointctl_ros.ros.lockstep), in order
+        #: the stamp [s] each tagged command answers (jointctl_ros.core.lockstep), in order
         self.answered: list[float] = []
         self.states: list[StateSample] = []
         self.statuses: list[tuple[float, Status]] = []

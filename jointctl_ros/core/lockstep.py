@@ -10,6 +10,8 @@ layout (ros2_control's forward command controllers do) see an ordinary command.
 
 from __future__ import annotations
 
+from jointctl_ros.core.nanoseconds import seconds_from
+
 PREFIX = "answers:"
 
 
@@ -25,4 +27,4 @@ def answered_stamp(label: str) -> float | None:
     sec, dot, nanosec = label[len(PREFIX) :].partition(".")
     if not (dot and sec.isdigit() and nanosec.isdigit()):
         return None
-    return int(sec) + int(nanosec) * 1e-9
+    return seconds_from(int(sec), int(nanosec))
