@@ -16,7 +16,10 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
 
+from jointctl_ros.ros.wait_loop import TopicReader
 from jointctl_ros.tools.processes import keep_dds_local
 
 T = TypeVar("T")
@@ -41,6 +44,7 @@ class BackgroundNode:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._cond = threading.Condition()
+        self._readers: list[TopicReader[None]] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
         self._thread.start()
@@ -55,6 +59,23 @@ class BackgroundNode:
                 return
             with self._cond:
                 self._cond.notify_all()
+
+    def read_topic(
+        self, msg_type: Any, topic: str, callback: Callable[[Any], None], qos: QoSProfile
+    ) -> TopicReader[None]:
+        """Hand every message of ``topic`` to ``callback``, from a reader thread of its own.
+
+        The reader waits on a wait set holding only its subscription (not the executor),
+        so a recorder keeps up with a loop at 1 kHz and more; ``callback`` runs in that
+        thread. Closed with the node.
+        """
+
+        def deliver(raw: bytes) -> None:
+            callback(deserialize_message(raw, msg_type))
+
+        reader: TopicReader[None] = TopicReader(self.node, msg_type, topic, qos, deliver, keep=0)
+        self._readers.append(reader)
+        return reader
 
     def wait_for(self, predicate: Callable[[], T | None], timeout: float, what: str = "") -> T:
         """Wait until ``predicate()`` is truthy (wall ``timeout`` [s]) and return it."""
@@ -89,6 +110,8 @@ class BackgroundNode:
     def close(self) -> None:
         # Stop the spin thread before destroying what it waits on: an executor shut down
         # under a running spin_once raises InvalidHandle from its guard condition.
+        for reader in self._readers:
+            reader.close()
         self._stop.set()
         self._thread.join(5.0)
         self.executor.shutdown(timeout_sec=1.0)

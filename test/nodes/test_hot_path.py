@@ -30,7 +30,7 @@ from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.ros.codec import CommandEncoder, encode_joint_state
 from jointctl_ros.ros.stamps import to_time
 from test.nodes.test_fuzz import context  # noqa: F401  (the in-process node's context)
-from test.support.fault_harness import HOME, JOINTS, URDF, N
+from test.support.names import HOME, JOINTS, URDF, N
 
 STATES = 1500
 GAIN_SETS = [

@@ -136,7 +136,7 @@ class Recorder:
     def _listen(
         self, msg_type: Any, topic: str, callback: Callable[[Any], None], qos: QoSProfile
     ) -> Recorder:
-        self.client.node.create_subscription(msg_type, topic, callback, qos)
+        self.client.read_topic(msg_type, topic, callback, qos)
         return self
 
     def listen_commands(self) -> Recorder:

@@ -128,10 +128,27 @@ def at_rest(loop: Loop, seconds: float = 0.3) -> tuple[np.ndarray, float]:
     return q[-1], float(np.abs(q - q[0]).max())
 
 
+def wait_for_rest(loop: Loop, speed: float = 0.01, samples: int = 200) -> None:
+    """Wait until ``samples`` consecutive joint states show every |q̇| < ``speed`` [rad/s].
+
+    The lockstep loop runs faster than real time, so a push cleared from the test lands
+    an unknown (wall-clock) while after the abort; rest is what the hold must reach.
+    """
+    rec = loop.recorder
+
+    def resting() -> bool:
+        recent = rec.states[-samples:]
+        return len(recent) == samples and all(np.abs(s.dq).max() < speed for s in recent)
+
+    rec.client.wait_for(resting, WALL_PER_SIM * 5.0 + 20.0, f"the arm at rest (< {speed} rad/s)")
+
+
 def assert_holds(loop: Loop, settle: float = 0.4, seconds: float = 0.2) -> np.ndarray:
-    """After ``settle`` [s]: the reference stays put and the arm rests on it; returns q."""
+    """After ``settle`` [s] and at rest: the reference stays put and the arm rests on it;
+    returns q."""
     rec = loop.recorder
     rec.wait_sim_time(rec.sim_time + settle)
+    wait_for_rest(loop)
     q, drift = at_rest(loop, seconds)
     held = rec.trace(rec.sim_time - seconds)
     assert np.abs(held.q_d - held.q_d[0]).max() < 1e-9, "the hold reference moved"
