@@ -27,6 +27,7 @@ setup(
             "controller = jointctl_ros.controller_node:main",
             "sim_bridge = sim_bridge.node:main",
             "bringup = jointctl_ros.tools.bringup:main",
+            "dashboard = jointctl_ros.dashboard.node:main",
             "jointctl-experiment = jointctl_ros.experiments.cli:main",
             "jointctl-core-demo = jointctl_ros.tools.core_demo:main",
         ],

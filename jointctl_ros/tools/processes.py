@@ -23,6 +23,7 @@ from typing import IO, Any
 NODES = {
     "controller": "jointctl_ros.controller_node",
     "sim_bridge": "sim_bridge.node",
+    "dashboard": "jointctl_ros.dashboard.node",
 }
 
 

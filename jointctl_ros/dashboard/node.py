@@ -1,0 +1,540 @@
+"""ROS 2 node ``dashboard``: the topics and services behind the web page.
+
+It reads ``~/controller_state``, ``~/status``, ``~/lyapunov``, ``/diagnostics`` and
+``robot_description`` into a :class:`~jointctl_ros.dashboard.model.DashboardModel` and
+turns the page's controls into trajectories, service calls and parameter changes, so it
+works the same against a real driver. The page itself is served by viser
+(:mod:`jointctl_ros.dashboard.page`). See docs/dashboard.md.
+
+    dashboard --ros-args -p port:=8080          # or: python -m jointctl_ros.dashboard.node
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64, String
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from jointctl_ros.core.exceptions import ConfigError
+from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.param_types import ParamSpec, typed
+from jointctl_ros.dashboard import meshes
+from jointctl_ros.dashboard.buffers import per_joint
+from jointctl_ros.dashboard.model import DashboardModel
+from jointctl_ros.dashboard.page import DashboardPage, RobotInfo, gains_from_parameters
+from jointctl_ros.ros.messages import ERROR, FEEDBACK, OUTPUT, REFERENCE, stamp_to_sec
+from jointctl_ros.ros.qos import LATCHED
+from jointctl_ros.ros.runner import declare_from_table, run_node
+
+NODE_NAME = "dashboard"
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+MAX_UPDATE_RATE = 30.0  # [Hz] browsers gain nothing from more; each update costs CPU
+SETUP_PERIOD = 1.0  # [s] wall, retrying the controller's parameters until it answers
+#: a push ends after its duration in simulated time; this wall-time bound ends it even
+#: when no controller_state arrives (controller stopped, state_decimation 0)
+PUSH_WALL_FACTOR, PUSH_WALL_MARGIN = 10.0, 5.0
+
+PARAMETERS: dict[str, ParamSpec] = {
+    "host": ParamSpec(
+        "127.0.0.1",
+        "str",
+        "Address the page is served on. Anything but loopback opens it to other "
+        "machines: whoever reaches the page can move the arm.",
+    ),
+    "port": ParamSpec(8080, "int", "TCP port of the page (0: any free port); 0-65535."),
+    "controller": ParamSpec("/joint_space_controller", "str", "The controller node's name."),
+    "bridge": ParamSpec("/sim_bridge", "str", "The bridge (or driver) node's name."),
+    "urdf_path": ParamSpec(
+        "",
+        "str",
+        "URDF file or robot name, for the meshes when robot_description is not published; "
+        "its folder is also searched for relative mesh names.",
+    ),
+    "update_rate": ParamSpec(30.0, "float", "Page updates per second [Hz], in (0, 30]."),
+    "plot_window": ParamSpec(10.0, "float", "Plotted history [s of the robot's time], > 0."),
+    "plot_points": ParamSpec(400, "int", "Points per plotted history after decimation, >= 10."),
+}
+
+#: controller_state and lyapunov are for watching: best effort spares the controller's
+#: writer acknowledgements and resends for this reader (it takes what it gets)
+WATCH = QoSProfile(
+    depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT
+)
+
+
+def validate(values: dict[str, Any]) -> dict[str, Any]:
+    """The declared values, checked; ConfigError naming the parameter otherwise."""
+    out = {name: typed(name, values[name], spec.kind) for name, spec in PARAMETERS.items()}
+    if not out["host"].strip():
+        raise ConfigError("host", out["host"], "must be an address to listen on")
+    if not 0 <= out["port"] <= 65535:
+        raise ConfigError("port", out["port"], "must be in 0..65535")
+    if not (0 < out["update_rate"] <= MAX_UPDATE_RATE):
+        raise ConfigError("update_rate", out["update_rate"], f"must be in (0, {MAX_UPDATE_RATE:g}]")
+    if not (math.isfinite(out["plot_window"]) and out["plot_window"] > 0):
+        raise ConfigError("plot_window", out["plot_window"], "must be > 0 s")
+    if out["plot_points"] < 10:
+        raise ConfigError("plot_points", out["plot_points"], "must be >= 10")
+    for name in ("controller", "bridge"):
+        if not out[name].startswith("/"):
+            out[name] = "/" + out[name]
+    return out
+
+
+@dataclass
+class Push:
+    """A wrench being applied: on ``link``, until ``sim_end`` [s of the states' time]."""
+
+    link: str
+    duration: float  # [s]
+    sim_end: float | None  # None until a state gives the time it started at
+    wall_end: float  # [s, monotonic] the bound when no state arrives
+
+
+def page_url(host: str, port: int) -> str:
+    shown = f"[{host}]" if ":" in host else host
+    return f"http://{shown}:{port}/"
+
+
+class Dashboard(Node):
+    """The dashboard node; serves the page from its constructor until destroyed."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.cfg = validate(declare_from_table(self, PARAMETERS, "dashboard"))
+        ctl, bridge = self.cfg["controller"], self.cfg["bridge"]
+        self.model = DashboardModel(self.cfg["plot_window"])
+        self._lock = threading.Lock()
+        self._joints: tuple[str, ...] | None = None
+        self._law = ""
+        self._gains: dict[str, list[float]] = {}
+        self._torque_limits: list[float] | None = None  # the controller's, if it sets any
+        self._bridge_home: dict[str, float] | None = None
+        self._first_q: list[float] | None = None
+        self._urdf: Any = None
+        self._urdf_xml: str | None = None
+        self._pending: set[str] = set()  # setup requests in flight
+        self._bridge_asked_at: float | None = None
+        self._built = False
+        self._push: Push | None = None
+        self._latest_t: float | None = None
+
+        import viser
+
+        self.server = viser.ViserServer(host=self.cfg["host"], port=self.cfg["port"], verbose=False)
+        self.url = page_url(self.cfg["host"], self.server.get_port())
+        self.page = DashboardPage(self.server, self, self.model, self.cfg["plot_points"])
+
+        self._traj_pub = self.create_publisher(JointTrajectory, f"{ctl}/joint_trajectory", 10)
+        self._wrench_pub = self.create_publisher(WrenchStamped, f"{bridge}/apply_wrench", 10)
+        self.create_subscription(
+            JointTrajectory, f"{ctl}/controller_state", self._on_controller_state, WATCH
+        )
+        self.create_subscription(Float64, f"{ctl}/lyapunov", self._on_lyapunov, WATCH)
+        self.create_subscription(String, f"{ctl}/status", self._on_status, LATCHED)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        self.create_subscription(String, "robot_description", self._on_description, LATCHED)
+        self._hold = self.create_client(Trigger, f"{ctl}/hold")
+        self._reset = self.create_client(Trigger, f"{bridge}/reset")
+        self._pause = self.create_client(SetBool, f"{bridge}/pause")
+        self._set_params = self.create_client(SetParameters, f"{ctl}/set_parameters")
+        self._get_params = self.create_client(GetParameters, f"{ctl}/get_parameters")
+        self._get_bridge_params = self.create_client(GetParameters, f"{bridge}/get_parameters")
+
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0 / self.cfg["update_rate"], self._on_update, clock=wall)
+        self.create_timer(SETUP_PERIOD, self._on_setup, clock=wall)
+        if self.cfg["urdf_path"]:
+            self._load_robot(None)
+
+        host = self.cfg["host"]
+        if host in LOOPBACK:
+            self.get_logger().info(f"dashboard at {self.url} (this machine only)")
+        else:
+            self.get_logger().warning(
+                f"dashboard at {self.url} listens on {host}, reachable from other machines: "
+                "whoever reaches the page can move the arm (docs/dashboard.md)"
+            )
+
+    # ------------------------------------------------------------------ topics
+    def _on_controller_state(self, msg: JointTrajectory) -> None:
+        if len(msg.points) < 4:
+            return
+        t = stamp_to_sec(msg.header.stamp)
+        p = msg.points
+        self.model.on_controller_state(
+            t,
+            msg.joint_names,
+            p[REFERENCE].positions,
+            p[FEEDBACK].positions,
+            p[ERROR].positions,
+            p[OUTPUT].effort,
+        )
+        self._latest_t = t
+        if self._first_q is None:
+            self._first_q = list(p[FEEDBACK].positions)
+        push = self._push
+        if push is not None:
+            if push.sim_end is None:  # pushed before any state: this one starts the clock
+                push.sim_end = t + push.duration
+            elif t >= push.sim_end:
+                self._end_push()
+
+    def _on_lyapunov(self, msg: Float64) -> None:
+        self.model.on_lyapunov(msg.data)
+
+    def _on_status(self, msg: String) -> None:
+        import json
+
+        try:
+            status = json.loads(msg.data)
+        except ValueError:
+            self.get_logger().warning("~/status is not JSON", throttle_duration_sec=5.0)
+            return
+        if isinstance(status, dict):
+            self.model.on_status(status)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        name = f"{self.cfg['bridge']}: simulation"
+        for status in msg.status:
+            if status.name == name:
+                self.model.on_diagnostics({kv.key: kv.value for kv in status.values})
+
+    def _on_description(self, msg: String) -> None:
+        if msg.data and msg.data != self._urdf_xml:
+            self._load_robot(msg.data)
+
+    # ------------------------------------------------------------------ robot and setup
+    def _load_robot(self, xml: str | None) -> None:
+        """Load the meshes in a thread: a second or more, which the executor must not wait."""
+
+        def work() -> None:
+            try:
+                text = xml
+                if text is None:
+                    from jointctl_ros.core import robots
+
+                    text = robots.resolve_urdf(self.cfg["urdf_path"], "").text()
+                urdf, missing = meshes.load_robot(text, meshes.search_dirs(self.cfg["urdf_path"]))
+            except Exception as exc:  # a bad URDF leaves the page without the arm, not dead
+                self.get_logger().error(f"cannot draw the robot: {exc}")
+                return
+            if missing:
+                self.get_logger().warning(
+                    f"meshes not found (links drawn without them): {', '.join(missing)}"
+                )
+            with self._lock:
+                self._urdf, self._urdf_xml = urdf, text
+            self.page.set_robot(urdf)
+            self._maybe_build()
+
+        threading.Thread(target=work, name="dashboard-urdf", daemon=True).start()
+
+    def _on_setup(self) -> None:
+        """Ask the controller (and the bridge) for what the controls start from."""
+        ask = self._joints is None and "controller" not in self._pending
+        if ask and self._get_params.service_is_ready():
+            names = ["joints", "law", "torque_limits", *self._gain_names()]
+            self._pending.add("controller")
+            self._get_parameters(self._get_params, names, self._on_controller_params)
+        if self._bridge_home is None and "bridge" not in self._pending:
+            if self._get_bridge_params.service_is_ready():
+                self._pending.add("bridge")
+                self._get_parameters(
+                    self._get_bridge_params, ["joints", "initial_positions"], self._on_bridge_params
+                )
+            elif self._bridge_asked_at is None:
+                self._bridge_asked_at = time.monotonic()
+        self._maybe_build()
+
+    @staticmethod
+    def _gain_names() -> list[str]:
+        return [f"{law}.{gain}" for law, cls in LAWS.items() for gain in cls.parameters]
+
+    def _get_parameters(
+        self, client: Any, names: list[str], done: Callable[[dict[str, Any]], None]
+    ) -> None:
+        future = client.call_async(GetParameters.Request(names=names))
+
+        def finished(f: Any) -> None:
+            result = f.result()
+            if result is None or len(result.values) != len(names):
+                done({})
+                return
+            done(
+                {n: parameter_value_to_python(v) for n, v in zip(names, result.values, strict=True)}
+            )
+
+        future.add_done_callback(finished)
+
+    def _on_controller_params(self, values: dict[str, Any]) -> None:
+        self._pending.discard("controller")
+        joints = tuple(values.get("joints") or ())
+        if not joints:
+            return  # asked again at the next setup tick
+        self._law = str(values.get("law", ""))
+        self._gains = gains_from_parameters(
+            {k: v for k, v in values.items() if k in self._gain_names()}, len(joints)
+        )
+        try:
+            self._torque_limits = per_joint(values["torque_limits"], len(joints))
+        except (KeyError, TypeError, ValueError):
+            self._torque_limits = None  # empty: the URDF's effort limits apply
+        self._joints = joints
+        self._maybe_build()
+
+    def _on_bridge_params(self, values: dict[str, Any]) -> None:
+        self._pending.discard("bridge")
+        joints = list(values.get("joints") or ())
+        initial = list(values.get("initial_positions") or ())
+        if joints and len(initial) == len(joints):
+            self._bridge_home = dict(zip(joints, map(float, initial), strict=True))
+        else:
+            self._bridge_home = {}  # the bridge starts at zeros, or it is a real driver
+
+    def _maybe_build(self) -> None:
+        with self._lock:
+            if self._built or self._joints is None or self._urdf is None:
+                return
+            waited = (
+                self._bridge_asked_at is not None and time.monotonic() - self._bridge_asked_at > 5
+            )
+            if self._bridge_home is None and self._first_q is None and not waited:
+                return
+            self._built = True
+            joints, urdf = self._joints, self._urdf
+        info = robot_info(urdf, joints, self._home(joints), self._gains, self._law)
+        limits = self._torque_limits or torque_limits(urdf, joints)
+        if limits is not None:
+            self.model.set_torque_limits(limits)
+        self.page.set_robot_info(info)
+        self.get_logger().info(f"page ready for {', '.join(joints)}")
+
+    def _home(self, joints: Sequence[str]) -> list[float]:
+        if self._bridge_home:
+            return [self._bridge_home.get(j, 0.0) for j in joints]
+        if self._first_q is not None and len(self._first_q) == len(joints):
+            return list(self._first_q)
+        return [0.0] * len(joints)
+
+    # ------------------------------------------------------------------ page updates
+    def _on_update(self) -> None:
+        push = self._push
+        if push is not None and time.monotonic() > push.wall_end:
+            self._end_push()
+        # Nobody watching: nothing to render, and nothing sent.
+        if self.server.get_clients():
+            self.page.update(time.monotonic())
+
+    # ------------------------------------------------------------------ actions (page)
+    def _set_parameter(self, param: Parameter, done: Callable[[bool, str], None]) -> None:
+        if not self._set_params.service_is_ready():
+            done(False, f"{self.cfg['controller']}/set_parameters is not available")
+            return
+        msg: ParameterMsg = param.to_parameter_msg()
+        future = self._set_params.call_async(SetParameters.Request(parameters=[msg]))
+
+        def finished(f: Any) -> None:
+            result = f.result()
+            if result is None or not result.results:
+                done(False, f"no answer from {self.cfg['controller']}/set_parameters")
+                return
+            r = result.results[0]
+            done(bool(r.successful), r.reason if not r.successful else f"{param.name} set")
+
+        future.add_done_callback(finished)
+
+    def set_law(self, law: str) -> None:
+        previous = self._law
+
+        def done(ok: bool, text: str) -> None:
+            if ok:
+                self._law = law
+            self.page.show_law(law if ok else previous)
+            self.page.report(ok, text if not ok else f"law switched to {law}")
+
+        self._set_parameter(Parameter("law", Parameter.Type.STRING, law), done)
+
+    def set_gain(self, parameter: str, values: list[float]) -> None:
+        def done(ok: bool, text: str) -> None:
+            if ok:
+                self._gains[parameter] = list(values)
+            self.page.report_gains(ok, text if not ok else f"{parameter} = {values}")
+
+        value = [float(v) for v in values]
+        self._set_parameter(Parameter(parameter, Parameter.Type.DOUBLE_ARRAY, value), done)
+
+    def _send(self, joints: Sequence[str], points: Sequence[JointTrajectoryPoint]) -> None:
+        msg = JointTrajectory()  # stamp 0: start now
+        msg.joint_names = list(joints)
+        msg.points = list(points)
+        self._traj_pub.publish(msg)
+
+    def go(self, positions: list[float], duration: float) -> None:
+        """One quintic segment to ``positions`` [rad], at rest at its end."""
+        joints = self._joints
+        if joints is None:
+            self.page.report(False, "go: the controller's joints are not known yet")
+            return
+        point = JointTrajectoryPoint(
+            positions=positions, velocities=[0.0] * len(joints), accelerations=[0.0] * len(joints)
+        )
+        point.time_from_start = _duration(duration)
+        self._send(joints, [point])
+        self.page.report(
+            True, f"go: {duration:g} s to [{', '.join(f'{p:.2f}' for p in positions)}]"
+        )
+
+    def demo_motion(self) -> None:
+        """bringup's demo swing around the current reference."""
+        from jointctl_ros.tools.bringup import demo_waypoints
+
+        snap = self.model.snapshot()
+        joints, urdf = self._joints, self._urdf
+        if joints is None or urdf is None or snap.q_d is None:
+            self.page.report(False, "demo: no reference pose yet")
+            return
+        lower, upper = position_limits(urdf, joints)
+        times, pos, vel, acc = demo_waypoints(list(snap.q_d), lower, upper)
+        points = []
+        for t, p, v, a in zip(times, pos, vel, acc, strict=True):
+            point = JointTrajectoryPoint(positions=p, velocities=v, accelerations=a)
+            point.time_from_start = _duration(t)
+            points.append(point)
+        self._send(joints, points)
+        self.page.report(True, f"demo motion sent ({times[-1]:g} s)")
+
+    def _trigger(self, client: Any, what: str) -> None:
+        if not client.service_is_ready():
+            self.page.report(False, f"{what}: {client.srv_name} is not available")
+            return
+        future = client.call_async(Trigger.Request())
+
+        def finished(f: Any) -> None:
+            r = f.result()
+            if r is None:
+                self.page.report(False, f"{what}: no answer")
+            else:
+                self.page.report(bool(r.success), f"{what}: {r.message}")
+
+        future.add_done_callback(finished)
+
+    def hold(self) -> None:
+        self._trigger(self._hold, "hold")
+
+    def reset(self) -> None:
+        self._trigger(self._reset, "reset")
+
+    def pause(self, paused: bool) -> None:
+        if not self._pause.service_is_ready():
+            self.page.report(False, f"pause: {self._pause.srv_name} is not available")
+            return
+        future = self._pause.call_async(SetBool.Request(data=paused))
+
+        def finished(f: Any) -> None:
+            r = f.result()
+            ok = r is not None and bool(r.success)
+            word = "paused" if paused else "resumed"
+            self.page.report(ok, word if ok else f"pause: {getattr(r, 'message', 'no answer')}")
+
+        future.add_done_callback(finished)
+
+    def push(self, link: str, force: tuple[float, float, float], duration: float) -> None:
+        """Apply ``force`` [N] at ``link`` for ``duration`` [s of simulated time]."""
+        if self._push is not None and self._push.link != link:
+            self._end_push()
+        self._publish_wrench(link, force)
+        self._push = Push(
+            link=link,
+            duration=duration,
+            sim_end=None if self._latest_t is None else self._latest_t + duration,
+            wall_end=time.monotonic() + PUSH_WALL_FACTOR * duration + PUSH_WALL_MARGIN,
+        )
+        self.page.report(True, f"push {force} N on {link} for {duration:g} s")
+
+    def _end_push(self) -> None:
+        push, self._push = self._push, None
+        if push is not None:
+            self._publish_wrench(push.link, (0.0, 0.0, 0.0))
+
+    def _publish_wrench(self, link: str, force: tuple[float, float, float]) -> None:
+        msg = WrenchStamped()
+        msg.header.frame_id = link
+        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = force
+        self._wrench_pub.publish(msg)
+
+    def destroy_node(self) -> None:
+        self._end_push()
+        self.server.stop()
+        super().destroy_node()
+
+
+def _duration(seconds: float) -> Any:
+    from builtin_interfaces.msg import Duration
+
+    sec = int(seconds)
+    return Duration(sec=sec, nanosec=round((seconds - sec) * 1e9))
+
+
+def position_limits(urdf: Any, joints: Sequence[str]) -> tuple[list[float], list[float]]:
+    """[rad] per joint from the URDF; ±inf where it gives none."""
+    lower, upper = [], []
+    for name in joints:
+        limit = getattr(urdf.joint_map.get(name), "limit", None)
+        lo = getattr(limit, "lower", None)
+        hi = getattr(limit, "upper", None)
+        lower.append(-math.inf if lo is None else float(lo))
+        upper.append(math.inf if hi is None else float(hi))
+    return lower, upper
+
+
+def torque_limits(urdf: Any, joints: Sequence[str]) -> list[float] | None:
+    """URDF effort limits [Nm] (the controller's default torque_limits), if all given."""
+    limits = []
+    for name in joints:
+        effort = getattr(getattr(urdf.joint_map.get(name), "limit", None), "effort", None)
+        if effort is None or not effort > 0:
+            return None
+        limits.append(float(effort))
+    return limits
+
+
+def robot_info(
+    urdf: Any, joints: Sequence[str], home: Sequence[float], gains: dict[str, list[float]], law: str
+) -> RobotInfo:
+    lower, upper = position_limits(urdf, joints)
+    # Links a push makes sense on: the controlled chain's, the tip first.
+    links = [urdf.joint_map[j].child for j in joints if j in urdf.joint_map]
+    return RobotInfo(
+        joints=tuple(joints),
+        lower=tuple(lower),
+        upper=tuple(upper),
+        home=tuple(home),
+        links=tuple(reversed(links)) or tuple(urdf.link_map),
+        gains=gains,
+        law=law or next(iter(LAWS)),
+    )
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(Dashboard, NODE_NAME, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,466 @@
+"""The dashboard's page on a viser server: the 3D arm, the plots and the controls.
+
+No ROS in here: the page reads :class:`~jointctl_ros.dashboard.model.Snapshot` s and
+calls an :class:`Actions` object (the node) for everything that reaches the robot, and
+the node reports back through :meth:`DashboardPage.report` /
+:meth:`DashboardPage.report_gains`. Every browser connected to the server sees the same
+page; viser sends each newcomer the current state, so a browser that comes or goes
+changes nothing here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import threading
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from jointctl_ros.core.laws import LAWS
+from jointctl_ros.dashboard.buffers import (
+    Throttle,
+    format_number,
+    parse_joint_values,
+    per_joint,
+)
+from jointctl_ros.dashboard.model import DashboardModel, Snapshot
+
+#: plots are redrawn less often than the arm: each redraw resends the whole history
+PLOT_RATE = 10.0  # [Hz]
+GHOST_COLOR = (0.25, 0.55, 1.0, 0.35)  # RGBA of the reference pose
+#: one colour per joint (matplotlib's tab10, so the plots read like docs/experiments)
+COLORS = (
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#d62728",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#7f7f7f",
+    "#bcbd22",
+    "#17becf",
+)
+#: bridge diagnostics shown, with their labels
+DIAGNOSTIC_KEYS = (
+    ("real_time_factor", "rtf"),
+    ("steps", "steps"),
+    ("lockstep_misses", "misses"),
+    ("late_answers", "late answers"),
+    ("late_commands", "late commands"),
+    ("timeout_active", "watchdog active"),
+    ("timeouts", "watchdog timeouts"),
+    ("paused", "paused"),
+)
+
+
+class Actions(Protocol):
+    """What the page asks of the robot; each call returns at once, results come back
+    through the page's ``report`` methods."""
+
+    def set_law(self, law: str) -> None: ...
+
+    def set_gain(self, parameter: str, values: list[float]) -> None: ...
+
+    def go(self, positions: list[float], duration: float) -> None: ...
+
+    def demo_motion(self) -> None: ...
+
+    def hold(self) -> None: ...
+
+    def reset(self) -> None: ...
+
+    def pause(self, paused: bool) -> None: ...
+
+    def push(self, link: str, force: tuple[float, float, float], duration: float) -> None: ...
+
+
+@dataclass(frozen=True)
+class RobotInfo:
+    """What the joint-dependent part of the page is built from."""
+
+    joints: tuple[str, ...]
+    lower: tuple[float, ...]  # position limits [rad]
+    upper: tuple[float, ...]
+    home: tuple[float, ...]  # the "home" preset [rad]
+    links: tuple[str, ...]  # links a push can act on, the default first
+    gains: Mapping[str, list[float]]  # "pd_gravity.kp" -> per-joint values
+    law: str
+
+
+def _short(joint: str) -> str:
+    """A joint label that fits the panel: the trailing number, else the name."""
+    digits = ""
+    for ch in reversed(joint):
+        if not ch.isdigit():
+            break
+        digits = ch + digits
+    return f"joint {digits}" if digits else joint
+
+
+def _uplot_series(joints: Sequence[str]) -> tuple[dict[str, Any], ...]:
+    return (
+        {"label": "t [s]"},
+        *(
+            {"label": _short(j), "stroke": COLORS[i % len(COLORS)], "width": 1.5}
+            for i, j in enumerate(joints)
+        ),
+    )
+
+
+class DashboardPage:
+    """Builds the page on ``server`` and keeps it up to date.
+
+    Args:
+        server: a running ``viser.ViserServer``.
+        actions: the node's side of the controls.
+        model: where the node's callbacks write; read at each update.
+        plot_points: decimated points per plotted history.
+    """
+
+    def __init__(self, server: Any, actions: Actions, model: DashboardModel, plot_points: int):
+        self.server = server
+        self.actions = actions
+        self.model = model
+        self.plot_points = plot_points
+        self._lock = threading.Lock()
+        self._plot_throttle = Throttle(PLOT_RATE)
+        self._drawn_version = -1
+        self._robot: Any = None  # (ViserUrdf of the measured pose, of the reference)
+        self._ghost: Any = None
+        self._cfg_index: np.ndarray | None = None  # controller joint i -> URDF cfg slot
+        self._cfg = np.zeros(0)
+        self._info: RobotInfo | None = None
+        self._gain_fields: dict[str, list[Any]] = {}
+        self._gain_folders: dict[str, Any] = {}
+        self._sliders: list[Any] = []
+        self._plots: dict[str, Any] = {}
+        self._build_static()
+
+    # ------------------------------------------------------------------ layout
+    def _build_static(self) -> None:
+        gui, scene = self.server.gui, self.server.scene
+        gui.configure_theme(
+            control_width="medium", show_share_button=False, dark_mode=False, show_logo=False
+        )
+        scene.set_up_direction("+z")
+        scene.add_grid("/ground", width=2.0, height=2.0, cell_size=0.1, section_size=0.5)
+        self.server.initial_camera.position = (1.9, -1.5, 1.3)
+        self.server.initial_camera.look_at = (0.0, 0.0, 0.55)
+
+        # Left: what the robot is doing. Right (the main panel): what to make it do.
+        self.monitor = gui.add_panel()
+        with self.monitor.add_tab("monitor"):
+            self.status_md = gui.add_markdown("**controller**: no status yet")
+            self.diag_md = gui.add_markdown("**bridge**: no diagnostics yet")
+            self.plots_anchor = gui.add_folder("plots")
+        self.monitor.dock_left()
+        self.monitor.set_width(430)
+
+        self.action_md = gui.add_markdown("**last action**: none")
+        with gui.add_folder("controller"):
+            self.law = gui.add_dropdown("law", tuple(LAWS), initial_value=next(iter(LAWS)))
+            self.law.on_update(self._on_law)
+            self.hold_button = gui.add_button("hold")
+            self.hold_button.on_click(lambda _event: self.actions.hold())
+        self.gains_anchor = gui.add_folder("gains")
+        with self.gains_anchor:
+            self.gains_md = gui.add_markdown("waiting for the controller's parameters")
+        self.motion_anchor = gui.add_folder("joint targets")
+        with self.motion_anchor:
+            self.motion_md = gui.add_markdown("waiting for the robot")
+        with gui.add_folder("bridge"):
+            self.reset_button = gui.add_button("reset")
+            self.reset_button.on_click(lambda _event: self.actions.reset())
+            self.paused = gui.add_checkbox("paused", initial_value=False)
+            self.paused.on_update(lambda _event: self.actions.pause(bool(self.paused.value)))
+        self.push_anchor = gui.add_folder("push")
+        with self.push_anchor:
+            self.push_md = gui.add_markdown("waiting for the robot")
+
+    def set_robot(self, urdf: Any) -> None:
+        """Draw ``urdf`` (a yourdfpy.URDF) twice: measured, and the translucent reference."""
+        from viser.extras import ViserUrdf
+
+        with self._lock:
+            if self._robot is not None:
+                self._robot.remove()
+                self._ghost.remove()
+            self._robot = ViserUrdf(self.server, urdf, root_node_name="/robot")
+            self._ghost = ViserUrdf(
+                self.server, urdf, root_node_name="/reference", mesh_color_override=GHOST_COLOR
+            )
+            self._urdf_joints = list(urdf.actuated_joint_names)
+            self._cfg = np.zeros(len(self._urdf_joints))
+            self._cfg_index = None
+            self._drawn_version = -1
+
+    def set_robot_info(self, info: RobotInfo) -> None:
+        """Build the joint-dependent controls and plots (once per joint list)."""
+        with self._lock:
+            if self._info is not None and self._info.joints == info.joints:
+                self._info = info
+                self._fill_gains(info.gains)
+                return
+            self._info = info
+            self._build_plots(info.joints)
+            self._build_gains(info)
+            self._build_motion(info)
+            self._build_push(info)
+            self.law.value = info.law
+
+    def _build_plots(self, joints: Sequence[str]) -> None:
+        gui = self.server.gui
+        for handle in self._plots.values():
+            handle.remove()
+        empty = tuple(np.zeros(2) for _ in range(len(joints) + 1))
+        x_scale = {"x": {"time": False}}
+        with self.plots_anchor:
+            self._plots["error"] = gui.add_uplot(
+                empty,
+                _uplot_series(joints),
+                title="tracking error q_d − q [mrad]",
+                scales=x_scale,
+                aspect=1.8,
+            )
+            self._plots["torque"] = gui.add_uplot(
+                empty,
+                _uplot_series(joints),
+                title="torque / limit [-] (±1 = the limit)",
+                scales={**x_scale, "y": {"auto": False, "range": [-1.05, 1.05]}},
+                aspect=1.8,
+            )
+            self._plots["energy"] = gui.add_uplot(
+                (np.zeros(2), np.zeros(2)),
+                ({"label": "t [s]"}, {"label": "V [J]", "stroke": "#444444", "width": 1.5}),
+                title="Lyapunov V = ½q̇ᵀBq̇ + ½eᵀK_P e (pd_gravity)",
+                scales=x_scale,
+                aspect=2.4,
+            )
+
+    def _build_gains(self, info: RobotInfo) -> None:
+        gui = self.server.gui
+        for folder in self._gain_folders.values():
+            folder.remove()
+        self._gain_folders.clear()
+        self._gain_fields.clear()
+        with self.gains_anchor:
+            for law, cls in LAWS.items():
+                folder = gui.add_folder(f"{law} gains", visible=law == info.law)
+                self._gain_folders[law] = folder
+                with folder:
+                    for gain, (_default, doc) in cls.parameters.items():
+                        name = f"{law}.{gain}"
+                        gui.add_markdown(f"`{gain}`: {doc}")
+                        self._gain_fields[name] = [
+                            gui.add_text(f"{gain} {_short(j).removeprefix('joint ')}", "")
+                            for j in info.joints
+                        ]
+                    button = gui.add_button(f"apply {law} gains")
+                    button.on_click(lambda _event, law=law: self._on_apply_gains(law))
+        self.gains_md.content = "values per joint; refused values are shown here"
+        self._fill_gains(info.gains)
+
+    def _fill_gains(self, gains: Mapping[str, list[float]]) -> None:
+        for name, fields in self._gain_fields.items():
+            if name in gains:
+                for field, value in zip(fields, gains[name], strict=False):
+                    field.value = format_number(value)
+
+    def _build_motion(self, info: RobotInfo) -> None:
+        gui = self.server.gui
+        with self.motion_anchor:
+            self.motion_md.content = "move the sliders, then **go**"
+            self._sliders = []
+            for joint, lo, hi, home in zip(
+                info.joints, info.lower, info.upper, info.home, strict=True
+            ):
+                lo_, hi_ = (lo, hi) if math.isfinite(lo) and math.isfinite(hi) else (-3.14, 3.14)
+                self._sliders.append(
+                    gui.add_slider(
+                        _short(joint),
+                        min=round(lo_, 3),
+                        max=round(hi_, 3),
+                        step=0.01,
+                        initial_value=float(np.clip(round(home, 2), lo_, hi_)),
+                    )
+                )
+            self.duration = gui.add_number("duration [s]", 2.0, min=0.1, max=60.0, step=0.1)
+            self.go_button = gui.add_button("go")
+            self.go_button.on_click(lambda _event: self._on_go())
+            self.from_pose = gui.add_button("sliders ← current pose")
+            self.from_pose.on_click(lambda _event: self._sliders_to_current())
+            self.home_button = gui.add_button("preset: home")
+            self.home_button.on_click(lambda _event: self._on_home())
+            self.demo_button = gui.add_button("preset: demo motion")
+            self.demo_button.on_click(lambda _event: self.actions.demo_motion())
+
+    def _build_push(self, info: RobotInfo) -> None:
+        gui = self.server.gui
+        with self.push_anchor:
+            self.push_md.content = "a force on a link (world frame), for a while"
+            self.push_link = gui.add_dropdown("link", info.links, initial_value=info.links[0])
+            self.push_force = gui.add_vector3("force [N]", (0.0, 10.0, 0.0), step=1.0)
+            self.push_duration = gui.add_number("for [s]", 0.5, min=0.01, max=10.0, step=0.05)
+            self.push_button = gui.add_button("push")
+            self.push_button.on_click(lambda _event: self._on_push())
+
+    # ------------------------------------------------------------------ control callbacks
+    def _on_law(self, _event: Any) -> None:
+        law = str(self.law.value)
+        for name, folder in self._gain_folders.items():
+            folder.visible = name == law
+        if self._info is not None and law != self._info.law:
+            self.actions.set_law(law)
+
+    def _on_apply_gains(self, law: str) -> None:
+        info = self._info
+        if info is None:
+            return
+        for gain in LAWS[law].parameters:
+            name = f"{law}.{gain}"
+            try:
+                values = parse_joint_values(
+                    [str(f.value) for f in self._gain_fields[name]], info.joints, name
+                )
+            except ValueError as exc:
+                self.report_gains(False, str(exc))
+                return
+            self.actions.set_gain(name, values)
+
+    def _on_go(self) -> None:
+        try:
+            duration = float(self.duration.value)
+            positions = [float(s.value) for s in self._sliders]
+        except (TypeError, ValueError) as exc:
+            self.report(False, f"go: {exc}")
+            return
+        if not (math.isfinite(duration) and duration > 0):
+            self.report(False, f"go: the duration must be > 0 s (got {self.duration.value})")
+            return
+        self.actions.go(positions, duration)
+
+    def _on_home(self) -> None:
+        if self._info is None:
+            return
+        for slider, value in zip(self._sliders, self._info.home, strict=True):
+            slider.value = float(np.clip(value, slider.min, slider.max))
+        self._on_go()
+
+    def _sliders_to_current(self) -> None:
+        q = self.model.snapshot().q
+        if q is None or len(q) != len(self._sliders):
+            self.report(False, "no measured pose yet")
+            return
+        for slider, value in zip(self._sliders, q, strict=True):
+            slider.value = float(np.clip(round(float(value), 2), slider.min, slider.max))
+
+    def _on_push(self) -> None:
+        try:
+            force = tuple(float(x) for x in self.push_force.value)
+            duration = float(self.push_duration.value)
+        except (TypeError, ValueError) as exc:
+            self.report(False, f"push: {exc}")
+            return
+        if len(force) != 3 or not all(math.isfinite(x) for x in force):
+            self.report(False, f"push: the force must be three finite numbers (got {force})")
+            return
+        if not (math.isfinite(duration) and duration > 0):
+            self.report(False, f"push: the duration must be > 0 s (got {duration})")
+            return
+        self.actions.push(str(self.push_link.value), (force[0], force[1], force[2]), duration)
+
+    # ------------------------------------------------------------------ results
+    def report(self, ok: bool, text: str) -> None:
+        """The outcome of the latest action, for every browser."""
+        mark = "ok" if ok else "**refused**"
+        self.action_md.content = f"**last action**: {mark}: {text}"
+
+    def report_gains(self, ok: bool, text: str) -> None:
+        self.gains_md.content = f"applied: {text}" if ok else f"**refused**: {text}"
+        self.report(ok, text)
+
+    def show_law(self, law: str) -> None:
+        """The law the controller really runs (after a switch, or its refusal)."""
+        if self._info is not None:
+            self._info = dataclasses.replace(self._info, law=law)
+        if self.law.value != law:
+            self.law.value = law
+
+    # ------------------------------------------------------------------ updates
+    def update(self, now: float) -> None:
+        """Push the model's latest values to the page (call at ≤ 30 Hz)."""
+        snap = self.model.snapshot()
+        self._update_text(snap)
+        with self._lock:
+            if snap.version != self._drawn_version and snap.q is not None:
+                self._draw_arm(snap)
+                self._drawn_version = snap.version
+            if self._plots and self._plot_throttle.ready(now):
+                self._update_plots()
+
+    def _draw_arm(self, snap: Snapshot) -> None:
+        if self._robot is None or snap.q is None or snap.q_d is None:
+            return
+        if self._cfg_index is None:
+            lookup = {name: i for i, name in enumerate(self._urdf_joints)}
+            self._cfg_index = np.array([lookup.get(j, -1) for j in snap.joints], dtype=int)
+        known = self._cfg_index >= 0
+        self._cfg[self._cfg_index[known]] = snap.q[known]
+        self._robot.update_cfg(self._cfg)
+        self._cfg[self._cfg_index[known]] = snap.q_d[known]
+        self._ghost.update_cfg(self._cfg)
+
+    def _update_plots(self) -> None:
+        plots = self.model.plots(self.plot_points)
+        # Errors of a good controller are ~1e-4 rad, which uPlot's ticks round to 0.
+        t, *e = plots["error"]
+        plots["error"] = (t, *(1e3 * y for y in e))
+        for name, data in plots.items():
+            handle = self._plots.get(name)
+            if handle is not None and len(data[0]) >= 2 and len(data) == len(handle.series):
+                handle.data = data
+        peak = 1e3 * self.model.error_peak()
+        self._plots["error"].title = f"tracking error q_d − q [mrad], peak |e| {peak:.3f} mrad"
+
+    def _update_text(self, snap: Snapshot) -> None:
+        status = snap.status
+        if status:
+            state = status.get("state", "?")
+            lines = [
+                f"**controller**: `{state}` · law `{status.get('law', '?')}`"
+                + (f" · t = {snap.t:.2f} s" if snap.t is not None else ""),
+            ]
+            if status.get("fault_reason"):
+                lines.append(f"**fault**: {status['fault_reason']}")
+            lines.append(
+                f"commands {status.get('commands', 0)} · goals accepted "
+                f"{status.get('accepted_trajectories', 0)}, rejected "
+                f"{status.get('rejected_trajectories', 0)} · states rejected "
+                f"{status.get('rejected_states', 0)}"
+            )
+            if status.get("last_rejection"):
+                lines.append(f"last rejection: {status['last_rejection']}")
+            text = "  \n".join(lines)
+            if text != self.status_md.content:
+                self.status_md.content = text
+        diag = snap.diagnostics
+        if diag:
+            parts = [f"{label} {diag[key]}" for key, label in DIAGNOSTIC_KEYS if key in diag]
+            text = "**bridge**: " + " · ".join(parts)
+            if text != self.diag_md.content:
+                self.diag_md.content = text
+
+
+def gains_from_parameters(values: Mapping[str, Any], n: int) -> dict[str, list[float]]:
+    """Parameter values of the gains (scalars or lists) -> per-joint lists."""
+    out = {}
+    for name, value in values.items():
+        try:
+            out[name] = per_joint(value, n)
+        except (TypeError, ValueError):
+            continue  # not shown; the field stays empty and the user can fill it
+    return out

@@ -1,0 +1,423 @@
+"""The web dashboard in a real headless Chromium, against a running bridge + controller.
+
+One set of processes (bridge, controller, dashboard) and one browser serve all the cases
+of this file, in file order; they run in a ROS domain of their own and are stopped when
+the module ends, also on failure. The browser resolves no name but 127.0.0.1, so the
+page provably loads from this machine only.
+
+Needs Debian's ``chromium`` and ``chromium-driver`` (``.ci/run`` installs them). Without
+them the module fails in CI (CI=true) and is skipped with the reason elsewhere.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+import pytest
+
+from jointctl_ros.tools.processes import NodeProcess, node_command
+from test.support.ros_harness import REPO, RosClient, child_env, claim_domain
+
+T = TypeVar("T")
+CHROMIUM = os.environ.get("JOINTCTL_CHROMIUM", "/usr/bin/chromium")
+CHROMEDRIVER = os.environ.get("JOINTCTL_CHROMEDRIVER", "/usr/bin/chromedriver")
+CONTROLLER = "/joint_space_controller"
+URL_LINE = re.compile(r"dashboard at (http://127\.0\.0\.1:\d+/)")
+WINDOW = (1280, 800)
+
+pytestmark = pytest.mark.xdist_group("dashboard")  # one browser at a time on 2 cores
+
+
+def _browser_missing() -> str | None:
+    missing = [p for p in (CHROMIUM, CHROMEDRIVER) if not (shutil.which(p) or Path(p).is_file())]
+    if missing:
+        return (
+            f"headless Chromium is needed and not installed ({', '.join(missing)} missing): "
+            "apt-get install chromium chromium-driver"
+        )
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        return "the selenium package is missing: make venv installs requirements-dev.txt"
+    return None
+
+
+def wait_until(predicate: Callable[[], T], timeout: float, what: str, poll: float = 0.2) -> T:
+    """Poll ``predicate`` (a browser has no event to wait on) until truthy or timeout."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(poll)
+
+
+@dataclass
+class Stack:
+    domain: int
+    procs: list[NodeProcess]
+    client: RosClient
+    driver: Any
+    url: str
+    states: list[Any]
+
+    def q(self) -> np.ndarray | None:
+        return np.array(self.states[-1].points[1].positions) if self.states else None
+
+    def q_d(self) -> np.ndarray | None:
+        return np.array(self.states[-1].points[0].positions) if self.states else None
+
+    def logs(self) -> str:
+        return "\n".join(f"----- {p.name} -----\n{p.output()[-4000:]}" for p in self.procs)
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
+    reason = _browser_missing()
+    if reason is not None:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"the dashboard browser test cannot run in CI: {reason}")
+        pytest.skip(f"the dashboard browser test cannot run here: {reason}")
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+    from trajectory_msgs.msg import JointTrajectory
+
+    logs = tmp_path_factory.mktemp("dashboard")
+    config = REPO / "config" / "iiwa.yaml"
+    previous = os.environ.get("ROS_DOMAIN_ID")
+    with claim_domain() as domain:
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        env = child_env(domain)
+        procs: list[NodeProcess] = []
+        client: RosClient | None = None
+        driver: Any = None
+        try:
+            for name, cmd in (
+                ("sim_bridge", node_command("sim_bridge", config)),
+                ("controller", node_command("controller", config)),
+                (
+                    "dashboard",
+                    node_command("dashboard", params={"port": 0, "plot_window": 5.0}),
+                ),
+            ):
+                procs.append(NodeProcess(cmd, env, name, log_dir=logs, cwd=REPO))
+            client = RosClient(domain, "dashboard_test")
+            states: list[Any] = []
+            client.node.create_subscription(
+                JointTrajectory, f"{CONTROLLER}/controller_state", states.append, 50
+            )
+            dashboard = procs[2]
+            url: str = wait_until(
+                lambda: ((m := URL_LINE.search(dashboard.output())) and m[1]) or "",
+                60.0,
+                "the dashboard's URL",
+            )
+            client.wait_for(lambda: len(states) > 0, 60.0, "controller_state")
+            options = webdriver.ChromeOptions()
+            options.binary_location = CHROMIUM
+            for arg in (
+                "--headless=new",
+                "--no-sandbox",
+                "--disable-dev-shm-usage",
+                # WebGL without a GPU: SwiftShader, which headless Chromium only
+                # enables when told it is acceptable.
+                "--use-gl=swiftshader",
+                "--enable-unsafe-swiftshader",
+                f"--window-size={WINDOW[0]},{WINDOW[1]}",
+                # Nothing but this machine: every other host name fails to resolve.
+                "--host-resolver-rules=MAP * ~NOTFOUND , EXCLUDE 127.0.0.1",
+                "--no-first-run",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--disable-default-apps",
+            ):
+                options.add_argument(arg)
+            options.set_capability("goog:loggingPrefs", {"browser": "ALL", "performance": "ALL"})
+            driver = webdriver.Chrome(options=options, service=Service(CHROMEDRIVER))
+            driver.set_page_load_timeout(60)
+            yield Stack(domain, procs, client, driver, url, states)
+        except BaseException:
+            for proc in procs:
+                proc.stop()
+            print("\n".join(f"----- {p.name} -----\n{p.output()[-6000:]}" for p in procs))
+            raise
+        finally:
+            if driver is not None:
+                driver.quit()
+            if client is not None:
+                client.close()
+            for proc in reversed(procs):
+                proc.stop()
+            if previous is None:
+                os.environ.pop("ROS_DOMAIN_ID", None)
+            else:
+                os.environ["ROS_DOMAIN_ID"] = previous
+
+
+# ---------------------------------------------------------------------- page helpers
+def xpath_literal(text: str) -> str:
+    return f'"{text}"' if '"' not in text else f"'{text}'"
+
+
+def find(driver: Any, xpath: str, timeout: float = 30.0) -> Any:
+    from selenium.webdriver.common.by import By
+
+    return wait_until(
+        lambda: next(iter(driver.find_elements(By.XPATH, xpath)), None), timeout, xpath
+    )
+
+
+def click_button(driver: Any, label: str) -> None:
+    button = find(driver, f"//button[normalize-space(.)={xpath_literal(label)}]")
+    # A script click: the floating panels may cover the button's centre in a screenshot
+    # layout, which a user would scroll away but WebDriver's pointer click refuses.
+    driver.execute_script(
+        "arguments[0].scrollIntoView({block: 'center'}); arguments[0].click();", button
+    )
+
+
+def field(driver: Any, label: str) -> Any:
+    """The input next to a viser label (labels are ``<label>`` left of the input)."""
+    return find(
+        driver,
+        f"//label[normalize-space(.)={xpath_literal(label)}]/../../following-sibling::*[1]//input",
+    )
+
+
+def type_into(driver: Any, label: str, text: str) -> None:
+    from selenium.webdriver.common.keys import Keys
+
+    element = field(driver, label)
+    driver.execute_script("arguments[0].scrollIntoView({block: 'center'});", element)
+    element.click()
+    element.send_keys(Keys.CONTROL, "a")
+    element.send_keys(Keys.BACKSPACE)
+    element.send_keys(text)
+
+
+def page_text(driver: Any) -> str:
+    return str(driver.execute_script("return document.body.innerText"))
+
+
+def screenshot(driver: Any) -> np.ndarray:
+    """The viewport as an (h, w, 3) float array in [0, 1]."""
+    import io
+
+    import matplotlib.image
+
+    png = driver.get_screenshot_as_png()
+    return np.asarray(matplotlib.image.imread(io.BytesIO(png), format="png"))[..., :3]
+
+
+def rect(driver: Any, element: Any) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) of an element in screenshot pixels."""
+    r = driver.execute_script(
+        "const r = arguments[0].getBoundingClientRect();"
+        "return [r.left, r.top, r.right, r.bottom, window.devicePixelRatio];",
+        element,
+    )
+    s = r[4]
+    return round(r[0] * s), round(r[1] * s), round(r[2] * s), round(r[3] * s)
+
+
+def scene_region(driver: Any) -> tuple[int, int, int, int]:
+    """The part of the 3D canvas between the two panels (where the arm is drawn)."""
+    from selenium.webdriver.common.by import By
+
+    canvases = driver.find_elements(By.TAG_NAME, "canvas")
+    canvas = max(canvases, key=lambda c: c.size["width"] * c.size["height"])
+    x0, y0, x1, y1 = rect(driver, canvas)
+    # The monitor panel is docked left (430 px); the control panel floats on the right.
+    return x0 + 440, y0 + 160, x1 - 330, y1
+
+
+def crop(image: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+    x0, y0, x1, y1 = box
+    return image[y0:y1, x0:x1]
+
+
+def dismiss_notifications(driver: Any) -> None:
+    """Close viser's 'software WebGL' notice: it covers part of the scene."""
+    driver.execute_script(
+        "document.querySelectorAll('.mantine-Notification-closeButton, "
+        ".mantine-Notification-root button').forEach(b => b.click());"
+    )
+
+
+def get_parameter(stack: Stack, name: str) -> Any:
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+
+    reply = stack.client.call(
+        GetParameters, f"{CONTROLLER}/get_parameters", GetParameters.Request(names=[name])
+    )
+    return parameter_value_to_python(reply.values[0])
+
+
+def open_page(stack: Stack) -> None:
+    if stack.driver.current_url.startswith(stack.url):
+        return
+    stack.driver.get(stack.url)
+    wait_until(lambda: "Connected" in page_text(stack.driver), 60.0, "the page to connect")
+    find(stack.driver, "//button[normalize-space(.)='go']", 60.0)  # the robot controls
+
+
+# ---------------------------------------------------------------------- cases
+def test_page_loads_from_this_machine_with_no_console_error(stack: Stack) -> None:
+    open_page(stack)
+    entries = stack.driver.get_log("browser")
+    errors = [e["message"] for e in entries if e["level"] == "SEVERE"]
+    assert not errors, "console errors:\n" + "\n".join(errors)
+    urls = set()
+    for entry in stack.driver.get_log("performance"):
+        message = json.loads(entry["message"])["message"]
+        if message["method"] == "Network.requestWillBeSent":
+            urls.add(message["params"]["request"]["url"])
+        elif message["method"] == "Network.webSocketCreated":
+            urls.add(message["params"]["url"])
+    remote = [
+        u
+        for u in urls
+        if not u.startswith(("data:", "blob:", "http://127.0.0.1:", "ws://127.0.0.1:"))
+    ]
+    assert urls and not remote, f"requests that leave this machine: {remote}"
+    text = page_text(stack.driver)
+    assert "controller: running" in text, text
+    assert "bridge: rtf" in text, text
+
+
+def test_canvas_shows_the_arm(stack: Stack) -> None:
+    open_page(stack)
+    dismiss_notifications(stack.driver)
+    region = crop(screenshot(stack.driver), scene_region(stack.driver))
+    # A blank canvas is one colour; the arm, its shading and the grid are many.
+    dark = np.mean(np.min(region, axis=2) < 0.85)
+    levels = len(np.unique(np.round(region.reshape(-1, 3) * 32), axis=0))
+    assert dark > 0.01 and levels > 50, f"canvas looks blank: {dark:.3%} dark, {levels} colours"
+
+
+def test_a_push_shows_in_the_error_plot(stack: Stack) -> None:
+    open_page(stack)
+    title = re.compile(r"peak \|e\| ([\d.]+) mrad")
+
+    def peak() -> float | None:
+        m = title.search(page_text(stack.driver))
+        return float(m[1]) if m else None
+
+    # The arm has been at rest since the start: the plot shows the resting error.
+    quiet = wait_until(lambda: (p := peak()) is not None and p + 1e-9, 30.0, "the error plot")
+    plot = find(stack.driver, "//*[contains(text(), 'tracking error')]/ancestor::div[.//canvas][1]")
+    box = rect(stack.driver, plot)
+    before = crop(screenshot(stack.driver), box)
+    click_button(stack.driver, "push")
+    wait_until(lambda: "push (" in page_text(stack.driver), 10.0, "the push to be sent")
+    pushed = wait_until(
+        lambda: (p := peak()) is not None and p > max(5 * quiet, 2.0) and p,
+        30.0,
+        "the push in the error plot",
+    )
+    after = crop(screenshot(stack.driver), rect(stack.driver, plot))
+    changed = (
+        np.mean(np.any(np.abs(after - before) > 0.1, axis=2)) if after.shape == before.shape else 1
+    )
+    assert changed > 0.005, f"the error plot did not change (peak {quiet} -> {pushed} mrad)"
+
+
+def test_a_trajectory_sent_from_the_page_moves_the_drawn_arm(stack: Stack) -> None:
+    open_page(stack)
+    dismiss_notifications(stack.driver)
+    box = scene_region(stack.driver)
+    before = crop(screenshot(stack.driver), box)
+    q0 = stack.q()
+    assert q0 is not None
+    target = float(np.round(q0[0] + 1.0, 2))
+    type_into(stack.driver, "joint 1", f"{target}")
+    type_into(stack.driver, "duration [s]", "1")
+    click_button(stack.driver, "go")
+    stack.client.wait_for(
+        lambda: (q := stack.q()) is not None and abs(q[0] - target) < 0.01,
+        60.0,
+        f"joint 1 at {target} rad",
+    )
+    wait_until(
+        lambda: (
+            np.mean(np.any(np.abs(crop(screenshot(stack.driver), box) - before) > 0.1, axis=2))
+            > 0.01
+        ),
+        20.0,
+        "the drawn arm to move (1 % of the scene's pixels changed)",
+        poll=0.5,
+    )
+
+
+def test_a_gain_changed_in_the_page_changes_the_parameter(stack: Stack) -> None:
+    open_page(stack)
+    type_into(stack.driver, "omega 1", "24.5")
+    click_button(stack.driver, "apply inverse_dynamics gains")
+
+    def omega() -> list[float] | None:
+        value = get_parameter(stack, "inverse_dynamics.omega")
+        return list(value) if not isinstance(value, float) and value[0] == 24.5 else None
+
+    value = wait_until(omega, 30.0, "inverse_dynamics.omega[0] = 24.5") or []
+    assert list(value[1:]) == [20.0] * 6
+    wait_until(lambda: "applied" in page_text(stack.driver), 10.0, "the page to say 'applied'")
+
+
+def test_an_invalid_gain_shows_the_refusal(stack: Stack) -> None:
+    open_page(stack)
+    type_into(stack.driver, "omega 2", "-5")
+    click_button(stack.driver, "apply inverse_dynamics gains")
+    text: str = wait_until(
+        lambda: next((t for t in [page_text(stack.driver)] if "must be > 0" in t), ""),
+        30.0,
+        "the controller's refusal on the page",
+    )
+    assert "refused" in text and "inverse_dynamics.omega" in text, text
+    assert get_parameter(stack, "inverse_dynamics.omega")[1] == 20.0
+    # Not a number: refused by the page itself, nothing sent.
+    type_into(stack.driver, "omega 2", "fast")
+    click_button(stack.driver, "apply inverse_dynamics gains")
+    wait_until(
+        lambda: "'fast' is not a number" in page_text(stack.driver), 10.0, "the page's refusal"
+    )
+    type_into(stack.driver, "omega 2", "20")
+
+
+def test_hold_reaches_the_controller(stack: Stack) -> None:
+    open_page(stack)
+    q0 = stack.q()
+    assert q0 is not None
+    type_into(stack.driver, "joint 1", f"{float(np.round(q0[0] - 1.0, 2))}")
+    type_into(stack.driver, "duration [s]", "10")
+    click_button(stack.driver, "go")
+    stack.client.wait_for(
+        lambda: (q := stack.q_d()) is not None and abs(q[0] - q0[0]) > 0.005, 30.0, "the motion"
+    )
+    click_button(stack.driver, "hold")
+    wait_until(lambda: "hold: " in page_text(stack.driver), 30.0, "the hold reply on the page")
+
+    def after(count: int) -> np.ndarray:
+        stack.client.wait_for(lambda: len(stack.states) > count, 30.0, f"{count} states")
+        q_d = stack.q_d()
+        assert q_d is not None
+        return q_d
+
+    # Held: the reference stops where the motion was (states in flight before the
+    # reply are let through first).
+    held = after(len(stack.states) + 10)
+    now = after(len(stack.states) + 20)
+    assert abs(now[0] - held[0]) < 1e-9, f"the reference still moves: {held[0]} -> {now[0]}"
+    assert abs(held[0] - q0[0]) < 0.9, "hold came after the motion had ended"
