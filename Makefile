@@ -18,8 +18,9 @@ $(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
+# The demo with the web dashboard; bringup prints its URL (127.0.0.1 only).
 run: $(STAMP)
-	$(BIN)/bringup --demo --duration $(DURATION)
+	$(BIN)/bringup --demo --web --duration $(DURATION)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -22,7 +22,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.srv import GetParameters, SetParameters
+from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -91,6 +91,9 @@ def validate(values: dict[str, Any]) -> dict[str, Any]:
         raise ConfigError("plot_window", out["plot_window"], "must be > 0 s")
     if out["plot_points"] < 10:
         raise ConfigError("plot_points", out["plot_points"], "must be >= 10")
+    if out["port"] and not port_free(out["host"], out["port"]):
+        # viser would silently take the next free port; the URL printed would be wrong.
+        raise ConfigError("port", out["port"], f"must be free on {out['host']} (it is in use)")
     for name in ("controller", "bridge"):
         if not out[name].startswith("/"):
             out[name] = "/" + out[name]
@@ -105,6 +108,19 @@ class Push:
     duration: float  # [s]
     sim_end: float | None  # None until a state gives the time it started at
     wall_end: float  # [s, monotonic] the bound when no state arrives
+
+
+def port_free(host: str, port: int) -> bool:
+    import socket
+
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((host, port))
+        except OSError:
+            return False
+    return True
 
 
 def page_url(host: str, port: int) -> str:
@@ -153,7 +169,9 @@ class Dashboard(Node):
         self._hold = self.create_client(Trigger, f"{ctl}/hold")
         self._reset = self.create_client(Trigger, f"{bridge}/reset")
         self._pause = self.create_client(SetBool, f"{bridge}/pause")
-        self._set_params = self.create_client(SetParameters, f"{ctl}/set_parameters")
+        self._set_params = self.create_client(
+            SetParametersAtomically, f"{ctl}/set_parameters_atomically"
+        )
         self._get_params = self.create_client(GetParameters, f"{ctl}/get_parameters")
         self._get_bridge_params = self.create_client(GetParameters, f"{bridge}/get_parameters")
 
@@ -343,20 +361,22 @@ class Dashboard(Node):
             self.page.update(time.monotonic())
 
     # ------------------------------------------------------------------ actions (page)
-    def _set_parameter(self, param: Parameter, done: Callable[[bool, str], None]) -> None:
+    def _set_parameters(self, params: list[Parameter], done: Callable[[bool, str], None]) -> None:
+        """One atomic request: the controller adopts all of it or refuses it with a reason."""
+        service = f"{self.cfg['controller']}/set_parameters_atomically"
         if not self._set_params.service_is_ready():
-            done(False, f"{self.cfg['controller']}/set_parameters is not available")
+            done(False, f"{service} is not available")
             return
-        msg: ParameterMsg = param.to_parameter_msg()
-        future = self._set_params.call_async(SetParameters.Request(parameters=[msg]))
+        msgs: list[ParameterMsg] = [p.to_parameter_msg() for p in params]
+        future = self._set_params.call_async(SetParametersAtomically.Request(parameters=msgs))
 
         def finished(f: Any) -> None:
-            result = f.result()
-            if result is None or not result.results:
-                done(False, f"no answer from {self.cfg['controller']}/set_parameters")
+            reply = f.result()
+            if reply is None:
+                done(False, f"no answer from {service}")
                 return
-            r = result.results[0]
-            done(bool(r.successful), r.reason if not r.successful else f"{param.name} set")
+            r = reply.result
+            done(bool(r.successful), r.reason if not r.successful else "set")
 
         future.add_done_callback(finished)
 
@@ -369,16 +389,20 @@ class Dashboard(Node):
             self.page.show_law(law if ok else previous)
             self.page.report(ok, text if not ok else f"law switched to {law}")
 
-        self._set_parameter(Parameter("law", Parameter.Type.STRING, law), done)
+        self._set_parameters([Parameter("law", Parameter.Type.STRING, law)], done)
 
-    def set_gain(self, parameter: str, values: list[float]) -> None:
+    def set_gains(self, gains: dict[str, list[float]]) -> None:
         def done(ok: bool, text: str) -> None:
             if ok:
-                self._gains[parameter] = list(values)
-            self.page.report_gains(ok, text if not ok else f"{parameter} = {values}")
+                self._gains.update(gains)
+            shown = "; ".join(f"{name} = {values}" for name, values in gains.items())
+            self.page.report_gains(ok, text if not ok else shown)
 
-        value = [float(v) for v in values]
-        self._set_parameter(Parameter(parameter, Parameter.Type.DOUBLE_ARRAY, value), done)
+        params = [
+            Parameter(name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in values])
+            for name, values in gains.items()
+        ]
+        self._set_parameters(params, done)
 
     def _send(self, joints: Sequence[str], points: Sequence[JointTrajectoryPoint]) -> None:
         msg = JointTrajectory()  # stamp 0: start now

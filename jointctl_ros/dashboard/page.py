@@ -63,7 +63,7 @@ class Actions(Protocol):
 
     def set_law(self, law: str) -> None: ...
 
-    def set_gain(self, parameter: str, values: list[float]) -> None: ...
+    def set_gains(self, gains: dict[str, list[float]]) -> None: ...
 
     def go(self, positions: list[float], duration: float) -> None: ...
 
@@ -138,6 +138,7 @@ class DashboardPage:
         self._gain_folders: dict[str, Any] = {}
         self._sliders: list[Any] = []
         self._plots: dict[str, Any] = {}
+        self._peak_md: Any = None
         self._build_static()
 
     # ------------------------------------------------------------------ layout
@@ -147,9 +148,15 @@ class DashboardPage:
             control_width="medium", show_share_button=False, dark_mode=False, show_logo=False
         )
         scene.set_up_direction("+z")
+        # Plain lights instead of viser's image-based lighting and shadows: a browser
+        # without a GPU (a VM, a remote desktop, headless Chromium) renders in software,
+        # where the environment map's first frame was measured to take over a minute.
+        scene.configure_environment_map(hdri=None)
+        scene.configure_default_lights(cast_shadow=False)
+        scene.add_light_hemisphere("/sky", sky_color=(255, 255, 255), ground_color=(120, 120, 130))
         scene.add_grid("/ground", width=2.0, height=2.0, cell_size=0.1, section_size=0.5)
-        self.server.initial_camera.position = (1.9, -1.5, 1.3)
-        self.server.initial_camera.look_at = (0.0, 0.0, 0.55)
+        self.server.initial_camera.position = (1.7, -1.35, 1.15)
+        self.server.initial_camera.look_at = (0.0, 0.0, 0.5)
 
         # Left: what the robot is doing. Right (the main panel): what to make it do.
         self.monitor = gui.add_panel()
@@ -216,6 +223,8 @@ class DashboardPage:
         gui = self.server.gui
         for handle in self._plots.values():
             handle.remove()
+        if self._peak_md is not None:
+            self._peak_md.remove()
         empty = tuple(np.zeros(2) for _ in range(len(joints) + 1))
         x_scale = {"x": {"time": False}}
         with self.plots_anchor:
@@ -226,6 +235,8 @@ class DashboardPage:
                 scales=x_scale,
                 aspect=1.8,
             )
+            # In a text of its own: a changed title makes the client rebuild the chart.
+            self._peak_md = gui.add_markdown("peak |e| in the plot: –")
             self._plots["torque"] = gui.add_uplot(
                 empty,
                 _uplot_series(joints),
@@ -320,16 +331,17 @@ class DashboardPage:
         info = self._info
         if info is None:
             return
+        gains = {}
         for gain in LAWS[law].parameters:
             name = f"{law}.{gain}"
             try:
-                values = parse_joint_values(
+                gains[name] = parse_joint_values(
                     [str(f.value) for f in self._gain_fields[name]], info.joints, name
                 )
             except ValueError as exc:
                 self.report_gains(False, str(exc))
                 return
-            self.actions.set_gain(name, values)
+        self.actions.set_gains(gains)
 
     def _on_go(self) -> None:
         try:
@@ -423,8 +435,9 @@ class DashboardPage:
             handle = self._plots.get(name)
             if handle is not None and len(data[0]) >= 2 and len(data) == len(handle.series):
                 handle.data = data
-        peak = 1e3 * self.model.error_peak()
-        self._plots["error"].title = f"tracking error q_d − q [mrad], peak |e| {peak:.3f} mrad"
+        text = f"peak |e| in the plot: {1e3 * self.model.error_peak():.3f} mrad"
+        if self._peak_md is not None and text != self._peak_md.content:
+            self._peak_md.content = text
 
     def _update_text(self, snap: Snapshot) -> None:
         status = snap.status

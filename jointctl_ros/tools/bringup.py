@@ -129,7 +129,19 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--quiet", action="store_true", help="do not echo the children's output here"
     )
+    parser.add_argument(
+        "--web", action="store_true", help="also start the web dashboard (docs/dashboard.md)"
+    )
+    parser.add_argument("--web-port", type=int, default=8080, help="dashboard port (default 8080)")
+    parser.add_argument(
+        "--web-host",
+        default="127.0.0.1",
+        help="dashboard address (default 127.0.0.1, this machine only; any other address "
+        "lets whoever reaches the page move the arm)",
+    )
     args = parser.parse_args(argv)
+    if not 0 <= args.web_port <= 65535:
+        parser.error(f"--web-port must be in 0..65535 (got {args.web_port})")
     if not (math.isfinite(args.duration) and args.duration >= 0):
         parser.error(f"--duration must be >= 0 seconds (got {args.duration})")
     if args.domain_id is not None and not 0 <= args.domain_id <= 232:
@@ -420,6 +432,8 @@ class Bringup:
                 self.procs.append(proc)
                 print(f"bringup: started {name} (pid {proc.pid}), log {proc.log_path}", flush=True)
                 threading.Thread(target=self._watch, args=(proc,), daemon=True).start()
+            if args.web:
+                self._start_dashboard(env, log_dir)
             if not args.quiet:
                 echo = LogEcho(self.procs)
             if args.demo:
@@ -437,6 +451,24 @@ class Bringup:
             if echo is not None:
                 echo.close()
         return self.report(codes)
+
+    def _start_dashboard(self, env: dict[str, str], log_dir: Path) -> None:
+        """The web dashboard beside the nodes; it reaches them only through ROS."""
+        host, port = self.args.web_host, self.args.web_port
+        cmd = node_command("dashboard", params={"host": host, "port": port})
+        proc = NodeProcess(cmd, env, "dashboard", log_dir=log_dir)
+        self.procs.append(proc)
+        print(f"bringup: started dashboard (pid {proc.pid}), log {proc.log_path}", flush=True)
+        threading.Thread(target=self._watch, args=(proc,), daemon=True).start()
+        shown = f"[{host}]" if ":" in host else host
+        where = "any free port (see its log line)" if port == 0 else f"http://{shown}:{port}/"
+        print(f"bringup: dashboard at {where}", flush=True)
+        if host not in ("127.0.0.1", "localhost", "::1"):
+            print(
+                f"bringup: WARNING: the dashboard listens on {host}: whoever reaches the page "
+                "can move the arm",
+                flush=True,
+            )
 
     def report(self, codes: dict[str, int | None]) -> int:
         if self.failed is not None:

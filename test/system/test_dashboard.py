@@ -32,7 +32,7 @@ CHROMIUM = os.environ.get("JOINTCTL_CHROMIUM", "/usr/bin/chromium")
 CHROMEDRIVER = os.environ.get("JOINTCTL_CHROMEDRIVER", "/usr/bin/chromedriver")
 CONTROLLER = "/joint_space_controller"
 URL_LINE = re.compile(r"dashboard at (http://127\.0\.0\.1:\d+/)")
-WINDOW = (1280, 800)
+WINDOW = (1440, 900)
 
 pytestmark = pytest.mark.xdist_group("dashboard")  # one browser at a time on 2 cores
 
@@ -146,7 +146,9 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
                 options.add_argument(arg)
             options.set_capability("goog:loggingPrefs", {"browser": "ALL", "performance": "ALL"})
             driver = webdriver.Chrome(options=options, service=Service(CHROMEDRIVER))
-            driver.set_page_load_timeout(60)
+            # A loaded 2-core machine renders WebGL in software slowly: generous limits.
+            driver.set_page_load_timeout(120)
+            driver.set_script_timeout(120)
             yield Stack(domain, procs, client, driver, url, states)
         except BaseException:
             for proc in procs:
@@ -192,19 +194,25 @@ def field(driver: Any, label: str) -> Any:
     """The input next to a viser label (labels are ``<label>`` left of the input)."""
     return find(
         driver,
-        f"//label[normalize-space(.)={xpath_literal(label)}]/../../following-sibling::*[1]//input",
+        f"//label[normalize-space(.)={xpath_literal(label)}]/../../following-sibling::*[1]//input[not(@type='hidden')]",
     )
 
 
 def type_into(driver: Any, label: str, text: str) -> None:
+    """Type into a field as a user does; checked, since a lost keystroke would make a
+    later assertion fail far from its cause."""
     from selenium.webdriver.common.keys import Keys
 
-    element = field(driver, label)
-    driver.execute_script("arguments[0].scrollIntoView({block: 'center'});", element)
-    element.click()
-    element.send_keys(Keys.CONTROL, "a")
-    element.send_keys(Keys.BACKSPACE)
-    element.send_keys(text)
+    def attempt() -> bool:
+        element = field(driver, label)
+        driver.execute_script("arguments[0].scrollIntoView({block: 'center'});", element)
+        element.click()
+        element.send_keys(Keys.CONTROL, "a")
+        element.send_keys(Keys.BACKSPACE)
+        element.send_keys(text)
+        return bool(field(driver, label).get_attribute("value") == text)
+
+    wait_until(attempt, 30.0, f"{text!r} typed into {label!r}", poll=0.5)
 
 
 def page_text(driver: Any) -> str:
@@ -221,15 +229,38 @@ def screenshot(driver: Any) -> np.ndarray:
     return np.asarray(matplotlib.image.imread(io.BytesIO(png), format="png"))[..., :3]
 
 
-def rect(driver: Any, element: Any) -> tuple[int, int, int, int]:
-    """(x0, y0, x1, y1) of an element in screenshot pixels."""
-    r = driver.execute_script(
-        "const r = arguments[0].getBoundingClientRect();"
-        "return [r.left, r.top, r.right, r.bottom, window.devicePixelRatio];",
-        element,
-    )
+_RECT = (
+    "const r = e.getBoundingClientRect();"
+    "return [r.left, r.top, r.right, r.bottom, window.devicePixelRatio];"
+)
+
+
+def _pixels(r: list[float]) -> tuple[int, int, int, int]:
     s = r[4]
     return round(r[0] * s), round(r[1] * s), round(r[2] * s), round(r[3] * s)
+
+
+def rect(driver: Any, element: Any) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) of an element in screenshot pixels."""
+    return _pixels(driver.execute_script("const e = arguments[0];" + _RECT, element))
+
+
+def error_plot_rect(driver: Any) -> tuple[int, int, int, int]:
+    """The tracking-error chart, found and measured in one script (uPlot re-renders as
+    it updates, so an element handle kept between two calls can go stale)."""
+    from selenium.common.exceptions import WebDriverException
+
+    def measure() -> list[float]:
+        try:
+            return driver.execute_script(
+                "const e = [...document.querySelectorAll('.uplot')].find(u =>"
+                " (u.querySelector('.u-title') || {}).textContent?.includes('tracking error'));"
+                "if (!e) return [];" + _RECT
+            )
+        except WebDriverException:
+            return []
+
+    return _pixels(wait_until(measure, 30.0, "the tracking-error chart"))
 
 
 def scene_region(driver: Any) -> tuple[int, int, int, int]:
@@ -310,7 +341,7 @@ def test_canvas_shows_the_arm(stack: Stack) -> None:
 
 def test_a_push_shows_in_the_error_plot(stack: Stack) -> None:
     open_page(stack)
-    title = re.compile(r"peak \|e\| ([\d.]+) mrad")
+    title = re.compile(r"peak \|e\| in the plot: ([\d.]+) mrad")
 
     def peak() -> float | None:
         m = title.search(page_text(stack.driver))
@@ -328,7 +359,13 @@ def test_a_push_shows_in_the_error_plot(stack: Stack) -> None:
         30.0,
         "the push in the error plot",
     )
-    after = crop(screenshot(stack.driver), rect(stack.driver, plot))
+    full = screenshot(stack.driver)
+    after = crop(full, error_plot_rect(stack.driver))
+    keep = os.environ.get("JOINTCTL_DASHBOARD_SCREENSHOT")
+    if keep:  # the README's picture: JOINTCTL_DASHBOARD_SCREENSHOT=docs/dashboard.png
+        import matplotlib.image
+
+        matplotlib.image.imsave(keep, full)
     changed = (
         np.mean(np.any(np.abs(after - before) > 0.1, axis=2)) if after.shape == before.shape else 1
     )
@@ -371,7 +408,12 @@ def test_a_gain_changed_in_the_page_changes_the_parameter(stack: Stack) -> None:
         value = get_parameter(stack, "inverse_dynamics.omega")
         return list(value) if not isinstance(value, float) and value[0] == 24.5 else None
 
-    value = wait_until(omega, 30.0, "inverse_dynamics.omega[0] = 24.5") or []
+    what = "inverse_dynamics.omega[0] = 24.5"
+    try:
+        value = wait_until(omega, 30.0, what) or []
+    except AssertionError:
+        last = re.findall(r"last action.*", page_text(stack.driver))
+        raise AssertionError(f"no {what}; the page says {last}") from None
     assert list(value[1:]) == [20.0] * 6
     wait_until(lambda: "applied" in page_text(stack.driver), 10.0, "the page to say 'applied'")
 
