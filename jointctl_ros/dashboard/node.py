@@ -11,6 +11,7 @@ works the same against a real driver. The page itself is served by viser
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import threading
@@ -218,8 +219,6 @@ class Dashboard(Node):
         self.model.on_lyapunov(msg.data)
 
     def _on_status(self, msg: String) -> None:
-        import json
-
         try:
             status = json.loads(msg.data)
         except ValueError:

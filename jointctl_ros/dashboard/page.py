@@ -441,6 +441,9 @@ class DashboardPage:
 
     def _update_text(self, snap: Snapshot) -> None:
         status = snap.status
+        law = status.get("law")
+        if law in LAWS and self._info is not None and law != self._info.law:
+            self.show_law(str(law))  # changed elsewhere, e.g. `ros2 param set`
         if status:
             state = status.get("state", "?")
             lines = [
