@@ -96,8 +96,14 @@ def _browser(url: str) -> Any:
     return driver
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process [s] (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 @contextmanager
-def dashboard(env: dict[str, str], log_dir: Path, browser: bool) -> Iterator[None]:
+def dashboard(env: dict[str, str], log_dir: Path, browser: bool) -> Iterator[NodeProcess]:
     proc = NodeProcess(node_command("dashboard", params={"port": 0}), env, "dashboard", log_dir)
     driver = None
     try:
@@ -105,7 +111,7 @@ def dashboard(env: dict[str, str], log_dir: Path, browser: bool) -> Iterator[Non
         if browser:
             url = text.split(URL_MARK, 1)[1].split()[0]
             driver = _browser(url)
-        yield
+        yield proc
     finally:
         if driver is not None:
             driver.quit()
@@ -124,6 +130,7 @@ def measure(
     probe = Probe(domain)
     without: list[float] = []
     with_: list[float] = []
+    cpu: list[float] = []  # the dashboard's CPU use during each "with" segment [%]
     try:
         # Running: the counter advances by more than the idle one step per timeout.
         probe.wait_for(lambda: len(probe.reports) >= 2, 60.0, "the bridge")
@@ -131,9 +138,12 @@ def measure(
         for r in range(rounds):
             for attached in (r % 2 == 1, r % 2 == 0):
                 if attached:
-                    with dashboard(env, log_dir, browser):
+                    with dashboard(env, log_dir, browser) as dash:
                         time.sleep(settle)  # past the page's start-up burst
+                        c0, w0 = cpu_seconds(dash.pid), time.monotonic()
                         with_.append(probe.rate(segment))
+                        used = cpu_seconds(dash.pid) - c0
+                        cpu.append(100.0 * used / (time.monotonic() - w0))
                 else:
                     time.sleep(settle)
                     without.append(probe.rate(segment))
@@ -154,6 +164,7 @@ def measure(
         "steps_per_s_without": without,
         "steps_per_s_with": with_,
         "ratio_per_round": ratios,
+        "dashboard_cpu_percent": cpu,
         "median_ratio": statistics.median(ratios),
         "slowdown_percent": 100.0 * (1.0 - statistics.median(ratios)),
         "limit_percent": 10.0,

@@ -139,6 +139,7 @@ class DashboardPage:
         self._sliders: list[Any] = []
         self._plots: dict[str, Any] = {}
         self._peak_md: Any = None
+        self._energy_md: Any = None
         self._build_static()
 
     # ------------------------------------------------------------------ layout
@@ -223,8 +224,9 @@ class DashboardPage:
         gui = self.server.gui
         for handle in self._plots.values():
             handle.remove()
-        if self._peak_md is not None:
-            self._peak_md.remove()
+        for text in (self._peak_md, self._energy_md):
+            if text is not None:
+                text.remove()
         empty = tuple(np.zeros(2) for _ in range(len(joints) + 1))
         x_scale = {"x": {"time": False}}
         with self.plots_anchor:
@@ -251,6 +253,7 @@ class DashboardPage:
                 scales=x_scale,
                 aspect=2.4,
             )
+            self._energy_md = gui.add_markdown("V: – (published with law pd_gravity)")
 
     def _build_gains(self, info: RobotInfo) -> None:
         gui = self.server.gui
@@ -438,6 +441,9 @@ class DashboardPage:
         text = f"peak |e| in the plot: {1e3 * self.model.error_peak():.3f} mrad"
         if self._peak_md is not None and text != self._peak_md.content:
             self._peak_md.content = text
+        value = self.model.snapshot().lyapunov
+        if value is not None and self._energy_md is not None:
+            self._energy_md.content = f"V: {value:.4g} J (latest)"
 
     def _update_text(self, snap: Snapshot) -> None:
         status = snap.status

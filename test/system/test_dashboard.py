@@ -33,6 +33,7 @@ CHROMEDRIVER = os.environ.get("JOINTCTL_CHROMEDRIVER", "/usr/bin/chromedriver")
 CONTROLLER = "/joint_space_controller"
 URL_LINE = re.compile(r"dashboard at (http://127\.0\.0\.1:\d+/)")
 WINDOW = (1440, 900)
+VISER_THROTTLE = 0.25  # [s] > the client's 50 ms message throttle, with slack for load
 
 pytestmark = pytest.mark.xdist_group("dashboard")  # one browser at a time on 2 cores
 
@@ -213,6 +214,17 @@ def type_into(driver: Any, label: str, text: str) -> None:
         return bool(field(driver, label).get_attribute("value") == text)
 
     wait_until(attempt, 30.0, f"{text!r} typed into {label!r}", poll=0.5)
+    # viser's client sends input changes through a 50 ms throttle that keeps only the
+    # latest message, and a button click goes through the same one: a click within 50 ms
+    # of the last keystroke replaces the value update. The server echoes nothing to wait
+    # on, so wait out the throttle window (a user's click is never that quick).
+    time.sleep(VISER_THROTTLE)
+
+
+def page_says(stack: Stack) -> str:
+    """The page's result lines, for failure messages."""
+    lines = re.findall(r"(?:last action|applied|refused).*", page_text(stack.driver))
+    return " | ".join(lines) + f"\n{stack.logs()}"
 
 
 def page_text(driver: Any) -> str:
@@ -413,7 +425,8 @@ def test_a_gain_changed_in_the_page_changes_the_parameter(stack: Stack) -> None:
         value = wait_until(omega, 30.0, what) or []
     except AssertionError:
         last = re.findall(r"last action.*", page_text(stack.driver))
-        raise AssertionError(f"no {what}; the page says {last}") from None
+        raise AssertionError(f"no {what}; the page says {last}: {page_says(stack)}") from None
+    assert list(value[1:]) == [20.0] * 6, page_says(stack)
     assert list(value[1:]) == [20.0] * 6
     wait_until(lambda: "applied" in page_text(stack.driver), 10.0, "the page to say 'applied'")
 
@@ -422,11 +435,14 @@ def test_an_invalid_gain_shows_the_refusal(stack: Stack) -> None:
     open_page(stack)
     type_into(stack.driver, "omega 2", "-5")
     click_button(stack.driver, "apply inverse_dynamics gains")
-    text: str = wait_until(
-        lambda: next((t for t in [page_text(stack.driver)] if "must be > 0" in t), ""),
-        30.0,
-        "the controller's refusal on the page",
-    )
+    try:
+        text: str = wait_until(
+            lambda: next((t for t in [page_text(stack.driver)] if "must be > 0" in t), ""),
+            30.0,
+            "the controller's refusal on the page",
+        )
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}: {page_says(stack)}") from None
     assert "refused" in text and "inverse_dynamics.omega" in text, text
     assert get_parameter(stack, "inverse_dynamics.omega")[1] == 20.0
     # Not a number: refused by the page itself, nothing sent.
@@ -463,3 +479,47 @@ def test_hold_reaches_the_controller(stack: Stack) -> None:
     now = after(len(stack.states) + 20)
     assert abs(now[0] - held[0]) < 1e-9, f"the reference still moves: {held[0]} -> {now[0]}"
     assert abs(held[0] - q0[0]) < 0.9, "hold came after the motion had ended"
+
+
+def test_a_second_browser_sees_the_page_and_leaving_costs_nothing(stack: Stack) -> None:
+    open_page(stack)
+    driver = stack.driver
+    first = driver.current_window_handle
+    driver.switch_to.new_window("tab")
+    try:
+        driver.get(stack.url)
+        wait_until(lambda: "controller: running" in page_text(driver), 60.0, "the second page")
+    finally:
+        driver.close()  # gone mid-stream, without a goodbye
+        driver.switch_to.window(first)
+    t = re.compile(r"t = ([\d.]+) s")
+
+    def shown_time() -> float:
+        m = t.search(page_text(driver))
+        return float(m[1]) if m else -1.0
+
+    before = wait_until(shown_time, 30.0, "the time on the first page")
+    wait_until(lambda: shown_time() > before + 0.1, 30.0, "the first page to keep updating")
+    assert stack.procs[2].alive(), stack.logs()
+
+
+def test_the_law_drop_down_switches_the_law_and_the_lyapunov_plot_fills(stack: Stack) -> None:
+    from selenium.webdriver.common.by import By
+
+    open_page(stack)
+    select = field(stack.driver, "law")
+    stack.driver.execute_script("arguments[0].scrollIntoView({block: 'center'});", select)
+    select.click()
+    option = find(stack.driver, "//*[@role='option'][normalize-space(.)='pd_gravity']")
+    stack.driver.execute_script("arguments[0].click();", option)
+    wait_until(
+        lambda: get_parameter(stack, "law") == "pd_gravity", 30.0, "law = pd_gravity on the node"
+    )
+    wait_until(
+        lambda: stack.driver.find_elements(By.XPATH, "//label[normalize-space(.)='kp 1']"),
+        30.0,
+        "the pd_gravity gain fields",
+    )
+    wait_until(lambda: "law pd_gravity" in page_text(stack.driver), 30.0, "the status line")
+    energy = re.compile(r"V: ([\d.e+-]+) J \(latest\)")
+    wait_until(lambda: energy.search(page_text(stack.driver)), 30.0, "V on the page")
