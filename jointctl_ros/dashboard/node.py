@@ -177,7 +177,14 @@ class Dashboard(Node):
         self._get_bridge_params = self.create_client(GetParameters, f"{bridge}/get_parameters")
 
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(1.0 / self.cfg["update_rate"], self._on_update, clock=wall)
+        self._update_timer = self.create_timer(
+            1.0 / self.cfg["update_rate"], self._on_update, clock=wall
+        )
+        # Nobody watching, nothing to do: the update timer runs only while a browser is
+        # connected (viser calls these from its own threads; rcl timers are thread-safe).
+        self._update_timer.cancel()
+        self.server.on_client_connect(lambda _client: self._update_timer.reset())
+        self.server.on_client_disconnect(self._on_client_left)
         self.create_timer(SETUP_PERIOD, self._on_setup, clock=wall)
         if self.cfg["urdf_path"]:
             self._load_robot(None)
@@ -264,7 +271,11 @@ class Dashboard(Node):
         threading.Thread(target=work, name="dashboard-urdf", daemon=True).start()
 
     def _on_setup(self) -> None:
-        """Ask the controller (and the bridge) for what the controls start from."""
+        """Ask the controller (and the bridge) for what the controls start from; end a
+        push whose states stopped coming."""
+        push = self._push
+        if push is not None and time.monotonic() > push.wall_end:
+            self._end_push()
         ask = self._joints is None and "controller" not in self._pending
         if ask and self._get_params.service_is_ready():
             names = ["joints", "law", "torque_limits", *self._gain_names()]
@@ -352,12 +363,11 @@ class Dashboard(Node):
 
     # ------------------------------------------------------------------ page updates
     def _on_update(self) -> None:
-        push = self._push
-        if push is not None and time.monotonic() > push.wall_end:
-            self._end_push()
-        # Nobody watching: nothing to render, and nothing sent.
-        if self.server.get_clients():
-            self.page.update(time.monotonic())
+        self.page.update(time.monotonic())
+
+    def _on_client_left(self, _client: Any) -> None:
+        if not self.server.get_clients():
+            self._update_timer.cancel()
 
     # ------------------------------------------------------------------ actions (page)
     def _set_parameters(self, params: list[Parameter], done: Callable[[bool, str], None]) -> None:
