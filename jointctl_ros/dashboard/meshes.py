@@ -16,9 +16,6 @@ from typing import Any
 
 from jointctl_ros.core import robots
 
-#: what a ``package://`` or relative name can be tried as, in order
-_SCHEMES = ("package://", "file://")
-
 
 def search_dirs(urdf_path: str = "") -> list[Path]:
     """Folders to resolve relative mesh names in: ``urdf_path``'s, then the defaults'."""
@@ -76,19 +73,16 @@ def resolve_mesh(name: str, dirs: Sequence[Path]) -> str | None:
     return None
 
 
-class MissingMeshes(list[str]):
-    """Mesh names that could not be found (the links are drawn without them)."""
-
-
-def load_robot(urdf_xml: str, dirs: Sequence[Path]) -> tuple[Any, MissingMeshes]:
-    """A ``yourdfpy.URDF`` with visual meshes loaded, and the mesh names not found.
+def load_robot(urdf_xml: str, dirs: Sequence[Path]) -> tuple[Any, list[str]]:
+    """A ``yourdfpy.URDF`` with visual meshes loaded, and the mesh names not found (those
+    links are drawn without them).
 
     Raises:
         ValueError: the text is not a URDF yourdfpy can read.
     """
     import yourdfpy
 
-    missing = MissingMeshes()
+    missing: list[str] = []
 
     def handler(fname: str) -> str:
         path = resolve_mesh(fname, dirs)
