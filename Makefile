@@ -24,8 +24,9 @@ $(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml $
 	$(BIN)/python interfaces/build.py
 	touch $(STAMP)
 
+# The demo with the web dashboard; bringup prints its URL (127.0.0.1 only).
 run: $(STAMP)
-	$(BIN)/bringup --demo --duration $(DURATION)
+	$(BIN)/bringup --demo --web --duration $(DURATION)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
