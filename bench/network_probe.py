@@ -25,39 +25,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
-from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.core.lockstep import answered_stamp
-from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments.motions import move, via_points
 from jointctl_ros.ros.background_node import BackgroundNode
+from jointctl_ros.ros.messages import trajectory_to_msg
 from jointctl_ros.ros.qos import LATCHED, deep
 from jointctl_ros.ros.stamps import seconds_of
 from jointctl_ros.tools import netlab
 
 CONTROLLER = "/joint_space_controller"
-
-
-def trajectory_msg(traj: JointTrajectory) -> JointTrajectoryMsg:
-    msg = JointTrajectoryMsg()
-    ns = round(traj.start_time * 1e9)
-    msg.header.stamp = Time(sec=ns // 10**9, nanosec=ns % 10**9)
-    msg.joint_names = list(traj.joint_names)
-    for p in traj.points:
-        point = JointTrajectoryPoint()
-        point.positions = [float(x) for x in p.positions]
-        point.velocities = [float(x) for x in p.velocities]
-        point.accelerations = [float(x) for x in p.accelerations]
-        ns = round(p.time_from_start * 1e9)
-        point.time_from_start = Duration(sec=ns // 10**9, nanosec=ns % 10**9)
-        msg.points.append(point)
-    return msg
 
 
 class Probe(BackgroundNode):
@@ -191,7 +173,7 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
                 # After a fault (or a partition) the arm is elsewhere, and a goal from there
                 # may leave the joint limits: a rest-to-rest move home first, unrecorded.
                 back = probe.sim_time + float(plan.get("lead", 0.3))
-                probe.goal_pub.publish(trajectory_msg(move(plan["joints"], q0, back, 1.0)))
+                probe.goal_pub.publish(trajectory_to_msg(move(plan["joints"], q0, back, 1.0)))
                 probe.wait_sim(back + 1.2, 60.0)
             start = probe.sim_time + float(plan.get("lead", 0.3))
             duration = float(motion["duration"])
@@ -200,7 +182,7 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
             record: dict[str, Any] = {**phase, "start": start, "end": start + duration}
             record["attempt"] = attempt
             record["wall_start"] = time.monotonic()
-            probe.goal_pub.publish(trajectory_msg(traj))
+            probe.goal_pub.publish(trajectory_to_msg(traj))
             margin = 30.0 + 20.0 * (duration + 1.0)  # wall per simulated second, busy machine
             if phase.get("partition"):
                 probe.wait_sim(start + float(phase["partition_at"]), margin)

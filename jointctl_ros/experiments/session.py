@@ -24,17 +24,17 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
-from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments.params import BRIDGE, CONTROLLER, NodeParams
 from jointctl_ros.experiments.recording import Recording
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.background_node import BackgroundNode
+from jointctl_ros.ros.messages import trajectory_to_msg
 from jointctl_ros.ros.parameter_msgs import set_parameters_request
 from jointctl_ros.ros.qos import LATCHED
 from jointctl_ros.ros.qos import deep as deep_qos
-from jointctl_ros.ros.stamps import seconds_of, to_duration, to_time
+from jointctl_ros.ros.stamps import seconds_of, to_time
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
 
 T = TypeVar("T")
@@ -354,16 +354,7 @@ class Session:
 
     # ------------------------------------------------------------------ commands
     def send_trajectory(self, traj: JointTrajectory) -> None:
-        msg = JointTrajectoryMsg()
-        msg.header.stamp = to_time(traj.start_time)
-        msg.joint_names = list(traj.joint_names)
-        for p in traj.points:
-            point = JointTrajectoryPoint()
-            point.positions = [float(x) for x in p.positions]
-            point.velocities = [float(x) for x in p.velocities]
-            point.accelerations = [float(x) for x in p.accelerations]
-            point.time_from_start = to_duration(p.time_from_start)
-            msg.points.append(point)
+        msg = trajectory_to_msg(traj)
         self._publish_acked(self.rec.trajectory_pub, msg, "trajectory")
 
     def rejected_trajectories(self) -> int:

@@ -20,7 +20,7 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 from jointctl_ros.core.exceptions import StateError
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
 from jointctl_ros.ros.codec import check_finite_state, joint_index
-from jointctl_ros.ros.stamps import seconds_of
+from jointctl_ros.ros.stamps import seconds_of, to_duration, to_time
 
 _add = np.add.reduce
 
@@ -98,6 +98,21 @@ def trajectory_from_msg(msg: JointTrajectoryMsg) -> JointTrajectory:
         for p in msg.points
     )
     return JointTrajectory(tuple(msg.joint_names), points, seconds_of(msg.header.stamp))
+
+
+def trajectory_to_msg(traj: JointTrajectory) -> JointTrajectoryMsg:
+    """Core JointTrajectory -> trajectory_msgs/JointTrajectory (the inverse of the above)."""
+    msg = JointTrajectoryMsg()
+    msg.header.stamp = to_time(traj.start_time)
+    msg.joint_names = list(traj.joint_names)
+    for p in traj.points:
+        point = JointTrajectoryPoint()
+        point.positions = [float(x) for x in p.positions]
+        point.velocities = [float(x) for x in p.velocities]
+        point.accelerations = [float(x) for x in p.accelerations]
+        point.time_from_start = to_duration(p.time_from_start)
+        msg.points.append(point)
+    return msg
 
 
 class ControllerStateMessage:

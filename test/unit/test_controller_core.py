@@ -19,7 +19,7 @@ from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.exceptions import ConfigError, StateError, TrajectoryError
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
 from jointctl_ros.paths import SOURCE_ROOT as REPO
-from jointctl_ros.ros.messages import JointStateReader, trajectory_from_msg
+from jointctl_ros.ros.messages import JointStateReader, trajectory_from_msg, trajectory_to_msg
 
 Q0 = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
 DT = 1e-3
@@ -364,3 +364,10 @@ def test_trajectory_message_conversion_keeps_times_and_fields() -> None:
     assert traj.joint_names == ("a", "b")
     assert traj.points[0].time_from_start == pytest.approx(1.25)
     assert traj.points[0].positions == (0.1, 0.2) and traj.points[0].accelerations == ()
+    back = trajectory_to_msg(traj)
+    assert (back.header.stamp.sec, back.header.stamp.nanosec) == (3, 500_000_000)
+    assert list(back.joint_names) == ["a", "b"]
+    [p] = back.points
+    assert (p.time_from_start.sec, p.time_from_start.nanosec) == (1, 250_000_000)
+    assert list(p.positions) == [0.1, 0.2] and list(p.velocities) == [0.0, 0.0]
+    assert trajectory_from_msg(back) == traj
