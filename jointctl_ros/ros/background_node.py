@@ -87,7 +87,15 @@ class BackgroundNode:
                     return value
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise self.timeout_error(f"timed out after {timeout:g} s waiting for {what}")
+                    failed = [
+                        f"{r.topic_name}: {r.errors} error(s), last {r.last_error}"
+                        for r in self._readers
+                        if r.errors
+                    ]
+                    raise self.timeout_error(
+                        f"timed out after {timeout:g} s waiting for {what}"
+                        + (f" (readers: {'; '.join(failed)})" if failed else "")
+                    )
                 self._cond.wait(min(left, 0.1))
 
     def call(self, srv_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:

@@ -377,7 +377,11 @@ def test_lockstep_applies_each_answer_to_the_next_step(ros_domain: int) -> None:
         rec = Recorder(client).listen_states().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         trajectory_publisher(client).publish(trajectory_msg(JOINTS, [2.0], [np.array(HOME) + 0.3]))
-        client.wait_for(lambda: len(rec.controller_states) > 1200, 90.0, "1200 cycles")
+        client.wait_for(
+            lambda: len(rec.controller_states) > 1200 and len(rec.states) > 1000,
+            90.0,
+            "1200 cycles and 1000 joint states",
+        )
         answers = {round(s.stamp / STEP): s.tau for s in rec.controller_states}
         lags = []
         for state in rec.states[-1000:]:

@@ -128,27 +128,27 @@ def at_rest(loop: Loop, seconds: float = 0.3) -> tuple[np.ndarray, float]:
     return q[-1], float(np.abs(q - q[0]).max())
 
 
-def wait_for_rest(loop: Loop, speed: float = 0.01, samples: int = 200) -> None:
-    """Wait until ``samples`` consecutive joint states show every |q̇| < ``speed`` [rad/s].
+def assert_holds(loop: Loop, settle: float = 0.4, seconds: float = 0.2) -> np.ndarray:
+    """The arm comes to rest on a reference that stays put; returns q.
 
-    The lockstep loop runs faster than real time, so a push cleared from the test lands
-    an unknown (wall-clock) while after the abort; rest is what the hold must reach.
+    The lockstep loop runs faster than real time and a push cleared from here lands an
+    unknown (wall-clock) while later, so the test waits, after ``settle`` [s], for 200
+    joint states in a row at rest (every |q̇| < 0.01 rad/s) within 5 mrad of the held
+    reference; an arm that does not hold never gets there and the wait fails.
     """
     rec = loop.recorder
-
-    def resting() -> bool:
-        recent = rec.states[-samples:]
-        return len(recent) == samples and all(np.abs(s.dq).max() < speed for s in recent)
-
-    rec.client.wait_for(resting, WALL_PER_SIM * 5.0 + 20.0, f"the arm at rest (< {speed} rad/s)")
-
-
-def assert_holds(loop: Loop, settle: float = 0.4, seconds: float = 0.2) -> np.ndarray:
-    """After ``settle`` [s] and at rest: the reference stays put and the arm rests on it;
-    returns q."""
-    rec = loop.recorder
     rec.wait_sim_time(rec.sim_time + settle)
-    wait_for_rest(loop)
+
+    def resting_on_hold() -> bool:
+        recent = rec.states[-200:]
+        if len(recent) < 200 or not rec.controller_states:
+            return False
+        q_d = rec.controller_states[-1].q_d
+        return all(np.abs(s.dq).max() < 0.01 for s in recent) and bool(
+            np.abs(recent[-1].q - q_d).max() < 5e-3
+        )
+
+    rec.client.wait_for(resting_on_hold, WALL_PER_SIM * 5.0 + 20.0, "the arm at rest on the hold")
     q, drift = at_rest(loop, seconds)
     held = rec.trace(rec.sim_time - seconds)
     assert np.abs(held.q_d - held.q_d[0]).max() < 1e-9, "the hold reference moved"
@@ -178,7 +178,7 @@ def test_goal_within_tolerance_succeeds_with_feedback(client: Client, loop: Loop
 def test_a_push_beyond_the_path_tolerance_aborts_and_holds(client: Client, loop: Loop) -> None:
     handle = client.send(goal_msg(0.1, 1.5, path_tolerance=tolerances(0.005)))
     loop.recorder.wait_sim_time(loop.recorder.sim_time + 0.2)
-    client.push("lbr_iiwa_link_7", (0.0, 60.0, 0.0))
+    client.push("lbr_iiwa_link_7", (0.0, 15.0, 0.0))
     try:
         status, result = client.result(handle, 3.0)
     finally:

@@ -28,6 +28,8 @@ ROSDEP_KEYS = {
     "matplotlib": "python3-matplotlib",
     "pinocchio": "pinocchio",
     "pybullet": "python3-pybullet-pip",
+    "viser": "python3-viser-pip",
+    "yourdfpy": "python3-yourdfpy-pip",
 }
 OWN_PACKAGES = {"jointctl_ros", "sim_bridge"}
 
