@@ -212,6 +212,8 @@ class JointSpaceController(Node):
     def _on_loop_error(self, exc: BaseException) -> None:
         # A bug, not bad input (bad input is a StateError, refused in _cycle): say so
         # loudly, keep serving; the controller's staleness check covers a lost state.
+        if not self.context.ok():
+            return  # shutting down (SIGINT/SIGTERM): the publishers are already gone
         self._log_throttled(f"joint-state loop error: {type(exc).__name__}: {exc}", error=True)
 
     def _publish_controller_state(self, sec: int, nanosec: int) -> None:
