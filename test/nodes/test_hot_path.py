@@ -33,6 +33,8 @@ from test.nodes.test_fuzz import context  # noqa: F401  (the in-process node's c
 from test.support.names import HOME, JOINTS, URDF, N
 
 STATES = 1500
+#: states between two points where the driver lets a change round in
+CHECKPOINT = 250
 GAIN_SETS = [
     [
         Parameter("law", value="pd_gravity"),
@@ -111,11 +113,21 @@ def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F
         for i in range(STATES)
     ]
     done = threading.Event()
+    rounds = threading.Condition()
+    changes = 0
 
     def drive() -> None:
+        # Full rate, but every CHECKPOINT states the driver waits for one more change
+        # round: on a busy machine the GIL could otherwise let all states run between two
+        # rounds, and the test would check nothing.
         try:
-            for raw in states[1:]:
+            seen = 0
+            for i, raw in enumerate(states[1:], 1):
                 node.handle_state(raw)
+                if i % CHECKPOINT == 0:
+                    with rounds:
+                        rounds.wait_for(lambda: changes > seen, 30.0)  # noqa: B023
+                        seen = changes
         finally:
             done.set()
 
@@ -123,12 +135,13 @@ def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F
         node.handle_state(states[0])  # a state first: goals need one
         driver = threading.Thread(target=drive, name="driver")
         driver.start()
-        changes = 0
         while not done.is_set():
             result = node.set_parameters_atomically(GAIN_SETS[changes % len(GAIN_SETS)])
             assert result.successful, result.reason
             node._on_trajectory(goal(changes))
-            changes += 1
+            with rounds:
+                changes += 1
+                rounds.notify_all()
         driver.join(60.0)
         assert not driver.is_alive()
     finally:

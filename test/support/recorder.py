@@ -13,6 +13,7 @@ simulated time (the stamps).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -251,7 +252,19 @@ class Recorder:
     def joint_states(
         self, t0: float = -np.inf, t1: float = np.inf
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Driver-reported (t (k,), q (k, n)) stamped in [t0, t1], in ``joints`` order."""
+        """Driver-reported (t (k,), q (k, n)) stamped in [t0, t1], in ``joints`` order.
+
+        With a finite ``t1`` it first waits until the recorded states reach it: they come
+        from the driver, not the controller, and may trail the controller_state stream.
+        """
+        if math.isfinite(t1):
+            ahead = max(t1 - (self.states[-1].stamp if self.states else 0.0), 0.0)
+            with contextlib.suppress(AssertionError):  # a gap: the check below says so
+                self.client.wait_for(
+                    lambda: bool(self.states) and self.states[-1].stamp >= t1,
+                    WALL_PER_SIM * ahead + 10.0,
+                    f"joint_states up to {t1:.3f} s",
+                )
         rows = [s for s in list(self.states) if t0 <= s.stamp <= t1]
         if not rows:
             raise AssertionError(f"no joint_states between {t0} and {t1} s")

@@ -35,7 +35,7 @@ CHROMEDRIVER = os.environ.get("JOINTCTL_CHROMEDRIVER", "/usr/bin/chromedriver")
 CONTROLLER = "/joint_space_controller"
 URL_LINE = re.compile(r"dashboard at (http://127\.0\.0\.1:\d+/)")
 WINDOW = (1440, 900)
-VISER_THROTTLE = 0.25  # [s] > the client's 50 ms message throttle, with slack for load
+VISER_THROTTLE = 1.0  # [s] well past viser's 50 ms input throttle, also when the browser is starved
 
 pytestmark = pytest.mark.xdist_group("dashboard")  # one browser at a time on 2 cores
 
@@ -461,10 +461,12 @@ def test_hold_reaches_the_controller(stack: Stack) -> None:
     q0 = stack.q()
     assert q0 is not None
     type_into(stack.driver, "joint 1", f"{float(np.round(q0[0] - 1.0, 2))}")
-    type_into(stack.driver, "duration [s]", "10")
+    # Long: the lockstep loop runs faster than real time, and the click on "hold" must
+    # land before the motion ends however busy the machine is.
+    type_into(stack.driver, "duration [s]", "60")
     click_button(stack.driver, "go")
     stack.client.wait_for(
-        lambda: (q := stack.q_d()) is not None and abs(q[0] - q0[0]) > 0.005, 30.0, "the motion"
+        lambda: (q := stack.q_d()) is not None and abs(q[0] - q0[0]) > 0.005, 120.0, "the motion"
     )
     click_button(stack.driver, "hold")
     wait_until(lambda: "hold: " in page_text(stack.driver), 30.0, "the hold reply on the page")

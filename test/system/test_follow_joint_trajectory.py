@@ -19,6 +19,7 @@ from control_msgs.msg import JointTolerance
 from geometry_msgs.msg import WrenchStamped
 from rclpy.action import ActionClient
 
+from jointctl_ros.ros.stamps import seconds_of
 from test.support.commands import loop_bridge_cmd, loop_controller_cmd
 from test.support.domains import claim_domain
 from test.support.loop import Loop, assert_continuous, running_loop, trajectory_msg
@@ -119,11 +120,23 @@ def client(loop: Loop) -> Client:
     return Client(loop)
 
 
+def states_reached(loop: Loop, t: float) -> None:
+    """Wait until the recorded joint states reach simulated time ``t`` [s]: they come from
+    another process than controller_state and may trail it."""
+    rec = loop.recorder
+    rec.client.wait_for(
+        lambda: bool(rec.states) and rec.states[-1].stamp >= t,
+        WALL_PER_SIM * max(t - rec.sim_time, 0.0) + 20.0,
+        f"joint states up to t = {t:.3f} s",
+    )
+
+
 def at_rest(loop: Loop, seconds: float = 0.3) -> tuple[np.ndarray, float]:
     """Wait ``seconds`` of sim time; returns (last q, largest drift over that time)."""
     rec = loop.recorder
     t0 = rec.sim_time
     rec.wait_sim_time(t0 + seconds)
+    states_reached(loop, t0 + seconds)
     _t, q = rec.joint_states(t0, t0 + seconds)
     return q[-1], float(np.abs(q - q[0]).max())
 
@@ -137,11 +150,13 @@ def assert_holds(loop: Loop, settle: float = 0.4, seconds: float = 0.2) -> np.nd
     reference; an arm that does not hold never gets there and the wait fails.
     """
     rec = loop.recorder
-    rec.wait_sim_time(rec.sim_time + settle)
+    # Only states stamped after now + settle count (the recorded streams may trail the loop).
+    since = max(rec.sim_time, rec.states[-1].stamp if rec.states else -1.0) + settle
+    rec.wait_sim_time(since)
 
     def resting_on_hold() -> bool:
         recent = rec.states[-200:]
-        if len(recent) < 200 or not rec.controller_states:
+        if len(recent) < 200 or recent[0].stamp < since or not rec.controller_states:
             return False
         q_d = rec.controller_states[-1].q_d
         return all(np.abs(s.dq).max() < 0.01 for s in recent) and bool(
@@ -232,7 +247,9 @@ def test_cancel_stops_smoothly_and_holds(client: Client, loop: Loop) -> None:
 
 def test_a_second_goal_preempts_without_a_reference_jump(client: Client, loop: Loop) -> None:
     rec = loop.recorder
-    first = client.send(goal_msg(0.2, 1.0))
+    # Long enough that the second goal (sent a wall-clock while later, with the lockstep
+    # loop running faster than real time) always arrives before the first one ends.
+    first = client.send(goal_msg(0.2, 6.0))
     start = rec.sim_time
     rec.wait_sim_time(start + 0.3)
     status, result = client.run(goal_msg(-0.05, 0.6))
@@ -256,7 +273,7 @@ def test_a_goal_for_a_subset_of_the_joints_holds_the_others(client: Client, loop
     np.testing.assert_allclose(desired[:, others], desired[[0]][:, others].repeat(len(desired), 0))
     # The recorder may trail the result: read the reference once it has passed the end.
     stamp = client.feedback[-1].feedback.header.stamp
-    end = stamp.sec + stamp.nanosec * 1e-9 + 0.45
+    end = seconds_of(stamp) + 0.45
     loop.client.wait_for(lambda: rec.sim_time >= end, 30.0, "controller_state after the end")
     final = rec.trace(end).q_d[0]
     np.testing.assert_allclose(final[named], Q0_ARR[named] + 0.04, atol=1e-9)
