@@ -23,6 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from bench.browser import headless_chromium
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.background_node import BackgroundNode
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
@@ -75,23 +76,7 @@ def _wait_output(proc: NodeProcess, mark: str, timeout: float) -> str:
 
 
 def _browser(url: str) -> Any:
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    options.binary_location = "/usr/bin/chromium"
-    for arg in (
-        "--headless=new",
-        "--no-sandbox",
-        "--disable-dev-shm-usage",
-        "--use-gl=swiftshader",
-        "--enable-unsafe-swiftshader",
-        "--window-size=1280,800",
-        "--host-resolver-rules=MAP * ~NOTFOUND , EXCLUDE 127.0.0.1",
-    ):
-        options.add_argument(arg)
-    driver = webdriver.Chrome(options=options, service=Service("/usr/bin/chromedriver"))
-    driver.set_page_load_timeout(120)
+    driver = headless_chromium((1280, 800))
     driver.get(url)
     return driver
 

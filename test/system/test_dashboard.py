@@ -24,14 +24,13 @@ from typing import Any, TypeVar
 import numpy as np
 import pytest
 
+from bench.browser import CHROMEDRIVER, CHROMIUM, headless_chromium
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
 from test.support.client import RosClient
 from test.support.domains import claim_domain
 
 T = TypeVar("T")
-CHROMIUM = os.environ.get("JOINTCTL_CHROMIUM", "/usr/bin/chromium")
-CHROMEDRIVER = os.environ.get("JOINTCTL_CHROMEDRIVER", "/usr/bin/chromedriver")
 CONTROLLER = "/joint_space_controller"
 URL_LINE = re.compile(r"dashboard at (http://127\.0\.0\.1:\d+/)")
 WINDOW = (1440, 900)
@@ -92,8 +91,6 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
         if os.environ.get("CI") == "true":
             pytest.fail(f"the dashboard browser test cannot run in CI: {reason}")
         pytest.skip(f"the dashboard browser test cannot run here: {reason}")
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
     from trajectory_msgs.msg import JointTrajectory
 
     logs = tmp_path_factory.mktemp("dashboard")
@@ -127,31 +124,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
                 "the dashboard's URL",
             )
             client.wait_for(lambda: len(states) > 0, 60.0, "controller_state")
-            options = webdriver.ChromeOptions()
-            options.binary_location = CHROMIUM
-            for arg in (
-                "--headless=new",
-                "--no-sandbox",
-                "--disable-dev-shm-usage",
-                # WebGL without a GPU: SwiftShader, which headless Chromium only
-                # enables when told it is acceptable.
-                "--use-gl=swiftshader",
-                "--enable-unsafe-swiftshader",
-                f"--window-size={WINDOW[0]},{WINDOW[1]}",
-                # Nothing but this machine: every other host name fails to resolve.
-                "--host-resolver-rules=MAP * ~NOTFOUND , EXCLUDE 127.0.0.1",
-                "--no-first-run",
-                "--disable-background-networking",
-                "--disable-component-update",
-                "--disable-sync",
-                "--disable-default-apps",
-            ):
-                options.add_argument(arg)
-            options.set_capability("goog:loggingPrefs", {"browser": "ALL", "performance": "ALL"})
-            driver = webdriver.Chrome(options=options, service=Service(CHROMEDRIVER))
-            # A loaded 2-core machine renders WebGL in software slowly: generous limits.
-            driver.set_page_load_timeout(120)
-            driver.set_script_timeout(120)
+            driver = headless_chromium(WINDOW, logs=True)
             yield Stack(domain, procs, client, driver, url, states)
         except BaseException:
             for proc in procs:

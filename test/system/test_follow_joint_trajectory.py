@@ -131,10 +131,12 @@ def states_reached(loop: Loop, t: float) -> None:
     )
 
 
-def at_rest(loop: Loop, seconds: float = 0.3) -> tuple[np.ndarray, float]:
-    """Wait ``seconds`` of sim time; returns (last q, largest drift over that time)."""
+def at_rest(loop: Loop, seconds: float = 0.3, since: float = -np.inf) -> tuple[np.ndarray, float]:
+    """Wait ``seconds`` of sim time from the later of the recorder's time and ``since``
+    [s] (the recorder may trail the loop; an event's own stamp does not); returns
+    (last q, largest drift over that time)."""
     rec = loop.recorder
-    t0 = rec.sim_time
+    t0 = max(rec.sim_time, since)
     rec.wait_sim_time(t0 + seconds)
     states_reached(loop, t0 + seconds)
     _t, q = rec.joint_states(t0, t0 + seconds)
@@ -177,9 +179,11 @@ def test_goal_within_tolerance_succeeds_with_feedback(client: Client, loop: Loop
     status, result = client.run(goal_msg(0.05, 0.5))
     assert (status, result.error_code) == (GoalStatus.STATUS_SUCCEEDED, Result.SUCCESSFUL)
     assert result.error_string == ""
-    q, _drift = at_rest(loop, 0.05)
-    assert np.abs(q - (Q0_ARR + 0.05)).max() < GOAL_TOLERANCE
     assert client.feedback, "no feedback during the goal"
+    # From the controller's last feedback, not the recorder's (possibly trailing) time.
+    done = seconds_of(client.feedback[-1].feedback.header.stamp)
+    q, _drift = at_rest(loop, 0.05, since=done)
+    assert np.abs(q - (Q0_ARR + 0.05)).max() < GOAL_TOLERANCE
     fb = client.feedback[-1].feedback
     assert list(fb.joint_names) == list(IIWA_JOINTS)
     np.testing.assert_allclose(
