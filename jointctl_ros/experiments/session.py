@@ -76,7 +76,9 @@ class Recorder(BackgroundNode):
         self.diagnostics_seen = 0
         super().__init__(domain_id, "jointctl_experiment")
 
-        deep = deep_qos(2000)
+        # The reader's own history: ~7 s of a 1.5 kHz lockstep loop, so a recorder that a
+        # busy machine starves for seconds still finds every sample queued.
+        deep = deep_qos(10000)
         latched = LATCHED
         node = self.node
         node.create_subscription(JointState, "/joint_states", self._on_state, deep)

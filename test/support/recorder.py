@@ -42,8 +42,9 @@ from test.support.names import COMMANDS, CONTROLLER, JOINT_STATES, JOINTS
 #: reliable, deep enough that a test reading at its own pace loses nothing: 2 s at 1 kHz
 #: for a recorder starved by a busy machine
 RECORD_QOS = deep(2000)
-#: best effort matches both a reliable and a best-effort driver
-SENSOR_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: best effort matches both a reliable and a best-effort driver; as deep as RECORD_QOS, so
+#: a reader thread starved for a while finds the samples still queued
+SENSOR_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: lockstep runs at a fraction of real time on this machine; waits on simulated time
 #: allow this many wall seconds per simulated second (plus a fixed margin)
 WALL_PER_SIM = float(os.environ.get("JOINTCTL_TEST_WALL_PER_SIM", "40"))

@@ -231,7 +231,9 @@ def test_an_impossible_goal_time_aborts_with_goal_tolerance_violated(
 
 def test_cancel_stops_smoothly_and_holds(client: Client, loop: Loop) -> None:
     rec = loop.recorder
-    handle = client.send(goal_msg(0.3, 1.5))
+    # Slow enough that the cancel (sent a wall-clock while later, with the lockstep loop
+    # running faster than real time) lands well before the goal's end.
+    handle = client.send(goal_msg(0.3, 6.0))
     start = rec.sim_time
     rec.wait_sim_time(start + 0.5)
     cancel = handle.cancel_goal_async()
