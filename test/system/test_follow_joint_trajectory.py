@@ -180,10 +180,19 @@ def test_goal_within_tolerance_succeeds_with_feedback(client: Client, loop: Loop
     assert (status, result.error_code) == (GoalStatus.STATUS_SUCCEEDED, Result.SUCCESSFUL)
     assert result.error_string == ""
     assert client.feedback, "no feedback during the goal"
-    # From the controller's last feedback, not the recorder's (possibly trailing) time.
+    # Succeeded: the arm is at the goal within its tolerance once the goal has ended (from
+    # the controller's last feedback on; the recorder's own time may trail the loop).
     done = seconds_of(client.feedback[-1].feedback.header.stamp)
-    q, _drift = at_rest(loop, 0.05, since=done)
-    assert np.abs(q - (Q0_ARR + 0.05)).max() < GOAL_TOLERANCE
+    rec = loop.recorder
+    rec.client.wait_for(
+        lambda: (
+            bool(rec.states)
+            and rec.states[-1].stamp > done
+            and bool(np.abs(rec.states[-1].q - (Q0_ARR + 0.05)).max() < GOAL_TOLERANCE)
+        ),
+        WALL_PER_SIM * 1.0 + 20.0,
+        "the arm at the goal within its tolerance",
+    )
     fb = client.feedback[-1].feedback
     assert list(fb.joint_names) == list(IIWA_JOINTS)
     np.testing.assert_allclose(
