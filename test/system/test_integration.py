@@ -123,13 +123,15 @@ def test_tracks_multipoint_trajectory(loop: Loop, request: pytest.FixtureRequest
     print(f"{law}: max |e| {max_e:.2e} rad during the motion, final |q − goal| {final:.2e} rad")
     # The reference is the goal's, sample by sample, through the far point (a check that
     # a starved recorder's gaps cannot defeat, unlike the largest recorded value).
-    q_hold = rec.trace(sent - 0.05, sent).q_d[-1]
+    # The held reference before the goal: a window wide enough that a recorder gap of a
+    # few samples (a starved DDS reader) cannot empty it.
+    q_hold = rec.trace(sent - 0.5, sent).q_d[-1]
     expected = expected_reference(msg, sent, q_hold, motion.t)
     assert np.abs(motion.q_d - expected).max() < 1e-9, "the reference is not the goal's"
     dense = expected_reference(msg, sent, q_hold, sent + np.arange(0.0, MULTI_TIMES[-1], 1e-3))
     assert dense[:, 0].max() > Q0[0] + MULTI_OFFSETS[1] - 1e-3  # the goal has teeth
     assert motion.t[-1] > sent + 0.9 * MULTI_TIMES[-1], "the record ends early"
-    assert np.abs(rec.trace(end - 0.01, end).q_d[-1] - goal).max() < 1e-9, "reference not at goal"
+    assert np.abs(rec.trace(end - 0.3, end).q_d[-1] - goal).max() < 1e-9, "reference not at goal"
     assert max_e < bound_e, f"{law}: max tracking error {max_e:.3e} rad"
     assert final < bound_final, f"{law}: final error {final:.3e} rad"
     assert_continuous(motion, max_speed=1.0)
@@ -141,7 +143,7 @@ def test_inverse_dynamics_tracks_sinusoid(loop: Loop) -> None:
     """Dense 0.5 Hz sinusoid with positions, velocities and accelerations: RMS ≤ 1e-3 rad."""
     rec = loop.recorder
     rec.hold()
-    center = rec.trace(rec.sim_time - 0.01).q_d[-1]
+    center = rec.trace(rec.sim_time - 0.3).q_d[-1]
     amplitude, frequency, period = 0.1, 0.5, 2.0
     t, q, dq, ddq = sinusoid_points(center, amplitude, frequency, period, spacing=0.02)
     sent, _end = run_goal(loop, trajectory_msg(JOINTS, t, q, dq, ddq), period, 0.05)
@@ -192,7 +194,7 @@ def test_partial_goal_moves_only_named_joints(loop: Loop) -> None:
     rec = loop.recorder
     rec.hold()
     named = [JOINTS[1], JOINTS[3]]
-    start = rec.trace(rec.sim_time - 0.01).q_d[-1]
+    start = rec.trace(rec.sim_time - 0.3).q_d[-1]
     goal = [Q0[1] + 0.2, Q0[3] + 0.2]
     sent, end = run_goal(loop, trajectory_msg(named, [1.0], [goal], [[0.0, 0.0]]), 1.0, 0.3)
     trace = rec.trace(sent, end)
@@ -322,7 +324,7 @@ def test_realtime_mode_still_tracks(ros_domain: int) -> None:
         sent, end = run_goal(lp, msg, times[-1], settle=0.5)
         motion = rec.trace(sent, sent + times[-1])
         max_e = float(np.abs(motion.e).max())
-        final = float(np.abs(rec.trace(end - 0.01).q[-1] - goal).max())
+        final = float(np.abs(rec.trace(end - 0.3).q[-1] - goal).max())
         print(f"realtime: max |e| {max_e:.2e} rad, final {final:.2e} rad")
         assert max_e < 0.05
         assert final < 5e-3
