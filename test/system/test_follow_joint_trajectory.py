@@ -19,6 +19,7 @@ from control_msgs.msg import JointTolerance
 from geometry_msgs.msg import WrenchStamped
 from rclpy.action import ActionClient
 
+from jointctl_ros.ros.stamps import seconds_of
 from test.support.commands import loop_bridge_cmd, loop_controller_cmd
 from test.support.domains import claim_domain
 from test.support.loop import Loop, assert_continuous, running_loop, trajectory_msg
@@ -119,19 +120,52 @@ def client(loop: Loop) -> Client:
     return Client(loop)
 
 
-def at_rest(loop: Loop, seconds: float = 0.3) -> tuple[np.ndarray, float]:
-    """Wait ``seconds`` of sim time; returns (last q, largest drift over that time)."""
+def states_reached(loop: Loop, t: float) -> None:
+    """Wait until the recorded joint states reach simulated time ``t`` [s]: they come from
+    another process than controller_state and may trail it."""
     rec = loop.recorder
-    t0 = rec.sim_time
+    rec.client.wait_for(
+        lambda: bool(rec.states) and rec.states[-1].stamp >= t,
+        WALL_PER_SIM * max(t - rec.sim_time, 0.0) + 20.0,
+        f"joint states up to t = {t:.3f} s",
+    )
+
+
+def at_rest(loop: Loop, seconds: float = 0.3, since: float = -np.inf) -> tuple[np.ndarray, float]:
+    """Wait ``seconds`` of sim time from the later of the recorder's time and ``since``
+    [s] (the recorder may trail the loop; an event's own stamp does not); returns
+    (last q, largest drift over that time)."""
+    rec = loop.recorder
+    t0 = max(rec.sim_time, since)
     rec.wait_sim_time(t0 + seconds)
+    states_reached(loop, t0 + seconds)
     _t, q = rec.joint_states(t0, t0 + seconds)
     return q[-1], float(np.abs(q - q[0]).max())
 
 
 def assert_holds(loop: Loop, settle: float = 0.4, seconds: float = 0.2) -> np.ndarray:
-    """After ``settle`` [s]: the reference stays put and the arm rests on it; returns q."""
+    """The arm comes to rest on a reference that stays put; returns q.
+
+    The lockstep loop runs faster than real time and a push cleared from here lands an
+    unknown (wall-clock) while later, so the test waits, after ``settle`` [s], for 200
+    joint states in a row at rest (every |q̇| < 0.01 rad/s) within 5 mrad of the held
+    reference; an arm that does not hold never gets there and the wait fails.
+    """
     rec = loop.recorder
-    rec.wait_sim_time(rec.sim_time + settle)
+    # Only states stamped after now + settle count (the recorded streams may trail the loop).
+    since = max(rec.sim_time, rec.states[-1].stamp if rec.states else -1.0) + settle
+    rec.wait_sim_time(since)
+
+    def resting_on_hold() -> bool:
+        recent = rec.states[-200:]
+        if len(recent) < 200 or recent[0].stamp < since or not rec.controller_states:
+            return False
+        q_d = rec.controller_states[-1].q_d
+        return all(np.abs(s.dq).max() < 0.01 for s in recent) and bool(
+            np.abs(recent[-1].q - q_d).max() < 5e-3
+        )
+
+    rec.client.wait_for(resting_on_hold, WALL_PER_SIM * 5.0 + 20.0, "the arm at rest on the hold")
     q, drift = at_rest(loop, seconds)
     held = rec.trace(rec.sim_time - seconds)
     assert np.abs(held.q_d - held.q_d[0]).max() < 1e-9, "the hold reference moved"
@@ -145,9 +179,20 @@ def test_goal_within_tolerance_succeeds_with_feedback(client: Client, loop: Loop
     status, result = client.run(goal_msg(0.05, 0.5))
     assert (status, result.error_code) == (GoalStatus.STATUS_SUCCEEDED, Result.SUCCESSFUL)
     assert result.error_string == ""
-    q, _drift = at_rest(loop, 0.05)
-    assert np.abs(q - (Q0_ARR + 0.05)).max() < GOAL_TOLERANCE
     assert client.feedback, "no feedback during the goal"
+    # Succeeded: the arm is at the goal within its tolerance once the goal has ended (from
+    # the controller's last feedback on; the recorder's own time may trail the loop).
+    done = seconds_of(client.feedback[-1].feedback.header.stamp)
+    rec = loop.recorder
+    rec.client.wait_for(
+        lambda: (
+            bool(rec.states)
+            and rec.states[-1].stamp > done
+            and bool(np.abs(rec.states[-1].q - (Q0_ARR + 0.05)).max() < GOAL_TOLERANCE)
+        ),
+        WALL_PER_SIM * 1.0 + 20.0,
+        "the arm at the goal within its tolerance",
+    )
     fb = client.feedback[-1].feedback
     assert list(fb.joint_names) == list(IIWA_JOINTS)
     np.testing.assert_allclose(
@@ -161,7 +206,7 @@ def test_goal_within_tolerance_succeeds_with_feedback(client: Client, loop: Loop
 def test_a_push_beyond_the_path_tolerance_aborts_and_holds(client: Client, loop: Loop) -> None:
     handle = client.send(goal_msg(0.1, 1.5, path_tolerance=tolerances(0.005)))
     loop.recorder.wait_sim_time(loop.recorder.sim_time + 0.2)
-    client.push("lbr_iiwa_link_7", (0.0, 60.0, 0.0))
+    client.push("lbr_iiwa_link_7", (0.0, 15.0, 0.0))
     try:
         status, result = client.result(handle, 3.0)
     finally:
@@ -195,7 +240,9 @@ def test_an_impossible_goal_time_aborts_with_goal_tolerance_violated(
 
 def test_cancel_stops_smoothly_and_holds(client: Client, loop: Loop) -> None:
     rec = loop.recorder
-    handle = client.send(goal_msg(0.3, 1.5))
+    # Slow enough that the cancel (sent a wall-clock while later, with the lockstep loop
+    # running faster than real time) lands well before the goal's end.
+    handle = client.send(goal_msg(0.3, 6.0))
     start = rec.sim_time
     rec.wait_sim_time(start + 0.5)
     cancel = handle.cancel_goal_async()
@@ -215,7 +262,9 @@ def test_cancel_stops_smoothly_and_holds(client: Client, loop: Loop) -> None:
 
 def test_a_second_goal_preempts_without_a_reference_jump(client: Client, loop: Loop) -> None:
     rec = loop.recorder
-    first = client.send(goal_msg(0.2, 1.0))
+    # Long enough that the second goal (sent a wall-clock while later, with the lockstep
+    # loop running faster than real time) always arrives before the first one ends.
+    first = client.send(goal_msg(0.2, 6.0))
     start = rec.sim_time
     rec.wait_sim_time(start + 0.3)
     status, result = client.run(goal_msg(-0.05, 0.6))
@@ -239,7 +288,7 @@ def test_a_goal_for_a_subset_of_the_joints_holds_the_others(client: Client, loop
     np.testing.assert_allclose(desired[:, others], desired[[0]][:, others].repeat(len(desired), 0))
     # The recorder may trail the result: read the reference once it has passed the end.
     stamp = client.feedback[-1].feedback.header.stamp
-    end = stamp.sec + stamp.nanosec * 1e-9 + 0.45
+    end = seconds_of(stamp) + 0.45
     loop.client.wait_for(lambda: rec.sim_time >= end, 30.0, "controller_state after the end")
     final = rec.trace(end).q_d[0]
     np.testing.assert_allclose(final[named], Q0_ARR[named] + 0.04, atol=1e-9)
