@@ -16,6 +16,7 @@ sim_bridge:
     time_step: 0.001             # [s]
     mode: lockstep               # lockstep | realtime
     real_time_factor: 1.0        # realtime mode only
+    max_real_time_factor: 0.0    # lockstep speed limit [sim s / wall s]; 0: none
     lockstep_timeout: 0.1        # [s wall] wait for the answer to a state, then step anyway
     command_timeout: 0.5         # [s wall] watchdog (generous: lockstep on a busy 2-core machine)
     timeout_policy: brake        # brake | zero | damp

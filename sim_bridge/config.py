@@ -66,6 +66,12 @@ PARAMETERS: dict[str, ParamSpec] = {
     "real_time_factor": ParamSpec(
         1.0, "float", "Realtime mode: simulated seconds per wall second, > 0."
     ),
+    "max_real_time_factor": ParamSpec(
+        0.0,
+        "float",
+        "Lockstep mode: at most this many simulated seconds per wall second (the bridge "
+        "waits before a step that would run ahead), >= 0; 0: as fast as the answers come.",
+    ),
     "lockstep_timeout": ParamSpec(
         0.1,
         "float",
@@ -145,6 +151,7 @@ class BridgeConfig:
     time_step: float = 0.001
     mode: str = "lockstep"
     real_time_factor: float = 1.0
+    max_real_time_factor: float = 0.0
     lockstep_timeout: float = 0.1
     command_timeout: float = 0.5
     timeout_policy: str = "brake"
@@ -232,6 +239,10 @@ class BridgeConfig:
         _positive("time_step", v["time_step"], upper=0.1)
         _choice("mode", v["mode"], MODES)
         _positive("real_time_factor", v["real_time_factor"], upper=100.0)
+        if not 0.0 <= v["max_real_time_factor"] <= 100.0:  # NaN fails too
+            raise ConfigError(
+                "max_real_time_factor", v["max_real_time_factor"], "must be in [0, 100]"
+            )
         _positive("lockstep_timeout", v["lockstep_timeout"], upper=60.0)
         _positive("command_timeout", v["command_timeout"], upper=3600.0)
         _choice("timeout_policy", v["timeout_policy"], TIMEOUT_POLICIES)
@@ -259,6 +270,7 @@ class BridgeConfig:
             time_step=v["time_step"],
             mode=v["mode"],
             real_time_factor=v["real_time_factor"],
+            max_real_time_factor=v["max_real_time_factor"],
             lockstep_timeout=v["lockstep_timeout"],
             command_timeout=v["command_timeout"],
             timeout_policy=v["timeout_policy"],

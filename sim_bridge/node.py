@@ -42,7 +42,7 @@ from jointctl_ros.ros.qos import LATCHED, io_qos
 from jointctl_ros.ros.runner import declare_from_table, run_node
 from jointctl_ros.ros.wait_loop import WaitLoop, raw_publisher
 from sim_bridge.config import PARAMETERS, BridgeConfig
-from sim_bridge.stepping import COMMAND, POLICY, STALE, STEP, Stepping
+from sim_bridge.stepping import COMMAND, POLICY, STALE, STEP, Pacer, Stepping
 
 if TYPE_CHECKING:
     from sim_bridge.simulator import Simulator
@@ -70,6 +70,7 @@ class SimBridge(Node):
         self._closing = False
         self._warned: dict[str, float] = {}  # kind of rejected command -> last warning
         self._deadline = 0.0  # lockstep: when the wait for the current answer ends
+        self._pacer = Pacer(cfg.time_step, cfg.max_real_time_factor)
         self._cycles = CycleStats(cfg.time_step / cfg.real_time_factor)
         self._gc = GcWatch()
 
@@ -198,12 +199,15 @@ class SimBridge(Node):
                 ready = loop.wait(None if paused else max(left, 0.0))
                 if loop.stopped:
                     return
+                if ready and (hold := self._pacer.wait(time.monotonic())) > 0:
+                    time.sleep(hold)  # the speed limit; the answer waits in its queue
                 start = time.perf_counter()
                 with self._lock:
                     if self._closing:
                         return
                     if ready and self._take_commands():
                         self._step(COMMAND)
+                        self._pacer.stepped(time.monotonic())
                     elif not ready and not self.stepping.paused:
                         if time.monotonic() < self._deadline:
                             continue  # woken early (reset, pause): wait on

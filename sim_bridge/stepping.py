@@ -187,3 +187,28 @@ class Stepping:
         """The simulation was reset and the state tagged ``tag`` published."""
         self.answer_waiting = False
         self.expected_tag = tag
+
+
+class Pacer:
+    """Lockstep's optional speed limit: no faster than ``max_rtf`` simulated seconds per
+    wall second.
+
+    A step is due one period (``time_step / max_rtf``) after the previous one was due, so
+    the oversleep of one wait is made up by the next; after a stall (a pause, a slow
+    answer) at most ``burst`` steps catch up back to back, then the pace resumes from
+    there. ``max_rtf`` 0 turns the limit off (every answer is stepped at once).
+    """
+
+    def __init__(self, time_step: float, max_rtf: float, burst: int = 10) -> None:
+        self.period = time_step / max_rtf if max_rtf > 0 else 0.0
+        self._slack = burst * self.period
+        self._due = -float("inf")
+
+    def wait(self, now: float) -> float:
+        """Wall time [s] to wait at ``now`` before the next step (0: step now)."""
+        return max(self._due - now, 0.0)
+
+    def stepped(self, now: float) -> None:
+        """Record a step taken at ``now``."""
+        if self.period:
+            self._due = max(self._due + self.period, now - self._slack + self.period)

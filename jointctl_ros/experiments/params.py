@@ -43,6 +43,10 @@ MEASUREMENT_BRIDGE_PARAMS: dict[str, Any] = {
     # would step with a stale command and spoil the determinism.
     "lockstep_timeout": 1.0,
     "command_timeout": 5.0,
+    # The recorder takes every state, controller_state and Lyapunov sample in Python on
+    # one executor; at half real time it keeps up on a loaded 2-core machine, while an
+    # unlimited loop (~1.5x real time) outruns it and samples are lost.
+    "max_real_time_factor": 0.5,
 }
 
 

@@ -118,6 +118,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument("--mode", choices=("lockstep", "realtime"), help="bridge stepping mode")
     parser.add_argument(
+        "--max-rtf",
+        type=float,
+        metavar="X",
+        help="lockstep: run no faster than X times real time (the bridge's "
+        "max_real_time_factor; default: the file's, 0 = no limit)",
+    )
+    parser.add_argument(
         "--gui",
         action="store_true",
         help="open the PyBullet window, its camera framed on the robot (more window "
@@ -153,6 +160,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "lets whoever reaches the page move the arm)",
     )
     args = parser.parse_args(argv)
+    if args.max_rtf is not None and not 0.0 <= args.max_rtf <= 100.0:
+        parser.error(f"--max-rtf must be in [0, 100] (got {args.max_rtf})")
     if args.gui_panels and not args.gui:
         parser.error("--gui-panels needs --gui")
     if not 0 <= args.web_port <= 65535:
@@ -441,6 +450,8 @@ class Bringup:
         bridge_params: dict[str, Any] = {}
         if args.mode:
             bridge_params["mode"] = args.mode
+        if args.max_rtf is not None:
+            bridge_params["max_real_time_factor"] = args.max_rtf
         if args.gui:
             bridge_params["gui"] = True
             if args.gui_panels:

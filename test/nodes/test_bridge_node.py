@@ -700,6 +700,8 @@ def test_config_files_validate(path: Path) -> None:
         ({"locked_joints": ["x"], "locked_positions": []}, "locked_positions"),
         ({"time_step": 0}, "time_step"),
         ({"real_time_factor": -1.0}, "real_time_factor"),
+        ({"max_real_time_factor": -0.5}, "max_real_time_factor"),
+        ({"max_real_time_factor": float("nan")}, "max_real_time_factor"),
         ({"joint_friction": [1.0, 2.0]}, "joint_friction"),
         ({"joint_damping": -1.0}, "joint_damping"),
         ({"payload_offset": [0.0, 1.0]}, "payload_offset"),

@@ -31,6 +31,12 @@ STATE_TIMEOUT = 30.0
 #: the shipped 0.1 s; with 2 s the tests see no misses, so runs repeat.
 LOCKSTEP_TIMEOUT = 2.0
 
+#: the whole-loop tests' speed limit (the bridge's max_real_time_factor): their recorders
+#: read every state and controller_state in Python, and their pushes, cancels and second
+#: goals are timed on the wall clock; beyond real time a busy machine starves the
+#: readers and stretches those wall-clock spans in simulated time
+LOOP_MAX_RTF = 1.0
+
 
 def node_cmd(
     executable: str,
@@ -71,6 +77,7 @@ def loop_bridge_cmd(**params: Any) -> list[str]:
         "initial_positions": list(Q0),
         "lockstep_timeout": LOCKSTEP_TIMEOUT,
         "command_timeout": 2 * LOCKSTEP_TIMEOUT,
+        "max_real_time_factor": LOOP_MAX_RTF,
     }
     return bridge_cmd(SHIPPED_PARAMS, **{**base, **params})
 

@@ -104,7 +104,12 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
         driver: Any = None
         try:
             for name, cmd in (
-                ("sim_bridge", node_command("sim_bridge", config)),
+                # Real time at most: the page is meant to show the arm at real speed,
+                # and an unlimited loop would take a core from the tests beside it.
+                (
+                    "sim_bridge",
+                    node_command("sim_bridge", config, params={"max_real_time_factor": 1.0}),
+                ),
                 ("controller", node_command("controller", config)),
                 (
                     "dashboard",
@@ -434,8 +439,8 @@ def test_hold_reaches_the_controller(stack: Stack) -> None:
     q0 = stack.q()
     assert q0 is not None
     type_into(stack.driver, "joint 1", f"{float(np.round(q0[0] - 1.0, 2))}")
-    # Long: the lockstep loop runs faster than real time, and the click on "hold" must
-    # land before the motion ends however busy the machine is.
+    # Long: the click on "hold" must land before the motion ends however busy the
+    # machine is.
     type_into(stack.driver, "duration [s]", "60")
     click_button(stack.driver, "go")
     stack.client.wait_for(

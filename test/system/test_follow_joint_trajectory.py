@@ -51,7 +51,8 @@ class Client:
 
     def send(self, goal: Any) -> Any:
         """Send ``goal``; returns the accepted goal handle."""
-        future = self.action.send_goal_async(goal, feedback_callback=self.feedback.append)
+        with self.loop.client.between_turns():
+            future = self.action.send_goal_async(goal, feedback_callback=self.feedback.append)
         self.loop.client.wait_for(future.done, 30.0, "the goal response")
         handle = future.result()
         assert handle.accepted
@@ -59,7 +60,8 @@ class Client:
 
     def result(self, handle: Any, sim_seconds: float = 5.0) -> tuple[int, Any]:
         """(status, result) of a goal expected to end within ``sim_seconds`` of sim time."""
-        future = handle.get_result_async()
+        with self.loop.client.between_turns():
+            future = handle.get_result_async()
         self.loop.client.wait_for(future.done, WALL_PER_SIM * sim_seconds + 20.0, "the result")
         reply = future.result()
         return reply.status, reply.result
@@ -146,30 +148,36 @@ def at_rest(loop: Loop, seconds: float = 0.3, since: float = -np.inf) -> tuple[n
 def assert_holds(loop: Loop, settle: float = 0.4, seconds: float = 0.2) -> np.ndarray:
     """The arm comes to rest on a reference that stays put; returns q.
 
-    The lockstep loop runs faster than real time and a push cleared from here lands an
-    unknown (wall-clock) while later, so the test waits, after ``settle`` [s], for 200
-    joint states in a row at rest (every |q̇| < 0.01 rad/s) within 5 mrad of the held
-    reference; an arm that does not hold never gets there and the wait fails.
+    A push cleared from here lands an unknown (wall-clock) while later, so the test
+    waits, after ``settle`` [s], for 200 controller cycles in a row with the reference
+    constant, the arm at rest (every |q̇| < 0.01 rad/s) and within 5 mrad of it; each
+    cycle's feedback and reference come from one ``controller_state`` sample, so they
+    are judged as the controller saw them. An arm that does not hold never gets there
+    and the wait fails; then it must stay put for ``seconds`` more.
     """
     rec = loop.recorder
-    # Only states stamped after now + settle count (the recorded streams may trail the loop).
+    # Only cycles stamped after now + settle count (the recorded streams may trail the loop).
     since = max(rec.sim_time, rec.states[-1].stamp if rec.states else -1.0) + settle
     rec.wait_sim_time(since)
 
     def resting_on_hold() -> bool:
-        recent = rec.states[-200:]
-        if len(recent) < 200 or recent[0].stamp < since or not rec.controller_states:
+        recent = list(rec.controller_states)[-200:]
+        if len(recent) < 200 or recent[0].stamp < since:
             return False
-        q_d = rec.controller_states[-1].q_d
-        return all(np.abs(s.dq).max() < 0.01 for s in recent) and bool(
-            np.abs(recent[-1].q - q_d).max() < 5e-3
+        q_d = recent[-1].q_d
+        return all(
+            np.abs(c.q_d - q_d).max() < 1e-9
+            and np.abs(c.dq).max() < 0.01
+            and np.abs(c.q - q_d).max() < 5e-3
+            for c in recent
         )
 
     rec.client.wait_for(resting_on_hold, WALL_PER_SIM * 5.0 + 20.0, "the arm at rest on the hold")
+    held_at = rec.controller_states[-1].q_d
     q, drift = at_rest(loop, seconds)
     held = rec.trace(rec.sim_time - seconds)
-    assert np.abs(held.q_d - held.q_d[0]).max() < 1e-9, "the hold reference moved"
-    assert np.abs(q - held.q_d[-1]).max() < 5e-3, "the arm is not where it is held"
+    assert np.abs(held.q_d - held_at).max() < 1e-9, "the hold reference moved"
+    assert np.abs(q - held_at).max() < 5e-3, "the arm left the hold"
     assert drift < 1e-3, f"drifted {drift:.2e} rad while holding"
     return q
 
@@ -240,12 +248,13 @@ def test_an_impossible_goal_time_aborts_with_goal_tolerance_violated(
 
 def test_cancel_stops_smoothly_and_holds(client: Client, loop: Loop) -> None:
     rec = loop.recorder
-    # Slow enough that the cancel (sent a wall-clock while later, with the lockstep loop
-    # running faster than real time) lands well before the goal's end.
+    # Slow enough that the cancel (sent a wall-clock while later) lands well before the
+    # goal's end.
     handle = client.send(goal_msg(0.3, 6.0))
     start = rec.sim_time
     rec.wait_sim_time(start + 0.5)
-    cancel = handle.cancel_goal_async()
+    with loop.client.between_turns():
+        cancel = handle.cancel_goal_async()
     loop.client.wait_for(cancel.done, 30.0, "the cancel response")
     assert len(cancel.result().goals_canceling) == 1
     canceled_at = rec.sim_time
@@ -262,8 +271,8 @@ def test_cancel_stops_smoothly_and_holds(client: Client, loop: Loop) -> None:
 
 def test_a_second_goal_preempts_without_a_reference_jump(client: Client, loop: Loop) -> None:
     rec = loop.recorder
-    # Long enough that the second goal (sent a wall-clock while later, with the lockstep
-    # loop running faster than real time) always arrives before the first one ends.
+    # Long enough that the second goal (sent a wall-clock while later) always arrives
+    # before the first one ends.
     first = client.send(goal_msg(0.2, 6.0))
     start = rec.sim_time
     rec.wait_sim_time(start + 0.3)

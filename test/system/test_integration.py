@@ -176,8 +176,8 @@ def test_trajectory_replacement(loop: Loop) -> None:
     rec.hold()
     goal_a = Q0_ARR + 0.3
     goal_b = Q0_ARR - 0.15
-    # Slow: the replacement is sent a wall-clock while later, with the lockstep loop
-    # running faster than real time, and must land long before goal A's end.
+    # Slow: the replacement is sent a wall-clock while later and must land long before
+    # goal A's end.
     sent = rec.send(trajectory_msg(JOINTS, [10.0], [goal_a], [np.zeros(7)]))
     rec.wait_sim_time(sent + 0.6)
     replaced = rec.send(trajectory_msg(JOINTS, [1.2], [goal_b], [np.zeros(7)]))

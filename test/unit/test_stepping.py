@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from jointctl_ros.core.lockstep import answer_tag
-from sim_bridge.stepping import COMMAND, HELD, IDLE, POLICY, STALE, STEP, Stepping
+from sim_bridge.stepping import COMMAND, HELD, IDLE, POLICY, STALE, STEP, Pacer, Stepping
 
 TAU = np.array([1.0, -2.0, 3.0])
 
@@ -105,3 +106,35 @@ def test_counters_are_a_flat_dict() -> None:
     s.reject()
     d = s.counters.as_dict()
     assert d["commands_rejected"] == 1 and set(d) >= {"late_commands", "skipped_commands"}
+
+
+def test_the_pacer_spaces_steps_one_period_apart_and_absorbs_oversleep() -> None:
+    pace = Pacer(time_step=0.001, max_rtf=0.5)  # a step every 2 ms
+    assert pace.wait(100.0) == 0.0  # the first step is due at once
+    pace.stepped(100.0)
+    # On pace after the first steps: each is due one period after the previous one was due.
+    for _ in range(20):
+        pace.stepped(100.0 + 0.002 * 10)
+    now = 100.0 + 0.002 * 10
+    due = now + pace.wait(now)
+    pace.stepped(due + 0.0003)  # woke 0.3 ms late
+    assert pace.wait(due + 0.0003) == pytest.approx(0.0017)  # made up on the next step
+
+
+def test_the_pacer_catches_up_a_bounded_burst_after_a_stall() -> None:
+    pace = Pacer(time_step=2.0**-10, max_rtf=1.0, burst=10)  # binary-exact times
+    pace.stepped(0.0)
+    stalled = 5.0  # the next answer came 5 s later
+    steps = 0
+    while pace.wait(stalled) == 0.0:
+        pace.stepped(stalled)
+        steps += 1
+    assert steps == 1 + 10  # the late step, ten more back to back, then the pace again
+    assert pace.wait(stalled) == 2.0**-10
+
+
+def test_a_pacer_without_limit_never_waits() -> None:
+    pace = Pacer(time_step=0.001, max_rtf=0.0)
+    for k in range(100):
+        pace.stepped(k * 1e-6)
+        assert pace.wait(k * 1e-6) == 0.0
