@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from control_msgs.msg import JointTrajectoryControllerState
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -61,7 +62,10 @@ class Probe(BackgroundNode):
         self.diagnostics: list[tuple[float, dict[str, str]]] = []
         node = self.node
         node.create_subscription(
-            JointTrajectoryMsg, f"{CONTROLLER}/controller_state", self._on_state, deep(2000)
+            JointTrajectoryControllerState,
+            f"{CONTROLLER}/controller_state",
+            self._on_state,
+            deep(2000),
         )
         node.create_subscription(String, f"{CONTROLLER}/status", self._on_status, LATCHED)
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep(100))
@@ -78,8 +82,8 @@ class Probe(BackgroundNode):
             JointTrajectoryMsg, f"{CONTROLLER}/joint_trajectory", deep(10)
         )
 
-    def _on_state(self, msg: JointTrajectoryMsg) -> None:
-        ref, fb, err, out = msg.points[:4]
+    def _on_state(self, msg: JointTrajectoryControllerState) -> None:
+        ref, fb, err, out = msg.reference, msg.feedback, msg.error, msg.output
         row = (
             time.monotonic(),
             seconds_of(msg.header.stamp),

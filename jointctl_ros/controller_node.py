@@ -21,6 +21,7 @@ import time
 from typing import Any
 
 from builtin_interfaces.msg import Time
+from control_msgs.msg import JointTrajectoryControllerState
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -101,7 +102,7 @@ class JointSpaceController(Node):
         )
         monitor = deep(MONITOR_HISTORY)
         self._controller_state_pub = self.create_publisher(
-            JointTrajectoryMsg, "~/controller_state", monitor
+            JointTrajectoryControllerState, "~/controller_state", monitor
         )
         self._lyapunov_pub = self.create_publisher(Float64, "~/lyapunov", monitor)
         self._status_pub = self.create_publisher(String, "~/status", LATCHED)

@@ -20,6 +20,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from control_msgs.msg import JointTrajectoryControllerState
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import Parameter as ParameterMsg
@@ -39,7 +40,6 @@ from jointctl_ros.dashboard import meshes
 from jointctl_ros.dashboard.buffers import per_joint
 from jointctl_ros.dashboard.model import DashboardModel
 from jointctl_ros.dashboard.page import DashboardPage, RobotInfo, gains_from_parameters
-from jointctl_ros.ros.messages import ERROR, FEEDBACK, OUTPUT, REFERENCE
 from jointctl_ros.ros.qos import LATCHED
 from jointctl_ros.ros.runner import declare_from_table, run_node
 from jointctl_ros.ros.stamps import seconds_of
@@ -162,7 +162,10 @@ class Dashboard(Node):
         self._traj_pub = self.create_publisher(JointTrajectory, f"{ctl}/joint_trajectory", 10)
         self._wrench_pub = self.create_publisher(WrenchStamped, f"{bridge}/apply_wrench", 10)
         self.create_subscription(
-            JointTrajectory, f"{ctl}/controller_state", self._on_controller_state, WATCH
+            JointTrajectoryControllerState,
+            f"{ctl}/controller_state",
+            self._on_controller_state,
+            WATCH,
         )
         self.create_subscription(Float64, f"{ctl}/lyapunov", self._on_lyapunov, WATCH)
         self.create_subscription(String, f"{ctl}/status", self._on_status, LATCHED)
@@ -200,22 +203,19 @@ class Dashboard(Node):
             )
 
     # ------------------------------------------------------------------ topics
-    def _on_controller_state(self, msg: JointTrajectory) -> None:
-        if len(msg.points) < 4:
-            return
+    def _on_controller_state(self, msg: JointTrajectoryControllerState) -> None:
         t = seconds_of(msg.header.stamp)
-        p = msg.points
         self.model.on_controller_state(
             t,
             msg.joint_names,
-            p[REFERENCE].positions,
-            p[FEEDBACK].positions,
-            p[ERROR].positions,
-            p[OUTPUT].effort,
+            msg.reference.positions,
+            msg.feedback.positions,
+            msg.error.positions,
+            msg.output.effort,
         )
         self._latest_t = t
         if self._first_q is None:
-            self._first_q = list(p[FEEDBACK].positions)
+            self._first_q = list(msg.feedback.positions)
         push = self._push
         if push is not None:
             if push.sim_end is None:  # pushed before any state: this one starts the clock

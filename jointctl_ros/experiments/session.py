@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
+from control_msgs.msg import JointTrajectoryControllerState
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.srv import SetParameters
@@ -83,7 +84,10 @@ class Recorder(BackgroundNode):
         node = self.node
         node.create_subscription(JointState, "/joint_states", self._on_state, deep)
         node.create_subscription(
-            JointTrajectoryMsg, f"/{CONTROLLER}/controller_state", self._on_control, deep
+            JointTrajectoryControllerState,
+            f"/{CONTROLLER}/controller_state",
+            self._on_control,
+            deep,
         )
         node.create_subscription(Float64, f"/{CONTROLLER}/lyapunov", self._on_lyapunov, deep)
         node.create_subscription(String, f"/{CONTROLLER}/status", self._on_status, latched)
@@ -118,12 +122,10 @@ class Recorder(BackgroundNode):
             effort = np.asarray(msg.effort)[idx] if len(msg.effort) else np.full(len(idx), np.nan)
             self._streams.state.append((stamp, q, dq, effort))
 
-    def _on_control(self, msg: JointTrajectoryMsg) -> None:
-        if len(msg.points) < 4:
-            return
+    def _on_control(self, msg: JointTrajectoryControllerState) -> None:
         idx = self._index(msg.joint_names)
         stamp = seconds_of(msg.header.stamp)
-        ref, fb, err, out = msg.points[:4]
+        ref, fb, err, out = msg.reference, msg.feedback, msg.error, msg.output
         self.last_control_stamp = stamp
         self.last_error = np.asarray(err.positions)[idx]
         self.last_error_rate = np.asarray(err.velocities)[idx]

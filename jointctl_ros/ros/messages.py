@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from control_msgs.msg import JointTrajectoryControllerState
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
@@ -23,9 +24,6 @@ from jointctl_ros.ros.codec import check_finite_state, joint_index
 from jointctl_ros.ros.stamps import seconds_of, to_duration, to_time
 
 _add = np.add.reduce
-
-#: indices of the points of ``~/controller_state``
-REFERENCE, FEEDBACK, ERROR, OUTPUT = 0, 1, 2, 3
 
 
 def _as_array(values: Sequence[float]) -> np.ndarray:
@@ -118,14 +116,16 @@ def trajectory_to_msg(traj: JointTrajectory) -> JointTrajectoryMsg:
 class ControllerStateMessage:
     """The prebuilt ``~/controller_state`` message, filled in place each time.
 
-    points[0] reference (q_d, q̇_d, q̈_d), points[1] feedback (q, q̇), points[2] error
-    (e = q_d − q, ė = q̇_d − q̇), points[3] output (effort = commanded τ).
+    control_msgs/JointTrajectoryControllerState as joint_trajectory_controller fills it
+    for an effort interface: ``reference`` (q_d, q̇_d, q̈_d), ``feedback`` (q, q̇),
+    ``error`` (e = q_d − q, ė = q̇_d − q̇), ``output`` (effort = commanded τ);
+    ``speed_scaling_factor`` 1 (the reference is sampled unscaled).
     """
 
     def __init__(self, joint_names: Sequence[str]) -> None:
-        self.msg = JointTrajectoryMsg()
+        self.msg = JointTrajectoryControllerState()
         self.msg.joint_names = list(joint_names)
-        self.msg.points = [JointTrajectoryPoint() for _ in range(4)]
+        self.msg.speed_scaling_factor = 1.0
 
     def fill(
         self,
@@ -138,10 +138,10 @@ class ControllerStateMessage:
         e: np.ndarray,
         de: np.ndarray,
         tau: np.ndarray,
-    ) -> JointTrajectoryMsg:
+    ) -> JointTrajectoryControllerState:
         msg = self.msg
         msg.header.stamp = stamp
-        ref, fb, err, out = msg.points
+        ref, fb, err, out = msg.reference, msg.feedback, msg.error, msg.output
         ref.positions, ref.velocities, ref.accelerations = (
             doubles(q_d),
             doubles(dq_d),

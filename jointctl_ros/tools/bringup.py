@@ -242,6 +242,7 @@ class Demo:
 
     def __init__(self, domain_id: int, time_step: float) -> None:
         import rclpy
+        from control_msgs.msg import JointTrajectoryControllerState
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -285,10 +286,15 @@ class Demo:
         from jointctl_ros.ros.wait_loop import TopicReader
 
         def on_state(raw: bytes) -> None:
-            self._on_state(deserialize_message(raw, JointTrajectory))
+            self._on_state(deserialize_message(raw, JointTrajectoryControllerState))
 
         self._state_reader = TopicReader(
-            self.node, JointTrajectory, f"{CONTROLLER}/controller_state", deep(50), on_state, 1
+            self.node,
+            JointTrajectoryControllerState,
+            f"{CONTROLLER}/controller_state",
+            deep(50),
+            on_state,
+            1,
         )
         self._goal_pub = self.node.create_publisher(
             JointTrajectory, f"{CONTROLLER}/joint_trajectory", 10
@@ -318,7 +324,7 @@ class Demo:
 
     def _on_state(self, msg: Any) -> None:
         t = seconds_of(msg.header.stamp)
-        ref, _fb, err, out = msg.points[:4]
+        ref, err, out = msg.reference, msg.error, msg.output
         e = [abs(x) for x in err.positions]
         sq = sum(x * x for x in e) / max(len(e), 1)
         with self._lock:

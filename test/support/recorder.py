@@ -23,6 +23,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
+from control_msgs.msg import JointTrajectoryControllerState
 from rcl_interfaces.msg import SetParametersResult
 from rcl_interfaces.srv import SetParameters
 from rclpy.publisher import Publisher
@@ -154,7 +155,9 @@ class Recorder:
 
     def listen_controller_state(self) -> Recorder:
         topic = f"{self.controller}/controller_state"
-        return self._listen(JointTrajectory, topic, self._on_controller_state, RECORD_QOS)
+        return self._listen(
+            JointTrajectoryControllerState, topic, self._on_controller_state, RECORD_QOS
+        )
 
     def listen_lyapunov(self) -> Recorder:
         """``~/lyapunov``: V of each cycle, published right after its controller_state."""
@@ -203,8 +206,8 @@ class Recorder:
     def _on_status(self, msg: String) -> None:
         self.statuses.append((time.monotonic(), json.loads(msg.data)))
 
-    def _on_controller_state(self, msg: JointTrajectory) -> None:
-        ref, fb, err, out = msg.points[:4]
+    def _on_controller_state(self, msg: JointTrajectoryControllerState) -> None:
+        ref, fb, err, out = msg.reference, msg.feedback, msg.error, msg.output
         self.controller_states.append(
             ControllerSample(
                 q_d=np.array(ref.positions, dtype=float),

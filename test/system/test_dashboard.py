@@ -75,10 +75,10 @@ class Stack:
     states: list[Any]
 
     def q(self) -> np.ndarray | None:
-        return np.array(self.states[-1].points[1].positions) if self.states else None
+        return np.array(self.states[-1].feedback.positions) if self.states else None
 
     def q_d(self) -> np.ndarray | None:
-        return np.array(self.states[-1].points[0].positions) if self.states else None
+        return np.array(self.states[-1].reference.positions) if self.states else None
 
     def logs(self) -> str:
         return "\n".join(f"----- {p.name} -----\n{p.output()[-4000:]}" for p in self.procs)
@@ -91,7 +91,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
         if os.environ.get("CI") == "true":
             pytest.fail(f"the dashboard browser test cannot run in CI: {reason}")
         pytest.skip(f"the dashboard browser test cannot run here: {reason}")
-    from trajectory_msgs.msg import JointTrajectory
+    from control_msgs.msg import JointTrajectoryControllerState
 
     logs = tmp_path_factory.mktemp("dashboard")
     config = REPO / "config" / "iiwa.yaml"
@@ -120,7 +120,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
             client = RosClient(domain, "dashboard_test")
             states: list[Any] = []
             client.node.create_subscription(
-                JointTrajectory, f"{CONTROLLER}/controller_state", states.append, 50
+                JointTrajectoryControllerState, f"{CONTROLLER}/controller_state", states.append, 50
             )
             dashboard = procs[2]
             url: str = wait_until(

@@ -3,8 +3,10 @@
 The expected RIHS01 hashes are the ones a build of ros-controls' control_msgs (5.x, whose
 FollowJointTrajectory, JointTolerance and JointComponentTolerance are the ones Jazzy
 ships) embeds in its generated type-description code; equal hashes mean a Jazzy system's
-action clients and servers interoperate with ours. JointTrajectoryControllerState is
-not in this table: no published hash of its Jazzy definition was available to check.
+action clients and servers interoperate with ours. JointTrajectoryControllerState's is
+that of Jazzy's 12-field layout (control_msgs 5.3+, with speed_scaling_factor and
+without the removed desired/actual fields), as generated type descriptions and the
+``ros2 topic info -v`` output of a Jazzy JTC show it.
 """
 
 from __future__ import annotations
@@ -42,6 +44,8 @@ control_msgs/msg/JointTolerance
 c254f9cece0f3b733017b6990fd46d1326e25242d6b8844398c97d9a88e7d648
 control_msgs/msg/JointComponentTolerance
 739ea7566931944d33830fa10f1bf5e7a7fbdc3172bce7a7eaac642bd6e3ffa4
+control_msgs/msg/JointTrajectoryControllerState
+51d8dd89cc624cbe9daaeeb4d80d6de9b86168ffdc3be41fefc0953e3c26e480
 """
 _words = PUBLISHED_TABLE.split()
 #: about 20 s on an idle 2-core machine, minutes when it is loaded [s]

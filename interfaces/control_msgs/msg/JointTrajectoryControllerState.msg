@@ -1,4 +1,5 @@
-# State of a joint trajectory controller, as joint_trajectory_controller publishes it.
+# State of a joint trajectory controller, as joint_trajectory_controller publishes it
+# (Jazzy's layout, control_msgs 5.3 and later).
 
 # Stamp: the controller update this state belongs to.
 std_msgs/Header header
@@ -12,17 +13,12 @@ trajectory_msgs/JointTrajectoryPoint feedback
 trajectory_msgs/JointTrajectoryPoint error
 # What the controller commands (here: effort).
 trajectory_msgs/JointTrajectoryPoint output
-# Older names of reference and feedback, still filled by JTC in Jazzy.
-trajectory_msgs/JointTrajectoryPoint desired
-trajectory_msgs/JointTrajectoryPoint actual
 
 string[] multi_dof_joint_names
 trajectory_msgs/MultiDOFJointTrajectoryPoint multi_dof_reference
 trajectory_msgs/MultiDOFJointTrajectoryPoint multi_dof_feedback
 trajectory_msgs/MultiDOFJointTrajectoryPoint multi_dof_error
 trajectory_msgs/MultiDOFJointTrajectoryPoint multi_dof_output
-trajectory_msgs/MultiDOFJointTrajectoryPoint multi_dof_desired
-trajectory_msgs/MultiDOFJointTrajectoryPoint multi_dof_actual
 
 # Fraction of real time at which the trajectory is sampled (1.0: unscaled).
 float64 speed_scaling_factor
