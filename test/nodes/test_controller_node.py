@@ -94,6 +94,11 @@ def test_commands_state_topics_faulty_input_and_hold(ros_domain: int) -> None:
         client.wait_for(lambda: rec.controller_states[-1].stamp == sent, 5, "this cycle's state")
         cycle = rec.controller_states[-1]
         assert cycle.joint_names == list(JOINTS)
+        # JTC's state message, so rqt_joint_trajectory_controller and plotters read it.
+        types = dict(client.node.get_topic_names_and_types())
+        assert types[f"{rec.controller}/controller_state"] == [
+            "control_msgs/msg/JointTrajectoryControllerState"
+        ]
         np.testing.assert_allclose(cycle.q_d, Q0, atol=1e-12)
         np.testing.assert_allclose(cycle.dq_d, 0.0)
         np.testing.assert_allclose(cycle.q, q)
