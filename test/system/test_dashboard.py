@@ -344,12 +344,20 @@ def test_a_push_shows_in_the_error_plot(stack: Stack) -> None:
     plot = find(stack.driver, "//*[contains(text(), 'tracking error')]/ancestor::div[.//canvas][1]")
     box = rect(stack.driver, plot)
     before = crop(screenshot(stack.driver), box)
+    seen = len(stack.states)
     click_button(stack.driver, "push")
     wait_until(lambda: "push (" in page_text(stack.driver), 10.0, "the push to be sent")
+
+    def node_peak() -> float:  # [mrad] in the controller's own error since the click
+        return 1e3 * max((np.abs(s.error.positions).max() for s in stack.states[seen:]), default=0)
+
+    # The controller's side first (the push reached the arm), then the page's plot.
+    stack.client.wait_for(lambda: node_peak() > 2.0, 60.0, "the push in the controller's error")
     pushed = wait_until(
         lambda: (p := peak()) is not None and p > max(5 * quiet, 2.0) and p,
-        30.0,
-        "the push in the error plot",
+        60.0,
+        f"the push in the error plot (the controller's peak: {node_peak():.2f} mrad, "
+        f"the plot's at rest: {quiet:.3f} mrad)",
     )
     full = screenshot(stack.driver)
     after = crop(full, error_plot_rect(stack.driver))

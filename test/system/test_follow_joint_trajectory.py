@@ -9,6 +9,7 @@ on simulated time and on action futures, with wall-clock timeouts.
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -18,12 +19,13 @@ from control_msgs.action import FollowJointTrajectory
 from control_msgs.msg import JointTolerance
 from geometry_msgs.msg import WrenchStamped
 from rclpy.action import ActionClient
+from std_srvs.srv import SetBool
 
 from jointctl_ros.ros.stamps import seconds_of
 from test.support.commands import loop_bridge_cmd, loop_controller_cmd
 from test.support.domains import claim_domain
 from test.support.loop import Loop, assert_continuous, running_loop, trajectory_msg
-from test.support.names import CONTROLLER, Q0
+from test.support.names import BRIDGE, CONTROLLER, Q0
 from test.support.names import JOINTS as IIWA_JOINTS
 from test.support.recorder import WALL_PER_SIM
 
@@ -77,6 +79,27 @@ class Client:
         msg.header.frame_id = link
         msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(f) for f in force)
         self.wrench.publish(msg)
+
+    def push_applied(self, link: str, force: Sequence[float]) -> None:
+        """:meth:`push`, returning once the bridge has logged the wrench (a push sent
+        while it is paused then acts from the first step after the pause)."""
+        bridge = self.loop.processes[0]
+        line = f"wrench on {link}: force {tuple(float(f) for f in force)} N"
+        seen = bridge.output().count(line)
+        self.push(link, force)
+        self.loop.client.wait_for(
+            lambda: bridge.output().count(line) > seen, 20.0, f"the bridge's '{line}'"
+        )
+
+    @contextmanager
+    def paused(self) -> Iterator[None]:
+        """The lockstep bridge paused for the block (no step, so no simulated time)."""
+        pause = f"/{BRIDGE}/pause"
+        assert self.loop.client.call(SetBool, pause, SetBool.Request(data=True)).success
+        try:
+            yield
+        finally:
+            assert self.loop.client.call(SetBool, pause, SetBool.Request(data=False)).success
 
 
 def goal_msg(
@@ -212,9 +235,11 @@ def test_goal_within_tolerance_succeeds_with_feedback(client: Client, loop: Loop
 
 
 def test_a_push_beyond_the_path_tolerance_aborts_and_holds(client: Client, loop: Loop) -> None:
-    handle = client.send(goal_msg(0.1, 1.5, path_tolerance=tolerances(0.005)))
-    loop.recorder.wait_sim_time(loop.recorder.sim_time + 0.2)
-    client.push("lbr_iiwa_link_7", (0.0, 15.0, 0.0))
+    # Goal and push are both in place before the next step, so the push acts during the
+    # motion however far a busy machine lets the recorder trail the loop.
+    with client.paused():
+        handle = client.send(goal_msg(0.1, 1.5, path_tolerance=tolerances(0.005)))
+        client.push_applied("lbr_iiwa_link_7", (0.0, 15.0, 0.0))
     try:
         status, result = client.result(handle, 3.0)
     finally:
@@ -235,7 +260,9 @@ def test_a_push_beyond_the_path_tolerance_aborts_and_holds(client: Client, loop:
 def test_an_impossible_goal_time_aborts_with_goal_tolerance_violated(
     client: Client, loop: Loop
 ) -> None:
-    goal = goal_msg(0.1, 0.02, goal_tolerance=tolerances(0.001))
+    # 0.1 rad from wherever the previous tests left the arm: out of reach in 0.03 s.
+    here = loop.recorder.controller_states[-1].q
+    goal = goal_msg((here - Q0_ARR + 0.1).tolist(), 0.02, goal_tolerance=tolerances(0.001))
     goal.goal_time_tolerance.nanosec = 10_000_000  # 0.01 s to arrive within 1 mrad
     status, result = client.run(goal, 2.0)
     assert (status, result.error_code) == (
