@@ -83,8 +83,12 @@ class BackgroundNode:
         thread. Closed with the node.
         """
 
+        cond = self._cond
+
         def deliver(raw: bytes) -> None:
             callback(deserialize_message(raw, msg_type))
+            with cond:  # a wait_for on this message need not wait for the executor's turn
+                cond.notify_all()
 
         reader: TopicReader[None] = TopicReader(self.node, msg_type, topic, qos, deliver, keep=0)
         self._readers.append(reader)

@@ -53,6 +53,8 @@ BUILD_TIMEOUT = 800
 #: pytest-timeout counts the fixture's build into the first test that uses it
 build_timeout = pytest.mark.timeout(BUILD_TIMEOUT + 60)
 PUBLISHED = dict(zip(_words[::2], _words[1::2], strict=True))
+#: one worker for the module, so its one build (a module fixture) is made once
+pytestmark = pytest.mark.xdist_group("interfaces")
 
 
 def load_build_script(root: Path) -> ModuleType:

@@ -19,6 +19,9 @@ import pytest
 
 from jointctl_ros.paths import SOURCE_ROOT
 
+#: one worker for the module, so its build (a module fixture) is made once
+pytestmark = pytest.mark.xdist_group("packaging")
+
 PACKAGE = "jointctl_ros"
 EXECUTABLES = ("controller", "sim_bridge", "bringup")
 #: third-party imports -> their rosdep keys in package.xml

@@ -24,6 +24,9 @@ import pytest
 import jointctl_ros
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 
+#: one worker for the module, so its build (a module fixture) is made once
+pytestmark = pytest.mark.xdist_group("release")
+
 PACKAGE = "jointctl_ros"
 SHIPPED = ("LICENSE", "CHANGELOG.rst", "package.xml", "resource/jointctl_ros")
 
