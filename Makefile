@@ -58,11 +58,12 @@ soak: $(STAMP)
 	$(BIN)/python -m bench.soak --output bench/soak.json
 
 # Controller and robot on two hosts (network namespaces, root): the table in
-# docs/reliability.md ("Over a network link"), about 4 minutes. RTF=1 runs the bridge at
-# full speed, which a busy machine starves (docs/network.md).
-RTF ?= 0.2
+# docs/reliability.md ("Over a network link"), about 1.5 minutes at full speed on a quiet
+# machine; a busy one starves a real-time loop, RTF=0.2 runs it slower (docs/network.md).
+RTF ?= 1
 network: $(STAMP)
-	$(BIN)/python -m bench.network --real-time-factor $(RTF) --output bench/network.json
+	$(BIN)/python -m bench.network --real-time-factor $(RTF) --output bench/network.json \
+		--docs docs/reliability.md
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info

@@ -469,6 +469,12 @@ def markdown(rows: list[dict[str, Any]], baseline: dict[tuple[str, str, str], fl
 BEGIN, END = "<!-- bench.network: begin -->", "<!-- bench.network: end -->"
 
 
+def machine_load(loads: list[float], cores: int) -> str:
+    """How busy the machine was: the 1-minute load averages before the sessions."""
+    busy = "shared with other work" if max(loads) > cores + 1 else "otherwise idle"
+    return f"{busy}: 1-minute load average {min(loads):.1f}–{max(loads):.1f} before the sessions"
+
+
 def render(out: dict[str, Any]) -> str:
     """The measured part of docs/reliability.md's section, from a bench.network JSON."""
     m = out["machine"]
@@ -477,8 +483,8 @@ def render(out: dict[str, Any]) -> str:
     lines = [
         f"Measured by `make network` (`python -m bench.network --real-time-factor {rtf:g}`) "
         f"on {m['cpu']}, {m['cores']} cores, kernel {m['kernel']}, Python {m['python']}, "
-        f"rclpy {m['rclpy']}, {m['rmw']}; shared with other work: 1-minute load average "
-        f"{min(loads):.0f}–{max(loads):.0f} during the sessions. Bridge real-time factor "
+        f"rclpy {m['rclpy']}, {m['rmw']}; {machine_load(loads, int(m['cores']))}. "
+        f"Bridge real-time factor "
         f"{rtf:g}, delays stretched by {1 / rtf:g} (so the simulated loop sees the delays "
         f"of the table); command_timeout {COMMAND_TIMEOUT} s, state_timeout "
         f"{STATE_TIMEOUT} s (wall); motion q0 → q0 + A → q0, A = {AMPLITUDE} rad, "

@@ -217,9 +217,16 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
                 record["discarded"] = "starved"
                 queue.insert(0, (phase, attempt + 1))
         apply_condition(lab, {})
-        # One more diagnostics message closes the last phase's counters.
-        count = len(probe.diagnostics)
-        probe.wait_for(lambda: len(probe.diagnostics) > count, 10.0, "closing diagnostics")
+        # A diagnostics message stamped past the last phase's end closes its counters
+        # (one merely received after it may still describe an earlier moment).
+        last_end = max((float(p["end"]) for p in phases_out), default=0.0)
+
+        def closed() -> bool:
+            return any(
+                float(d.get("sim_time", "nan")) >= last_end for _w, d in list(probe.diagnostics)
+            )
+
+        probe.wait_for(closed, 10.0, "diagnostics closing the last phase")
     except Exception as exc:  # reported in the output, the caller decides
         error = f"{type(exc).__name__}: {exc}"
     finally:
