@@ -7,6 +7,7 @@ line in an existing file (what was tried, by hand) is kept when the file is rewr
 from __future__ import annotations
 
 import math
+import statistics
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +78,10 @@ def targets(r: dict[str, Any]) -> list[dict[str, Any]]:
             out.append(
                 _target("real time 1000hz: late fraction (lean pair <= 0.5 %)", late, "<=", 0.01)
             )
+    node = _ok(r.get("dashboard", {}).get("node"))
+    if node:
+        slowdown = node["slowdown_percent"]
+        out.append(_target("dashboard: lockstep slowdown [%]", slowdown, "<=", 10.0))
     rtf = r.get("make_run_rtf")
     if isinstance(rtf, (int, float)):
         out.append(_target("make run: demo rtf", rtf, ">=", 1.0))
@@ -352,6 +357,43 @@ def _executors(ev: dict[str, Any]) -> list[str]:
     )
 
 
+def _dashboard(dash: dict[str, Any]) -> list[str]:
+    L = [
+        "The lockstep pair (shipped config) with and without a dashboard attached, "
+        "interleaved rounds, the order alternating (bench/dashboard_cost.py). `node`: the "
+        "dashboard node with its page served, no browser on this machine (a browser "
+        "elsewhere, e.g. through an SSH tunnel); `node + local browser`: a headless "
+        "Chromium showing the page on the same 2 cores as well (software WebGL).",
+        "",
+    ]
+    rows = []
+    for key, v in dash.items():
+        if "error" in v:
+            rows.append([key, "failed", "", "", "", v["error"][-200:]])
+            continue
+        rows.append(
+            [
+                key,
+                _f(statistics.median(v["steps_per_s_without"])),
+                _f(statistics.median(v["steps_per_s_with"])),
+                _f(v["median_ratio"]),
+                _f(v["slowdown_percent"]),
+                _f(statistics.median(v["dashboard_cpu_percent"])),
+            ]
+        )
+    return L + _table(
+        [
+            "attached",
+            "steps/s without (median)",
+            "steps/s with (median)",
+            "with / without (median of rounds)",
+            "slowdown %",
+            "dashboard CPU % of a core",
+        ],
+        rows,
+    )
+
+
 SECTIONS = (
     ("law_compute", "1. Control-law compute (in process, per call, µs)", _law_compute),
     ("pipeline", "Where the controller's state callback spends its time (µs)", _pipeline),
@@ -360,6 +402,7 @@ SECTIONS = (
     ("realtime", "4. Closed loop, real time", _realtime),
     ("pairs", "5. Scaling: robot pairs on one machine", _pairs),
     ("events_executor", "Executors", _executors),
+    ("dashboard", "6. What the web dashboard costs the loop", _dashboard),
 )
 
 

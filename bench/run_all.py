@@ -13,6 +13,7 @@ import argparse
 import json
 import os
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +21,7 @@ from typing import Any
 
 from bench import (
     closed_loop,
+    dashboard_cost,
     law_compute,
     machine,
     node_latency,
@@ -30,6 +32,7 @@ from bench.events_executor_check import check as check_events_executor
 from bench.ros_io import REPO
 from bench.stats import rounded
 from bench.subjects import SCALING
+from jointctl_ros.tools.processes import scratch_root
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,8 @@ class Plan:
     pair_segment: float
     events_executor: bool
     best_effort_variant: bool
+    dashboard_rounds: int
+    dashboard_segment: float
 
 
 FULL = Plan(
@@ -73,6 +78,8 @@ FULL = Plan(
     pair_segment=5.0,
     events_executor=True,
     best_effort_variant=True,
+    dashboard_rounds=4,
+    dashboard_segment=5.0,
 )
 SMOKE = Plan(
     compute_subjects=("iiwa", "chain-30"),
@@ -92,6 +99,8 @@ SMOKE = Plan(
     pair_segment=1.0,
     events_executor=False,
     best_effort_variant=False,
+    dashboard_rounds=0,
+    dashboard_segment=1.0,
 )
 
 
@@ -159,6 +168,24 @@ def run(plan: Plan, domain: int) -> dict[str, Any]:
     _timed(results, "pairs", closed_loop.pairs, domain, plan.pair_counts, plan.pair_segment)
     if plan.events_executor:
         _timed(results, "events_executor", check_events_executor, domain, 15.0, 2.0, 200)
+    if plan.dashboard_rounds:
+        # The dashboard node alone (a browser elsewhere, as through an SSH tunnel), then
+        # with a headless Chromium on this machine too.
+        results["dashboard"] = {}
+        with tempfile.TemporaryDirectory(prefix="jointctl-bench-dash-", dir=scratch_root()) as d:
+            for key, browser in (("node", False), ("node + local browser", True)):
+                _timed(
+                    results,
+                    key,
+                    dashboard_cost.measure,
+                    domain,
+                    plan.dashboard_rounds,
+                    plan.dashboard_segment,
+                    2.0,
+                    browser,
+                    Path(d),
+                    into=results["dashboard"],
+                )
     results["machine"]["load_average_at_end"] = machine.load_average()
     results["targets"] = report.targets(results)
     return results

@@ -36,7 +36,13 @@ from jointctl_ros.ros.parameter_msgs import set_parameters_request
 from jointctl_ros.ros.qos import LATCHED
 from jointctl_ros.ros.qos import deep as deep_qos
 from jointctl_ros.ros.stamps import seconds_of, to_time
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
+from jointctl_ros.tools.processes import (
+    NodeProcess,
+    Started,
+    node_command,
+    ros_env,
+    scratch_root,
+)
 
 T = TypeVar("T")
 
@@ -217,7 +223,7 @@ def _dedupe(rows: list[Any]) -> list[Any]:
     return [by_stamp[k] for k in sorted(by_stamp)]
 
 
-class Session:
+class Session(Started):
     """Bridge + controller + recorder for one set of startup parameters.
 
     Use as a context manager: the processes are stopped (SIGINT, then SIGKILL) and the
@@ -250,17 +256,6 @@ class Session:
         self._misses_at_start = 0
 
     # ------------------------------------------------------------------ lifecycle
-    def __enter__(self) -> Session:
-        try:
-            self.start()
-        except BaseException:
-            self.close()
-            raise
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     def start(self) -> None:
         params_file = self.params.write(self.work_dir / f"{self.name}.params.yaml")
         env = ros_env(self.domain_id)

@@ -51,6 +51,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from jointctl_ros.tools.processes import Started
+
 PREFIX = "jcn"
 LINK = "link0"
 SUBNET = "10.213.0"
@@ -188,7 +190,7 @@ def remove_leftovers() -> list[str]:
 
 # ---------------------------------------------------------------------- the lab
 @dataclass
-class Netlab:
+class Netlab(Started):
     """Two namespaces and the link between them; use as a context manager."""
 
     link: str = "tap"
@@ -218,21 +220,10 @@ class Netlab:
         assert self.workdir is not None
         return self.workdir / "forwarder.json"
 
-    def __enter__(self) -> Netlab:
+    def start(self) -> None:
         if self.link not in ("tap", "veth"):
             raise ValueError(f"link must be 'tap' or 'veth' (got {self.link!r})")
         remove_leftovers()
-        try:
-            self._create()
-        except BaseException:
-            self.close()
-            raise
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def _create(self) -> None:
         self.workdir = Path(tempfile.mkdtemp(prefix=f"{self.prefix}-"))
         for ns in (self.ns_a, self.ns_b):
             run(["ip", "netns", "add", ns])

@@ -17,7 +17,7 @@ import sys
 import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Self
 
 #: executables of this package -> module run with ``python -m``
 NODES = {
@@ -94,6 +94,32 @@ def node_command(
     if node_name:
         cmd += ["-r", f"__node:={node_name}"]
     return cmd
+
+
+class Started:
+    """Started on entering a ``with`` block, closed on leaving it.
+
+    A start that fails half-way is closed before its error propagates, so whatever it
+    had made (processes, namespaces, files) is removed; ``close`` must therefore cope
+    with a partial start.
+    """
+
+    def start(self) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        try:
+            self.start()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 class NodeProcess:

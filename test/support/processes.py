@@ -28,6 +28,16 @@ from jointctl_ros.tools.processes import NodeProcess, ros_env, scratch_root
 #: that is timed on the wall clock of the process that kept publishing must allow it.
 SHM_PUBLISH_BLOCK = 1.05
 
+#: niceness of the build steps some tests run (colcon, python -m build, pip): a compiler
+#: at normal priority starves the 1 kHz loops that the other worker's tests time
+BUILD_NICENESS = 10
+
+
+def build_priority() -> None:
+    """``preexec_fn`` of a build step's subprocess: lower its priority."""
+    os.nice(BUILD_NICENESS)
+
+
 # Participant ids handed to processes a test will SIGKILL (Fast DDS allows 0-119 with the
 # default port mapping; automatic ids are the lowest free ones, so these stay clear).
 _VICTIM_IDS = itertools.cycle(range(100, 120))

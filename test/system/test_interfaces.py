@@ -23,6 +23,7 @@ from types import ModuleType
 import pytest
 
 from jointctl_ros.paths import SOURCE_ROOT as REPO
+from test.support.processes import build_priority
 
 #: type name, then its RIHS01 hash, one per line
 PUBLISHED_TABLE = """
@@ -98,7 +99,9 @@ def built(clean_checkout: Path, tmp_path_factory: pytest.TempPathFactory) -> Pat
     """control_msgs built from the clean checkout into a fresh prefix, with the venv's wheels."""
     prefix = tmp_path_factory.mktemp("prefix")
     cmd = [sys.executable, str(clean_checkout / "interfaces" / "build.py"), "--prefix", str(prefix)]
-    result = subprocess.run(cmd, capture_output=True, text=True, timeout=BUILD_TIMEOUT)
+    result = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=BUILD_TIMEOUT, preexec_fn=build_priority
+    )
     log = prefix / "control_msgs-build.log"
     assert result.returncode == 0, result.stderr + (log.read_text()[-4000:] if log.exists() else "")
     return prefix

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from jointctl_ros.paths import SOURCE_ROOT
+from test.support.processes import build_priority
 
 #: one worker for the module, so its build (a module fixture) is made once
 pytestmark = pytest.mark.xdist_group("packaging")
@@ -58,7 +59,15 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
         "--install-base",
         str(ws / "install"),
     ]
-    result = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=240)
+    result = subprocess.run(
+        cmd,
+        cwd=ws,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        preexec_fn=build_priority,
+    )
     assert result.returncode == 0, f"colcon build failed:\n{result.stdout}\n{result.stderr}"
     added = {p.name for p in SOURCE_ROOT.iterdir()} - before
     assert not added, f"the build wrote into the repository: {sorted(added)}"

@@ -23,6 +23,7 @@ import pytest
 
 import jointctl_ros
 from jointctl_ros.paths import SOURCE_ROOT as REPO
+from test.support.processes import build_priority
 
 #: one worker for the module, so its build (a module fixture) is made once
 pytestmark = pytest.mark.xdist_group("release")
@@ -51,6 +52,7 @@ def run(cmd: list[str], cwd: Path, timeout: float = 120, **env: str) -> str:
         capture_output=True,
         text=True,
         timeout=timeout,
+        preexec_fn=build_priority,
     )
     assert result.returncode == 0, f"{cmd} failed:\n{result.stdout}\n{result.stderr}"
     return result.stdout
