@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import sys
+import time
 from collections.abc import Callable, Collection, Mapping, Sequence
 from typing import Any
 
@@ -64,6 +65,22 @@ def declare_from_table(
     return values
 
 
+#: how long an error from the executor may precede the context's shutdown [s]: a signal
+#: shuts the context down from another thread, and a take already under way can fail
+#: (a RuntimeError from the message conversion) a moment before rclpy.ok() turns False
+SHUTDOWN_GRACE = 0.5
+
+
+def _shutting_down() -> bool:
+    """Whether rclpy's context is (or within SHUTDOWN_GRACE becomes) shut down."""
+    deadline = time.monotonic() + SHUTDOWN_GRACE
+    while rclpy.ok():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def run_node(
     make_node: Callable[[], Node],
     name: str,
@@ -73,7 +90,7 @@ def run_node(
     """Init rclpy, build the node, spin it until shutdown; return the exit code.
 
     0 on SIGINT/SIGTERM, also when the signal arrives while the node is being built or
-    while the executor builds its wait set. 2 with exactly one stderr line
+    while the executor builds its wait set or takes a message. 2 with exactly one stderr line
     ``[<name>] invalid parameter ...`` for a ConfigError or a ROS parameter error, or
     ``[<name>] <words> <error>`` for one of ``startup_errors`` (checked in order, after
     the parameter errors), raised while the node is being built. Any other error
@@ -111,10 +128,10 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
-        if rclpy.ok():
+        if not _shutting_down():
             raise
         # The context was shut down (SIGINT/SIGTERM) under the node being built or the
-        # executor building its wait set (an RCLError): a clean stop.
+        # executor building its wait set or taking a message: a clean stop.
     finally:
         if node is not None:
             with contextlib.suppress(Exception):  # the context may already be gone
