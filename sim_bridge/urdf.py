@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jointctl_ros.core.meshes import resolve_mesh
+
 MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
 PAYLOAD_LINK = "sim_bridge_payload"
 
@@ -207,29 +209,13 @@ def absolutize_meshes(root: ET.Element, base_dirs: Sequence[Path]) -> list[str]:
             for element in link.findall(tag):
                 for mesh in element.iter("mesh"):
                     name = mesh.get("filename", "")
-                    hit = _find_mesh(name, base_dirs)
+                    hit = resolve_mesh(name, base_dirs)
                     if hit is None:
                         dropped.append(name)
                         link.remove(element)
                         break
                     mesh.set("filename", hit)
     return dropped
-
-
-def _find_mesh(name: str, base_dirs: Sequence[Path]) -> str | None:
-    if name.startswith("file://"):
-        name = name[len("file://") :]
-    if name.startswith("/"):
-        return name if Path(name).is_file() else None
-    rel = name[len("package://") :] if name.startswith("package://") else name
-    candidates = [Path(rel)]
-    if name.startswith("package://") and "/" in rel:
-        candidates.append(Path(rel.split("/", 1)[1]))  # package://<pkg>/<rest>
-    for base in base_dirs:
-        for c in candidates:
-            if (base / c).is_file():
-                return str((base / c).resolve())
-    return None
 
 
 def to_text(root: ET.Element) -> str:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from jointctl_ros.core import robots
+from jointctl_ros.core.meshes import resolve_mesh
 
 
 def search_dirs(urdf_path: str = "") -> list[Path]:
@@ -47,32 +48,6 @@ def _package_share(package: str) -> Path | None:
         return None
 
 
-def resolve_mesh(name: str, dirs: Sequence[Path]) -> str | None:
-    """An absolute path for a URDF mesh file name, or None when it is nowhere."""
-    if name.startswith("file://"):
-        name = name[len("file://") :]
-    if name.startswith("/"):
-        return name if Path(name).is_file() else None
-    candidates = []
-    if name.startswith("package://"):
-        rel = name[len("package://") :]
-        package, _, rest = rel.partition("/")
-        share = _package_share(package) if rest else None
-        if share is not None and (share / rest).is_file():
-            return str(share / rest)
-        candidates.append(rel)
-        if rest:
-            candidates.append(rest)  # package://<pkg>/<rest> next to the URDF
-    else:
-        candidates.append(name)
-    for folder in dirs:
-        for candidate in candidates:
-            path = folder / candidate
-            if path.is_file():
-                return str(path.resolve())
-    return None
-
-
 def load_robot(urdf_xml: str, dirs: Sequence[Path]) -> tuple[Any, list[str]]:
     """A ``yourdfpy.URDF`` with visual meshes loaded, and the mesh names not found (those
     links are drawn without them).
@@ -85,7 +60,7 @@ def load_robot(urdf_xml: str, dirs: Sequence[Path]) -> tuple[Any, list[str]]:
     missing: list[str] = []
 
     def handler(fname: str) -> str:
-        path = resolve_mesh(fname, dirs)
+        path = resolve_mesh(fname, dirs, _package_share)
         if path is None:
             missing.append(fname)
             return fname  # yourdfpy then skips the geometry with a warning of its own

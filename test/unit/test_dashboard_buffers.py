@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from jointctl_ros.core import robots
+from jointctl_ros.core.meshes import resolve_mesh
 from jointctl_ros.dashboard.buffers import (
     PlotBuffer,
     Throttle,
@@ -16,7 +17,7 @@ from jointctl_ros.dashboard.buffers import (
     parse_joint_values,
     per_joint,
 )
-from jointctl_ros.dashboard.meshes import load_robot, resolve_mesh, search_dirs
+from jointctl_ros.dashboard.meshes import load_robot, search_dirs
 from jointctl_ros.dashboard.model import DashboardModel
 
 
@@ -140,6 +141,13 @@ def test_relative_and_package_mesh_names_are_found(tmp_path: Path) -> None:
     assert resolve_mesh("package://some_robot/meshes/visual/link1.obj", dirs) == str(mesh.resolve())
     assert resolve_mesh(f"file://{mesh}", dirs) == str(mesh)
     assert resolve_mesh("meshes/none.obj", dirs) is None
+    # An installed package's share folder comes first when a lookup is given.
+    share = tmp_path / "share" / "some_robot"
+    (share / "meshes").mkdir(parents=True)
+    (share / "meshes" / "link1.obj").write_text("v 0 0 0\n")
+    found = resolve_mesh("package://some_robot/meshes/link1.obj", [], lambda pkg: share)
+    assert found == str(share / "meshes" / "link1.obj")
+    assert resolve_mesh("package://some_robot/meshes/link1.obj", [], lambda pkg: None) is None
 
 
 @pytest.mark.parametrize("robot", ["iiwa", "panda"])
