@@ -48,6 +48,7 @@ if TYPE_CHECKING:
     from sim_bridge.simulator import Simulator
 
 NODE_NAME = "sim_bridge"
+PACE_SLICE = 0.05  # [s] lockstep speed limit: longest single sleep
 RESYNC = 0.05  # [s] real time: this far behind (machine stalled), resync instead of bursting
 
 
@@ -200,7 +201,7 @@ class SimBridge(Node):
                 if loop.stopped:
                     return
                 if ready and (hold := self._pacer.wait(time.monotonic())) > 0:
-                    time.sleep(hold)  # the speed limit; the answer waits in its queue
+                    self._pace(hold)  # the speed limit; the answer waits in its queue
                 start = time.perf_counter()
                 with self._lock:
                     if self._closing:
@@ -224,6 +225,12 @@ class SimBridge(Node):
                 if self._closing or not self.context.ok():
                     return  # shutting down: the publishers are gone
                 self.get_logger().error(f"step failed: {exc}", throttle_duration_sec=1.0)
+
+    def _pace(self, seconds: float) -> None:
+        """Sleep ``seconds`` in short slices, so that a stop need not wait a long period."""
+        end = time.monotonic() + seconds
+        while not self._commands.stopped and (left := end - time.monotonic()) > 0:
+            time.sleep(min(left, PACE_SLICE))
 
     def _realtime_loop(self) -> None:
         loop = self._commands

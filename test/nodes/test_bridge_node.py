@@ -429,6 +429,28 @@ def test_realtime_mode_is_paced_to_the_wall_clock(ros_domain: int) -> None:
         assert 0.8 < ratio < 1.2
 
 
+def test_lockstep_speed_limit_holds_the_loop_to_its_factor(ros_domain: int) -> None:
+    model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
+    with (
+        running(
+            ros_domain, q_param(Q_IIWA), "max_real_time_factor:=0.25", "diagnostics_period:=0.5"
+        ),
+        RosClient(ros_domain, "speed_limit") as client,
+    ):
+        probe = Probe(client)
+        probe.wait_states(10)
+        probe.controller = gravity_controller(model)  # answers every state at once
+        probe.wait_states(50)
+        # The bridge's own measure (its steps over its wall clock per diagnostics period),
+        # free of the reader's delays; a busy machine can only slow the loop further.
+        # The first report may hold the start's catch-up burst (at most 10 steps).
+        reports = [probe.wait_diag(lambda d: True) for _ in range(4)][1:]
+        rates = [float(d["real_time_factor"]) for d in reports]
+        print(f"lockstep at most 0.25: rtf per diagnostics period {rates}")
+        assert max(rates) <= 0.25 * 1.05
+        assert probe.wait_states(100, timeout=30)  # and it does run
+
+
 @pytest.mark.parametrize("policy", ["brake", "zero"])
 def test_watchdog_policies_and_resume(ros_domain: int, policy: str) -> None:
     model = RobotModel.from_urdf(urdf_path("iiwa"), IIWA)
