@@ -562,11 +562,15 @@ def _forward(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------- capture
 def udp_of(frame: bytes) -> tuple[str, int, str, int, bytes] | None:
     """(source, source port, destination, destination port, payload) of an IPv4 or IPv6
-    UDP datagram in an Ethernet frame; None for anything else."""
+    UDP datagram in an Ethernet frame (VLAN tags skipped); None for anything else."""
     if len(frame) < 14:
         return None
-    ethertype = struct.unpack_from("!H", frame, 12)[0]
-    ip = 14
+    offset = 12
+    ethertype = struct.unpack_from("!H", frame, offset)[0]
+    while ethertype in (0x8100, 0x88A8) and len(frame) >= offset + 6:
+        offset += 4
+        ethertype = struct.unpack_from("!H", frame, offset)[0]
+    ip = offset + 2
     if ethertype == 0x0800 and len(frame) >= ip + 28 and frame[ip + 9] == 17:
         udp = ip + (frame[ip] & 0x0F) * 4
         src = socket.inet_ntop(socket.AF_INET, frame[ip + 12 : ip + 16])

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import pytest
 
+from jointctl_ros.tools.netlab import rtps_domain, udp_of
 from test.support.client import RosClient
 from test.support.commands import bridge_cmd, controller_cmd
 from test.support.processes import managed
@@ -54,37 +55,6 @@ def ipv4_address(ifname: str) -> str | None:
         except OSError:
             return None
     return socket.inet_ntoa(packed[20:24])
-
-
-def udp_datagram(frame: bytes) -> tuple[int, str, int, bytes] | None:
-    """(source port, destination address, destination port, payload) of a UDP datagram in an
-    Ethernet frame carrying IPv4 or IPv6 (VLAN tags skipped); None for anything else."""
-    offset = 12
-    ethertype = struct.unpack_from("!H", frame, offset)[0]
-    while ethertype in (0x8100, 0x88A8) and len(frame) >= offset + 6:
-        offset += 4
-        ethertype = struct.unpack_from("!H", frame, offset)[0]
-    ip = offset + 2
-    if ethertype == 0x0800 and len(frame) >= ip + 20:
-        header = (frame[ip] & 0x0F) * 4
-        if frame[ip + 9] != 17:
-            return None
-        udp = ip + header
-        dst = socket.inet_ntop(socket.AF_INET, frame[ip + 16 : ip + 20])
-    elif ethertype == 0x86DD and len(frame) >= ip + 40:
-        if frame[ip + 6] != 17:  # extension headers: not used by DDS here
-            return None
-        udp = ip + 40
-        dst = socket.inet_ntop(socket.AF_INET6, frame[ip + 24 : ip + 40])
-    else:
-        return None
-    sport, dport = struct.unpack_from("!HH", frame, udp)
-    return sport, dst, dport, frame[udp + 8 :]
-
-
-def rtps_domain(port: int) -> int:
-    """The DDS domain of an RTPS port (default port mapping: 7400 + 250·domain + offset)."""
-    return (port - 7400) // 250
 
 
 @dataclass
@@ -121,10 +91,10 @@ class Sniffer:
             except OSError:
                 return
             self.frames += 1
-            datagram = udp_datagram(frame)
-            if datagram is None or not datagram[3].startswith(b"RTPS"):
+            datagram = udp_of(frame)
+            if datagram is None or not datagram[4].startswith(b"RTPS"):
                 continue
-            sport, dst, port, payload = datagram
+            _src, sport, dst, port, payload = datagram
             if self.probe in payload:
                 self.probe_seen = True
                 continue
