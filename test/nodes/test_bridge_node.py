@@ -511,9 +511,19 @@ def test_realtime_watchdog_judges_tagged_commands_by_the_state_they_answer(
         received = int(timed_out["commands_received"])
         braked = probe.states[-1]
         zero = np.zeros(len(IIWA))  # would let the arm fall if it were applied
-        for _ in range(30):  # 0.6 s of commands, each answering the first state
-            probe.pub.publish(tagged(zero, tag_of(first.stamp)))
-            time.sleep(0.02)
+        stale = int(timed_out["stale_commands"])
+        # 30 commands answering the first state, in bursts the bridge's reader queue (keep
+        # last 10) holds even when a busy machine lets the bridge read them late.
+        for _burst in range(6):
+            for _ in range(5):
+                probe.pub.publish(tagged(zero, tag_of(first.stamp)))
+                time.sleep(0.02)
+            stale += 5
+
+            def refused(d: dict[str, str], n: int = stale) -> bool:
+                return int(d["stale_commands"]) >= n
+
+            probe.wait_diag(refused)
         probe.pub.publish(tagged(zero, tag_of(braked.stamp + 3600.0)))  # a state never published
         d = probe.wait_diag(lambda d: int(d["stale_commands"]) >= 31)
         assert d["timeout_active"] == "True" and d["braked"] == "True", d
