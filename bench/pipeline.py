@@ -14,7 +14,7 @@ from array import array
 from collections.abc import Callable
 from typing import Any
 
-from builtin_interfaces.msg import Time
+from control_msgs.msg import JointTrajectoryControllerState
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -24,8 +24,8 @@ from jointctl_ros.core.config import load
 from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.core.trajectory.tolerances import Tolerances
-from jointctl_ros.ros.codec import CommandEncoder, JointStateDecoder
-from jointctl_ros.ros.messages import ControllerStateMessage, JointStateReader, doubles
+from jointctl_ros.ros.codec import CommandEncoder, ControllerStateEncoder, JointStateDecoder
+from jointctl_ros.ros.messages import JointStateReader, doubles
 
 
 def _batch(fn: Callable[[], Any], calls: int) -> Callable[[], float]:
@@ -70,18 +70,31 @@ def measure(robot: str, rounds: int, calls: int = 50) -> dict[str, Any]:
     wide = [1e3] * model.n
     ctl.goal_monitor.arm(Tolerances.create(wide, wide, wide, wide, 0.0), end_time=float("inf"))
     command = Float64MultiArray()
-    state_msg = ControllerStateMessage(config.joints)
-    ros_stamp = Time()
+    state_encoder = ControllerStateEncoder(config.joints)
+    state_msg = JointTrajectoryControllerState()
+    state_msg.joint_names = list(config.joints)
     ref = ctl.ref
 
-    def fill_state() -> None:
-        state_msg.fill(ros_stamp, ref.q, ref.dq, ref.ddq, ctl.q, ctl.dq, ctl.e, ctl.de, ctl.command)
+    def encode_state() -> None:
+        state_encoder.encode(
+            5, 1000, (ref.q, ref.dq, ref.ddq), (ctl.q, ctl.dq), (ctl.e, ctl.de), ctl.command
+        )
+
+    def typed_state() -> None:
+        """What a typed publisher costs the loop: fill the message, then serialize it."""
+        m = state_msg
+        m.reference.positions = doubles(ref.q)
+        m.reference.velocities = doubles(ref.dq)
+        m.reference.accelerations = doubles(ref.ddq)
+        m.feedback.positions, m.feedback.velocities = doubles(ctl.q), doubles(ctl.dq)
+        m.error.positions, m.error.velocities = doubles(ctl.e), doubles(ctl.de)
+        m.output.effort = doubles(ctl.command)
+        serialize_message(m)
 
     def assign_command() -> None:
         command.data = doubles(ctl.command)
 
     assign_command()
-    fill_state()
     stages: dict[str, Callable[[], Any]] = {
         "decode JointState bytes (codec)": lambda: decoder.decode(wire),
         "typed: deserialize JointState": lambda: deserialize_message(wire, JointState),
@@ -97,8 +110,8 @@ def measure(robot: str, rounds: int, calls: int = 50) -> dict[str, Any]:
         ),
         "typed: command.data = doubles(τ)": assign_command,
         "typed: serialize command": lambda: serialize_message(command),
-        "controller_state fill": fill_state,
-        "serialize controller_state": lambda: serialize_message(state_msg.msg),
+        "encode controller_state bytes (codec)": encode_state,
+        "typed: fill + serialize controller_state": typed_state,
         "lyapunov (pd_gravity only)": lambda: ctl.lyapunov(),
     }
     samples = interleaved({k: _batch(fn, calls) for k, fn in stages.items()}, rounds)

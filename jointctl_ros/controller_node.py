@@ -20,7 +20,6 @@ import threading
 import time
 from typing import Any
 
-from builtin_interfaces.msg import Time
 from control_msgs.msg import JointTrajectoryControllerState
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
@@ -45,9 +44,14 @@ from jointctl_ros.core.controller import FAULT, STALE, Controller
 from jointctl_ros.core.exceptions import JointCtlError, StateError, TrajectoryError
 from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.core.nanoseconds import seconds_from
-from jointctl_ros.ros.codec import CommandEncoder, JointStateDecoder
+from jointctl_ros.ros.codec import (
+    CommandEncoder,
+    ControllerStateEncoder,
+    JointStateDecoder,
+    encode_float64,
+)
 from jointctl_ros.ros.loop_stats import CycleStats, GcWatch, set_fifo_priority
-from jointctl_ros.ros.messages import ControllerStateMessage, trajectory_from_msg
+from jointctl_ros.ros.messages import trajectory_from_msg
 from jointctl_ros.ros.qos import LATCHED, MONITOR_HISTORY, deep, io_qos
 from jointctl_ros.ros.runner import declare_from_table, run_node
 from jointctl_ros.ros.trajectory_action import TrajectoryAction
@@ -86,13 +90,13 @@ class JointSpaceController(Node):
         self._lock = threading.RLock()
         self._decoder = JointStateDecoder(cfg.joints)
         self._encoder = CommandEncoder(cfg.n)
-        self._state_msg = ControllerStateMessage(cfg.joints)
-        self._lyapunov_msg = Float64()
+        self._state_encoder = ControllerStateEncoder(cfg.joints)
         self._decimation_count = 0
         self._last_status: tuple[Any, ...] = ()
         self._last_state = ""
         self._logged_kinds: dict[str, float] = {}
         self._cycles = CycleStats(CYCLE_BUDGET)
+        self._answers = CycleStats(CYCLE_BUDGET, name="answer")  # state taken -> command out
         self._gc = GcWatch()
         self.skipped_states = 0  # older states not answered because a newer one waited
 
@@ -101,10 +105,10 @@ class JointSpaceController(Node):
             self, Float64MultiArray, "effort_controller/commands", io
         )
         monitor = deep(MONITOR_HISTORY)
-        self._controller_state_pub = self.create_publisher(
-            JointTrajectoryControllerState, "~/controller_state", monitor
+        self._publish_controller_state_raw = raw_publisher(
+            self, JointTrajectoryControllerState, "~/controller_state", monitor
         )
-        self._lyapunov_pub = self.create_publisher(Float64, "~/lyapunov", monitor)
+        self._publish_lyapunov = raw_publisher(self, Float64, "~/lyapunov", monitor)
         self._status_pub = self.create_publisher(String, "~/status", LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(JointTrajectoryMsg, "~/joint_trajectory", self._on_trajectory, 10)
@@ -171,12 +175,19 @@ class JointSpaceController(Node):
             self.handle_state(raw)
 
     def handle_state(self, raw: bytes) -> None:
-        """One cycle on a serialized joint state: at most one command published."""
+        """One cycle on a serialized joint state: at most one command published.
+
+        The command goes out first; what only observers read (``~/controller_state``,
+        ``~/lyapunov``, ``~/status``) follows it, so the driver's answer never waits for
+        them and they run while the driver steps.
+        """
         start = time.perf_counter()
         with self._lock:
             command = self._cycle(raw)
             if command is not None:
                 self._publish_command(command)
+                self._answers.add(time.perf_counter() - start)
+                self._after_command()
             self._cycles.add(time.perf_counter() - start)
 
     def _on_loop_start(self) -> None:
@@ -194,21 +205,22 @@ class JointSpaceController(Node):
             ctrl.reject_state(str(exc))
             self._reject(str(exc))
             return None
-        sec, nanosec = dec.sec, dec.nanosec
-        tau = ctrl.update(seconds_from(sec, nanosec), q, dq, time.monotonic())
+        tau = ctrl.update(seconds_from(dec.sec, dec.nanosec), q, dq, time.monotonic())
         if tau is None:
             self._reject(ctrl.last_rejection)
             return None
-        command = self._encoder.encode(tau, answer_tag(sec, nanosec))
+        return self._encoder.encode(tau, answer_tag(dec.sec, dec.nanosec))
+
+    def _after_command(self) -> None:
+        """The observers' share of a cycle that published a command."""
         decimation = self.config.state_decimation
         if decimation:
             self._decimation_count += 1
             if self._decimation_count >= decimation:
                 self._decimation_count = 0
-                self._publish_controller_state(sec, nanosec)
-        if ctrl.state != self._last_state:
+                self._publish_controller_state()
+        if self.controller.state != self._last_state:
             self._publish_status()
-        return command
 
     def _on_loop_error(self, exc: BaseException) -> None:
         # A bug, not bad input (bad input is a StateError, refused in _cycle): say so
@@ -217,17 +229,17 @@ class JointSpaceController(Node):
             return  # shutting down (SIGINT/SIGTERM): the publishers are already gone
         self._log_throttled(f"joint-state loop error: {type(exc).__name__}: {exc}", error=True)
 
-    def _publish_controller_state(self, sec: int, nanosec: int) -> None:
-        c = self.controller
+    def _publish_controller_state(self) -> None:
+        c, dec = self.controller, self._decoder
         ref = c.ref
-        stamp = Time(sec=sec, nanosec=nanosec)
-        self._controller_state_pub.publish(
-            self._state_msg.fill(stamp, ref.q, ref.dq, ref.ddq, c.q, c.dq, c.e, c.de, c.command)
+        self._publish_controller_state_raw(
+            self._state_encoder.encode(
+                dec.sec, dec.nanosec, (ref.q, ref.dq, ref.ddq), (c.q, c.dq), (c.e, c.de), c.command
+            )
         )
         v = c.lyapunov()
         if v is not None:
-            self._lyapunov_msg.data = v
-            self._lyapunov_pub.publish(self._lyapunov_msg)
+            self._publish_lyapunov(encode_float64(v))
 
     def _reject(self, reason: str) -> None:
         """Log a refused joint state: at once for a new kind of problem, throttled after."""
@@ -332,6 +344,7 @@ class JointSpaceController(Node):
                 "nonfinite_torques": c.filter.nonfinite_count,
                 "skipped_states": self.skipped_states,
                 **self._cycles.report(),
+                **self._answers.report(),
                 **self._gc.report(),
             }
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]

@@ -18,6 +18,7 @@ from jointctl_ros.core.exceptions import StateError
 from jointctl_ros.core.gains import joint_vector
 
 _add = np.add.reduce
+_max = np.maximum.reduce
 
 
 def check_finite(field: str, values: np.ndarray, joint_names: Sequence[str]) -> None:
@@ -66,7 +67,7 @@ class TorqueFilter:
         self._step = np.zeros(n)  # rate bound per step [Nm], for Δt = self._dt_key
         self._dt_key: float | None = None
         self._lo, self._hi = np.empty(n), np.empty(n)
-        self._pre, self._post = np.zeros(n), np.zeros(n)  # before/after the rate clip
+        self._raw = np.zeros(n)  # the last input (non-finite entries replaced)
         self._applied = self._rate_applied = False
         #: counter for diagnostics
         self.nonfinite_count = 0
@@ -74,12 +75,13 @@ class TorqueFilter:
     @property
     def clamped(self) -> bool:
         """True if the last command reached an effort limit on some joint."""
-        return self._applied and bool(np.any(np.abs(self._pre) >= self.effort_limit))
+        return self._applied and bool(np.any(np.abs(self._raw) >= self.effort_limit))
 
     @property
     def rate_limited(self) -> bool:
         """True if the rate limit changed the last command."""
-        return self._rate_applied and not np.array_equal(self._pre, self._post)
+        clamped = np.clip(self._raw, self._neg_limit, self.effort_limit)
+        return self._rate_applied and not np.array_equal(clamped, self._last)
 
     @property
     def last(self) -> np.ndarray:
@@ -114,8 +116,12 @@ class TorqueFilter:
             if not finite.all():
                 self.nonfinite_count += 1
                 tau = np.where(finite, tau, self._last)
-        np.clip(tau, self._neg_limit, self.effort_limit, out=out)
-        np.copyto(self._pre, out)
+        self._raw[...] = tau
+        # Clamping to the effort limits and then to the rate window around the last
+        # command is one clamp to their intersection, which is never empty: the last
+        # command lies in both (reset() clamps it into new limits). Bare ufuncs, not
+        # np.clip, whose Python-level wrapper costs more than the arithmetic here.
+        lo, hi = self._lo, self._hi
         self._rate_applied = self._has_last
         if self._has_last:
             if dt != self._dt_key:  # Δt is constant in a steady loop (NaN never matches)
@@ -126,11 +132,14 @@ class TorqueFilter:
                 else:
                     # inf * 0 would be nan: a disabled limit stays disabled at Δt = 0.
                     np.copyto(self._step, np.where(np.isinf(self.max_torque_rate), np.inf, 0.0))
-            np.subtract(self._last, self._step, out=self._lo)
-            np.add(self._last, self._step, out=self._hi)
-            np.clip(out, self._lo, self._hi, out=out)
-            np.copyto(self._post, out)
-        np.copyto(self._last, out)
+            last, step = self._last, self._step
+            np.maximum(np.subtract(last, step, out=lo), self._neg_limit, out=lo)
+            np.minimum(np.add(last, step, out=hi), self.effort_limit, out=hi)
+        else:
+            lo[...] = self._neg_limit
+            hi[...] = self.effort_limit
+        np.minimum(np.maximum(tau, lo, out=out), hi, out=out)
+        self._last[...] = out
         self._has_last = self._applied = True
         return out
 
@@ -146,6 +155,7 @@ class TrackingMonitor:
         self.max_error = joint_vector(
             "max_tracking_error", max_tracking_error, len(self.joint_names), allow_inf=True
         )
+        self._excess = np.zeros(len(self.joint_names))
         self.fault = False
         self.reason = ""
 
@@ -155,9 +165,13 @@ class TrackingMonitor:
         Non-finite errors trip the fault too.
         """
         if not self.fault:
-            bad = ~(np.abs(error) <= self.max_error)  # also true for NaN
-            if bad.any():
-                i = int(np.flatnonzero(bad)[0])
+            # max_i(|e_i| − limit_i) ≤ 0 in three calls without temporaries; a NaN
+            # propagates through every step and fails the comparison.
+            excess = self._excess
+            np.subtract(np.abs(error, out=excess), self.max_error, out=excess)
+            if not _max(excess) <= 0.0:
+                bad = ~(np.abs(error) <= self.max_error)
+                i = int(np.flatnonzero(bad)[0]) if bad.any() else int(np.argmax(excess))
                 self.fault = True
                 self.reason = (
                     f"tracking error of joint {self.joint_names[i]!r} is {error[i]:.4g} rad, "

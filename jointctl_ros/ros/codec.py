@@ -5,7 +5,8 @@ ROS 2 serializes with XCDR1, little endian: a 4-byte encapsulation header
 the end of that header. A string is a uint32 length (with the NUL), the UTF-8 bytes and
 a NUL; a sequence is a uint32 count and its elements. The types here are
 sensor_msgs/JointState, std_msgs/Float64MultiArray (with the answer tag in its layout
-label), rosgraph_msgs/Clock and std_msgs/Float64.
+label), rosgraph_msgs/Clock, std_msgs/Float64 and the controller's
+control_msgs/JointTrajectoryControllerState.
 
 Encoders give exactly the bytes ``rclpy.serialization.serialize_message`` gives;
 decoders read what any writer sends and refuse malformed bytes with a
@@ -253,6 +254,19 @@ def check_finite_state(joint_names: Sequence[str], q: np.ndarray, dq: np.ndarray
             )
 
 
+class _Layout(NamedTuple):
+    """Where the fields of a JointState lie, for messages of one size and name block."""
+
+    size: int
+    frame: bytes  # the frame_id's length field
+    block: bytes
+    block_at: int
+    count_at: tuple[int, ...]  # position, velocity, effort counts
+    counts: tuple[bytes, bytes, bytes]
+    position_at: int
+    take: np.ndarray  # indices into the position..velocity span, controller order
+
+
 class JointStateDecoder:
     """JointState bytes -> stamp, q [rad], q̇ [rad/s] in the controller's joint order.
 
@@ -266,12 +280,14 @@ class JointStateDecoder:
 
     def __init__(self, joint_names: Sequence[str]) -> None:
         self.joint_names = tuple(joint_names)
-        self.n = len(self.joint_names)
+        n = self.n = len(self.joint_names)
         self._block = b""  # the name sequence (count and strings) the index was built for
         self._count = 0
-        self._index = np.zeros(self.n, dtype=np.intp)
-        self.q = np.zeros(self.n)
-        self.dq = np.zeros(self.n)
+        self._index = np.zeros(n, dtype=np.intp)
+        # q and q̇ are the halves of one buffer: one take fills both (see _fast).
+        self._qdq = np.zeros(2 * n)
+        self.q, self.dq = self._qdq[:n], self._qdq[n:]
+        self._layout: _Layout | None = None
         self.sec = 0
         self.nanosec = 0
 
@@ -311,8 +327,9 @@ class JointStateDecoder:
             )
         np.take(position, self._index, out=self.q)
         np.take(velocity, self._index, out=self.dq)
-        if not math.isfinite(_add(self.q) + _add(self.dq)):
+        if not math.isfinite(_add(self._qdq)):
             check_finite_state(self.joint_names, self.q, self.dq)
+        self._layout = None  # the fast path re-learns the layout from the next message
         return self.q, self.dq
 
     def _fast(self, raw: bytes) -> tuple[np.ndarray, np.ndarray] | None:
@@ -321,40 +338,66 @@ class JointStateDecoder:
         None for anything else (or any doubt); :meth:`decode`'s checked path then gives
         the answer or the precise error.
         """
+        lay = self._layout
+        if lay is None or len(raw) != lay.size or not raw.startswith(lay.frame, 12):
+            lay = self._locate(raw)
+            if lay is None:
+                return None
+        # Same size and frame_id length: every offset is the cached one; what can still
+        # differ is checked byte for byte (names, the three counts).
+        if not (
+            raw.startswith(lay.block, lay.block_at)
+            and raw.startswith(lay.counts[0], lay.count_at[0])
+            and raw.startswith(lay.counts[1], lay.count_at[1])
+            and raw.startswith(lay.counts[2], lay.count_at[2])
+            and raw[:2] in _LE_ENCAPSULATIONS
+        ):
+            return None
+        # position, 8 bytes (velocity's count and padding), velocity: one view, one take.
+        span = np.frombuffer(raw, "<f8", 2 * self._count + 1, lay.position_at)
+        np.take(span, lay.take, out=self._qdq)
+        if not math.isfinite(_add(self._qdq)):
+            return None
+        self.sec, self.nanosec = _STAMP.unpack_from(raw, 4)
+        return self.q, self.dq
+
+    def _locate(self, raw: bytes) -> _Layout | None:
+        """Learn the offsets of a message with the known name block; None if it differs."""
         block = self._block
         count = self._count
+        self._layout = None
         if not (block and count) or raw[:2] not in _LE_ENCAPSULATIONS:
             return None
         try:
-            sec, nanosec = _STAMP.unpack_from(raw, 4)
+            frame = raw[12:16]
             start = 16 + _U32.unpack_from(raw, 12)[0]
             start += _pad(start, 4)
             if not raw.startswith(block, start):
                 return None
             offset = start + len(block)
-            fields = []
-            for _ in range(2):  # position, velocity: count, then the doubles
-                offset += _pad(offset, 4)
-                if _U32.unpack_from(raw, offset)[0] != count:
-                    return None
-                offset += 4
-                offset += _pad(offset, 8)
-                fields.append(np.frombuffer(raw, "<f8", count, offset))
-                offset += 8 * count
-            position, velocity = fields
             offset += _pad(offset, 4)
+            position_count_at = offset
+            position_at = offset + 4 + _pad(offset + 4, 8)
+            # The velocity count and its padding fill exactly the 8 bytes after position.
+            velocity_count_at = position_at + 8 * count
+            offset = velocity_count_at + 8 + 8 * count
+            if len(raw) < offset:
+                return None
+            count_at = [position_count_at, velocity_count_at]
+            offset += _pad(offset, 4)
+            count_at.append(offset)
             effort = _U32.unpack_from(raw, offset)[0]
             if effort and effort > (len(raw) - offset - 4) // 8:
                 return None
         except (struct.error, ValueError):
             return None
-        q, dq = self.q, self.dq
-        np.take(position, self._index, out=q)
-        np.take(velocity, self._index, out=dq)
-        if not math.isfinite(_add(q) + _add(dq)):
-            return None
-        self.sec, self.nanosec = sec, nanosec
-        return q, dq
+        expected = _U32.pack(count)
+        counts = (expected, expected, raw[count_at[2] : count_at[2] + 4])
+        take = np.concatenate([self._index, self._index + count + 1])
+        self._layout = _Layout(
+            len(raw), frame, block, start, tuple(count_at), counts, position_at, take
+        )
+        return self._layout
 
     @property
     def stamp(self) -> float:
@@ -504,3 +547,78 @@ def encode_float64(value: float) -> bytes:
 def decode_float64(raw: bytes) -> float:
     """The value of a std_msgs/Float64. Raises StateError if malformed."""
     return _open(raw, "Float64").f64("data")
+
+
+# ---------------------------------------------------------------------- controller_state
+class ControllerStateEncoder:
+    """control_msgs/JointTrajectoryControllerState bytes for a fixed joint set.
+
+    Filled as joint_trajectory_controller fills it for an effort interface:
+    ``reference`` (positions, velocities, accelerations), ``feedback`` and ``error``
+    (positions, velocities), ``output`` (effort); the other sequences empty, every
+    ``time_from_start`` zero, no multi-DOF joints, ``speed_scaling_factor`` 1. With the
+    sequence lengths fixed, every offset is fixed: the message is one template whose
+    stamp and eight arrays are overwritten in place.
+    """
+
+    #: which of (positions, velocities, accelerations, effort) each point carries
+    _POINTS = (
+        (True, True, True, False),  # reference
+        (True, True, False, False),  # feedback
+        (True, True, False, False),  # error
+        (False, False, False, True),  # output
+    )
+    _MULTI_DOF_POINTS = 4  # reference, feedback, error, output: all empty
+
+    def __init__(self, joint_names: Sequence[str], frame_id: str = "") -> None:
+        n = self.n = len(joint_names)
+        out = bytearray(ENCAPSULATION + bytes(8))  # the stamp goes in the 8 zero bytes
+        out += _text(frame_id)
+
+        def u32(value: int) -> None:
+            out.extend(bytes(_pad(len(out), 4)) + _U32.pack(value))
+
+        u32(n)
+        for item in joint_names:
+            out.extend(bytes(_pad(len(out), 4)) + _text(item))
+        offsets: list[int] = []
+        for point in self._POINTS:
+            for present in point:
+                u32(n if present and n else 0)
+                if present and n:
+                    out.extend(bytes(_pad(len(out), 8)))
+                    offsets.append(len(out))
+                    out.extend(bytes(8 * n))
+            u32(0)  # time_from_start.sec (int32 0 has the same bytes)
+            out.extend(bytes(4))  # time_from_start.nanosec
+        u32(0)  # multi_dof_joint_names
+        for _ in range(self._MULTI_DOF_POINTS):
+            u32(0)  # transforms
+            u32(0)  # velocities
+            u32(0)  # accelerations
+            u32(0)  # time_from_start.sec
+            out.extend(bytes(4))
+        out.extend(bytes(_pad(len(out), 8)) + _F64.pack(1.0))  # speed_scaling_factor
+        self._buffer = out
+        # Writable views into the template, one per array.
+        self._arrays = [np.frombuffer(out, "<f8", n, o) for o in offsets]
+
+    def encode(
+        self,
+        sec: int,
+        nanosec: int,
+        reference: tuple[np.ndarray, np.ndarray, np.ndarray],
+        feedback: tuple[np.ndarray, np.ndarray],
+        error: tuple[np.ndarray, np.ndarray],
+        effort: np.ndarray,
+    ) -> bytes:
+        """The message with stamp (sec, nanosec): reference (q, q̇, q̈), feedback (q, q̇),
+        error (e, ė) and the commanded effort."""
+        _STAMP.pack_into(self._buffer, _ORIGIN, sec, nanosec)
+        if self.n:
+            a = self._arrays
+            a[0][:], a[1][:], a[2][:] = reference
+            a[3][:], a[4][:] = feedback
+            a[5][:], a[6][:] = error
+            a[7][:] = effort
+        return bytes(self._buffer)

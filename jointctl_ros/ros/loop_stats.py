@@ -19,10 +19,12 @@ class CycleStats:
     Args:
         budget: a cycle longer than this [s] is an overrun.
         capacity: cycles held per period (older ones are overwritten, still counted).
+        name: the first word of the report's keys (``cycle_time_median_us``, ...).
     """
 
-    def __init__(self, budget: float, capacity: int = 8192) -> None:
+    def __init__(self, budget: float, capacity: int = 8192, name: str = "cycle") -> None:
         self.budget = budget
+        self.name = name
         self._ring = np.zeros(capacity)
         self._capacity = capacity
         self._count = 0  # cycles in this period
@@ -43,13 +45,16 @@ class CycleStats:
         """Median, p99, max [µs] and overruns of the cycles since the last report; resets."""
         count = self._count
         held = self._ring[: min(count, self._capacity)]
+        name = self.name
         out: dict[str, Any] = {
-            "cycles_in_period": count,
-            "cycle_time_median_us": round(1e6 * float(np.median(held)), 1) if count else 0.0,
-            "cycle_time_p99_us": round(1e6 * float(np.percentile(held, 99)), 1) if count else 0.0,
-            "cycle_time_max_us": round(1e6 * self._max, 1),
-            "cycle_overruns": self._overruns,
-            "cycle_budget_us": round(1e6 * self.budget, 1),
+            f"{name}s_in_period": count,
+            f"{name}_time_median_us": round(1e6 * float(np.median(held)), 1) if count else 0.0,
+            f"{name}_time_p99_us": (
+                round(1e6 * float(np.percentile(held, 99)), 1) if count else 0.0
+            ),
+            f"{name}_time_max_us": round(1e6 * self._max, 1),
+            f"{name}_overruns": self._overruns,
+            f"{name}_budget_us": round(1e6 * self.budget, 1),
         }
         self._count = self._overruns = 0
         self._max = 0.0

@@ -12,8 +12,6 @@ from array import array
 from collections.abc import Sequence
 
 import numpy as np
-from builtin_interfaces.msg import Time
-from control_msgs.msg import JointTrajectoryControllerState
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
@@ -111,43 +109,3 @@ def trajectory_to_msg(traj: JointTrajectory) -> JointTrajectoryMsg:
         point.time_from_start = to_duration(p.time_from_start)
         msg.points.append(point)
     return msg
-
-
-class ControllerStateMessage:
-    """The prebuilt ``~/controller_state`` message, filled in place each time.
-
-    control_msgs/JointTrajectoryControllerState as joint_trajectory_controller fills it
-    for an effort interface: ``reference`` (q_d, q̇_d, q̈_d), ``feedback`` (q, q̇),
-    ``error`` (e = q_d − q, ė = q̇_d − q̇), ``output`` (effort = commanded τ);
-    ``speed_scaling_factor`` 1 (the reference is sampled unscaled).
-    """
-
-    def __init__(self, joint_names: Sequence[str]) -> None:
-        self.msg = JointTrajectoryControllerState()
-        self.msg.joint_names = list(joint_names)
-        self.msg.speed_scaling_factor = 1.0
-
-    def fill(
-        self,
-        stamp: Time,
-        q_d: np.ndarray,
-        dq_d: np.ndarray,
-        ddq_d: np.ndarray,
-        q: np.ndarray,
-        dq: np.ndarray,
-        e: np.ndarray,
-        de: np.ndarray,
-        tau: np.ndarray,
-    ) -> JointTrajectoryControllerState:
-        msg = self.msg
-        msg.header.stamp = stamp
-        ref, fb, err, out = msg.reference, msg.feedback, msg.error, msg.output
-        ref.positions, ref.velocities, ref.accelerations = (
-            doubles(q_d),
-            doubles(dq_d),
-            doubles(ddq_d),
-        )
-        fb.positions, fb.velocities = doubles(q), doubles(dq)
-        err.positions, err.velocities = doubles(e), doubles(de)
-        out.effort = doubles(tau)
-        return msg

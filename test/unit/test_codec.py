@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
+from control_msgs.msg import JointTrajectoryControllerState
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
@@ -156,6 +157,38 @@ def test_clock_and_float64(stamp: tuple[int, int], value: float) -> None:
     assert codec.decode_float64(serialize_message(Float64(data=value))) == value
 
 
+@FAST
+@given(
+    stamps,
+    names_text,
+    st.lists(names_text, min_size=0, max_size=5, unique=True),
+    st.data(),
+)
+def test_controller_state_encoder_is_the_message(
+    stamp: tuple[int, int], frame: str, names: list[str], data: st.DataObject
+) -> None:
+    n = len(names)
+    arrays = [np.array(data.draw(st.lists(floats, min_size=n, max_size=n))) for _ in range(8)]
+    encoder = codec.ControllerStateEncoder(names, frame)
+    msg = JointTrajectoryControllerState()
+    msg.header.stamp = Time(sec=stamp[0], nanosec=stamp[1])
+    msg.header.frame_id = frame
+    msg.joint_names = names
+    ref, fb, err, out = msg.reference, msg.feedback, msg.error, msg.output
+    ref.positions, ref.velocities, ref.accelerations = (a.tolist() for a in arrays[:3])
+    fb.positions, fb.velocities = arrays[3].tolist(), arrays[4].tolist()
+    err.positions, err.velocities = arrays[5].tolist(), arrays[6].tolist()
+    out.effort = arrays[7].tolist()
+    msg.speed_scaling_factor = 1.0
+    # Twice: the second message must not keep anything of the first.
+    a7, a6, a5 = arrays[7], arrays[6], arrays[5]
+    encoder.encode(1, 2, (a7, a7, a7), (a6, a6), (a5, a5), arrays[4])
+    reference = (arrays[0], arrays[1], arrays[2])
+    ours = encoder.encode(*stamp, reference, (arrays[3], arrays[4]), (a5, a6), a7)
+    assert_same_bytes(ours, serialize_message(msg))
+    assert deserialize_message(ours, JointTrajectoryControllerState) == msg
+
+
 # ---------------------------------------------------------------------- the decoder's checks
 JOINTS = ("j1", "j2", "j3")
 
@@ -246,26 +279,29 @@ def test_wrong_counts_are_named() -> None:
 
 
 @FAST
-@given(st.permutations(JOINTS), st.data(), names_text)
-def test_decoder_fast_path_equals_the_checked_path(
-    order: list[str], data: st.DataObject, frame: str
-) -> None:
-    """The second state with the same names takes the fast path: same values, same errors."""
+@given(st.data())
+def test_decoder_fast_path_equals_the_checked_path(data: st.DataObject) -> None:
+    """A long-lived decoder (cached names and layout) answers every message of a stream
+    exactly as a fresh one does: same values and stamp, or the same error."""
     finite = st.floats(allow_nan=False, allow_infinity=False)
+    frames = data.draw(st.lists(names_text, min_size=1, max_size=2))
+    orders = data.draw(st.lists(st.permutations(JOINTS), min_size=1, max_size=2))
     dec = codec.JointStateDecoder(JOINTS)
-    dec.decode(codec.encode_joint_state(0, 0, order, [0.0] * 3, [0.0] * 3, frame_id=frame))
-    p = data.draw(st.lists(st.one_of(finite, st.just(math.nan)), min_size=3, max_size=3))
-    v = data.draw(st.lists(finite, min_size=data.draw(st.sampled_from([0, 3, 3])), max_size=3))
-    e = data.draw(st.lists(finite, max_size=4))
-    raw = codec.encode_joint_state(7, 9, order, p, v, e, frame_id=frame)
-    fresh = codec.JointStateDecoder(JOINTS)
-    outcomes: list[Any] = []
-    for decoder in (dec, fresh):
-        try:
-            q, dq = decoder.decode(raw)
-            outcomes.append((q.tolist(), dq.tolist(), decoder.sec, decoder.nanosec))
-        except StateError as exc:
-            outcomes.append(str(exc))
-    assert outcomes[0] == outcomes[1]
-    if not isinstance(outcomes[0], str):
-        assert outcomes[0][0] == [p[order.index(j)] for j in JOINTS]
+    for k in range(data.draw(st.integers(2, 6))):
+        order = data.draw(st.sampled_from(orders))
+        p = data.draw(st.lists(st.one_of(finite, st.just(math.nan)), min_size=3, max_size=3))
+        v = data.draw(st.lists(finite, min_size=data.draw(st.sampled_from([0, 3, 3])), max_size=3))
+        e = data.draw(st.lists(finite, max_size=4))
+        raw = codec.encode_joint_state(k, 9, order, p, v, e, data.draw(st.sampled_from(frames)))
+        if data.draw(st.integers(0, 5)) == 0:  # now and then a truncated one
+            raw = raw[: data.draw(st.integers(0, len(raw) - 1))]
+        outcomes: list[Any] = []
+        for decoder in (dec, codec.JointStateDecoder(JOINTS)):
+            try:
+                q, dq = decoder.decode(raw)
+                outcomes.append((q.tolist(), dq.tolist(), decoder.sec, decoder.nanosec))
+            except StateError as exc:
+                outcomes.append(str(exc))
+        assert outcomes[0] == outcomes[1]
+        if not isinstance(outcomes[0], str):
+            assert outcomes[0][0] == [p[order.index(j)] for j in JOINTS]
