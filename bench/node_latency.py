@@ -22,7 +22,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from bench.ros_io import Fleet, Probe, controller_command, echo_command, probe
+from bench.ros_io import Fleet, Probe, config_params, controller_command, echo_command, probe
 from bench.stats import interleaved, per_round_ratio, ratio, summary
 from bench.subjects import SUBJECTS
 from jointctl_ros.core.exceptions import StateError
@@ -97,46 +97,67 @@ class Target:
         self._answers.destroy()
 
 
+def shipped_decimation() -> int:
+    """``state_decimation`` of the shipped configs (config/*.yaml; the same in each)."""
+    return int(config_params("iiwa", "joint_space_controller")["state_decimation"])
+
+
 def measure(
     subjects: Sequence[str],
     domain: int,
     rounds: int,
     burst: int,
     warmup: int = 50,
-    best_effort_variant: bool = False,
+    variants: bool = False,
 ) -> dict[str, Any]:
     """Round-trip summaries [µs] per candidate and the controller/echo ratios per subject.
 
-    With ``best_effort_variant`` the first subject is also measured with best-effort,
-    depth-1 QoS on both nodes (``qos_best_effort``) as the extra subject ``<name>/be``.
+    Every controller runs the inverse-dynamics law with the shipped configs'
+    ``state_decimation``. With ``variants`` the first subject is also measured as the extra
+    subjects ``<name>/every_cycle`` (a controller_state with every command, as the
+    experiments record) and ``<name>/be`` (best-effort, depth-1 QoS on both nodes).
     """
     with Fleet(domain) as fleet, probe(domain, "latency_probe") as pr:
         fleet.start(echo_command("/echo"), "echo")
         fleet.start(echo_command("/lean_echo", executor="lean"), "lean_echo")
+        decimation = shipped_decimation()
+
+        def params_of(subject: str, **extra: Any) -> dict[str, Any]:
+            return {
+                **SUBJECTS[subject].controller_params(),
+                "law": "inverse_dynamics",
+                "state_decimation": decimation,
+                **extra,
+            }
+
         for subject in subjects:
-            params = {**SUBJECTS[subject].controller_params(), "law": "inverse_dynamics"}
-            fleet.start(controller_command(params, namespace(subject)), f"controller_{subject}")
+            fleet.start(
+                controller_command(params_of(subject), namespace(subject)), f"controller_{subject}"
+            )
         clock = [0]
         targets: dict[str, Target] = {}
         for subject in subjects:
             targets[f"controller:{subject}"] = Target(pr, namespace(subject), subject, clock)
             targets[f"echo:{subject}"] = Target(pr, "/echo", subject, clock)
             targets[f"lean_echo:{subject}"] = Target(pr, "/lean_echo", subject, clock)
-        labels = {subject: subject for subject in subjects}
-        if best_effort_variant:
+        # label -> whose echo measurements it is compared with
+        baseline = {subject: subject for subject in subjects}
+        if variants:
             subject = subjects[0]
-            params = {
-                **SUBJECTS[subject].controller_params(),
-                "law": "inverse_dynamics",
-                "qos_best_effort": True,
-            }
-            fleet.start(controller_command(params, "/ctl_be"), "controller_be")
+            every = f"{subject}/every_cycle"
+            every_cycle = params_of(subject, state_decimation=1)
+            fleet.start(controller_command(every_cycle, "/ctl_every"), every)
+            targets[f"controller:{every}"] = Target(pr, "/ctl_every", subject, clock)
+            baseline[every] = subject  # the same echoes and QoS as the subject
+            fleet.start(
+                controller_command(params_of(subject, qos_best_effort=True), "/ctl_be"), "ctl_be"
+            )
             fleet.start(echo_command("/echo_be", best_effort=True), "echo_be")
             fleet.start(
                 echo_command("/lean_echo_be", best_effort=True, executor="lean"), "lean_echo_be"
             )
             label = f"{subject}/be"
-            labels[label] = subject
+            baseline[label] = label
             targets[f"controller:{label}"] = Target(pr, "/ctl_be", subject, clock, True)
             targets[f"echo:{label}"] = Target(pr, "/echo_be", subject, clock, True)
             targets[f"lean_echo:{label}"] = Target(pr, "/lean_echo_be", subject, clock, True)
@@ -160,10 +181,10 @@ def measure(
     # Per-round medians give the round-by-round ratio of the two candidates.
     round_medians = {name: [float(np.nanmedian(b)) for b in bs] for name, bs in raw.items()}
     result: dict[str, Any] = {"rounds": rounds, "burst": burst, "subjects": {}}
-    for subject in labels:
+    for subject, base in baseline.items():
         ctl = np.asarray(samples[f"controller:{subject}"])
-        echo = np.asarray(samples[f"echo:{subject}"])
-        lean = np.asarray(samples[f"lean_echo:{subject}"])
+        echo = np.asarray(samples[f"echo:{base}"])
+        lean = np.asarray(samples[f"lean_echo:{base}"])
         s_ctl = summary(ctl[np.isfinite(ctl)], 1e-3)
         s_echo = summary(echo[np.isfinite(echo)], 1e-3)
         s_lean = summary(lean[np.isfinite(lean)], 1e-3)
@@ -175,7 +196,7 @@ def measure(
             "ratio": ratio(s_ctl, s_lean),
             "ratio_to_executor_echo": ratio(s_ctl, s_echo),
             "ratio_per_round_median": per_round_ratio(
-                round_medians, f"controller:{subject}", f"lean_echo:{subject}"
+                round_medians, f"controller:{subject}", f"lean_echo:{base}"
             ),
             "lost": {
                 "controller": int(np.sum(~np.isfinite(ctl))),

@@ -55,7 +55,7 @@ class Plan:
     pair_counts: tuple[int, ...]
     pair_segment: float
     events_executor: bool
-    best_effort_variant: bool
+    latency_variants: bool
     dashboard_rounds: int
     dashboard_segment: float
 
@@ -77,7 +77,7 @@ FULL = Plan(
     pair_counts=(1, 2, 4),
     pair_segment=5.0,
     events_executor=True,
-    best_effort_variant=True,
+    latency_variants=True,
     dashboard_rounds=4,
     dashboard_segment=5.0,
 )
@@ -98,7 +98,7 @@ SMOKE = Plan(
     pair_counts=(1,),
     pair_segment=1.0,
     events_executor=False,
-    best_effort_variant=False,
+    latency_variants=False,
     dashboard_rounds=0,
     dashboard_segment=1.0,
 )
@@ -134,7 +134,7 @@ def run(plan: Plan, domain: int) -> dict[str, Any]:
         plan.latency_rounds,
         plan.latency_burst,
         50,
-        plan.best_effort_variant,
+        plan.latency_variants,
     )
     _timed(
         results,

@@ -205,7 +205,8 @@ class JointSpaceController(Node):
             ctrl.reject_state(str(exc))
             self._reject(str(exc))
             return None
-        tau = ctrl.update(seconds_from(dec.sec, dec.nanosec), q, dq, time.monotonic())
+        stamp = seconds_from(dec.sec, dec.nanosec)
+        tau = ctrl.update(stamp, q, dq, time.monotonic(), arrays_checked=True)
         if tau is None:
             self._reject(ctrl.last_rejection)
             return None

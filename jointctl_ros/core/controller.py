@@ -154,7 +154,12 @@ class Controller:
 
     # ------------------------------------------------------------------ cycle
     def update(
-        self, stamp: float, q: np.ndarray, dq: np.ndarray, wall_time: float | None = None
+        self,
+        stamp: float,
+        q: np.ndarray,
+        dq: np.ndarray,
+        wall_time: float | None = None,
+        arrays_checked: bool = False,
     ) -> np.ndarray | None:
         """One control cycle; returns the command [Nm] (an internal buffer) or None.
 
@@ -163,12 +168,17 @@ class Controller:
             q: measured positions [rad], shape (n,), in the controller's joint order.
             dq: measured velocities [rad/s], shape (n,).
             wall_time: monotonic wall time of arrival [s] (default: now), for staleness.
+            arrays_checked: q and q̇ come from a decoder that already refused a wrong
+                length and NaN/Inf (jointctl_ros.ros.codec.JointStateDecoder); only the
+                stamp is checked here.
 
         A state that is unusable (wrong shape, NaN/Inf, stamp not after the previous) is
         rejected: no command, counted, the reason in :attr:`last_rejection`.
         """
         try:
-            self._check(stamp, q, dq)
+            if not arrays_checked:
+                self._check_arrays(q, dq)
+            self._check_stamp(stamp)
         except StateError as exc:
             self.reject_state(str(exc))
             return None
@@ -204,7 +214,7 @@ class Controller:
         self.commands += 1
         return self.command
 
-    def _check(self, stamp: float, q: np.ndarray, dq: np.ndarray) -> None:
+    def _check_arrays(self, q: np.ndarray, dq: np.ndarray) -> None:
         if q.shape != (self.n,) or dq.shape != (self.n,):
             raise StateError(
                 f"state needs {self.n} positions and velocities, got {q.shape} and {dq.shape}"
@@ -214,6 +224,8 @@ class Controller:
         if not math.isfinite(_add(q) + _add(dq)):
             check_finite("position", q, self.joint_names)
             check_finite("velocity", dq, self.joint_names)
+
+    def _check_stamp(self, stamp: float) -> None:
         if not math.isfinite(stamp):
             raise StateError(f"stamp is not finite ({stamp})")
         if not self._restart and self.last_stamp is not None and stamp <= self.last_stamp:

@@ -78,9 +78,12 @@ def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F
     first_config = node.config
     update, apply_config, set_trajectory = ctl.update, ctl.apply_config, ctl.set_trajectory
 
-    def logged_update(stamp: float, q: Any, dq: Any, wall: float | None = None) -> Any:
+    def logged_update(
+        stamp: float, q: Any, dq: Any, wall: float | None = None, arrays_checked: bool = False
+    ) -> Any:
+        # The offline replay below runs every check (arrays_checked False).
         log.append(("update", (stamp, q.copy(), dq.copy(), wall)))
-        return update(stamp, q, dq, wall)
+        return update(stamp, q, dq, wall, arrays_checked)
 
     def logged_apply(config: Any) -> None:
         log.append(("config", config))

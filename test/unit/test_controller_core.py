@@ -7,6 +7,8 @@ on pinocchio's forward dynamics for the shipped gains.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import yaml
@@ -74,6 +76,23 @@ def test_one_command_per_state_and_repeated_or_old_stamps_are_refused() -> None:
     assert "out of order" in c.last_rejection
     assert (c.commands, c.rejected_states) == (10, 2)
     assert c.update(10 * DT, Q0, np.zeros(7)) is not None
+
+
+def test_decoder_checked_arrays_skip_only_the_array_checks() -> None:
+    """arrays_checked (the node's decoder checked length and finiteness) gives the same
+    commands and still refuses a stamp that does not advance."""
+    plain, trusting = make(), make()
+    rng = np.random.default_rng(3)
+    for k in range(20):
+        q, dq = Q0 + 0.01 * rng.standard_normal(7), 0.1 * rng.standard_normal(7)
+        expected = step(plain, k * DT, q, dq).copy()
+        got = trusting.update(k * DT, q, dq, arrays_checked=True)
+        assert got is not None
+        np.testing.assert_array_equal(got, expected)
+    assert trusting.update(19 * DT, Q0, np.zeros(7), arrays_checked=True) is None
+    assert "repeated" in trusting.last_rejection
+    assert trusting.update(math.nan, Q0, np.zeros(7), arrays_checked=True) is None
+    assert "not finite" in trusting.last_rejection
 
 
 def test_non_finite_or_misshaped_state_is_refused_naming_the_joint() -> None:
