@@ -192,8 +192,11 @@ def _latency(lat: dict[str, Any]) -> list[str]:
         "pings, candidates interleaved; bench/node_latency.py). The lean echo "
         "(`bench/echo_node.py --executor lean`: the nodes' wait-set loop on CDR bytes, no "
         "control) is the floor; the executor echo (rclpy's SingleThreadedExecutor with "
-        "typed messages) is the former transport. Ratios: controller / lean echo. `/be`: "
-        "both nodes and the probe with best-effort, depth-1 QoS.",
+        "typed messages) is the former transport. Ratios: controller / lean echo. The "
+        "controllers run inverse dynamics with the shipped configs' `state_decimation` "
+        "(a `~/controller_state` after every 10th command); `/every_cycle`: one after every "
+        "command, as the experiments record; `/be`: both nodes and the probe with "
+        "best-effort, depth-1 QoS.",
         "",
     ]
     rows = []
