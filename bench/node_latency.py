@@ -180,7 +180,12 @@ def measure(
     samples = {name: [x for b in bs for x in b] for name, bs in raw.items()}
     # Per-round medians give the round-by-round ratio of the two candidates.
     round_medians = {name: [float(np.nanmedian(b)) for b in bs] for name, bs in raw.items()}
-    result: dict[str, Any] = {"rounds": rounds, "burst": burst, "subjects": {}}
+    result: dict[str, Any] = {
+        "rounds": rounds,
+        "burst": burst,
+        "state_decimation": shipped_decimation(),
+        "subjects": {},
+    }
     for subject, base in baseline.items():
         ctl = np.asarray(samples[f"controller:{subject}"])
         echo = np.asarray(samples[f"echo:{base}"])

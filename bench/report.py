@@ -194,7 +194,8 @@ def _latency(lat: dict[str, Any]) -> list[str]:
         "control) is the floor; the executor echo (rclpy's SingleThreadedExecutor with "
         "typed messages) is the former transport. Ratios: controller / lean echo. The "
         "controllers run inverse dynamics with the shipped configs' `state_decimation` "
-        "(a `~/controller_state` after every 10th command); `/every_cycle`: one after every "
+        f"(a `~/controller_state` after every {lat.get('state_decimation', '?')}th command); "
+        "`/every_cycle`: one after every "
         "command, as the experiments record; `/be`: both nodes and the probe with "
         "best-effort, depth-1 QoS.",
         "",
