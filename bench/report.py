@@ -186,6 +186,30 @@ def _pipeline(pl: dict[str, Any]) -> list[str]:
     )
 
 
+def _wake_cost(w: dict[str, Any]) -> list[str]:
+    gaps = w["gaps_us"]
+    L = [
+        "The cycle's stages on the "
+        f"{w['robot']} (inverse dynamics), each call timed right after a sleep of the given "
+        "length, the sleeps interleaved in rounds (bench/wake_cost.py): the sleep stands for "
+        "a node's wait between two states. Median µs, and × the back-to-back median.",
+        "",
+    ]
+    rows = []
+    for name, per_gap in w["stages"].items():
+        cells = [name]
+        for gap in gaps:
+            s = per_gap[str(gap)]
+            cells.append(
+                _f(s["median"])
+                if gap == gaps[0]
+                else f"{_f(s['median'])} ({s['ratio_to_back_to_back']:.1f}×)"
+            )
+        rows.append(cells)
+    head = ["stage", *("back to back" if g == 0 else f"after {g} µs asleep" for g in gaps)]
+    return L + _table(head, rows)
+
+
 def _latency(lat: dict[str, Any]) -> list[str]:
     L = [
         f"One lean probe process pings each node ({lat['rounds']} rounds × {lat['burst']} "
@@ -401,6 +425,7 @@ def _dashboard(dash: dict[str, Any]) -> list[str]:
 SECTIONS = (
     ("law_compute", "1. Control-law compute (in process, per call, µs)", _law_compute),
     ("pipeline", "Where the controller's state callback spends its time (µs)", _pipeline),
+    ("wake_cost", "What a wake-up costs the cycle (in process, µs)", _wake_cost),
     ("node_latency", "2. Node latency: joint state in → command out (round trip, µs)", _latency),
     ("lockstep", "3. Closed loop, lockstep (steps per second)", _lockstep),
     ("realtime", "4. Closed loop, real time", _realtime),

@@ -27,6 +27,7 @@ from bench import (
     node_latency,
     pipeline,
     report,
+    wake_cost,
 )
 from bench.events_executor_check import check as check_events_executor
 from bench.ros_io import REPO
@@ -42,6 +43,7 @@ class Plan:
     compute_subjects: tuple[str, ...]
     compute_rounds: int
     pipeline_rounds: int
+    wake_rounds: int
     latency_subjects: tuple[str, ...]
     latency_rounds: int
     latency_burst: int
@@ -64,6 +66,7 @@ FULL = Plan(
     compute_subjects=("iiwa", "panda", *(s for s in SCALING if s != "iiwa")),
     compute_rounds=300,
     pipeline_rounds=40,
+    wake_rounds=10,
     latency_subjects=("iiwa", "panda", *(s for s in SCALING if s != "iiwa")),
     latency_rounds=30,
     latency_burst=20,
@@ -85,6 +88,7 @@ SMOKE = Plan(
     compute_subjects=("iiwa", "chain-30"),
     compute_rounds=10,
     pipeline_rounds=3,
+    wake_rounds=1,
     latency_subjects=("iiwa",),
     latency_rounds=3,
     latency_burst=5,
@@ -125,6 +129,7 @@ def run(plan: Plan, domain: int) -> dict[str, Any]:
     results: dict[str, Any] = {"machine": machine.info(), "durations_s": {}, "failed": []}
     _timed(results, "law_compute", law_compute.run, plan.compute_subjects, plan.compute_rounds)
     _timed(results, "pipeline", pipeline.measure, "iiwa", plan.pipeline_rounds)
+    _timed(results, "wake_cost", wake_cost.measure, "iiwa", plan.wake_rounds)
     _timed(
         results,
         "node_latency",
