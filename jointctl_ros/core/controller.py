@@ -65,12 +65,16 @@ class Controller:
         self.filter = TorqueFilter(config.torque_limits, config.max_torque_rate)
         self.monitor = TrackingMonitor(config.max_tracking_error, model.joint_names)
         self._fault_damping = np.array(config.fault_damping)
-        # Buffers of the hot path (no allocation per cycle).
-        self.q = np.zeros(n)
-        self.dq = np.zeros(n)
-        self.ref = Reference.zeros(n)
-        self.e = np.zeros(n)
-        self.de = np.zeros(n)
+        # Buffers of the hot path (no allocation per cycle). The measured state, the
+        # reference and the errors are each [position; velocity] halves of one flat array:
+        # e and ė come from one ufunc and reach the law as one array (on 7 joints a numpy
+        # call costs far more than its arithmetic).
+        self._state = np.zeros(2 * n)
+        self.q, self.dq = self._state[:n], self._state[n:]
+        self.ref, reference = Reference.contiguous(n)
+        self._ref_state = reference[: 2 * n]
+        self._errors = np.zeros(2 * n)
+        self.e, self.de = self._errors[:n], self._errors[n:]
         self.command = np.zeros(n)
         self._tau = np.zeros(n)
         self._zeros = np.zeros(n)
@@ -188,8 +192,7 @@ class Controller:
         if self._restart:
             self._start_holding()
         ref = self.sampler.sample(stamp, self.ref)
-        np.subtract(ref.q, self.q, out=self.e)
-        np.subtract(ref.dq, self.dq, out=self.de)
+        np.subtract(self._ref_state, self._state, out=self._errors)
         tau = self._tau
         if self.monitor.fault or self.monitor.check(self.e):
             if self.goal_monitor.active:
@@ -205,9 +208,8 @@ class Controller:
                         # Abort: hold where the arm is, under the active law (no collapse).
                         self.sampler.hold(self.q)
                         ref = self.sampler.sample(stamp, self.ref)
-                        np.subtract(ref.q, self.q, out=self.e)
-                        np.subtract(ref.dq, self.dq, out=self.de)
-            self.law.compute_into(self.q, self.dq, ref, tau)
+                        np.subtract(self._ref_state, self._state, out=self._errors)
+            self.law.compute_into(self.q, self.dq, ref, tau, self._errors)
         self.filter.apply(tau, dt, out=self.command)
         self.last_stamp = stamp
         self._last_wall = time.monotonic() if wall_time is None else wall_time

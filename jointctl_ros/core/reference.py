@@ -35,5 +35,14 @@ class Reference:
     def zeros(cls, n: int) -> Reference:
         return cls(np.zeros(n), np.zeros(n), np.zeros(n))
 
+    @classmethod
+    def contiguous(cls, n: int) -> tuple[Reference, np.ndarray]:
+        """A zero reference whose q_d, q̇_d, q̈_d are views of one buffer; returns both.
+
+        ``buffer[: 2 * n]`` is [q_d; q̇_d]: one ufunc gives both tracking errors.
+        """
+        buffer = np.zeros(3 * n)
+        return cls(buffer[:n], buffer[n : 2 * n], buffer[2 * n :]), buffer
+
     def copy(self) -> Reference:
         return Reference(self.q.copy(), self.dq.copy(), self.ddq.copy())

@@ -106,6 +106,18 @@ def test_at_rest_on_the_reference_every_law_gives_gravity(model: RobotModel, nam
     )
 
 
+@pytest.mark.parametrize("name", sorted(LAWS))
+def test_errors_given_by_the_caller_give_the_same_torque(model: RobotModel, name: str) -> None:
+    """compute_into with the caller's [q_d − q; q̇_d − q̇] is the law computed alone."""
+    _, q, dq, ref = _case(model, 5)
+    law = make_law(name, model)
+    errors = np.concatenate([ref.q - q, ref.dq - dq])
+    given = law.compute_into(q, dq, ref, np.zeros(model.n), errors.copy())
+    np.testing.assert_array_equal(given, law.compute(q, dq, ref))
+    # The caller's array is read, never written.
+    np.testing.assert_array_equal(errors, np.concatenate([ref.q - q, ref.dq - dq]))
+
+
 def test_compute_into_writes_in_place_and_compute_allocates() -> None:
     model = ROBOTS["iiwa"]()
     _, q, dq, ref = _case(model, 2)

@@ -69,9 +69,18 @@ class ControlLaw(ABC):
 
     @abstractmethod
     def compute_into(
-        self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        ref: Reference,
+        out: np.ndarray,
+        errors: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Write τ [Nm] (shape (n,)) into ``out`` and return it."""
+        """Write τ [Nm] (shape (n,)) into ``out`` and return it.
+
+        ``errors``: [q_d − q; q̇_d − q̇], shape (2n,), when the caller has computed them
+        already (the controller has, for its tracking monitor); else computed here.
+        """
 
     def compute(self, q: np.ndarray, dq: np.ndarray, ref: Reference) -> np.ndarray:
         """τ [Nm], shape (n,), for measured q [rad], q̇ [rad/s] and the reference."""
@@ -82,12 +91,16 @@ class ControlLaw(ABC):
     def _param(self, gain: str) -> str:
         return f"{self.name}.{gain}"
 
-    def _weighted_errors(self, q: np.ndarray, dq: np.ndarray, ref: Reference) -> None:
+    def _weighted_errors(
+        self, q: np.ndarray, dq: np.ndarray, ref: Reference, errors: np.ndarray | None
+    ) -> None:
         """``_e`` = G_P (q_d − q) and ``_de`` = G_D (q̇_d − q̇), with [G_P; G_D] in
-        ``_gain_rows`` (set by :meth:`_set_gains`)."""
-        subtract(ref.q, q, self._e)
-        subtract(ref.dq, dq, self._de)
-        multiply(self._err, self._gain_rows, self._err)
+        ``_gain_rows`` (set by :meth:`_set_gains`); ``errors`` as in :meth:`compute_into`."""
+        if errors is None:
+            subtract(ref.q, q, self._e)
+            subtract(ref.dq, dq, self._de)
+            errors = self._err
+        multiply(errors, self._gain_rows, self._err)
 
 
 class AccelerationLaw(ControlLaw):
@@ -98,9 +111,14 @@ class AccelerationLaw(ControlLaw):
     """
 
     def compute_into(
-        self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        ref: Reference,
+        out: np.ndarray,
+        errors: np.ndarray | None = None,
     ) -> np.ndarray:
-        self._weighted_errors(q, dq, ref)
+        self._weighted_errors(q, dq, ref, errors)
         y = self._y
         add(self._e, self._de, y)
         add(y, ref.ddq, y)

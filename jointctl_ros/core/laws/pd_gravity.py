@@ -38,9 +38,14 @@ class PDGravity(ControlLaw):
         return {"kp": self.kp, "kd": self.kd}
 
     def compute_into(
-        self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        ref: Reference,
+        out: np.ndarray,
+        errors: np.ndarray | None = None,
     ) -> np.ndarray:
-        self._weighted_errors(q, dq, ref)  # [K_P e; K_D ė]
+        self._weighted_errors(q, dq, ref, errors)  # [K_P e; K_D ė]
         e, de = self._e, self._de
         if self._gravity_by_driver:
             add(e, de, out)
