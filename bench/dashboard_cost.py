@@ -1,13 +1,17 @@
-"""What the web dashboard costs the lockstep loop: steps/s with and without it.
+"""What an observer costs the lockstep loop: steps/s with and without it attached.
 
-    python -m bench.dashboard_cost --json out.json [--rounds 4] [--segment 5] [--browser]
+    python -m bench.dashboard_cost --json out.json [--rounds 4] [--segment 5]
+        [--observer dashboard|browser|demo]
 
 One bridge + controller pair (iiwa, lockstep, the shipped config) runs throughout. Each
-round measures a segment without a dashboard and a segment with one attached (started
-for the segment, its page built, optionally a headless Chromium showing it), the order
-alternating per round so a drift of the machine's load hits both alike. The rate is
-the bridge's ``steps`` counter from ``/diagnostics`` over the wall time between two of
-its reports; the figure of merit is the median over rounds of with / without.
+round measures a segment without the observer and a segment with it attached (started
+for the segment), the order alternating per round so a drift of the machine's load hits
+both alike. Observers: ``dashboard``, the web dashboard node with its page built;
+``browser``, the same with a headless Chromium showing the page; ``demo``, the bringup
+demo's monitor (bench/demo_monitor.py: every controller_state read, a summary line a
+second, the demo's goals sent). The rate is the bridge's ``steps`` counter from
+``/diagnostics`` over the wall time between two of its reports; the figure of merit is
+the median over rounds of with / without.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.browser import headless_chromium
+from bench.demo_monitor import READY
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.background_node import BackgroundNode
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
@@ -87,13 +92,24 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+OBSERVERS = ("dashboard", "browser", "demo")
+
+
 @contextmanager
-def dashboard(env: dict[str, str], log_dir: Path, browser: bool) -> Iterator[NodeProcess]:
-    proc = NodeProcess(node_command("dashboard", params={"port": 0}), env, "dashboard", log_dir)
+def attached(observer: str, env: dict[str, str], log_dir: Path) -> Iterator[NodeProcess]:
+    """The observer's process, started and ready; stopped (with its browser) on exit."""
+    if observer == "demo":
+        cmd = [sys.executable, "-m", "bench.demo_monitor"]
+        proc = NodeProcess(cmd, env, "demo_monitor", log_dir, cwd=SOURCE_ROOT)
+        ready = READY
+    else:
+        cmd = node_command("dashboard", params={"port": 0})
+        proc = NodeProcess(cmd, env, "dashboard", log_dir)
+        ready = PAGE_READY
     driver = None
     try:
-        text = _wait_output(proc, PAGE_READY, 120.0)
-        if browser:
+        text = _wait_output(proc, ready, 120.0)
+        if observer == "browser":
             url = text.split(URL_MARK, 1)[1].split()[0]
             driver = _browser(url)
         yield proc
@@ -104,8 +120,10 @@ def dashboard(env: dict[str, str], log_dir: Path, browser: bool) -> Iterator[Nod
 
 
 def measure(
-    domain: int, rounds: int, segment: float, settle: float, browser: bool, log_dir: Path
+    domain: int, rounds: int, segment: float, settle: float, observer: str, log_dir: Path
 ) -> dict[str, Any]:
+    if observer not in OBSERVERS:
+        raise ValueError(f"observer must be one of {', '.join(OBSERVERS)}, got {observer!r}")
     env = ros_env(domain)
     params = {"diagnostics_period": DIAG_PERIOD, "log_period": 3600.0}
     procs = [
@@ -115,26 +133,26 @@ def measure(
     probe = Probe(domain)
     without: list[float] = []
     with_: list[float] = []
-    cpu: list[float] = []  # the dashboard's CPU use during each "with" segment [%]
+    cpu: list[float] = []  # the observer's CPU use during each "with" segment [%]
     try:
         # Running: the counter advances by more than the idle one step per timeout.
         probe.wait_for(lambda: len(probe.reports) >= 2, 60.0, "the bridge")
         probe.rate(1.0)
         for r in range(rounds):
-            for attached in (r % 2 == 1, r % 2 == 0):
-                if attached:
-                    with dashboard(env, log_dir, browser) as dash:
-                        time.sleep(settle)  # past the page's start-up burst
-                        c0, w0 = cpu_seconds(dash.pid), time.monotonic()
+            for on in (r % 2 == 1, r % 2 == 0):
+                if on:
+                    with attached(observer, env, log_dir) as proc:
+                        time.sleep(settle)  # past the observer's start-up burst
+                        c0, w0 = cpu_seconds(proc.pid), time.monotonic()
                         with_.append(probe.rate(segment))
-                        used = cpu_seconds(dash.pid) - c0
+                        used = cpu_seconds(proc.pid) - c0
                         cpu.append(100.0 * used / (time.monotonic() - w0))
                 else:
                     time.sleep(settle)
                     without.append(probe.rate(segment))
                 print(
-                    f"round {r + 1}: {'with' if attached else 'without'} dashboard "
-                    f"{(with_ if attached else without)[-1]:.0f} steps/s",
+                    f"round {r + 1}: {'with' if on else 'without'} {observer} "
+                    f"{(with_ if on else without)[-1]:.0f} steps/s",
                     flush=True,
                 )
     finally:
@@ -145,11 +163,11 @@ def measure(
     return {
         "rounds": rounds,
         "segment_s": segment,
-        "browser_attached": browser,
+        "observer": observer,
         "steps_per_s_without": without,
         "steps_per_s_with": with_,
         "ratio_per_round": ratios,
-        "dashboard_cpu_percent": cpu,
+        "observer_cpu_percent": cpu,
         "median_ratio": statistics.median(ratios),
         "slowdown_percent": 100.0 * (1.0 - statistics.median(ratios)),
         "limit_percent": 10.0,
@@ -162,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=4)
     parser.add_argument("--segment", type=float, default=5.0, help="[s] per measurement")
     parser.add_argument("--settle", type=float, default=2.0, help="[s] before each one")
-    parser.add_argument("--browser", action="store_true", help="attach a headless Chromium too")
+    parser.add_argument("--observer", choices=OBSERVERS, default="dashboard")
     parser.add_argument(
         "--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "96")), help="ROS domain"
     )
@@ -170,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     log_dir = args.log_dir or Path(os.environ.get("TMPDIR", "/tmp")) / "jointctl-dashboard-cost"
     log_dir.mkdir(parents=True, exist_ok=True)
-    result = measure(args.domain, args.rounds, args.segment, args.settle, args.browser, log_dir)
+    result = measure(args.domain, args.rounds, args.segment, args.settle, args.observer, log_dir)
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:

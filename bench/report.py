@@ -78,10 +78,11 @@ def targets(r: dict[str, Any]) -> list[dict[str, Any]]:
             out.append(
                 _target("real time 1000hz: late fraction (lean pair <= 0.5 %)", late, "<=", 0.01)
             )
-    node = _ok(r.get("dashboard", {}).get("node"))
-    if node:
-        slowdown = node["slowdown_percent"]
-        out.append(_target("dashboard: lockstep slowdown [%]", slowdown, "<=", 10.0))
+    for key, name in (("demo monitor", "demo monitor"), ("node", "dashboard")):
+        observed = _ok(r.get("dashboard", {}).get(key))
+        if observed:
+            slowdown = observed["slowdown_percent"]
+            out.append(_target(f"{name}: lockstep slowdown [%]", slowdown, "<=", 10.0))
     rtf = r.get("make_run_rtf")
     if isinstance(rtf, (int, float)):
         out.append(_target("make run: demo rtf", rtf, ">=", 1.0))
@@ -387,11 +388,14 @@ def _executors(ev: dict[str, Any]) -> list[str]:
 
 def _dashboard(dash: dict[str, Any]) -> list[str]:
     L = [
-        "The lockstep pair (shipped config) with and without a dashboard attached, "
-        "interleaved rounds, the order alternating (bench/dashboard_cost.py). `node`: the "
-        "dashboard node with its page served, no browser on this machine (a browser "
-        "elsewhere, e.g. through an SSH tunnel); `node + local browser`: a headless "
-        "Chromium showing the page on the same 2 cores as well (software WebGL).",
+        "The lockstep pair (shipped config) with and without an observer attached, "
+        "interleaved rounds, the order alternating (bench/dashboard_cost.py). `demo "
+        "monitor`: `bringup --demo`'s monitor in a process of its own (every "
+        "controller_state read, a summary line a second, the demo's goals sent, so the arm "
+        "moves while it is attached); `node`: the dashboard node with its page served, no "
+        "browser on this machine (a browser elsewhere, e.g. through an SSH tunnel); `node + "
+        "local browser`: a headless Chromium showing the page on the same 2 cores as well "
+        "(software WebGL).",
         "",
     ]
     rows = []
@@ -406,7 +410,7 @@ def _dashboard(dash: dict[str, Any]) -> list[str]:
                 _f(statistics.median(v["steps_per_s_with"])),
                 _f(v["median_ratio"]),
                 _f(v["slowdown_percent"]),
-                _f(statistics.median(v["dashboard_cpu_percent"])),
+                _f(statistics.median(v["observer_cpu_percent"])),
             ]
         )
     return L + _table(
@@ -416,7 +420,7 @@ def _dashboard(dash: dict[str, Any]) -> list[str]:
             "steps/s with (median)",
             "with / without (median of rounds)",
             "slowdown %",
-            "dashboard CPU % of a core",
+            "observer CPU % of a core",
         ],
         rows,
     )
@@ -431,7 +435,7 @@ SECTIONS = (
     ("realtime", "4. Closed loop, real time", _realtime),
     ("pairs", "5. Scaling: robot pairs on one machine", _pairs),
     ("events_executor", "Executors", _executors),
-    ("dashboard", "6. What the web dashboard costs the loop", _dashboard),
+    ("dashboard", "6. What the demo monitor and the web dashboard cost the loop", _dashboard),
 )
 
 

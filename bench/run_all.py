@@ -35,6 +35,9 @@ from bench.stats import rounded
 from bench.subjects import SCALING
 from jointctl_ros.tools.processes import scratch_root
 
+#: section 6's rows: result key -> bench/dashboard_cost.py observer
+OBSERVED = {"demo monitor": "demo", "node": "dashboard", "node + local browser": "browser"}
+
 
 @dataclass(frozen=True)
 class Plan:
@@ -174,11 +177,11 @@ def run(plan: Plan, domain: int) -> dict[str, Any]:
     if plan.events_executor:
         _timed(results, "events_executor", check_events_executor, domain, 15.0, 2.0, 200)
     if plan.dashboard_rounds:
-        # The dashboard node alone (a browser elsewhere, as through an SSH tunnel), then
-        # with a headless Chromium on this machine too.
+        # The observers of the loop: the demo's monitor, the dashboard node alone (a
+        # browser elsewhere, as through an SSH tunnel), and with a headless Chromium here.
         results["dashboard"] = {}
         with tempfile.TemporaryDirectory(prefix="jointctl-bench-dash-", dir=scratch_root()) as d:
-            for key, browser in (("node", False), ("node + local browser", True)):
+            for key, observer in OBSERVED.items():
                 _timed(
                     results,
                     key,
@@ -187,7 +190,7 @@ def run(plan: Plan, domain: int) -> dict[str, Any]:
                     plan.dashboard_rounds,
                     plan.dashboard_segment,
                     2.0,
-                    browser,
+                    observer,
                     Path(d),
                     into=results["dashboard"],
                 )

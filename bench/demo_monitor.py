@@ -1,0 +1,40 @@
+"""The bringup demo's monitor as a process of its own, for bench/dashboard_cost.py.
+
+    python -m bench.demo_monitor [--time-step 0.001]
+
+Runs :class:`jointctl_ros.tools.bringup.Demo` (it reads every ``~/controller_state``
+with the lean reader, prints a summary line a second and sends the demo's goals) in the
+domain of ``ROS_DOMAIN_ID`` until SIGINT or SIGTERM, as ``bringup --demo`` runs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import threading
+
+from jointctl_ros.tools.bringup import Demo
+
+READY = "demo monitor running"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.demo_monitor", description=__doc__)
+    parser.add_argument("--time-step", type=float, default=0.001, help="the bridge's [s]")
+    args = parser.parse_args(argv)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    demo = Demo(int(os.environ.get("ROS_DOMAIN_ID", "0")), args.time_step)
+    print(READY, flush=True)
+    try:
+        stop.wait()
+    finally:
+        demo.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
