@@ -1,6 +1,6 @@
 """An rclpy node of a tool's own, spun in a background thread (ROS layer, not core).
 
-The experiments' recorder, the flood script and the topic-level tests all need the same
+The recorder (jointctl_ros.tools.recorder), the flood script and the tests all need the same
 thing: a node in a private context and domain, callbacks served while the caller's code
 runs, and a way to wait for a condition with a timeout instead of sleeping.
 """
@@ -20,7 +20,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 
-from jointctl_ros.ros.wait_loop import TopicReader
+from jointctl_ros.ros.wait_loop import MessageInfo, TopicReader
 from jointctl_ros.tools.processes import keep_dds_local
 
 T = TypeVar("T")
@@ -82,15 +82,31 @@ class BackgroundNode:
         so a recorder keeps up with a loop at 1 kHz and more; ``callback`` runs in that
         thread. Closed with the node.
         """
+        return self.read_raw(
+            msg_type, topic, lambda raw, _info: callback(deserialize_message(raw, msg_type)), qos
+        )
+
+    def read_raw(
+        self,
+        msg_type: Any,
+        topic: str,
+        callback: Callable[[bytes, MessageInfo], None],
+        qos: QoSProfile,
+    ) -> TopicReader[None]:
+        """:meth:`read_topic` without the deserialization: ``callback`` gets each message's
+        CDR bytes (for the lean decoders of jointctl_ros.ros.codec) and its
+        :class:`~jointctl_ros.ros.wait_loop.MessageInfo`."""
 
         cond = self._cond
 
-        def deliver(raw: bytes) -> None:
-            callback(deserialize_message(raw, msg_type))
+        def deliver(raw: bytes, info: MessageInfo) -> None:
+            callback(raw, info)
             with cond:  # a wait_for on this message need not wait for the executor's turn
                 cond.notify_all()
 
-        reader: TopicReader[None] = TopicReader(self.node, msg_type, topic, qos, deliver, keep=0)
+        reader: TopicReader[None] = TopicReader(
+            self.node, msg_type, topic, qos, keep=0, decode_info=deliver
+        )
         self._readers.append(reader)
         return reader
 

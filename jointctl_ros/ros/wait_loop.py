@@ -20,7 +20,7 @@ import contextlib
 import threading
 import time
 from collections.abc import Callable
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, NamedTuple, TypeVar
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -31,6 +31,25 @@ from rclpy.type_support import check_is_valid_msg_type
 from jointctl_ros.core.nanoseconds import NS_PER_S
 
 T = TypeVar("T")
+
+
+class MessageInfo(NamedTuple):
+    """What the middleware says of one taken message.
+
+    ``source_ns`` is when its writer sent it (the writer's system clock [ns]): two writers
+    of one process share that clock, so it orders their messages as they were published,
+    whatever order two readers take them in. ``sequence`` is the message's number in its
+    writer's stream (consecutive unless the reader lost some); None if the middleware
+    gives none.
+    """
+
+    source_ns: int
+    sequence: int | None
+
+
+def _message_info(info: dict[str, Any]) -> MessageInfo:
+    sequence = info.get("publication_sequence_number")
+    return MessageInfo(int(info.get("source_timestamp") or 0), sequence)
 
 
 def raw_publisher(
@@ -92,6 +111,11 @@ class WaitLoop:
         """The oldest waiting message's bytes, or None if none is waiting."""
         taken = self._sub.take_message(self._msg_type, True)
         return None if taken is None else taken[0]
+
+    def take_with_info(self) -> tuple[bytes, MessageInfo] | None:
+        """The oldest waiting message's bytes and :class:`MessageInfo`, or None."""
+        taken = self._sub.take_message(self._msg_type, True)
+        return None if taken is None else (taken[0], _message_info(taken[1]))
 
     def take_newest(self) -> tuple[bytes | None, int]:
         """Take everything waiting; return the newest message and how many were skipped."""
@@ -189,6 +213,8 @@ class TopicReader(Generic[T]):
         qos: the reader's QoS (deep enough for bursts; see jointctl_ros.ros.qos.deep).
         decode: bytes -> sample; default: rclpy's deserialization into ``msg_type``.
         keep: if given, only the last ``keep`` samples are held (a monitor); else all.
+        decode_info: instead of ``decode``, (bytes, :class:`MessageInfo`) -> sample, for a
+            reader that needs when and in which order the writer sent each message.
 
     ``samples`` is a list of ``(receive time [s, monotonic], sample)`` appended by the
     thread; read it (or :meth:`latest`, :meth:`count`, :meth:`wait_for`) from any thread.
@@ -202,10 +228,12 @@ class TopicReader(Generic[T]):
         qos: QoSProfile,
         decode: Callable[[bytes], T] | None = None,
         keep: int | None = None,
+        decode_info: Callable[[bytes, MessageInfo], T] | None = None,
     ) -> None:
         self._decode: Callable[[bytes], T] = decode or (
             lambda raw: deserialize_message(raw, msg_type)
         )
+        self._decode_info = decode_info
         self._keep = keep
         self.samples: list[tuple[float, T]] = []
         self.received = 0
@@ -224,8 +252,12 @@ class TopicReader(Generic[T]):
         if not loop.wait(0.5):
             return
         got = []
-        while (raw := loop.take()) is not None:
-            got.append((time.monotonic(), self._decode(raw)))
+        if self._decode_info is None:
+            while (raw := loop.take()) is not None:
+                got.append((time.monotonic(), self._decode(raw)))
+        else:
+            while (taken := loop.take_with_info()) is not None:
+                got.append((time.monotonic(), self._decode_info(*taken)))
         if not got:
             return
         with self._cond:
