@@ -25,108 +25,31 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from control_msgs.msg import JointTrajectoryControllerState
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
-from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
-from jointctl_ros.core.lockstep import answered_stamp
 from jointctl_ros.experiments.motions import move, via_points
 from jointctl_ros.ros.background_node import BackgroundNode
 from jointctl_ros.ros.messages import trajectory_to_msg
-from jointctl_ros.ros.qos import LATCHED, deep
-from jointctl_ros.ros.stamps import seconds_of
 from jointctl_ros.tools import netlab
+from jointctl_ros.tools.recorder import Recorder
 
-CONTROLLER = "/joint_space_controller"
 
-
-class Probe(BackgroundNode):
-    """Records the loop; callbacks run in the spin thread, the plan in the main thread."""
-
+class _Node(BackgroundNode):
     timeout_error = RuntimeError
 
+
+class Probe(Recorder):
+    """Records the loop in the recorder's reader threads; the plan runs in the main thread."""
+
     def __init__(self, domain: int, joints: list[str]) -> None:
-        super().__init__(domain, "network_probe")
-        self.joints = joints
-        self.commands: list[tuple[float, list[float]]] = []
-        self.joint_states: list[tuple[float, list[float]]] = []
-        self.lock = threading.Lock()
-        self.rows: list[
-            tuple[float, float, list[float], list[float], list[float], list[float]]
-        ] = []
-        self.statuses: list[tuple[float, str]] = []
-        self.status: dict[str, Any] = {}
-        self.diagnostics: list[tuple[float, dict[str, str]]] = []
-        node = self.node
-        node.create_subscription(
-            JointTrajectoryControllerState,
-            f"{CONTROLLER}/controller_state",
-            self._on_state,
-            deep(2000),
-        )
-        node.create_subscription(String, f"{CONTROLLER}/status", self._on_status, LATCHED)
-        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, deep(100))
+        super().__init__(_Node(domain, "network_probe"), joints, depth=2000)
+        self.listen_controller_state().listen_status().listen_diagnostics()
         # The commands as sent (local) and the torques the bridge reports it applied
         # (through the link): which state each applied torque answers, independently of
         # the bridge's counters. Best effort matches either QoS of the writers.
-        sensor_deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
-        node.create_subscription(
-            Float64MultiArray, "effort_controller/commands", self._on_command, sensor_deep
-        )
-        sensor = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-        node.create_subscription(JointState, "joint_states", self._on_joint_state, sensor)
-        self.goal_pub = node.create_publisher(
-            JointTrajectoryMsg, f"{CONTROLLER}/joint_trajectory", deep(10)
-        )
-
-    def _on_state(self, msg: JointTrajectoryControllerState) -> None:
-        ref, fb, err, out = msg.reference, msg.feedback, msg.error, msg.output
-        row = (
-            time.monotonic(),
-            seconds_of(msg.header.stamp),
-            list(ref.positions),
-            list(fb.positions),
-            list(err.positions),
-            list(out.effort),
-        )
-        with self.lock:
-            self.rows.append(row)
-
-    def _on_command(self, msg: Float64MultiArray) -> None:
-        stamp = answered_stamp(msg.layout.dim[0].label) if msg.layout.dim else None
-        if stamp is not None:
-            self.commands.append((stamp, list(msg.data)))
-
-    def _on_joint_state(self, msg: JointState) -> None:
-        names = list(msg.name)
-        if len(msg.effort) == len(names) and all(j in names for j in self.joints):
-            effort = [msg.effort[names.index(j)] for j in self.joints]
-            self.joint_states.append((seconds_of(msg.header.stamp), effort))
-
-    def _on_status(self, msg: String) -> None:
-        self.status = json.loads(msg.data)
-        self.statuses.append((time.monotonic(), str(self.status.get("state"))))
-
-    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.name.endswith("simulation"):
-                values = {kv.key: kv.value for kv in status.values}
-                self.diagnostics.append((time.monotonic(), values))
-
-    @property
-    def sim_time(self) -> float:
-        with self.lock:
-            return self.rows[-1][1] if self.rows else -1.0
-
-    def wait_sim(self, t: float, timeout: float) -> None:
-        self.wait_for(lambda: self.sim_time >= t, timeout, f"simulated time {t:.3f} s")
+        self.listen_commands(reliable=False).listen_states(reliable=False)
 
     def last_q_d(self) -> np.ndarray:
-        with self.lock:
-            return np.array(self.rows[-1][2])
+        return self.controller_states[-1].q_d
 
 
 def starved(probe: Probe, record: dict[str, Any]) -> bool:
@@ -137,7 +60,7 @@ def starved(probe: Probe, record: dict[str, Any]) -> bool:
     if record.get("loss") or record.get("partition"):
         return False
     w0, w1 = record["wall_start"], record["wall_end"]
-    if any(s == "stale" for w, s in probe.statuses if w0 <= w <= w1):
+    if any(s.get("state") == "stale" for w, s in probe.statuses if w0 <= w <= w1):
         return True
     timeouts = [float(d.get("timeouts", "nan")) for w, d in probe.diagnostics if w0 <= w <= w1]
     return len(timeouts) >= 2 and timeouts[-1] > timeouts[0]
@@ -177,8 +100,8 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
                 # After a fault (or a partition) the arm is elsewhere, and a goal from there
                 # may leave the joint limits: a rest-to-rest move home first, unrecorded.
                 back = probe.sim_time + float(plan.get("lead", 0.3))
-                probe.goal_pub.publish(trajectory_to_msg(move(plan["joints"], q0, back, 1.0)))
-                probe.wait_sim(back + 1.2, 60.0)
+                probe.trajectory_pub.publish(trajectory_to_msg(move(plan["joints"], q0, back, 1.0)))
+                probe.wait_sim_time(back + 1.2, timeout=60.0)
             start = probe.sim_time + float(plan.get("lead", 0.3))
             duration = float(motion["duration"])
             out = q0 + np.asarray(motion["amplitude"])
@@ -186,31 +109,30 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
             record: dict[str, Any] = {**phase, "start": start, "end": start + duration}
             record["attempt"] = attempt
             record["wall_start"] = time.monotonic()
-            probe.goal_pub.publish(trajectory_to_msg(traj))
+            probe.trajectory_pub.publish(trajectory_to_msg(traj))
             margin = 30.0 + 20.0 * (duration + 1.0)  # wall per simulated second, busy machine
             if phase.get("partition"):
-                probe.wait_sim(start + float(phase["partition_at"]), margin)
+                probe.wait_sim_time(start + float(phase["partition_at"]), timeout=margin)
                 record["last_before"] = probe.sim_time
                 netlab.partition(lab)
                 record["partition_wall"] = time.monotonic()
                 pause.wait(float(phase["partition"]))
                 # Stamped before the nft calls: states flow again while they still run.
                 record["heal_wall"] = time.monotonic()
-                heal_rows = len(probe.rows)
+                heal_rows = len(probe.controller_states)
                 netlab.heal(lab)
                 record["healed_wall"] = time.monotonic()
 
                 def resumed_rows(n: int = heal_rows) -> bool:
-                    return len(probe.rows) > n
+                    return len(probe.controller_states) > n
 
                 probe.wait_for(resumed_rows, 30.0, "states after heal")
-                with probe.lock:
-                    resumed = probe.rows[heal_rows][1]
+                resumed = probe.controller_states[heal_rows].stamp
                 record["resumed"] = resumed
                 record["end"] = resumed + float(phase.get("after_heal", 1.0))
-                probe.wait_sim(record["end"], margin)
+                probe.wait_sim_time(record["end"], timeout=margin)
             else:
-                probe.wait_sim(record["end"] + float(plan.get("tail", 0.2)), margin)
+                probe.wait_sim_time(record["end"] + float(plan.get("tail", 0.2)), timeout=margin)
             record["wall_end"] = time.monotonic()
             phases_out.append(record)
             if starved(probe, record) and attempt < int(plan.get("attempts", 3)):
@@ -230,20 +152,22 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
     except Exception as exc:  # reported in the output, the caller decides
         error = f"{type(exc).__name__}: {exc}"
     finally:
-        with probe.lock:
-            rows = list(probe.rows)
-        statuses = list(probe.statuses)
+        rows = list(probe.controller_states)
+        statuses = [(wall, str(status.get("state"))) for wall, status in list(probe.statuses)]
         diagnostics = list(probe.diagnostics)
-        commands = list(probe.commands)
-        joint_states = list(probe.joint_states)
+        commands = [(c.answers, c.data) for c in list(probe.commands) if c.answers is not None]
+        # the states that report the torque the bridge applied
+        joint_states = [
+            (s.stamp, s.effort) for s in list(probe.states) if np.isfinite(s.effort).all()
+        ]
         probe.close()
     arrays = {
-        "wall": np.array([r[0] for r in rows]),
-        "t": np.array([r[1] for r in rows]),
-        "q_d": np.array([r[2] for r in rows]),
-        "q": np.array([r[3] for r in rows]),
-        "e": np.array([r[4] for r in rows]),
-        "tau": np.array([r[5] for r in rows]),
+        "wall": np.array([r.wall for r in rows]),
+        "t": np.array([r.stamp for r in rows]),
+        "q_d": np.array([r.q_d for r in rows]),
+        "q": np.array([r.q for r in rows]),
+        "e": np.array([r.e for r in rows]),
+        "tau": np.array([r.tau for r in rows]),
         "cmd_t": np.array([c[0] for c in commands]),
         "cmd": np.array([c[1] for c in commands]),
         "js_t": np.array([j[0] for j in joint_states]),

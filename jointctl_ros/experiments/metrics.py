@@ -147,24 +147,3 @@ def relative_error(measured: npt.ArrayLike, predicted: npt.ArrayLike) -> float:
     if norm == 0.0:
         raise ValueError("relative error to a zero prediction is undefined")
     return float(np.linalg.norm(m - p)) / norm
-
-
-def best_shift(a: npt.ArrayLike, b: npt.ArrayLike, max_shift: int = 3) -> tuple[int, float]:
-    """Integer shift s in [−max_shift, max_shift] minimising max |a[i + s] − b[i]|.
-
-    Pairs two sampled copies of one signal whose samples carry no common stamp (e.g. a
-    Float64 topic published right after each stamped message, whose callbacks may be
-    served in either order). Returns (s, the max difference at that shift).
-    """
-    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    if x.ndim != 1 or y.ndim != 1:
-        raise ValueError("best_shift needs one-dimensional sequences")
-    best = (0, math.inf)
-    for s in range(-max_shift, max_shift + 1):
-        lo, hi = max(0, -s), min(y.size, x.size - s)
-        if hi - lo < 2:
-            continue
-        d = float(np.max(np.abs(x[lo + s : hi + s] - y[lo:hi])))
-        if d < best[1]:
-            best = (s, d)
-    return best

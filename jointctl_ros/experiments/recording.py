@@ -5,8 +5,8 @@ Two streams share the simulated time base (the bridge's ``joint_states`` stamps)
 * ``joint_states``: q, q̇ and the torque the bridge applied (after its effort clamp);
 * ``~/controller_state``: the reference (q_d, q̇_d, q̈_d), the feedback the controller
   used, the error e = q_d − q, ė, and the commanded torque after the safety layer;
-* ``~/lyapunov`` (PD + gravity only): V, tagged with the stamp of the controller_state
-  it followed.
+* ``~/lyapunov`` (PD + gravity only): V, under the stamp of the controller_state of its
+  cycle (jointctl_ros.tools.recorder.pair_lyapunov).
 """
 
 from __future__ import annotations
@@ -73,13 +73,14 @@ class Recording:
         steps = np.rint(np.diff(self.t_c) / period).astype(int)
         return int(np.sum(np.maximum(steps - 1, 0)))
 
-    def lyapunov_lost(self) -> int:
-        """~/lyapunov samples missing against the controller_state samples (0 when the
-        law publishes none). Float64 has no stamp, so this counts; a few at the window's
-        edges are tolerated, since each V is filed under the last controller_state seen."""
+    def lyapunov_lost(self, edge: int = 3) -> int:
+        """controller_state samples without their ~/lyapunov value (0 when the law
+        publishes none), but for ``edge`` samples at each end of the recording: there the
+        two streams' readers started and stopped at slightly different moments."""
         if self.V.size == 0:
             return 0
-        return max(0, self.t_c.size - self.V.size - 3)
+        inner = self.t_c[edge : max(self.t_c.size - edge, edge)]
+        return int(np.count_nonzero(~np.isin(inner, self.t_v)))
 
     def save(self, path: str | Path) -> None:
         """Write every array to an ``.npz`` file (reload with :meth:`load`)."""

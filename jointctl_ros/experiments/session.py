@@ -1,30 +1,22 @@
 """One experiment session: the bridge and the controller as child processes, driven and
 recorded only through their topics and services by an rclpy node in its own Context.
 
-The recorder spins in a background thread; the scenario code waits on conditions (a
+The recorder reads in background threads; the scenario code waits on conditions (a
 simulated time reached, a status change) with wall-clock timeouts, never on sleeps.
 """
 
 from __future__ import annotations
 
-import json
-import math
 import re
 import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
-import numpy as np
-from control_msgs.msg import JointTrajectoryControllerState
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.srv import SetParameters
 from rclpy.duration import Duration as RclpyDuration
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
-from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
 from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments.params import BRIDGE, CONTROLLER, NodeParams
@@ -33,9 +25,8 @@ from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.background_node import BackgroundNode
 from jointctl_ros.ros.messages import trajectory_to_msg
 from jointctl_ros.ros.parameter_msgs import set_parameters_request
-from jointctl_ros.ros.qos import LATCHED
-from jointctl_ros.ros.qos import deep as deep_qos
-from jointctl_ros.ros.stamps import seconds_of, to_time
+from jointctl_ros.ros.stamps import to_time
+from jointctl_ros.tools import recorder
 from jointctl_ros.tools.processes import (
     NodeProcess,
     Started,
@@ -51,176 +42,66 @@ class ExperimentError(RuntimeError):
     """A run could not be carried out (a node died, a call failed, a wait timed out)."""
 
 
-class _Streams:
-    """Append-only buffers filled by the subscription callbacks while recording."""
-
-    def __init__(self) -> None:
-        self.state: list[tuple[float, Any, Any, Any]] = []
-        self.control: list[tuple[float, Any, Any, Any, Any, Any, Any, Any, Any]] = []
-        self.lyapunov: list[tuple[float, float]] = []
-
-
-class Recorder(BackgroundNode):
-    """The experiment's own rclpy node: subscriptions, publishers, service clients."""
-
+class _Node(BackgroundNode):
     timeout_error = ExperimentError
 
+
+class Recorder(recorder.Recorder):
+    """The experiment's own rclpy node and its recorder: states, controller states and V
+    are kept between :meth:`start_recording` and :meth:`stop_recording`."""
+
     def __init__(self, domain_id: int, joint_names: Sequence[str]) -> None:
-        self.joint_names = tuple(joint_names)
-        self._recording = False
-        self._streams = _Streams()
-        self._state_order: tuple[list[str], np.ndarray] | None = None
-        self.last_stamp = -math.inf  # latest joint_states stamp [s]
-        self.last_q: np.ndarray | None = None
-        self.last_dq: np.ndarray | None = None
-        self.last_control_stamp = -math.inf
-        self.last_error: np.ndarray | None = None
-        self.last_error_rate: np.ndarray | None = None
-        self.last_reference: np.ndarray | None = None
-        self.status: dict[str, Any] = {}
-        self.states_seen = 0
-        self.lockstep_misses = 0  # the bridge's count, as last reported on /diagnostics
-        self.diagnostics_seen = 0
-        super().__init__(domain_id, "jointctl_experiment")
-
-        # The reader's own history: ~7 s of a 1.5 kHz lockstep loop, so a recorder that a
+        # The readers' own history: ~7 s of a 1.5 kHz lockstep loop, so a recorder that a
         # busy machine starves for seconds still finds every sample queued.
-        deep = deep_qos(10000)
-        latched = LATCHED
-        node = self.node
-        node.create_subscription(JointState, "/joint_states", self._on_state, deep)
-        node.create_subscription(
-            JointTrajectoryControllerState,
-            f"/{CONTROLLER}/controller_state",
-            self._on_control,
-            deep,
-        )
-        node.create_subscription(Float64, f"/{CONTROLLER}/lyapunov", self._on_lyapunov, deep)
-        node.create_subscription(String, f"/{CONTROLLER}/status", self._on_status, latched)
-        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
-        self.trajectory_pub = node.create_publisher(
-            JointTrajectoryMsg, f"/{CONTROLLER}/joint_trajectory", 10
-        )
-        self.wrench_pub = node.create_publisher(WrenchStamped, f"/{BRIDGE}/apply_wrench", 10)
+        super().__init__(_Node(domain_id, "jointctl_experiment"), joint_names, depth=10000)
+        self.joint_names = self.joints
+        self.recording = False
+        self.listen_states().listen_controller_state().listen_lyapunov()
+        self.listen_status().listen_diagnostics()
+        self.wrench_pub = self.node.create_publisher(WrenchStamped, f"/{BRIDGE}/apply_wrench", 10)
 
-    # ------------------------------------------------------------------ callbacks
-    def _index(self, names: Sequence[str]) -> np.ndarray:
-        """Columns of the experiment's joints in an incoming name list (cached)."""
-        cached = self._state_order
-        if cached is not None and cached[0] == list(names):
-            return cached[1]
-        lookup = {name: i for i, name in enumerate(names)}
-        missing = [n for n in self.joint_names if n not in lookup]
-        if missing:
-            raise ExperimentError(f"a message lacks joint(s) {', '.join(missing)}")
-        idx = np.array([lookup[n] for n in self.joint_names], dtype=np.intp)
-        self._state_order = (list(names), idx)
-        return idx
+    @property
+    def lockstep_misses(self) -> int:
+        """The bridge's count, as last reported on /diagnostics. A miss means the bridge
+        stepped without the answer: the run was not deterministic."""
+        for _wall, values in reversed(list(self.diagnostics)):
+            count = values.get("lockstep_misses", "")
+            if count.isdigit():
+                return int(count)
+        return 0
 
-    def _on_state(self, msg: JointState) -> None:
-        idx = self._index(msg.name)
-        stamp = seconds_of(msg.header.stamp)
-        q = np.asarray(msg.position)[idx]
-        dq = np.asarray(msg.velocity)[idx]
-        self.last_stamp, self.last_q, self.last_dq = stamp, q, dq
-        self.states_seen += 1
-        if self._recording:
-            effort = np.asarray(msg.effort)[idx] if len(msg.effort) else np.full(len(idx), np.nan)
-            self._streams.state.append((stamp, q, dq, effort))
-
-    def _on_control(self, msg: JointTrajectoryControllerState) -> None:
-        idx = self._index(msg.joint_names)
-        stamp = seconds_of(msg.header.stamp)
-        ref, fb, err, out = msg.reference, msg.feedback, msg.error, msg.output
-        self.last_control_stamp = stamp
-        self.last_error = np.asarray(err.positions)[idx]
-        self.last_error_rate = np.asarray(err.velocities)[idx]
-        self.last_reference = np.asarray(ref.positions)[idx]
-        if self._recording:
-            self._streams.control.append(
-                (
-                    stamp,
-                    np.asarray(ref.positions)[idx],
-                    np.asarray(ref.velocities)[idx],
-                    np.asarray(ref.accelerations)[idx],
-                    np.asarray(fb.positions)[idx],
-                    np.asarray(fb.velocities)[idx],
-                    self.last_error,
-                    np.asarray(err.velocities)[idx],
-                    np.asarray(out.effort)[idx],
-                )
-            )
-
-    def _on_lyapunov(self, msg: Float64) -> None:
-        # Float64 has no stamp: it is published right after its controller_state.
-        if self._recording:
-            self._streams.lyapunov.append((self.last_control_stamp, float(msg.data)))
-
-    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        # A miss means the bridge stepped without the answer: the run was not deterministic.
-        for status in msg.status:
-            if status.name.endswith(": simulation"):
-                self.diagnostics_seen += 1
-                for kv in status.values:
-                    if kv.key == "lockstep_misses" and kv.value.isdigit():
-                        self.lockstep_misses = int(kv.value)
-
-    def _on_status(self, msg: String) -> None:
-        try:
-            self.status = json.loads(msg.data)
-        except (ValueError, TypeError):
-            self.status = {"unparsed": msg.data}
-
-    # ------------------------------------------------------------------ recording
     def start_recording(self) -> None:
-        self._streams = _Streams()
-        self._recording = True
+        self.clear()
+        self.recording = True
 
     def stop_recording(self) -> Recording:
-        self._recording = False
+        self.recording = False
         return self.snapshot()
 
     def snapshot(self) -> Recording:
-        """What has been recorded since start_recording (the recording goes on)."""
-        s = self._streams
-        n = len(self.joint_names)
-
-        def stack(rows: list[Any], col: int) -> np.ndarray:
-            if not rows:
-                return np.zeros((0, n))
-            return np.array([r[col] for r in rows], dtype=float)
-
-        def times(rows: list[Any]) -> np.ndarray:
-            return np.array([r[0] for r in rows], dtype=float)
-
-        # Copies first: the spin thread goes on appending.
-        state = _dedupe(list(s.state))
-        control = _dedupe(list(s.control))
-        lyap = np.array(list(s.lyapunov), dtype=float).reshape(-1, 2)
+        """What has been recorded since start_recording (the recording goes on); each
+        stream by stamp, a repeated stamp once."""
+        state = self.state_trace(unique=True)
+        loop = self.trace(unique=True, allow_empty=True)
+        t_v, v = self.lyapunov_series()
         return Recording(
-            joint_names=self.joint_names,
-            t=times(state),
-            q=stack(state, 1),
-            dq=stack(state, 2),
-            tau_applied=stack(state, 3),
-            t_c=times(control),
-            q_d=stack(control, 1),
-            dq_d=stack(control, 2),
-            ddq_d=stack(control, 3),
-            q_fb=stack(control, 4),
-            dq_fb=stack(control, 5),
-            e=stack(control, 6),
-            de=stack(control, 7),
-            tau_cmd=stack(control, 8),
-            t_v=lyap[:, 0].copy(),
-            V=lyap[:, 1].copy(),
+            joint_names=self.joints,
+            t=state.t,
+            q=state.q,
+            dq=state.dq,
+            tau_applied=state.effort,
+            t_c=loop.t,
+            q_d=loop.q_d,
+            dq_d=loop.dq_d,
+            ddq_d=loop.ddq_d,
+            q_fb=loop.q,
+            dq_fb=loop.dq,
+            e=loop.e,
+            de=loop.de,
+            tau_cmd=loop.tau,
+            t_v=t_v,
+            V=v,
         )
-
-
-def _dedupe(rows: list[Any]) -> list[Any]:
-    """Rows sorted by stamp, a repeated stamp kept once (its last occurrence)."""
-    by_stamp = {r[0]: r for r in rows}
-    return [by_stamp[k] for k in sorted(by_stamp)]
 
 
 class Session(Started):
@@ -276,8 +157,8 @@ class Session(Started):
         )
         # Steps the bridge took on timeout while the controller was still starting are
         # no measurement's business: count misses from a report made after "running".
-        rec, seen = self.rec, self.rec.diagnostics_seen
-        self.wait_for(lambda: rec.diagnostics_seen > seen, 30.0, "the bridge's diagnostics")
+        rec, seen = self.rec, len(self.rec.diagnostics)
+        self.wait_for(lambda: len(rec.diagnostics) > seen, 30.0, "the bridge's diagnostics")
         self._misses_at_start = rec.lockstep_misses
 
     def close(self) -> None:
@@ -326,7 +207,7 @@ class Session(Started):
     @property
     def now(self) -> float:
         """Latest simulated time seen on joint_states [s]."""
-        return self.rec.last_stamp
+        return self.rec.state_time
 
     def wait_until(self, t: float, what: str = "") -> None:
         """Wait until both recorded streams reach the simulated time ``t`` [s].
@@ -340,7 +221,7 @@ class Session(Started):
         rec = self.rec
         # Generous: a loaded machine may run the lockstep loop well below real time.
         self.wait_for(
-            lambda: rec.last_stamp >= t - 1e-9 and rec.last_control_stamp >= t - 1e-9,
+            lambda: rec.state_time >= t - 1e-9 and rec.sim_time >= t - 1e-9,
             30.0 + 20.0 * span,
             what or f"simulated time {t:.3f} s",
         )
@@ -405,8 +286,8 @@ class Session(Started):
         """
         self.wait_for(lambda: pub.get_subscription_count() > 0, timeout, f"a {what} subscriber")
         pub.publish(msg)
-        # Polled, not one blocking call: that one keeps the GIL, so the recorder's spin
-        # thread stalls until the ack (up to a heartbeat period) and loses samples.
+        # Polled, not one blocking call: that one keeps the GIL, so the recorder's reader
+        # threads stall until the ack (up to a heartbeat period) and lose samples.
         now = RclpyDuration(seconds=0)
         self.wait_for(lambda: pub.wait_for_all_acked(now), timeout, f"the {what} acknowledged")
 

@@ -21,12 +21,13 @@ from std_srvs.srv import Trigger
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.stamps import seconds_of
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.tools.recorder import pair_lyapunov
 from test.support.client import RosClient
 from test.support.driver import FakeDriver
 from test.support.models import iiwa
 from test.support.names import JOINTS
 from test.support.processes import managed
-from test.support.recorder import Recorder, Status
+from test.support.recorder import ControllerSample, Recorder, Status
 
 # A namespace of its own too: other test sessions on this machine may share the domain id.
 NS = f"/controller_test_{os.getpid()}"
@@ -151,6 +152,59 @@ def test_commands_state_topics_faulty_input_and_hold(ros_domain: int) -> None:
         assert reply.success and "reference" in reply.message
         np.testing.assert_allclose(drv.step(Q0), model.g(Q0), atol=1e-9)
         status_where(drv, lambda s: s["rejected_states"] == 3, "the rejection count")
+
+
+def test_each_lyapunov_value_is_recorded_with_the_controller_state_of_its_cycle(
+    ros_domain: int,
+) -> None:
+    """Each state answered before the next is sent (every cycle runs), while the
+    recorder's two readers take controller_state and ~/lyapunov at their own pace; a law
+    without V in the middle. Every V the recorder pairs is the V of the state it is
+    paired with: consecutive states differ, so a value filed one cycle off would not
+    match."""
+    with running_controller(ros_domain) as (_proc, drv):
+        rec, client = drv.recorder, drv.client
+        model = iiwa()
+        kp = 100.0  # the law default
+        drv.step(Q0)  # the reference holds Q0 from here on
+
+        with_v: set[int] = set()  # stamps [µs] of the cycles whose V must be paired
+
+        def cycles(count: int, v: bool = True) -> None:
+            for _ in range(count):
+                if v:
+                    with_v.add(round(drv.t * 1e6))
+                phase = 0.37 * drv.t * 1000
+                q = Q0 + 0.02 * np.sin(phase + np.arange(7))
+                drv.step(q, 0.05 * np.cos(phase - np.arange(7)))
+
+        cycles(60)
+        assert set_parameter(drv, "law", "inverse_dynamics").successful
+        status_where(drv, lambda s: s["law"] == "inverse_dynamics", "no V for a while")
+        no_v_from = drv.t
+        cycles(30, v=False)
+        no_v_to = drv.t - drv.dt
+        assert set_parameter(drv, "law", "pd_gravity").successful
+        status_where(drv, lambda s: s["law"] == "pd_gravity", "V again")
+        cycles(60)
+        drv.step(Q0)  # a successor for the last cycle with V
+
+        def paired() -> list[tuple[ControllerSample, float]]:
+            return pair_lyapunov(list(rec.controller_states), list(rec.lyapunov_samples))
+
+        def missing() -> set[int]:
+            return with_v - {round(c.stamp * 1e6) for c, _v in paired()}
+
+        # Either reader may trail the commands: wait for every V.
+        client.wait_for(lambda: not missing(), 30, "the V of every cycle")
+        pairs = paired()
+        for c, v in pairs:
+            expected = 0.5 * c.dq @ model.B(c.q) @ c.dq + 0.5 * kp * np.sum(c.e**2)
+            assert abs(v - expected) <= 1e-9 * max(expected, 1.0), (c.stamp, v, expected)
+            assert not no_v_from - 1e-9 <= c.stamp <= no_v_to + 1e-9, c.stamp
+        # Consecutive values differ by far more than that tolerance: a shift would show.
+        values = np.array([v for _c, v in pairs])
+        assert np.min(np.abs(np.diff(values))) > 1e-6
 
 
 def test_runtime_law_switch_gain_change_and_refusals(ros_domain: int) -> None:

@@ -98,14 +98,6 @@ def test_relative_error() -> None:
     assert metrics.relative_error([3.0, 4.0], [3.0, 4.0]) == 0.0
 
 
-def test_best_shift_recovers_an_offset() -> None:
-    b = np.exp(-np.arange(50) / 10.0)
-    a = np.concatenate([[9.0, 9.0], b])  # a[i + 2] == b[i]
-    shift, diff = metrics.best_shift(a, b)
-    assert shift == 2
-    assert diff == 0.0
-
-
 @pytest.mark.parametrize(
     ("call", "message"),
     [

@@ -49,10 +49,10 @@ def set_law(session: Session, law: str, gains: Mapping[str, Any]) -> None:
 def at_rest(session: Session, tol: float) -> bool:
     """max |e| < tol [rad] and max |ė| < 10·tol [rad/s]: an oscillation passing through
     zero (every joint at once, in a decoupled closed loop) does not count."""
-    e, de = session.rec.last_error, session.rec.last_error_rate
-    if e is None or de is None:
+    control = session.rec.control
+    if control is None:
         return False
-    return float(np.max(np.abs(e))) < tol and float(np.max(np.abs(de))) < 10.0 * tol
+    return float(np.max(np.abs(control.e))) < tol and float(np.max(np.abs(control.de))) < 10 * tol
 
 
 def wait_at_rest(session: Session, tol: float = 1e-4, limit: float = 10.0) -> None:
@@ -70,7 +70,7 @@ def wait_at_rest(session: Session, tol: float = 1e-4, limit: float = 10.0) -> No
 def start_time(session: Session, lead: float = LEAD) -> float:
     """The first control sample at least ``lead`` after now [s] (the newer of the two
     recorded streams: either may lag the loop)."""
-    return motions.on_grid(max(session.now, session.rec.last_control_stamp) + lead, DT)
+    return motions.on_grid(max(session.now, session.rec.sim_time) + lead, DT)
 
 
 def send_and_check(session: Session, traj: JointTrajectory, until: float) -> None:
@@ -111,8 +111,8 @@ def step_response(
     state.
     """
     target = np.asarray(q_target, dtype=float)
-    ref = session.rec.last_reference
-    if ref is None or float(np.max(np.abs(ref - target))) > 1e-9:
+    control = session.rec.control
+    if control is None or float(np.max(np.abs(control.q_d - target))) > 1e-9:
         # Only the reference must be at rest on the target: the reset puts the arm at
         # q0 with zero velocity wherever it was.
         move_to(session, target, *move)

@@ -37,18 +37,17 @@ def lyapunov_series(model: RobotModel, rec: Recording, kp: np.ndarray) -> np.nda
 
 
 def topic_lyapunov(rec: Recording, t0: float, v_model: np.ndarray) -> tuple[np.ndarray, float]:
-    """The ~/lyapunov samples paired with the controller_state samples from t0 on.
-
-    Float64 carries no stamp and the two topics' callbacks may be served in either order,
-    so the pairing is the index shift (at most a few samples) that makes the two copies
-    agree best. Returns (V from the topic, shape of ``v_model``; max difference / V(0)).
-    """
-    if rec.V.size == 0:
-        return np.full_like(v_model, np.nan), np.inf
-    start = int(np.searchsorted(rec.t_v, t0 - 1e-9))
-    shift, diff = metrics.best_shift(rec.V[start:], v_model)
-    idx = np.clip(np.arange(v_model.size) + start + shift, 0, rec.V.size - 1)
-    return rec.V[idx], diff / float(v_model[0])
+    """The ~/lyapunov values of the controller_state samples from t0 on (NaN where one is
+    missing). Returns (V from the topic, shape of ``v_model``; max difference / V(0),
+    infinite if a value is missing)."""
+    t_c = rec.t_c[rec.t_c >= t0][: v_model.size]
+    at = np.clip(np.searchsorted(rec.t_v, t_c), 0, max(rec.t_v.size - 1, 0))
+    found = rec.t_v[at] == t_c if rec.t_v.size else np.zeros(t_c.size, dtype=bool)
+    v_topic = np.full_like(v_model, np.nan)
+    v_topic[: t_c.size][found] = rec.V[at[found]]
+    if not found.all() or t_c.size < v_model.size:
+        return v_topic, np.inf
+    return v_topic, float(np.max(np.abs(v_topic - v_model))) / float(v_model[0])
 
 
 def run(ctx: ExperimentContext) -> ScenarioResult:
