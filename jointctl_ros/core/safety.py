@@ -9,6 +9,8 @@ limits and its rate of change is limited. Nothing it returns is ever NaN or Inf.
 from __future__ import annotations
 
 import math
+import re
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -19,6 +21,11 @@ from jointctl_ros.core.gains import joint_vector
 
 _add = np.add.reduce
 _max = np.maximum.reduce
+# The finiteness test is one sum; over a mix of +inf and -inf (or huge values) numpy warns
+# before the StateError that names the joint: the warning adds nothing, so it is off here.
+warnings.filterwarnings(
+    "ignore", "(invalid value|overflow) encountered", RuntimeWarning, re.escape(__name__)
+)
 
 
 def check_finite(field: str, values: np.ndarray, joint_names: Sequence[str]) -> None:

@@ -17,7 +17,9 @@ exception. No rclpy import: the codec is tested and used without a ROS context.
 from __future__ import annotations
 
 import math
+import re
 import struct
+import warnings
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -35,6 +37,11 @@ _F64 = struct.Struct("<d")
 _DIM_TAIL = struct.Struct("<II")
 _ZEROS = bytes(8)
 _add = np.add.reduce
+# The finiteness test is one sum; over a mix of +inf and -inf (or huge values) numpy warns
+# before the StateError that names the joint: the warning adds nothing, so it is off here.
+warnings.filterwarnings(
+    "ignore", "(invalid value|overflow) encountered", RuntimeWarning, re.escape(__name__)
+)
 
 
 def _pad(offset: int, alignment: int) -> int:
