@@ -9,7 +9,8 @@ for the segment), the order alternating per round so a drift of the machine's lo
 both alike. Observers: ``dashboard``, the web dashboard node with its page built;
 ``browser``, the same with a headless Chromium showing the page; ``demo``, the bringup
 demo's monitor (bench/demo_monitor.py: every controller_state read, a summary line a
-second, the demo's goals sent). The rate is the bridge's ``steps`` counter from
+second; its goals are not sent, so the arm holds in both segments: a moving arm costs
+both nodes more per step, whoever watches). The rate is the bridge's ``steps`` counter from
 ``/diagnostics`` over the wall time between two of its reports; the figure of merit is
 the median over rounds of with / without.
 """

@@ -146,7 +146,7 @@ def measure(
             subject = subjects[0]
             every = f"{subject}/every_cycle"
             every_cycle = params_of(subject, state_decimation=1)
-            fleet.start(controller_command(every_cycle, "/ctl_every"), every)
+            fleet.start(controller_command(every_cycle, "/ctl_every"), "controller_every")
             targets[f"controller:{every}"] = Target(pr, "/ctl_every", subject, clock)
             baseline[every] = subject  # the same echoes and QoS as the subject
             fleet.start(

@@ -391,8 +391,9 @@ def _dashboard(dash: dict[str, Any]) -> list[str]:
         "The lockstep pair (shipped config) with and without an observer attached, "
         "interleaved rounds, the order alternating (bench/dashboard_cost.py). `demo "
         "monitor`: `bringup --demo`'s monitor in a process of its own (every "
-        "controller_state read, a summary line a second, the demo's goals sent, so the arm "
-        "moves while it is attached); `node`: the dashboard node with its page served, no "
+        "controller_state read, a summary line a second; the demo's goals are not sent, so "
+        "the arm holds in both segments, as a moving arm costs both nodes more per step "
+        "whoever watches); `node`: the dashboard node with its page served, no "
         "browser on this machine (a browser elsewhere, e.g. through an SSH tunnel); `node + "
         "local browser`: a headless Chromium showing the page on the same 2 cores as well "
         "(software WebGL).",

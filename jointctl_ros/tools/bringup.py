@@ -238,9 +238,13 @@ def demo_waypoints(
 
 
 class Demo:
-    """The demo's rclpy node, spun in a background thread of this process."""
+    """The demo's rclpy node, spun in a background thread of this process.
 
-    def __init__(self, domain_id: int, time_step: float) -> None:
+    It reads every ``~/controller_state``, prints a summary line a second and, with
+    ``send_goals``, sends the demo motion whenever the previous one has ended.
+    """
+
+    def __init__(self, domain_id: int, time_step: float, send_goals: bool = True) -> None:
         import rclpy
         from control_msgs.msg import JointTrajectoryControllerState
         from rclpy.context import Context
@@ -260,6 +264,7 @@ class Demo:
         )
         self.node = rclpy.create_node("bringup_demo", context=self.context)
         self.time_step = time_step
+        self.send_goals = send_goals
         self.status: dict[str, Any] = {}
         self._lock = threading.Lock()
         self._samples: deque[tuple[float, float, float, float]] = deque()
@@ -335,8 +340,10 @@ class Demo:
             )
             while self._samples and self._samples[0][0] < t - 1.0:
                 self._samples.popleft()
-        if self.status.get("state") == "running" and (
-            self._goal_end is None or t >= self._goal_end
+        if (
+            self.send_goals
+            and self.status.get("state") == "running"
+            and (self._goal_end is None or t >= self._goal_end)
         ):
             self._send_goal(t)
 
