@@ -21,6 +21,13 @@ def _ok(section: Any) -> dict[str, Any]:
     return section
 
 
+def late_fraction(runs: list[dict[str, Any]]) -> float:
+    """Late steps over steps of one or more real-time runs of the same pair."""
+    steps = sum(run["steps"] for run in runs)
+    late = sum(run["late_fraction_bridge"] * run["steps"] for run in runs)
+    return late / steps if steps else math.nan
+
+
 def _target(name: str, value: float, op: str, bound: float) -> dict[str, Any]:
     met = math.isfinite(value) and (value >= bound if op == ">=" else value <= bound)
     return {"name": name, "value": value, "target": f"{op} {bound:g}", "met": bool(met)}
@@ -62,13 +69,14 @@ def targets(r: dict[str, Any]) -> list[dict[str, Any]]:
             out.append(
                 _target("lockstep rate / lean-echo pair", c["ratio_to_lean_echo"], ">=", 0.85)
             )
-        out.append(_target("lockstep rate / executor-echo pair", c["ratio_to_echo"], ">=", 3.0))
     rts = r.get("realtime", {})
     for key in ("1000hz", "500hz"):
-        rt, lean = _ok(rts.get(key)), _ok(rts.get(f"{key}/lean"))
+        runs = [_ok(rts.get(k)) for k in (key, f"{key}#2")]
+        rt, lean = [run for run in runs if run], _ok(rts.get(f"{key}/lean"))
         if not (rt and lean):
             continue
-        late, floor = rt["late_fraction_bridge"], lean["late_fraction_bridge"]
+        late = late_fraction(rt)
+        floor = lean["late_fraction_bridge"]
         out.append(
             _target(
                 f"real time {key}: late − lean pair's late [pp]", 100 * (late - floor), "<=", 1.0
@@ -128,6 +136,18 @@ def _targets(r: dict[str, Any]) -> list[str]:
     )
     L += ["Retired targets:", ""]
     L += [f"- {name}: {why}." for name, why in RETIRED.items()]
+    lean = _ok(r.get("lockstep")).get("lean_echo", {})
+    if "ratio_to_echo" in lean:
+        ctl = r["lockstep"]["controller"]
+        L.append(
+            "- lockstep controller pair >= 3 × the executor-echo pair: the floor itself, the "
+            "lean echo pair (the same loops without control), ran at "
+            f"{_f(lean['ratio_to_echo'])} × the executor-echo pair in this run (the "
+            f"controller pair at {_f(ctl['ratio_to_echo'])} ×): the bridge's own step "
+            "(physics, state encoding, its wait) sets every pair's rate, so no answering "
+            "node can make its pair 3 × faster; the bound that can hold is the one against "
+            "the lean echo pair."
+        )
     return [*L, ""]
 
 
@@ -309,8 +329,10 @@ def _realtime(rts: dict[str, Any]) -> list[str]:
     L = [
         "Late = the bridge stepped with no command newer than its previous step "
         "(`late_commands` / `steps`, the bridge's own counters, probe idle). `/lean`: the "
-        "bridge answered by the lean echo instead of the controller, measured right after "
-        "it: the machine's own floor at that moment. Then the probe "
+        "bridge answered by the lean echo instead of the controller, measured between the "
+        "controller's two runs (`#2` the second, A B A): the machine's own floor at that "
+        "moment; the target compares it with both controller runs' late steps together. "
+        "Then the probe "
         "records DDS source timestamps for the state → command age and an outside late "
         "fraction (bench/command_age.py).",
         "",

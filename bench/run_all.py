@@ -157,10 +157,15 @@ def run(plan: Plan, domain: int) -> dict[str, Any]:
     variants = (False, True) if plan.realtime_best_effort else (False,)
     for best_effort in variants:
         for rate in plan.realtime_rates:
-            # The floor pair (bridge + lean echo) right after the controller pair, so both
-            # see the machine as it is then; best effort is measured for the controller only.
-            for answering in ("controller",) if best_effort else ("controller", "lean_echo"):
-                suffix = "/be" if best_effort else "/lean" if answering == "lean_echo" else ""
+            # The floor pair (bridge + lean echo) between two runs of the controller pair
+            # (A B A), so a drift of the machine's load hits both alike; best effort is
+            # measured for the controller only.
+            order = (
+                (("controller", "/be"),)
+                if best_effort
+                else (("controller", ""), ("lean_echo", "/lean"), ("controller", "#2"))
+            )
+            for answering, suffix in order:
                 _timed(
                     results,
                     f"{rate:g}hz{suffix}",
