@@ -30,10 +30,10 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from control_msgs.msg import JointTrajectoryControllerState
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from trajectory_msgs.msg import JointTrajectory
 
 from bench.ros_io import Probe
 from bench.stats import summary
@@ -97,7 +97,7 @@ class AgeRecorder:
                 raw=True,
             ),
             node.create_subscription(
-                JointTrajectory,
+                JointTrajectoryControllerState,
                 f"{prefix}/joint_space_controller/controller_state",
                 _with_info(self._on_controller_state),
                 qos,

@@ -196,10 +196,11 @@ def _law_compute(lc_all: dict[str, Any]) -> list[str]:
 
 def _pipeline(pl: dict[str, Any]) -> list[str]:
     L = [
-        f"Stages of the controller node's `_on_joint_state` on the real objects, "
-        f"{pl['robot']}, shipped config (law {pl['law']}), bench/pipeline.py. rclpy's "
-        "executor and the DDS write are not in here; section 2 measures them against the "
-        "echo node.",
+        f"Stages of the controller node's cycle (`handle_state`) on the real objects, "
+        f"{pl['robot']}, shipped config (law {pl['law']}), bench/pipeline.py, warm (back to "
+        "back); beside them what the typed rclpy path costs for the same messages. The "
+        "wait, the take and the DDS write are not in here; section 2 measures them against "
+        "the echo nodes.",
         "",
     ]
     return L + _table(

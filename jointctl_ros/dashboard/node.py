@@ -29,6 +29,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -43,6 +44,7 @@ from jointctl_ros.dashboard.page import DashboardPage, RobotInfo, gains_from_par
 from jointctl_ros.ros.qos import LATCHED
 from jointctl_ros.ros.runner import declare_from_table, run_node
 from jointctl_ros.ros.stamps import seconds_of
+from jointctl_ros.ros.wait_loop import TopicReader
 
 NODE_NAME = "dashboard"
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
@@ -161,13 +163,29 @@ class Dashboard(Node):
 
         self._traj_pub = self.create_publisher(JointTrajectory, f"{ctl}/joint_trajectory", 10)
         self._wrench_pub = self.create_publisher(WrenchStamped, f"{bridge}/apply_wrench", 10)
-        self.create_subscription(
-            JointTrajectoryControllerState,
-            f"{ctl}/controller_state",
-            self._on_controller_state,
-            WATCH,
-        )
-        self.create_subscription(Float64, f"{ctl}/lyapunov", self._on_lyapunov, WATCH)
+        # The per-cycle streams are read in threads of their own (lean readers: one wait
+        # set each, the bytes deserialized there), not through the executor, whose wake-up
+        # per message would cost the shared cores more than the message itself.
+        self._readers = [
+            TopicReader(
+                self,
+                JointTrajectoryControllerState,
+                f"{ctl}/controller_state",
+                WATCH,
+                lambda raw: self._on_controller_state(
+                    deserialize_message(raw, JointTrajectoryControllerState)
+                ),
+                keep=1,
+            ),
+            TopicReader(
+                self,
+                Float64,
+                f"{ctl}/lyapunov",
+                WATCH,
+                lambda raw: self._on_lyapunov(deserialize_message(raw, Float64)),
+                keep=1,
+            ),
+        ]
         self.create_subscription(String, f"{ctl}/status", self._on_status, LATCHED)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self.create_subscription(String, "robot_description", self._on_description, LATCHED)
@@ -514,6 +532,8 @@ class Dashboard(Node):
         self._wrench_pub.publish(msg)
 
     def destroy_node(self) -> None:
+        for reader in self._readers:
+            reader.close()
         self._end_push()
         self.server.stop()
         super().destroy_node()
