@@ -46,7 +46,7 @@ import tempfile
 import threading
 import time
 from array import array
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -560,7 +560,11 @@ def _forward(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------- capture
-def udp_of(frame: bytes) -> tuple[str, int, str, int, bytes] | None:
+#: (source, source port, destination, destination port, payload) of a UDP datagram
+Datagram = tuple[str, int, str, int, bytes]
+
+
+def udp_of(frame: bytes) -> Datagram | None:
     """(source, source port, destination, destination port, payload) of an IPv4 or IPv6
     UDP datagram in an Ethernet frame (VLAN tags skipped); None for anything else."""
     if len(frame) < 14:
@@ -593,12 +597,17 @@ def rtps_domain(port: int) -> int | None:
 @dataclass
 class Capture:
     """Every frame on one interface (in namespace ``ns``), RTPS datagrams counted by
-    (source, destination, domain). Raw AF_PACKET socket, in a thread."""
+    (source, destination, domain). Raw AF_PACKET socket, in a thread.
+
+    ``on_rtps``, if given, takes every RTPS datagram (and whether it was outgoing)
+    instead of the counting here.
+    """
 
     ifname: str
     ns: str | None = None
     #: payload bytes of a known test datagram: counted in ``marker_seen``, not in ``rtps``
     marker: bytes = b""
+    on_rtps: Callable[[Datagram, bool], None] | None = None
     marker_seen: int = 0
     frames: int = 0
     rtps: collections.Counter[tuple[str, str, int | None]] = field(
@@ -620,6 +629,7 @@ class Capture:
         return f"{self.ns or 'root'}:{self.ifname}"
 
     def _run(self) -> None:
+        on_rtps = self.on_rtps or self._count
         while not self._stop.is_set():
             try:
                 frame, address = self.sock.recvfrom(65535)
@@ -629,16 +639,18 @@ class Capture:
                 return
             self.frames += 1
             datagram = udp_of(frame)
-            if datagram is None or not datagram[4].startswith(b"RTPS"):
-                continue
-            # A frame to a local address is seen twice on lo (out and in): count it once.
-            if address[2] == socket.PACKET_OUTGOING and self.ifname == "lo":
-                continue
-            src, _sport, dst, dport, payload = datagram
-            if self.marker and self.marker in payload:
-                self.marker_seen += 1
-                continue
-            self.rtps[(src, dst, rtps_domain(dport))] += 1
+            if datagram is not None and datagram[4].startswith(b"RTPS"):
+                on_rtps(datagram, address[2] == socket.PACKET_OUTGOING)
+
+    def _count(self, datagram: Datagram, outgoing: bool) -> None:
+        # A frame to a local address is seen twice on lo (out and in): count it once.
+        if outgoing and self.ifname == "lo":
+            return
+        src, _sport, dst, dport, payload = datagram
+        if self.marker and self.marker in payload:
+            self.marker_seen += 1
+            return
+        self.rtps[(src, dst, rtps_domain(dport))] += 1
 
     def count(self, domain: int | None = None) -> int:
         return sum(n for (_s, _d, dom), n in self.rtps.items() if domain is None or dom == domain)

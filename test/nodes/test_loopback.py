@@ -25,13 +25,12 @@ from pathlib import Path
 
 import pytest
 
-from jointctl_ros.tools.netlab import rtps_domain, udp_of
+from jointctl_ros.tools.netlab import Capture, Datagram, rtps_domain
 from test.support.client import RosClient
 from test.support.commands import bridge_cmd, controller_cmd
 from test.support.processes import managed
 from test.support.recorder import Recorder
 
-ETH_P_ALL = 0x0003
 SIOCGIFADDR = 0x8915
 PROBE_GROUP, PROBE_PORT = "239.255.77.77", 9  # organisation-local multicast, discard port
 
@@ -59,59 +58,43 @@ def ipv4_address(ifname: str) -> str | None:
 
 @dataclass
 class Sniffer:
-    """Captures frames on one interface in a thread; counts RTPS datagrams."""
+    """Every RTPS datagram on one interface (netlab's capture), judged for this test."""
 
     ifname: str
     probe: bytes
-    frames: int = 0
     rtps: list[str] = field(default_factory=list)  # "in|out dst:port domain d"
     foreign: list[str] = field(default_factory=list)
     probe_seen: bool = False
-    _stop: threading.Event = field(default_factory=threading.Event)
 
     def __post_init__(self) -> None:
         try:
-            self.sock = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.htons(ETH_P_ALL))
+            self.capture = Capture(self.ifname, on_rtps=self._on_rtps)
         except PermissionError:
             pytest.fail(
                 "test_loopback needs raw sockets (root or CAP_NET_RAW) to watch the network "
                 f"interfaces; run it with those privileges (uid {os.getuid()})"
             )
-        self.sock.bind((self.ifname, 0))
-        self.sock.settimeout(0.1)
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                frame, (_name, _proto, pkttype, *_rest) = self.sock.recvfrom(65535)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            self.frames += 1
-            datagram = udp_of(frame)
-            if datagram is None or not datagram[4].startswith(b"RTPS"):
-                continue
-            _src, sport, dst, port, payload = datagram
-            if self.probe in payload:
-                self.probe_seen = True
-                continue
-            outgoing = pkttype == socket.PACKET_OUTGOING
-            what = f"{'out' if outgoing else 'in'} {dst}:{port} (domain {rtps_domain(port)})"
-            owner = port_owner(sport) if outgoing else None
-            if owner is not None and not in_session(owner):
-                # Sent by a process outside this test session (another user of a shared
-                # machine): not ours to judge, but shown.
-                self.foreign.append(f"{what} from pid {owner} {command_line(owner)}")
-            else:
-                self.rtps.append(f"{what} from pid {owner}")
+    @property
+    def frames(self) -> int:
+        return self.capture.frames
+
+    def _on_rtps(self, datagram: Datagram, outgoing: bool) -> None:
+        _src, sport, dst, port, payload = datagram
+        if self.probe in payload:
+            self.probe_seen = True
+            return
+        what = f"{'out' if outgoing else 'in'} {dst}:{port} (domain {rtps_domain(port)})"
+        owner = port_owner(sport) if outgoing else None
+        if owner is not None and not in_session(owner):
+            # Sent by a process outside this test session (another user of a shared
+            # machine): not ours to judge, but shown.
+            self.foreign.append(f"{what} from pid {owner} {command_line(owner)}")
+        else:
+            self.rtps.append(f"{what} from pid {owner}")
 
     def close(self) -> None:
-        self._stop.set()
-        self.thread.join(2.0)
-        self.sock.close()
+        self.capture.close()
 
 
 def send_probe(ifname: str, address: str, probe: bytes) -> None:
