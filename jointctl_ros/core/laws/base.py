@@ -17,7 +17,8 @@ class ControlLaw(ABC):
     """τ = law(q, q̇, q_d, q̇_d, q̈_d) for one robot model.
 
     Subclasses set :attr:`name` and :attr:`parameters` (the gain names, each with its
-    default and a description) and implement :meth:`compute`.
+    default and a description) and implement :meth:`_set_gains`, :meth:`gains` and
+    :meth:`_torque`; :meth:`compute_into` weighs the errors for them.
 
     ``gravity_compensated_by_driver``: real Franka and KUKA drivers add g(q) themselves;
     then the law leaves g(q) out of τ.
@@ -67,7 +68,6 @@ class ControlLaw(ABC):
     def gains(self) -> dict[str, np.ndarray]:
         """The gains in force, by name, each of shape (n,)."""
 
-    @abstractmethod
     def compute_into(
         self,
         q: np.ndarray,
@@ -81,6 +81,13 @@ class ControlLaw(ABC):
         ``errors``: [q_d − q; q̇_d − q̇], shape (2n,), when the caller has computed them
         already (the controller has, for its tracking monitor); else computed here.
         """
+        self._weighted_errors(q, dq, ref, errors)
+        return self._torque(q, dq, ref, out)
+
+    @abstractmethod
+    def _torque(self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray) -> np.ndarray:
+        """τ into ``out`` from q, q̇, the reference and the weighted errors in ``_e``
+        (G_P e) and ``_de`` (G_D ė); returns ``out``."""
 
     def compute(self, q: np.ndarray, dq: np.ndarray, ref: Reference) -> np.ndarray:
         """τ [Nm], shape (n,), for measured q [rad], q̇ [rad/s] and the reference."""
@@ -110,15 +117,7 @@ class AccelerationLaw(ControlLaw):
     item 5): a subclass only validates its gains into ``_gain_rows`` = [G_P; G_D].
     """
 
-    def compute_into(
-        self,
-        q: np.ndarray,
-        dq: np.ndarray,
-        ref: Reference,
-        out: np.ndarray,
-        errors: np.ndarray | None = None,
-    ) -> np.ndarray:
-        self._weighted_errors(q, dq, ref, errors)
+    def _torque(self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray) -> np.ndarray:
         y = self._y
         add(self._e, self._de, y)
         add(y, ref.ddq, y)

@@ -37,16 +37,8 @@ class PDGravity(ControlLaw):
     def gains(self) -> dict[str, np.ndarray]:
         return {"kp": self.kp, "kd": self.kd}
 
-    def compute_into(
-        self,
-        q: np.ndarray,
-        dq: np.ndarray,
-        ref: Reference,
-        out: np.ndarray,
-        errors: np.ndarray | None = None,
-    ) -> np.ndarray:
-        self._weighted_errors(q, dq, ref, errors)  # [K_P e; K_D ė]
-        e, de = self._e, self._de
+    def _torque(self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray) -> np.ndarray:
+        e, de = self._e, self._de  # K_P e, K_D ė
         if self._gravity_by_driver:
             add(e, de, out)
         else:
