@@ -20,6 +20,7 @@ from jointctl_ros.core.gains import joint_vector
 from jointctl_ros.core.param_types import (
     FLOAT_LIST_KINDS,
     ParamSpec,
+    require_one_per_joint,
     require_unique_joints,
     typed,
 )
@@ -220,12 +221,7 @@ class BridgeConfig:
                 )
 
         locked_names, locked_values = v["locked_joints"], v["locked_positions"]
-        if len(locked_names) != len(locked_values):
-            raise ConfigError(
-                "locked_positions",
-                locked_values,
-                f"needs one value per entry of locked_joints ({len(locked_names)})",
-            )
+        require_one_per_joint("locked_positions", locked_values, "locked_joints", locked_names)
         for name in locked_names:
             if name not in specs:
                 raise ConfigError(

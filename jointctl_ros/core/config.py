@@ -23,7 +23,12 @@ from jointctl_ros.core.exceptions import ConfigError, ModelError
 from jointctl_ros.core.gains import joint_vector
 from jointctl_ros.core.laws import LAWS, law_class, make_law
 from jointctl_ros.core.model import RobotModel
-from jointctl_ros.core.param_types import ParamSpec, require_unique_joints, typed
+from jointctl_ros.core.param_types import (
+    ParamSpec,
+    require_one_per_joint,
+    require_unique_joints,
+    typed,
+)
 from jointctl_ros.core.trajectory.tolerances import Tolerances
 
 NODE_NAME = "joint_space_controller"
@@ -255,12 +260,7 @@ def _model(values: Mapping[str, Any]) -> RobotModel:
     urdf, robot = urdf_src.path_or_xml, urdf_src.robot
     joints = values["joints"] or (list(robots.default_joints(robot)) if robot else None)
     names, positions = values["locked_joint_names"], values["locked_joint_positions"]
-    if len(names) != len(positions):
-        raise ConfigError(
-            "locked_joint_positions",
-            positions,
-            f"needs one value per entry of locked_joint_names ({len(names)})",
-        )
+    require_one_per_joint("locked_joint_positions", positions, "locked_joint_names", names)
     require_unique_joints("locked_joint_names", names)
     try:
         return RobotModel.from_urdf(urdf, joints, dict(zip(names, positions, strict=True)))

@@ -79,3 +79,13 @@ def require_unique_joints(name: str, joints: Sequence[str]) -> None:
     """ConfigError naming ``name`` if a joint appears twice in ``joints``."""
     if len(set(joints)) != len(joints):
         raise ConfigError(name, list(joints), "no joint may be listed twice")
+
+
+def require_one_per_joint(
+    name: str, values: Sequence[float], joints_name: str, joints: Sequence[str]
+) -> None:
+    """ConfigError naming ``name`` unless ``values`` has one entry per joint of ``joints``."""
+    if len(values) != len(joints):
+        raise ConfigError(
+            name, values, f"needs one value per entry of {joints_name} ({len(joints)})"
+        )
