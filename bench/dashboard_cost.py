@@ -22,6 +22,7 @@ import json
 import os
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -32,7 +33,7 @@ from bench.browser import headless_chromium
 from bench.demo_monitor import READY
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.background_node import BackgroundNode
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
 
 CONFIG = SOURCE_ROOT / "config" / "iiwa.yaml"
 BRIDGE = "/sim_bridge"
@@ -185,11 +186,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "96")), help="ROS domain"
     )
-    parser.add_argument("--log-dir", type=Path, default=None)
+    parser.add_argument("--log-dir", type=Path, default=None, help="keep the nodes' logs here")
     args = parser.parse_args(argv)
-    log_dir = args.log_dir or Path(os.environ.get("TMPDIR", "/tmp")) / "jointctl-dashboard-cost"
-    log_dir.mkdir(parents=True, exist_ok=True)
-    result = measure(args.domain, args.rounds, args.segment, args.settle, args.observer, log_dir)
+    with tempfile.TemporaryDirectory(prefix="jointctl-dashboard-cost-", dir=scratch_root()) as tmp:
+        log_dir = args.log_dir or Path(tmp)  # the nodes' logs: kept only where asked
+        log_dir.mkdir(parents=True, exist_ok=True)
+        result = measure(
+            args.domain, args.rounds, args.segment, args.settle, args.observer, log_dir
+        )
     text = json.dumps(result, indent=2)
     print(text)
     if args.json:

@@ -3,9 +3,12 @@ temporary folder per run for every node log.
 
 The run folder is made by the xdist controller (or the only process) before any worker
 starts, so workers inherit it through ``JOINTCTL_LOG_DIR``; pytest's ``tmp_path`` folders
-go under it too. It is removed when every test
-passed and kept, with its path printed, when one failed: the logs of the failing nodes
-are what to read then.
+go under it too. Each test's nodes log into a folder of that test, removed as soon as
+the test has passed; a failing test's folder stays. At the end the run folder is removed
+when nothing of it is left to read (every test passed, or only passing tests wrote
+there), else kept with its path printed: the logs of the failing nodes are what to read
+then. Processes started by module- or session-scoped fixtures log at the top of the
+run folder and go with it.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from pathlib import Path
 
 import pytest
@@ -26,13 +29,15 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
 
 _run_dir: Path | None = None  # set only in the process that made the folder
+_log_root: Path | None = None  # the run's folder, in every process of the run
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    global _run_dir
+    global _run_dir, _log_root
     if os.environ.get(LOG_DIR_ENV):
+        _log_root = Path(os.environ[LOG_DIR_ENV])
         return  # a worker (inherited) or a caller who chose the folder
-    _run_dir = Path(tempfile.mkdtemp(prefix="jointctl-test-run-"))
+    _run_dir = _log_root = Path(tempfile.mkdtemp(prefix="jointctl-test-run-"))
     os.environ[LOG_DIR_ENV] = str(_run_dir)
     if config.option.basetemp is None:
         # tmp_path folders too (xdist gives each worker a subfolder of it)
@@ -45,9 +50,51 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     if exitstatus in (pytest.ExitCode.OK, pytest.ExitCode.NO_TESTS_COLLECTED):
         shutil.rmtree(_run_dir, ignore_errors=True)
         return
+    _remove_empty_folders(_run_dir)
+    if not _run_dir.exists():
+        return
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
     if reporter is not None:
         reporter.write_line(f"node logs of this run kept in {_run_dir}")
+
+
+def _remove_empty_folders(root: Path) -> None:
+    """Remove every folder below ``root`` (and ``root``) that holds no file."""
+    for folder in sorted((p for p in root.rglob("*") if p.is_dir()), reverse=True):
+        if not any(folder.iterdir()):
+            folder.rmdir()
+    if not any(root.iterdir()):
+        root.rmdir()
+
+
+_FAILED = pytest.StashKey[bool]()
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(
+    item: pytest.Item, call: pytest.CallInfo[None]
+) -> Generator[None, pytest.TestReport, pytest.TestReport]:
+    report = yield
+    if report.failed:
+        item.stash[_FAILED] = True
+    return report
+
+
+@pytest.fixture(autouse=True)
+def _test_logs(request: pytest.FixtureRequest) -> Iterator[None]:
+    """This test's node logs in a folder of its own, removed once the test passed."""
+    if _log_root is None:
+        yield
+        return
+    name = "".join(c if c.isalnum() or c in "._-" else "_" for c in request.node.nodeid)
+    folder = _log_root / name[-150:]
+    os.environ[LOG_DIR_ENV] = str(folder)
+    try:
+        yield
+    finally:
+        os.environ[LOG_DIR_ENV] = str(_log_root)
+        if not request.node.stash.get(_FAILED, False):
+            shutil.rmtree(folder, ignore_errors=True)
 
 
 @pytest.fixture

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import shlex
+import shutil
 import sys
 import time
 import traceback
@@ -138,9 +139,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         path = report.write(results, ctx.output, header)
         print(report.terminal_summary(results))
         print(f"report: {path}")
-    print(f"node logs and params files: {ctx.log_dir}")
     if code == 0 and any(not c.passed for r in results for c in r.checks):
         code = 3
+    if code == 0:
+        shutil.rmtree(ctx.log_dir, ignore_errors=True)  # every run and check passed
+    else:
+        print(f"node logs and params files kept in {ctx.log_dir}")
     return code
 
 

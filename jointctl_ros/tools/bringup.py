@@ -20,6 +20,7 @@ import io
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import tempfile
@@ -144,7 +145,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: environment or 0)")
     parser.add_argument(
-        "--log-dir", type=Path, help="folder for the children's logs (default: a temp folder)"
+        "--log-dir",
+        type=Path,
+        help="folder for the children's logs, kept (default: a temp folder, removed after a "
+        "clean stop, kept after a failure)",
     )
     parser.add_argument(
         "--quiet", action="store_true", help="do not echo the children's output here"
@@ -504,7 +508,12 @@ class Bringup:
                 codes[proc.name] = proc.stop(signal.SIGINT, STOP_TIMEOUT)
             if echo is not None:
                 echo.close()
-        return self.report(codes)
+        code = self.report(codes)
+        if code == 0 and args.log_dir is None:
+            shutil.rmtree(log_dir, ignore_errors=True)  # nothing went wrong: nothing to read
+        elif code != 0:
+            print(f"bringup: logs kept in {log_dir}", file=sys.stderr)
+        return code
 
     def _start_dashboard(self, env: dict[str, str], log_dir: Path) -> None:
         """The web dashboard beside the nodes; it reaches them only through ROS."""

@@ -136,6 +136,13 @@ def test_demo_run_exits_cleanly_and_tracks(ros_domain: int, tmp_path: Path) -> N
         assert "all processes stopped cleanly" in out
 
 
+def log_folder(out: str) -> Path:
+    """The default log folder bringup printed at its start."""
+    match = re.search(r"logs in (\S+)", out)
+    assert match, out
+    return Path(match[1])
+
+
 def wait_both_nodes_up(run: Bringup) -> None:
     """Wait for the start-up lines of both nodes, in whichever order they come."""
     ready = {"[sim_bridge] ": "simulating", "[controller] ": "controlling"}
@@ -159,6 +166,8 @@ def test_sigterm_stops_everything(ros_domain: int) -> None:
         assert "SIGTERM received" in run.text()
         for name, pid in children.items():
             assert not group_alive(pid), f"{name} (pid {pid}) survived SIGTERM to bringup"
+        # A clean stop leaves nothing behind in the default log folder.
+        assert not log_folder(run.text()).exists(), run.text()
 
 
 def test_child_crash_is_reported(ros_domain: int) -> None:
@@ -172,6 +181,9 @@ def test_child_crash_is_reported(ros_domain: int) -> None:
         assert "sim_bridge exited unexpectedly" in out
         assert "last lines of" in out and "simulating" in out  # the tail of its log
         assert not group_alive(children["controller"])
+        # A failure keeps the logs, and says where.
+        folder = log_folder(out)
+        assert (folder / "sim_bridge.log").exists() and f"logs kept in {folder}" in out, out
 
 
 @pytest.mark.parametrize(
