@@ -17,6 +17,7 @@ import json
 import os
 import struct
 import sys
+import tempfile
 import threading
 import time
 from typing import Any
@@ -30,7 +31,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from jointctl_ros.core import robots
 from jointctl_ros.ros.background_node import BackgroundNode
 from jointctl_ros.ros.qos import LATCHED, io_qos
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
 
 JOINTS = robots.default_joints("iiwa")
 HOME = (0.0, 0.5, 0.0, -1.0, 0.0, 0.6, 0.0)
@@ -132,7 +133,10 @@ def run(
     """Flood one controller process; returns the figures (see the module docstring)."""
     domain = domain if domain is not None else 150 + os.getpid() % 50
     params = {"urdf_path": "iiwa", "joints": list(JOINTS), "state_timeout": 3600.0}
-    proc = NodeProcess(node_command("controller", params=params), ros_env(domain), "flooded")
+    # The controller's log lives as long as the run (its tail is in the errors raised here).
+    logs = tempfile.TemporaryDirectory(prefix="jointctl-flood-", dir=scratch_root())
+    cmd = node_command("controller", params=params)
+    proc = NodeProcess(cmd, ros_env(domain), "flooded", logs.name)
     client = _Client(domain)
     result: dict[str, Any] = {"duration_s": duration, "target_rate_hz": rate}
     try:
@@ -209,6 +213,7 @@ def run(
     finally:
         client.close()
         proc.stop()
+        logs.cleanup()
     return result
 
 
