@@ -68,6 +68,7 @@ def _remove_empty_folders(root: Path) -> None:
 
 
 _FAILED = pytest.StashKey[bool]()
+_LOGS = pytest.StashKey[Path]()
 
 
 @pytest.hookimpl(wrapper=True)
@@ -77,6 +78,10 @@ def pytest_runtest_makereport(
     report = yield
     if report.failed:
         item.stash[_FAILED] = True
+    # The teardown report comes after every fixture's teardown (the nodes are stopped):
+    # only then is it known that nothing of this test failed.
+    if call.when == "teardown" and not item.stash.get(_FAILED, False) and _LOGS in item.stash:
+        shutil.rmtree(item.stash[_LOGS], ignore_errors=True)
     return report
 
 
@@ -88,13 +93,12 @@ def _test_logs(request: pytest.FixtureRequest) -> Iterator[None]:
         return
     name = "".join(c if c.isalnum() or c in "._-" else "_" for c in request.node.nodeid)
     folder = _log_root / name[-150:]
+    request.node.stash[_LOGS] = folder
     os.environ[LOG_DIR_ENV] = str(folder)
     try:
         yield
     finally:
         os.environ[LOG_DIR_ENV] = str(_log_root)
-        if not request.node.stash.get(_FAILED, False):
-            shutil.rmtree(folder, ignore_errors=True)
 
 
 @pytest.fixture

@@ -29,7 +29,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -44,7 +43,7 @@ from jointctl_ros.dashboard.page import DashboardPage, RobotInfo, gains_from_par
 from jointctl_ros.ros.qos import LATCHED
 from jointctl_ros.ros.runner import declare_from_table, run_node
 from jointctl_ros.ros.stamps import seconds_of
-from jointctl_ros.ros.wait_loop import TopicReader
+from jointctl_ros.ros.wait_loop import callback_reader
 
 NODE_NAME = "dashboard"
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
@@ -153,6 +152,7 @@ class Dashboard(Node):
         self._bridge_asked_at: float | None = None
         self._built = False
         self._push: Push | None = None
+        self._push_lock = threading.Lock()
         self._latest_t: float | None = None
 
         import viser
@@ -167,23 +167,16 @@ class Dashboard(Node):
         # set each, the bytes deserialized there), not through the executor, whose wake-up
         # per message would cost the shared cores more than the message itself.
         self._readers = [
-            TopicReader(
+            callback_reader(
                 self,
                 JointTrajectoryControllerState,
                 f"{ctl}/controller_state",
                 WATCH,
-                lambda raw: self._on_controller_state(
-                    deserialize_message(raw, JointTrajectoryControllerState)
-                ),
-                keep=1,
+                self._on_controller_state,
+                self._reader_failed,
             ),
-            TopicReader(
-                self,
-                Float64,
-                f"{ctl}/lyapunov",
-                WATCH,
-                lambda raw: self._on_lyapunov(deserialize_message(raw, Float64)),
-                keep=1,
+            callback_reader(
+                self, Float64, f"{ctl}/lyapunov", WATCH, self._on_lyapunov, self._reader_failed
             ),
         ]
         self.create_subscription(String, f"{ctl}/status", self._on_status, LATCHED)
@@ -239,7 +232,13 @@ class Dashboard(Node):
             if push.sim_end is None:  # pushed before any state: this one starts the clock
                 push.sim_end = t + push.duration
             elif t >= push.sim_end:
-                self._end_push()
+                self._end_push(push)
+
+    def _reader_failed(self, topic: str, exc: BaseException) -> None:
+        # A bug, not bad input: say so (the reader goes on with the next message).
+        self.get_logger().error(
+            f"reading {topic}: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0
+        )
 
     def _on_lyapunov(self, msg: Float64) -> None:
         self.model.on_lyapunov(msg.data)
@@ -294,7 +293,7 @@ class Dashboard(Node):
         push whose states stopped coming."""
         push = self._push
         if push is not None and time.monotonic() > push.wall_end:
-            self._end_push()
+            self._end_push(push)
         ask = self._joints is None and "controller" not in self._pending
         if ask and self._get_params.service_is_ready():
             names = ["joints", "law", "torque_limits", *self._gain_names()]
@@ -509,20 +508,28 @@ class Dashboard(Node):
 
     def push(self, link: str, force: tuple[float, float, float], duration: float) -> None:
         """Apply ``force`` [N] at ``link`` for ``duration`` [s of simulated time]."""
-        if self._push is not None and self._push.link != link:
-            self._end_push()
-        self._publish_wrench(link, force)
-        self._push = Push(
+        new = Push(
             link=link,
             duration=duration,
             sim_end=None if self._latest_t is None else self._latest_t + duration,
             wall_end=time.monotonic() + PUSH_WALL_FACTOR * duration + PUSH_WALL_MARGIN,
         )
+        # The page's thread starts pushes; the controller_state reader and the executor
+        # end them: the swap and its wrenches happen under one lock, in order.
+        with self._push_lock:
+            old, self._push = self._push, new
+            if old is not None and old.link != link:
+                self._publish_wrench(old.link, (0.0, 0.0, 0.0))
+            self._publish_wrench(link, force)
         self.page.report(True, f"push {force} N on {link} for {duration:g} s")
 
-    def _end_push(self) -> None:
-        push, self._push = self._push, None
-        if push is not None:
+    def _end_push(self, expected: Push | None = None) -> None:
+        """End the current push (only if it is still ``expected``, when given)."""
+        with self._push_lock:
+            push = self._push
+            if push is None or (expected is not None and push is not expected):
+                return
+            self._push = None
             self._publish_wrench(push.link, (0.0, 0.0, 0.0))
 
     def _publish_wrench(self, link: str, force: tuple[float, float, float]) -> None:

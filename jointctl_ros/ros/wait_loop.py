@@ -47,8 +47,15 @@ class MessageInfo(NamedTuple):
     sequence: int | None
 
 
-def _message_info(info: dict[str, Any]) -> MessageInfo:
+#: rmw's RMW_MESSAGE_INFO_SEQUENCE_NUMBER_UNSUPPORTED: the middleware numbers nothing
+_SEQUENCE_UNSUPPORTED = 2**64 - 1
+
+
+def message_info(info: dict[str, Any]) -> MessageInfo:
+    """The :class:`MessageInfo` of rclpy's message-info dict."""
     sequence = info.get("publication_sequence_number")
+    if sequence == _SEQUENCE_UNSUPPORTED:
+        sequence = None
     return MessageInfo(int(info.get("source_timestamp") or 0), sequence)
 
 
@@ -115,7 +122,7 @@ class WaitLoop:
     def take_with_info(self) -> tuple[bytes, MessageInfo] | None:
         """The oldest waiting message's bytes and :class:`MessageInfo`, or None."""
         taken = self._sub.take_message(self._msg_type, True)
-        return None if taken is None else (taken[0], _message_info(taken[1]))
+        return None if taken is None else (taken[0], message_info(taken[1]))
 
     def take_newest(self) -> tuple[bytes | None, int]:
         """Take everything waiting; return the newest message and how many were skipped."""
@@ -302,3 +309,25 @@ class TopicReader(Generic[T]):
     def close(self) -> None:
         """Stop the thread and free the subscription (before the node is destroyed)."""
         self._thread.close()
+
+
+def callback_reader(
+    node: Node,
+    msg_type: Any,
+    topic: str,
+    qos: QoSProfile,
+    callback: Callable[[Any], None],
+    on_error: Callable[[str, BaseException], None],
+) -> TopicReader[None]:
+    """A :class:`TopicReader` that hands each message, deserialized, to ``callback`` in
+    its own thread and keeps none: a subscription callback without the executor's
+    wake-up per message. An exception in ``callback`` goes to ``on_error(topic, exc)``
+    and the next message is read as usual."""
+
+    def deliver(raw: bytes) -> None:
+        try:
+            callback(deserialize_message(raw, msg_type))
+        except Exception as exc:
+            on_error(topic, exc)
+
+    return TopicReader(node, msg_type, topic, qos, deliver, keep=0)

@@ -289,21 +289,21 @@ class Demo:
         self.node.create_subscription(String, "robot_description", self._on_description, latched)
         # The monitor reads every controller_state in a thread of its own (lean reader:
         # one wait set, bytes deserialized there), not through the executor.
-        from rclpy.serialization import deserialize_message
-
         from jointctl_ros.ros.qos import deep
-        from jointctl_ros.ros.wait_loop import TopicReader
+        from jointctl_ros.ros.wait_loop import callback_reader
 
-        def on_state(raw: bytes) -> None:
-            self._on_state(deserialize_message(raw, JointTrajectoryControllerState))
+        def failed(topic: str, exc: BaseException) -> None:
+            self.node.get_logger().error(
+                f"reading {topic}: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0
+            )
 
-        self._state_reader = TopicReader(
+        self._state_reader = callback_reader(
             self.node,
             JointTrajectoryControllerState,
             f"{CONTROLLER}/controller_state",
             deep(50),
-            on_state,
-            1,
+            self._on_state,
+            failed,
         )
         self._goal_pub = self.node.create_publisher(
             JointTrajectory, f"{CONTROLLER}/joint_trajectory", 10

@@ -11,7 +11,8 @@ controller's), the controller's commands (with the answer tag of each), its
 ``/diagnostics``. Every stream is read at full rate by a lean reader thread of its own
 (:class:`~jointctl_ros.ros.wait_loop.TopicReader`) with a deep reliable history, and
 every sample keeps its wall (monotonic) receive time. The reader threads append; other
-threads only read (list appends and ``len`` are atomic in CPython).
+threads read, and :meth:`Recorder.clear` empties the lists in place (list appends,
+``len`` and slice deletion are atomic in CPython).
 
 ``~/lyapunov`` is a bare Float64: which cycle a value belongs to is found from when the
 controller sent it, not from when it arrived (see :func:`pair_lyapunov`).
@@ -79,7 +80,7 @@ class StateSample:
 
 
 class CommandSample(NamedTuple):
-    """One command: ``(wall, data)`` unpacks as before the answer tag was decoded."""
+    """One ``effort_controller/commands`` message."""
 
     wall: float  # monotonic receive time [s]
     data: np.ndarray
@@ -223,16 +224,24 @@ class Recorder:
         self.diagnostics: list[tuple[float, dict[str, str]]] = []
         self._orders: dict[str, tuple[list[str], list[int]]] = {}
         self._trajectory_pub: Publisher | None = None
-        self.clear()
-
-    def clear(self) -> None:
-        """Forget the recorded joint_states, commands, controller states and V."""
         self.states: list[StateSample] = []
         self.commands: list[CommandSample] = []
         #: the stamp [s] each tagged command answers (jointctl_ros.core.lockstep), in order
         self.answered: list[float] = []
         self.controller_states: list[ControllerSample] = []
         self.lyapunov_samples: list[LyapunovSample] = []
+
+    def clear(self) -> None:
+        """Forget the recorded joint_states, commands, controller states and V (in place:
+        the reader threads keep appending to the same lists)."""
+        for samples in (
+            self.states,
+            self.commands,
+            self.answered,
+            self.controller_states,
+            self.lyapunov_samples,
+        ):
+            del samples[:]
 
     @property
     def node(self) -> Node:
@@ -311,11 +320,11 @@ class Recorder:
         return index
 
     def _on_command(self, raw: bytes, _info: MessageInfo) -> None:
+        if not self.recording:
+            return
         wall = time.monotonic()
         msg = decode_float64_array(raw, self.commands_topic)
         answers = answered_stamp(msg.dim[0].label) if msg.dim else None
-        if not self.recording:
-            return
         self.commands.append(CommandSample(wall, np.array(msg.data, dtype=float), answers))
         if answers is not None:
             self.answered.append(answers)

@@ -19,7 +19,7 @@ from jointctl_ros.ros.codec import (
     encode_float64_array,
     encode_joint_state,
 )
-from jointctl_ros.ros.wait_loop import MessageInfo
+from jointctl_ros.ros.wait_loop import MessageInfo, message_info
 from jointctl_ros.tools.recorder import (
     ControllerSample,
     LyapunovSample,
@@ -158,3 +158,10 @@ def test_nothing_is_kept_while_not_recording_but_the_latest_samples() -> None:
     assert rec.trace(allow_empty=True).q.shape == (0, 3)
     with pytest.raises(AssertionError, match="no controller_state"):
         rec.trace()
+
+
+def test_a_middleware_without_sequence_numbers_gives_none() -> None:
+    """rmw reports "unsupported" as UINT64_MAX; the pairing then falls back to times."""
+    unsupported = {"source_timestamp": 5, "publication_sequence_number": 2**64 - 1}
+    assert message_info(unsupported) == MessageInfo(5, None)
+    assert message_info({"source_timestamp": 5, "publication_sequence_number": 7}).sequence == 7
