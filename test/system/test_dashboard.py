@@ -432,7 +432,10 @@ def test_an_invalid_gain_shows_the_refusal(stack: Stack) -> None:
     except AssertionError as exc:
         raise AssertionError(f"{exc}: {page_says(stack)}") from None
     assert "refused" in text and "inverse_dynamics.omega" in text, text
-    assert get_parameter(stack, "inverse_dynamics.omega")[1] == 20.0
+    # Joint 2's ω unchanged, whether the parameter is still one scalar for every joint
+    # (this test alone) or per joint (after an earlier test of the module applied gains).
+    omega = get_parameter(stack, "inverse_dynamics.omega")
+    assert (omega if isinstance(omega, float) else omega[1]) == 20.0
     # Not a number: refused by the page itself, nothing sent.
     type_into(stack.driver, "omega 2", "fast")
     click_button(stack.driver, "apply inverse_dynamics gains")
