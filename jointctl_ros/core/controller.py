@@ -23,7 +23,7 @@ from jointctl_ros.core.laws import ControlLaw, law_class, make_law
 from jointctl_ros.core.laws.pd_gravity import PDGravity, lyapunov
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.reference import Reference
-from jointctl_ros.core.safety import TorqueFilter, TrackingMonitor, check_finite
+from jointctl_ros.core.safety import TorqueFilter, TrackingMonitor, all_finite, check_finite
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint, TrajectorySampler
 from jointctl_ros.core.trajectory.tolerances import (
     PATH_TOLERANCE_VIOLATED,
@@ -34,7 +34,6 @@ from jointctl_ros.core.trajectory.tolerances import (
 )
 
 WAITING, RUNNING, STALE, FAULT = "waiting", "running", "stale", "fault"
-_add = np.add.reduce
 #: deceleration [rad/s²] of the stop that ends a canceled goal (per joint, from its
 #: reference velocity), and the shortest such stop [s]
 STOP_DECELERATION = 4.0
@@ -223,7 +222,7 @@ class Controller:
             )
         # One reduction per array: a sum is finite only if every entry is; the slower
         # per-joint search runs only to name the culprit.
-        if not math.isfinite(_add(q) + _add(dq)):
+        if not (all_finite(q) and all_finite(dq)):
             check_finite("position", q, self.joint_names)
             check_finite("velocity", dq, self.joint_names)
 

@@ -21,18 +21,23 @@ from jointctl_ros.core.gains import joint_vector
 
 _add = np.add.reduce
 _max = np.maximum.reduce
-# The finiteness test is one sum; over a mix of +inf and -inf (or huge values) numpy warns
-# before the StateError that names the joint: the warning adds nothing, so it is off here.
+# all_finite is one sum; over a mix of +inf and -inf (or huge values) numpy warns before
+# the StateError that names the joint: the warning adds nothing, so it is off here.
 warnings.filterwarnings(
     "ignore", "(invalid value|overflow) encountered", RuntimeWarning, re.escape(__name__)
 )
 
 
+def all_finite(values: np.ndarray) -> bool:
+    """True if no entry is NaN or Inf, decided by one reduction: a sum is finite only if
+    every entry is. False also for finite values whose sum overflows, so a caller that
+    gets False runs the exact per-entry search (:func:`check_finite`) before refusing."""
+    return math.isfinite(_add(values))
+
+
 def check_finite(field: str, values: np.ndarray, joint_names: Sequence[str]) -> None:
     """Raise StateError naming the first joint whose value is NaN or Inf."""
-    # One reduction decides the common case: a sum is finite only if every entry is
-    # (finite values whose sum overflows fall through to the exact check).
-    if math.isfinite(_add(values)):
+    if all_finite(values):
         return
     bad = ~np.isfinite(values)
     if bad.any():
@@ -118,7 +123,7 @@ class TorqueFilter:
         """
         if out is None:
             out = np.empty(self.n)
-        if not math.isfinite(_add(tau)):  # NaN/Inf (or a sum that overflows)
+        if not all_finite(tau):
             finite = np.isfinite(tau)
             if not finite.all():
                 self.nonfinite_count += 1
@@ -177,8 +182,7 @@ class TrackingMonitor:
             excess = self._excess
             np.subtract(np.abs(error, out=excess), self.max_error, out=excess)
             if not _max(excess) <= 0.0:
-                bad = ~(np.abs(error) <= self.max_error)
-                i = int(np.flatnonzero(bad)[0]) if bad.any() else int(np.argmax(excess))
+                i = int(np.flatnonzero(~(excess <= 0.0))[0])  # the first culprit, NaN too
                 self.fault = True
                 self.reason = (
                     f"tracking error of joint {self.joint_names[i]!r} is {error[i]:.4g} rad, "

@@ -16,10 +16,7 @@ exception. No rclpy import: the codec is tested and used without a ROS context.
 
 from __future__ import annotations
 
-import math
-import re
 import struct
-import warnings
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -27,6 +24,7 @@ import numpy as np
 
 from jointctl_ros.core.exceptions import StateError
 from jointctl_ros.core.nanoseconds import seconds_from
+from jointctl_ros.core.safety import all_finite
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian, no options
 _LE_ENCAPSULATIONS = (b"\x00\x01", b"\x00\x03")  # CDR_LE, PL_CDR_LE (same body layout)
@@ -36,12 +34,6 @@ _STAMP = struct.Struct("<iI")
 _F64 = struct.Struct("<d")
 _DIM_TAIL = struct.Struct("<II")
 _ZEROS = bytes(8)
-_add = np.add.reduce
-# The finiteness test is one sum; over a mix of +inf and -inf (or huge values) numpy warns
-# before the StateError that names the joint: the warning adds nothing, so it is off here.
-warnings.filterwarnings(
-    "ignore", "(invalid value|overflow) encountered", RuntimeWarning, re.escape(__name__)
-)
 
 
 def _pad(offset: int, alignment: int) -> int:
@@ -334,7 +326,7 @@ class JointStateDecoder:
             )
         np.take(position, self._index, out=self.q)
         np.take(velocity, self._index, out=self.dq)
-        if not math.isfinite(_add(self._qdq)):
+        if not all_finite(self._qdq):
             check_finite_state(self.joint_names, self.q, self.dq)
         self._layout = None  # the fast path re-learns the layout from the next message
         return self.q, self.dq
@@ -363,7 +355,7 @@ class JointStateDecoder:
         # position, 8 bytes (velocity's count and padding), velocity: one view, one take.
         span = np.frombuffer(raw, "<f8", 2 * self._count + 1, lay.position_at)
         np.take(span, lay.take, out=self._qdq)
-        if not math.isfinite(_add(self._qdq)):
+        if not all_finite(self._qdq):
             return None
         self.sec, self.nanosec = _STAMP.unpack_from(raw, 4)
         return self.q, self.dq

@@ -7,7 +7,6 @@ cycle. Outgoing messages are built once and filled in place.
 
 from __future__ import annotations
 
-import math
 from array import array
 from collections.abc import Sequence
 
@@ -17,11 +16,10 @@ from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.core.exceptions import StateError
+from jointctl_ros.core.safety import all_finite
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
 from jointctl_ros.ros.codec import check_finite_state, joint_index
 from jointctl_ros.ros.stamps import seconds_of, to_duration, to_time
-
-_add = np.add.reduce
 
 
 def _as_array(values: Sequence[float]) -> np.ndarray:
@@ -72,7 +70,7 @@ class JointStateReader:
             )
         np.take(position, self._index, out=self.q)
         np.take(velocity, self._index, out=self.dq)
-        if not math.isfinite(_add(self.q) + _add(self.dq)):  # one reduction each, usually
+        if not (all_finite(self.q) and all_finite(self.dq)):
             check_finite_state(self.joint_names, self.q, self.dq)
         return self.q, self.dq
 
