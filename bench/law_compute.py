@@ -2,7 +2,8 @@
 
 Candidates, measured in the same rounds (bench.stats.interleaved):
 
-* ``<law>``: ``law.compute_into(q, q̇, ref, out)``, the controller's hot path;
+* ``<law>``: ``law.compute_into(q, q̇, ref, out)``, the law computing its own errors as the
+  seed's form does (the controller passes the errors it already has, two numpy calls less);
 * ``seed:<law>``: the seed's explicit form, B(q), C(q, q̇), g(q) computed separately by
   ``model.B``, ``model.C``, ``model.g`` and composed with diagonal gain matrices as in the
   seed's snippet (impedance with ``np.linalg.solve(M_d, ...)``);

@@ -112,6 +112,11 @@ def _table(header: list[str], rows: list[list[Any]]) -> list[str]:
     return [*lines, ""]
 
 
+def _failed_row(key: str, error: str, columns: int) -> list[Any]:
+    """A table row for a measurement that failed: its key, the error's end, blanks."""
+    return [key, f"failed: {error[-200:]}", *[""] * (columns - 2)]
+
+
 def _machine(r: dict[str, Any]) -> list[str]:
     m = r["machine"]
     return [
@@ -341,7 +346,7 @@ def _realtime(rts: dict[str, Any]) -> list[str]:
     rows = []
     for key, rt in rts.items():
         if "error" in rt:
-            rows.append([key, f"failed: {rt['error'][:200]}", "", "", "", "", "", "", ""])
+            rows.append(_failed_row(key, rt["error"], 9))
             continue
         o = rt["outside"]
         age = o.get("age_ms", {})
@@ -425,7 +430,7 @@ def _dashboard(dash: dict[str, Any]) -> list[str]:
     rows = []
     for key, v in dash.items():
         if "error" in v:
-            rows.append([key, "failed", "", "", "", v["error"][-200:]])
+            rows.append(_failed_row(key, v["error"], 6))
             continue
         rows.append(
             [

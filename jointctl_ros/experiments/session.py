@@ -54,7 +54,6 @@ class Recorder(recorder.Recorder):
         # The readers' own history: ~7 s of a 1.5 kHz lockstep loop, so a recorder that a
         # busy machine starves for seconds still finds every sample queued.
         super().__init__(_Node(domain_id, "jointctl_experiment"), joint_names, depth=10000)
-        self.joint_names = self.joints
         self.recording = False
         self.listen_states().listen_controller_state().listen_lyapunov()
         self.listen_status().listen_diagnostics()

@@ -41,11 +41,10 @@ def topic_lyapunov(rec: Recording, t0: float, v_model: np.ndarray) -> tuple[np.n
     missing). Returns (V from the topic, shape of ``v_model``; max difference / V(0),
     infinite if a value is missing)."""
     t_c = rec.t_c[rec.t_c >= t0][: v_model.size]
-    at = np.clip(np.searchsorted(rec.t_v, t_c), 0, max(rec.t_v.size - 1, 0))
-    found = rec.t_v[at] == t_c if rec.t_v.size else np.zeros(t_c.size, dtype=bool)
+    by_stamp = dict(zip(rec.t_v.tolist(), rec.V.tolist(), strict=True))
     v_topic = np.full_like(v_model, np.nan)
-    v_topic[: t_c.size][found] = rec.V[at[found]]
-    if not found.all() or t_c.size < v_model.size:
+    v_topic[: t_c.size] = [by_stamp.get(t, np.nan) for t in t_c.tolist()]
+    if np.isnan(v_topic).any():
         return v_topic, np.inf
     return v_topic, float(np.max(np.abs(v_topic - v_model))) / float(v_model[0])
 
