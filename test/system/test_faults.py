@@ -35,7 +35,7 @@ from test.support.processes import (
     managed,
     wait_output,
 )
-from test.support.recorder import RECORD_QOS, ControllerSample, Recorder
+from test.support.recorder import RECORD_QOS, ControllerSample, Recorder, StateSample
 
 RATE = 1000.0  # [Nm/s] max_torque_rate used below (the controller's default)
 STEP = 0.001  # [s] bridge time step = control period
@@ -377,14 +377,23 @@ def test_lockstep_applies_each_answer_to_the_next_step(ros_domain: int) -> None:
         rec = Recorder(client).listen_states().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         trajectory_publisher(client).publish(trajectory_msg(JOINTS, [2.0], [np.array(HOME) + 0.3]))
+
+        def judged() -> list[StateSample]:
+            """The joint states whose answer could have been read already: the readers of
+            the two topics run at their own pace, a loaded machine lets one trail."""
+            if not rec.controller_states:
+                return []
+            newest = round(rec.controller_states[-1].stamp / STEP)
+            return [s for s in rec.states if round(s.stamp / STEP) - 1 <= newest]
+
         client.wait_for(
-            lambda: len(rec.controller_states) > 1200 and len(rec.states) > 1000,
+            lambda: len(rec.controller_states) > 1200 and len(judged()) > 1000,
             90.0,
-            "1200 cycles and 1000 joint states",
+            "1200 cycles and 1000 joint states with their answers read",
         )
         answers = {round(s.stamp / STEP): s.tau for s in rec.controller_states}
         lags = []
-        for state in rec.states[-1000:]:
+        for state in judged()[-1000:]:
             k = round(state.stamp / STEP)
             lag = next(
                 (
