@@ -72,8 +72,10 @@ def assert_continuous(trace: LoopTrace, max_speed: float, what: str = "q_d") -> 
     step = np.abs(np.diff(x, axis=0)).max(axis=1)
     near = (dt > 0) & (dt <= 1.5e-3)
     # A recorder starved on a busy machine loses samples (more than half, at worst, in an
-    # overloaded run); 100 consecutive pairs still show a jump if there is one.
-    assert near.sum() >= min(100, len(dt)), f"too few consecutive samples ({near.sum()}/{len(dt)})"
+    # overloaded run: 60 of 126 pairs were left once beside a CPU hog): a third of the
+    # pairs, or 100, keeps the check from passing on next to nothing.
+    need = min(100, max(len(dt) // 3, 1))
+    assert near.sum() >= need, f"too few consecutive samples ({near.sum()}/{len(dt)})"
     rate = step[near] / dt[near]
     worst = int(np.argmax(rate))
     at = trace.t[1:][near][worst]
