@@ -29,7 +29,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from jointctl_ros.core.exceptions import StateError
-from jointctl_ros.core.lockstep import answer_tag
+from jointctl_ros.core.lockstep import answer_label
 from jointctl_ros.ros.codec import CommandEncoder, decode_joint_state
 from jointctl_ros.ros.qos import io_qos
 from jointctl_ros.ros.wait_loop import LoopThread, WaitLoop, raw_publisher
@@ -80,7 +80,7 @@ class LeanEchoNode(Node):
         n = state.position.shape[0]
         if n != self._encoder.n:  # rebuilt only when the state's size changes
             self._encoder, self._zeros = CommandEncoder(n), np.zeros(n)
-        self._publish(self._encoder.encode(self._zeros, answer_tag(state.sec, state.nanosec)))
+        self._publish(self._encoder.encode(self._zeros, answer_label(state.sec, state.nanosec)))
 
     def _failed(self, exc: BaseException) -> None:
         self.get_logger().error(f"echo loop: {exc}", throttle_duration_sec=1.0)

@@ -22,7 +22,7 @@ from std_msgs.msg import Float64MultiArray
 from bench.stats import interleaved, summary
 from jointctl_ros.core.config import load
 from jointctl_ros.core.controller import Controller
-from jointctl_ros.core.lockstep import answer_tag
+from jointctl_ros.core.lockstep import answer_label
 from jointctl_ros.core.trajectory.tolerances import Tolerances
 from jointctl_ros.ros.codec import CommandEncoder, ControllerStateEncoder, JointStateDecoder
 from jointctl_ros.ros.messages import JointStateReader, doubles
@@ -104,9 +104,9 @@ def measure(robot: str, rounds: int, calls: int = 50) -> dict[str, Any]:
         "update › monitor.check": lambda: ctl.monitor.check(ctl.e),
         "update › goal_monitor.check": lambda: ctl.goal_monitor.check(stamp[0], ctl.e, ctl.de),
         "update › law.compute_into": lambda: ctl.law.compute_into(ctl.q, ctl.dq, ctl.ref, ctl._tau),
-        "update › filter.apply": lambda: ctl.filter.apply(ctl._tau, 1e-3, out=ctl.command),
+        "update › filter.apply": lambda: ctl.filter.apply(ctl._tau, 1e-3),
         "encode command bytes with tag (codec)": lambda: encoder.encode(
-            ctl.command, answer_tag(5, 1000)
+            ctl.command, answer_label(5, 1000)
         ),
         "typed: command.data = doubles(τ)": assign_command,
         "typed: serialize command": lambda: serialize_message(command),

@@ -22,7 +22,7 @@ from bench.ros_io import config_params
 from bench.stats import interleaved, summary
 from jointctl_ros.core.config import load
 from jointctl_ros.core.controller import Controller
-from jointctl_ros.core.lockstep import answer_tag
+from jointctl_ros.core.lockstep import answer_label
 from jointctl_ros.ros.codec import (
     CommandEncoder,
     JointStateDecoder,
@@ -46,20 +46,23 @@ def _stages(robot: str) -> dict[str, Callable[[], Any]]:
     encoder = CommandEncoder(config.n)
     clock = [1.0]
 
+    decoder.decode(raw)
+    state = decoder.state.copy()
+
     def update() -> None:
         clock[0] += 1e-3
-        ctl.update(clock[0], q, zeros, 0.0, arrays_checked=True)
+        ctl.update_state(clock[0], state, 0.0)
 
-    def cycle() -> None:
-        qq, dq = decoder.decode(raw)
+    def cycle() -> None:  # the node's _cycle
+        decoder.decode(raw)
         clock[0] += 1e-3
-        tau = ctl.update(clock[0], qq, dq, 0.0, arrays_checked=True)
+        tau = ctl.update_state(clock[0], decoder.state, 0.0)
         assert tau is not None
-        encoder.encode(tau, answer_tag(decoder.sec, decoder.nanosec))
+        encoder.encode(tau, answer_label(decoder.sec, decoder.nanosec))
 
     def echo() -> None:
         state = decode_joint_state(raw)
-        encoder.encode(zeros, answer_tag(state.sec, state.nanosec))
+        encoder.encode(zeros, answer_label(state.sec, state.nanosec))
 
     stages = {
         "controller: decode": lambda: decoder.decode(raw),

@@ -40,9 +40,9 @@ from jointctl_ros.core.config import (
     load,
     usage,
 )
-from jointctl_ros.core.controller import FAULT, STALE, Controller
+from jointctl_ros.core.controller import FAULT, RUNNING, STALE, Controller
 from jointctl_ros.core.exceptions import JointCtlError, StateError, TrajectoryError
-from jointctl_ros.core.lockstep import answer_tag
+from jointctl_ros.core.lockstep import answer_label
 from jointctl_ros.core.nanoseconds import seconds_from
 from jointctl_ros.ros.codec import (
     CommandEncoder,
@@ -95,8 +95,7 @@ class JointSpaceController(Node):
         self._last_status: tuple[Any, ...] = ()
         self._last_state = ""
         self._logged_kinds: dict[str, float] = {}
-        self._cycles = CycleStats(CYCLE_BUDGET)
-        self._answers = CycleStats(CYCLE_BUDGET, name="answer")  # state taken -> command out
+        self._cycles = CycleStats(CYCLE_BUDGET, answer_times=True)
         self._gc = GcWatch()
         self.skipped_states = 0  # older states not answered because a newer one waited
 
@@ -181,47 +180,48 @@ class JointSpaceController(Node):
         ``~/lyapunov``, ``~/status``) follows it, so the driver's answer never waits for
         them and they run while the driver steps.
         """
-        start = time.perf_counter()
+        start = time.monotonic()  # also the state's arrival time, for the staleness check
         with self._lock:
-            command = self._cycle(raw)
-            if command is not None:
-                self._publish_command(command)
-                self._answers.add(time.perf_counter() - start)
-                self._after_command()
-            self._cycles.add(time.perf_counter() - start)
+            command = self._cycle(raw, start)
+            if command is None:
+                self._cycles.add(time.monotonic() - start)
+                return
+            self._publish_command(command)
+            answered = time.monotonic()
+            # The observers' share, written out here: a call more per cycle is measurable.
+            decimation = self.config.state_decimation
+            if decimation:
+                self._decimation_count += 1
+                if self._decimation_count >= decimation:
+                    self._decimation_count = 0
+                    self._publish_controller_state()
+            # Within a cycle the state leaves "running" only for a fault; any other change
+            # is made (and published) by the executor's callbacks.
+            c = self.controller
+            if (self._last_state != RUNNING or c.monitor.fault) and c.state != self._last_state:
+                self._publish_status()
+            self._cycles.add(time.monotonic() - start, answered - start)
 
     def _on_loop_start(self) -> None:
         warning = set_fifo_priority(self._priority)
         if warning:
             self.get_logger().warning(warning)
 
-    def _cycle(self, raw: bytes) -> bytes | None:
+    def _cycle(self, raw: bytes, arrival: float) -> bytes | None:
         """Decode, control, encode: the command's bytes, or None (state refused, logged)."""
         ctrl = self.controller
         dec = self._decoder
         try:
-            q, dq = dec.decode(raw)
+            dec.decode(raw)
         except StateError as exc:
             ctrl.reject_state(str(exc))
             self._reject(str(exc))
             return None
-        stamp = seconds_from(dec.sec, dec.nanosec)
-        tau = ctrl.update(stamp, q, dq, time.monotonic(), arrays_checked=True)
+        tau = ctrl.update_state(seconds_from(dec.sec, dec.nanosec), dec.state, arrival)
         if tau is None:
             self._reject(ctrl.last_rejection)
             return None
-        return self._encoder.encode(tau, answer_tag(dec.sec, dec.nanosec))
-
-    def _after_command(self) -> None:
-        """The observers' share of a cycle that published a command."""
-        decimation = self.config.state_decimation
-        if decimation:
-            self._decimation_count += 1
-            if self._decimation_count >= decimation:
-                self._decimation_count = 0
-                self._publish_controller_state()
-        if self.controller.state != self._last_state:
-            self._publish_status()
+        return self._encoder.encode(tau, answer_label(dec.sec, dec.nanosec))
 
     def _on_loop_error(self, exc: BaseException) -> None:
         # A bug, not bad input (bad input is a StateError, refused in _cycle): say so
@@ -345,7 +345,6 @@ class JointSpaceController(Node):
                 "nonfinite_torques": c.filter.nonfinite_count,
                 "skipped_states": self.skipped_states,
                 **self._cycles.report(),
-                **self._answers.report(),
                 **self._gc.report(),
             }
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]

@@ -70,6 +70,7 @@ class Controller:
         # call costs far more than its arithmetic).
         self._state = np.zeros(2 * n)
         self.q, self.dq = self._state[:n], self._state[n:]
+        self._input = np.zeros(2 * n)  # update()'s q and q̇, as update_state takes them
         self.ref, reference = Reference.contiguous(n)
         self._ref_state = reference[: 2 * n]
         self._errors = np.zeros(2 * n)
@@ -171,23 +172,38 @@ class Controller:
             q: measured positions [rad], shape (n,), in the controller's joint order.
             dq: measured velocities [rad/s], shape (n,).
             wall_time: monotonic wall time of arrival [s] (default: now), for staleness.
-            arrays_checked: q and q̇ come from a decoder that already refused a wrong
-                length and NaN/Inf (jointctl_ros.ros.codec.JointStateDecoder); only the
+            arrays_checked: q and q̇ were checked already (length, NaN/Inf); only the
                 stamp is checked here.
 
         A state that is unusable (wrong shape, NaN/Inf, stamp not after the previous) is
         rejected: no command, counted, the reason in :attr:`last_rejection`.
         """
-        try:
-            if not arrays_checked:
+        if not arrays_checked:
+            try:
                 self._check_arrays(q, dq)
-            self._check_stamp(stamp)
-        except StateError as exc:
-            self.reject_state(str(exc))
-            return None
-        dt = 0.0 if self._restart or self.last_stamp is None else stamp - self.last_stamp
-        self.q[:] = q
-        self.dq[:] = dq
+            except StateError as exc:
+                self.reject_state(str(exc))
+                return None
+        n = self.n
+        self._input[:n] = q
+        self._input[n:] = dq
+        return self.update_state(stamp, self._input, wall_time)
+
+    def update_state(
+        self, stamp: float, state: np.ndarray, wall_time: float | None = None
+    ) -> np.ndarray | None:
+        """:meth:`update` with the measured state as one checked array [q; q̇], shape (2n,),
+        as jointctl_ros.ros.codec.JointStateDecoder gives it: the node's cycle."""
+        last = self.last_stamp
+        # The steady case in one comparison; anything else goes to the check that names it.
+        if self._restart or last is None or not last < stamp < math.inf:
+            try:
+                self._check_stamp(stamp)
+            except StateError as exc:
+                self.reject_state(str(exc))
+                return None
+        dt = 0.0 if self._restart or last is None else stamp - last
+        self._state[...] = state
         if self._restart:
             self._start_holding()
         ref = self.sampler.sample(stamp, self.ref)
@@ -209,7 +225,8 @@ class Controller:
                         ref = self.sampler.sample(stamp, self.ref)
                         np.subtract(self._ref_state, self._state, out=self._errors)
             self.law.compute_into(self.q, self.dq, ref, tau, self._errors)
-        self.filter.apply(tau, dt, out=self.command)
+        # The filter's own buffer: its last command, which is this cycle's.
+        self.command = self.filter.apply(tau, dt)
         self.last_stamp = stamp
         self._last_wall = time.monotonic() if wall_time is None else wall_time
         self.commands += 1

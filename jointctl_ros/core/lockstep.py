@@ -13,11 +13,18 @@ from __future__ import annotations
 from jointctl_ros.core.nanoseconds import seconds_from
 
 PREFIX = "answers:"
+_PREFIX_BYTES = PREFIX.encode()
+
+
+def answer_label(sec: int, nanosec: int) -> bytes:
+    """The label naming the joint state (by its header stamp) that a command answers, as
+    the UTF-8 bytes a command encoder writes (no str built and encoded per cycle)."""
+    return b"%s%d.%09d" % (_PREFIX_BYTES, sec, nanosec)
 
 
 def answer_tag(sec: int, nanosec: int) -> str:
-    """Label naming the joint state (by its header stamp) that a command answers."""
-    return f"{PREFIX}{sec}.{nanosec:09d}"
+    """:func:`answer_label` as text, as a decoded command's label reads."""
+    return answer_label(sec, nanosec).decode()
 
 
 def answered_stamp(label: str) -> float | None:

@@ -19,20 +19,21 @@ import numpy.typing as npt
 from jointctl_ros.core.exceptions import StateError
 from jointctl_ros.core.gains import joint_vector
 
-_add = np.add.reduce
+_dot = np.vdot
 _max = np.maximum.reduce
-# all_finite is one sum; over a mix of +inf and -inf (or huge values) numpy warns before
-# the StateError that names the joint: the warning adds nothing, so it is off here.
+# The per-entry searches after a failed all_finite compare NaN and Inf; numpy's warnings
+# there come before the StateError that names the joint and add nothing, so they are off.
 warnings.filterwarnings(
     "ignore", "(invalid value|overflow) encountered", RuntimeWarning, re.escape(__name__)
 )
 
 
 def all_finite(values: np.ndarray) -> bool:
-    """True if no entry is NaN or Inf, decided by one reduction: a sum is finite only if
-    every entry is. False also for finite values whose sum overflows, so a caller that
+    """True if no entry is NaN or Inf, decided by one dot product: a sum of squares is
+    finite only if every entry is (and a BLAS dot costs less than a numpy reduction).
+    False also for finite entries beyond ~1e154, whose squares overflow, so a caller that
     gets False runs the exact per-entry search (:func:`check_finite`) before refusing."""
-    return math.isfinite(_add(values))
+    return math.isfinite(_dot(values, values))
 
 
 def check_finite(field: str, values: np.ndarray, joint_names: Sequence[str]) -> None:
@@ -79,7 +80,8 @@ class TorqueFilter:
         self._step = np.zeros(n)  # rate bound per step [Nm], for Δt = self._dt_key
         self._dt_key: float | None = None
         self._lo, self._hi = np.empty(n), np.empty(n)
-        self._raw = np.zeros(n)  # the last input (non-finite entries replaced)
+        self._raw_copy = np.zeros(n)
+        self._raw = self._raw_copy  # the last input (non-finite entries replaced)
         self._applied = self._rate_applied = False
         #: counter for diagnostics
         self.nonfinite_count = 0
@@ -115,25 +117,31 @@ class TorqueFilter:
             self._has_last = True
 
     def apply(self, tau: np.ndarray, dt: float, out: np.ndarray | None = None) -> np.ndarray:
-        """Return the safe torque for this step [Nm], shape (n,); ``out`` may alias ``tau``.
+        """Return the safe torque for this step [Nm], shape (n,).
 
         Args:
-            tau: the law's torque, shape (n,).
+            tau: the law's torque, shape (n,). Kept by reference for :attr:`clamped` and
+                :attr:`rate_limited` (no copy per cycle): a caller that reuses its buffer
+                reads those flags before it writes the next torque there.
             dt: time since the previous command [s]; non-finite or negative counts as 0.
+            out: where to copy the result (may alias ``tau``). Without it the result is the
+                filter's own buffer, overwritten by the next call.
         """
-        if out is None:
-            out = np.empty(self.n)
         if not all_finite(tau):
             finite = np.isfinite(tau)
             if not finite.all():
                 self.nonfinite_count += 1
                 tau = np.where(finite, tau, self._last)
-        self._raw[...] = tau
+        last = self._last
+        if out is None and tau is not last:
+            self._raw = tau
+        else:  # the result lands in tau's buffer: keep a copy of the input
+            self._raw = self._raw_copy
+            self._raw_copy[...] = tau
         # Clamping to the effort limits and then to the rate window around the last
         # command is one clamp to their intersection, which is never empty: the last
         # command lies in both (reset() clamps it into new limits). Bare ufuncs, not
         # np.clip, whose Python-level wrapper costs more than the arithmetic here.
-        lo, hi = self._lo, self._hi
         self._rate_applied = self._has_last
         if self._has_last:
             if dt != self._dt_key:  # Δt is constant in a steady loop (NaN never matches)
@@ -144,15 +152,16 @@ class TorqueFilter:
                 else:
                     # inf * 0 would be nan: a disabled limit stays disabled at Δt = 0.
                     np.copyto(self._step, np.where(np.isinf(self.max_torque_rate), np.inf, 0.0))
-            last, step = self._last, self._step
+            lo, hi, step = self._lo, self._hi, self._step
             np.maximum(np.subtract(last, step, out=lo), self._neg_limit, out=lo)
             np.minimum(np.add(last, step, out=hi), self.effort_limit, out=hi)
         else:
-            lo[...] = self._neg_limit
-            hi[...] = self.effort_limit
-        np.minimum(np.maximum(tau, lo, out=out), hi, out=out)
-        self._last[...] = out
+            lo, hi = self._neg_limit, self.effort_limit
+        np.minimum(np.maximum(tau, lo, out=last), hi, out=last)
         self._has_last = self._applied = True
+        if out is None:
+            return last
+        out[...] = last
         return out
 
 
@@ -167,6 +176,11 @@ class TrackingMonitor:
         self.max_error = joint_vector(
             "max_tracking_error", max_tracking_error, len(self.joint_names), allow_inf=True
         )
+        # e ⊙ (1 / limit): |e_i| ≤ limit_i for all i when its squares sum to ≤ 1 (a
+        # sufficient test, one dot product, the steady case); else the exact test.
+        with np.errstate(divide="ignore"):
+            self._inverse = np.where(np.isinf(self.max_error), 0.0, 1.0 / self.max_error)
+        self._scaled = np.zeros(len(self.joint_names))
         self._excess = np.zeros(len(self.joint_names))
         self.fault = False
         self.reason = ""
@@ -177,18 +191,23 @@ class TrackingMonitor:
         Non-finite errors trip the fault too.
         """
         if not self.fault:
-            # max_i(|e_i| − limit_i) ≤ 0 in three calls without temporaries; a NaN
-            # propagates through every step and fails the comparison.
-            excess = self._excess
-            np.subtract(np.abs(error, out=excess), self.max_error, out=excess)
-            if not _max(excess) <= 0.0:
-                i = int(np.flatnonzero(~(excess <= 0.0))[0])  # the first culprit, NaN too
-                self.fault = True
-                self.reason = (
-                    f"tracking error of joint {self.joint_names[i]!r} is {error[i]:.4g} rad, "
-                    f"beyond max_tracking_error {self.max_error[i]:.4g} rad"
-                )
+            scaled = np.multiply(error, self._inverse, out=self._scaled)
+            if not _dot(scaled, scaled) <= 1.0:  # NaN fails this too
+                self._check_exactly(error)
         return self.fault
+
+    def _check_exactly(self, error: np.ndarray) -> None:
+        # max_i(|e_i| − limit_i) ≤ 0 without temporaries; a NaN propagates through every
+        # step and fails the comparison.
+        excess = self._excess
+        np.subtract(np.abs(error, out=excess), self.max_error, out=excess)
+        if not _max(excess) <= 0.0:
+            i = int(np.flatnonzero(~(excess <= 0.0))[0])  # the first culprit, NaN too
+            self.fault = True
+            self.reason = (
+                f"tracking error of joint {self.joint_names[i]!r} is {error[i]:.4g} rad, "
+                f"beyond max_tracking_error {self.max_error[i]:.4g} rad"
+            )
 
     def clear(self) -> None:
         self.fault = False

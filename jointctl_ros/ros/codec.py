@@ -34,6 +34,7 @@ _STAMP = struct.Struct("<iI")
 _F64 = struct.Struct("<d")
 _DIM_TAIL = struct.Struct("<II")
 _ZEROS = bytes(8)
+_frombuffer = np.frombuffer
 
 
 def _pad(offset: int, alignment: int) -> int:
@@ -263,7 +264,23 @@ class _Layout(NamedTuple):
     count_at: tuple[int, ...]  # position, velocity, effort counts
     counts: tuple[bytes, bytes, bytes]
     position_at: int
-    take: np.ndarray  # indices into the position..velocity span, controller order
+    span: int  # doubles from the first position to the last velocity
+    take: np.ndarray  # indices into that span, controller order
+
+
+def _fits(raw: bytes, lay: _Layout) -> bool:
+    """Whether ``raw`` has the layout ``lay``: the same size and frame_id length (so every
+    offset is the cached one), and, byte for byte, what can still differ: the names, the
+    three counts, the encapsulation."""
+    return (
+        len(raw) == lay.size
+        and raw.startswith(lay.frame, 12)
+        and raw.startswith(lay.block, lay.block_at)
+        and raw.startswith(lay.counts[0], lay.count_at[0])
+        and raw.startswith(lay.counts[1], lay.count_at[1])
+        and raw.startswith(lay.counts[2], lay.count_at[2])
+        and raw[:2] in _LE_ENCAPSULATIONS
+    )
 
 
 class JointStateDecoder:
@@ -283,23 +300,37 @@ class JointStateDecoder:
         self._block = b""  # the name sequence (count and strings) the index was built for
         self._count = 0
         self._index = np.zeros(n, dtype=np.intp)
-        # q and q̇ are the halves of one buffer: one take fills both (see _fast).
-        self._qdq = np.zeros(2 * n)
-        self.q, self.dq = self._qdq[:n], self._qdq[n:]
+        #: [q; q̇], shape (2n,): one take fills both halves (see decode)
+        self.state = np.zeros(2 * n)
+        self.q, self.dq = self.state[:n], self.state[n:]
         self._layout: _Layout | None = None
         self.sec = 0
         self.nanosec = 0
 
     def decode(self, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
-        """Fill and return (q, q̇), shape (n,) each (reused buffers); stamp in sec/nanosec.
+        """Fill and return (q, q̇), shape (n,) each (reused buffers, the halves of
+        :attr:`state`); the stamp in :attr:`sec` / :attr:`nanosec`.
 
         Raises:
             StateError: malformed bytes, a controlled joint missing, a name twice, a field
                 of the wrong length or a value NaN/Inf; the message says which.
         """
-        fast = self._fast(raw)
-        if fast is not None:
-            return fast
+        # The steady case in a few calls: the cached layout fits (or is learned from this
+        # message), all finite. Anything else, or any doubt, goes to the field-by-field
+        # path, which gives the answer or the precise error.
+        lay = self._layout
+        if lay is None or not _fits(raw, lay):
+            lay = self._locate(raw)
+        if lay is not None and _fits(raw, lay):
+            # position, 8 bytes (velocity's count and padding), velocity: one view, one take.
+            _frombuffer(raw, "<f8", lay.span, lay.position_at).take(lay.take, out=self.state)
+            if all_finite(self.state):
+                self.sec, self.nanosec = _STAMP.unpack_from(raw, 4)
+                return self.q, self.dq
+        return self._decode_fields(raw)
+
+    def _decode_fields(self, raw: bytes) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`decode` field by field, every check with its own message."""
         r = _open(raw, "joint_states")
         self.sec, self.nanosec = r.stamp("header.stamp")
         r.string("header.frame_id")
@@ -326,38 +357,9 @@ class JointStateDecoder:
             )
         np.take(position, self._index, out=self.q)
         np.take(velocity, self._index, out=self.dq)
-        if not all_finite(self._qdq):
+        if not all_finite(self.state):
             check_finite_state(self.joint_names, self.q, self.dq)
         self._layout = None  # the fast path re-learns the layout from the next message
-        return self.q, self.dq
-
-    def _fast(self, raw: bytes) -> tuple[np.ndarray, np.ndarray] | None:
-        """The steady case in a few calls: known names, lengths right, all finite.
-
-        None for anything else (or any doubt); :meth:`decode`'s checked path then gives
-        the answer or the precise error.
-        """
-        lay = self._layout
-        if lay is None or len(raw) != lay.size or not raw.startswith(lay.frame, 12):
-            lay = self._locate(raw)
-            if lay is None:
-                return None
-        # Same size and frame_id length: every offset is the cached one; what can still
-        # differ is checked byte for byte (names, the three counts).
-        if not (
-            raw.startswith(lay.block, lay.block_at)
-            and raw.startswith(lay.counts[0], lay.count_at[0])
-            and raw.startswith(lay.counts[1], lay.count_at[1])
-            and raw.startswith(lay.counts[2], lay.count_at[2])
-            and raw[:2] in _LE_ENCAPSULATIONS
-        ):
-            return None
-        # position, 8 bytes (velocity's count and padding), velocity: one view, one take.
-        span = np.frombuffer(raw, "<f8", 2 * self._count + 1, lay.position_at)
-        np.take(span, lay.take, out=self._qdq)
-        if not all_finite(self._qdq):
-            return None
-        self.sec, self.nanosec = _STAMP.unpack_from(raw, 4)
         return self.q, self.dq
 
     def _locate(self, raw: bytes) -> _Layout | None:
@@ -394,7 +396,7 @@ class JointStateDecoder:
         counts = (expected, expected, raw[count_at[2] : count_at[2] + 4])
         take = np.concatenate([self._index, self._index + count + 1])
         self._layout = _Layout(
-            len(raw), frame, block, start, tuple(count_at), counts, position_at, take
+            len(raw), frame, block, start, tuple(count_at), counts, position_at, 2 * count + 1, take
         )
         return self._layout
 
@@ -473,16 +475,25 @@ class CommandEncoder:
     def __init__(self, n: int) -> None:
         self.n = n
         self._tail = _DIM_TAIL.pack(n, n) + _U32.pack(0) + _U32.pack(n)
+        # label length -> (the bytes before the label's text, the bytes after it up to
+        # the data): the label changes every cycle, its length almost never.
+        self._frames: dict[int, tuple[bytes, bytes]] = {}
 
-    def encode(self, tau: np.ndarray, label: str) -> bytes:
-        text = label.encode("utf-8") + b"\x00"
-        head = ENCAPSULATION + b"\x01\x00\x00\x00" + _U32.pack(len(text)) + text
-        pad4 = _pad(len(head), 4)
-        offset = len(head) + pad4 + len(self._tail)
+    def encode(self, tau: np.ndarray, label: str | bytes) -> bytes:
+        """The command ``tau`` (shape (n,)) labelled ``label`` (text, or its UTF-8 bytes)."""
+        text = label if isinstance(label, bytes) else label.encode("utf-8")
+        frame = self._frames.get(len(text))
+        if frame is None:
+            frame = self._frames[len(text)] = self._frame(len(text))
+        return b"".join((frame[0], text, frame[1], tau.tobytes()))
+
+    def _frame(self, size: int) -> tuple[bytes, bytes]:
+        before = ENCAPSULATION + b"\x01\x00\x00\x00" + _U32.pack(size + 1)
+        offset = len(before) + size + 1  # the text and its NUL
+        pad4 = _pad(offset, 4)
+        offset += pad4 + len(self._tail)
         pad8 = _pad(offset, 8) if self.n else 0
-        return b"".join(
-            (head, _ZEROS[:pad4], self._tail, _ZEROS[:pad8], tau.tobytes() if self.n else b"")
-        )
+        return before, b"\x00" + bytes(pad4) + self._tail + bytes(pad8)
 
 
 class CommandDecoder:

@@ -6,8 +6,10 @@ No rclpy here: the nodes report these figures in ``/diagnostics``.
 from __future__ import annotations
 
 import gc
+import math
 import os
 import time
+from array import array
 from typing import Any
 
 import numpy as np
@@ -19,20 +21,27 @@ class CycleStats:
     Args:
         budget: a cycle longer than this [s] is an overrun.
         capacity: cycles held per period (older ones are overwritten, still counted).
-        name: the first word of the report's keys (``cycle_time_median_us``, ...).
+        answer_times: also keep, per cycle, the time to its answer (a controller's state
+            taken -> command published; NaN for a cycle without one), reported as
+            ``answer_time_*``.
     """
 
-    def __init__(self, budget: float, capacity: int = 8192, name: str = "cycle") -> None:
+    def __init__(self, budget: float, capacity: int = 8192, answer_times: bool = False) -> None:
         self.budget = budget
-        self.name = name
-        self._ring = np.zeros(capacity)
+        # array, not numpy: storing one float is a plain C store, no numpy scalar machinery.
+        self._ring = array("d", bytes(8 * capacity))
+        self._answers = array("d", bytes(8 * capacity)) if answer_times else None
         self._capacity = capacity
         self._count = 0  # cycles in this period
         self._overruns = 0
         self._max = 0.0
 
-    def add(self, seconds: float) -> None:
-        self._ring[self._count % self._capacity] = seconds
+    def add(self, seconds: float, answer: float = math.nan) -> None:
+        """One cycle of ``seconds``; ``answer`` [s] is its answer time (with answer_times)."""
+        i = self._count % self._capacity
+        self._ring[i] = seconds
+        if self._answers is not None:
+            self._answers[i] = answer
         self._count += 1
         if seconds > self._max:
             self._max = seconds
@@ -44,21 +53,34 @@ class CycleStats:
     def report(self) -> dict[str, Any]:
         """Median, p99, max [µs] and overruns of the cycles since the last report; resets."""
         count = self._count
-        held = self._ring[: min(count, self._capacity)]
-        name = self.name
-        out: dict[str, Any] = {
-            f"{name}s_in_period": count,
-            f"{name}_time_median_us": round(1e6 * float(np.median(held)), 1) if count else 0.0,
-            f"{name}_time_p99_us": (
-                round(1e6 * float(np.percentile(held, 99)), 1) if count else 0.0
-            ),
-            f"{name}_time_max_us": round(1e6 * self._max, 1),
-            f"{name}_overruns": self._overruns,
-            f"{name}_budget_us": round(1e6 * self.budget, 1),
-        }
+        held = min(count, self._capacity)
+        out = self._summary("cycle", count, np.frombuffer(self._ring, count=held))
+        out["cycle_time_max_us"] = round(1e6 * self._max, 1)
+        out["cycle_overruns"] = self._overruns
+        if self._answers is not None:
+            answers = np.frombuffer(self._answers, count=held)
+            answers = answers[np.isfinite(answers)]
+            # Of the held cycles (all of them, up to `capacity` a period): the cycle's
+            # max and overruns are kept per cycle, these only at report time.
+            out.update(self._summary("answer", answers.shape[0], answers))
+            some = answers.shape[0] > 0
+            out["answer_time_max_us"] = round(1e6 * float(answers.max()), 1) if some else 0.0
+            out["answer_overruns"] = int(np.count_nonzero(answers > self.budget))
         self._count = self._overruns = 0
         self._max = 0.0
         return out
+
+    def _summary(self, name: str, count: int, seconds: np.ndarray) -> dict[str, Any]:
+        """``<name>s_in_period``, median and p99 [µs] of ``seconds`` (0 when empty), budget."""
+        some = seconds.shape[0] > 0
+        return {
+            f"{name}s_in_period": count,
+            f"{name}_time_median_us": round(1e6 * float(np.median(seconds)), 1) if some else 0.0,
+            f"{name}_time_p99_us": (
+                round(1e6 * float(np.percentile(seconds, 99)), 1) if some else 0.0
+            ),
+            f"{name}_budget_us": round(1e6 * self.budget, 1),
+        }
 
 
 class GcWatch:

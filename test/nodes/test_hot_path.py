@@ -76,14 +76,16 @@ def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F
     log: list[tuple[str, Any]] = []  # appended under the node's lock, in applied order
     ctl = node.controller
     first_config = node.config
-    update, apply_config, set_trajectory = ctl.update, ctl.apply_config, ctl.set_trajectory
+    update_state, apply_config, set_trajectory = (
+        ctl.update_state,
+        ctl.apply_config,
+        ctl.set_trajectory,
+    )
 
-    def logged_update(
-        stamp: float, q: Any, dq: Any, wall: float | None = None, arrays_checked: bool = False
-    ) -> Any:
-        # The offline replay below runs every check (arrays_checked False).
-        log.append(("update", (stamp, q.copy(), dq.copy(), wall)))
-        return update(stamp, q, dq, wall, arrays_checked)
+    def logged_update(stamp: float, state: Any, wall: float | None = None) -> Any:
+        # The offline replay below runs update(), with every check.
+        log.append(("update", (stamp, state[:N].copy(), state[N:].copy(), wall)))
+        return update_state(stamp, state, wall)
 
     def logged_apply(config: Any) -> None:
         log.append(("config", config))
@@ -93,7 +95,7 @@ def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F
         log.append(("goal", (traj, tolerances)))
         return set_trajectory(traj, now, tolerances)
 
-    ctl.update = logged_update  # type: ignore[method-assign,assignment]
+    ctl.update_state = logged_update  # type: ignore[method-assign,assignment]
     ctl.apply_config = logged_apply  # type: ignore[method-assign]
     ctl.set_trajectory = logged_trajectory  # type: ignore[method-assign]
     sent: list[bytes] = []

@@ -18,7 +18,7 @@ class ControlLaw(ABC):
 
     Subclasses set :attr:`name` and :attr:`parameters` (the gain names, each with its
     default and a description) and implement :meth:`_set_gains`, :meth:`gains` and
-    :meth:`_torque`; :meth:`compute_into` weighs the errors for them.
+    :meth:`compute_into` (or inherit it from a family such as :class:`AccelerationLaw`).
 
     ``gravity_compensated_by_driver``: real Franka and KUKA drivers add g(q) themselves;
     then the law leaves g(q) out of τ.
@@ -68,6 +68,7 @@ class ControlLaw(ABC):
     def gains(self) -> dict[str, np.ndarray]:
         """The gains in force, by name, each of shape (n,)."""
 
+    @abstractmethod
     def compute_into(
         self,
         q: np.ndarray,
@@ -79,15 +80,12 @@ class ControlLaw(ABC):
         """Write τ [Nm] (shape (n,)) into ``out`` and return it.
 
         ``errors``: [q_d − q; q̇_d − q̇], shape (2n,), when the caller has computed them
-        already (the controller has, for its tracking monitor); else computed here.
+        already (the controller has, for its tracking monitor); else computed here
+        (:meth:`_errors_of`). A law scales them by ``_gain_rows`` into ``_err``, whose
+        halves ``_e`` = G_P e and ``_de`` = G_D ė it then combines: written out in each law
+        rather than split into helpers, as every call costs the loop more than the
+        arithmetic of 7 joints.
         """
-        self._weighted_errors(q, dq, ref, errors)
-        return self._torque(q, dq, ref, out)
-
-    @abstractmethod
-    def _torque(self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray) -> np.ndarray:
-        """τ into ``out`` from q, q̇, the reference and the weighted errors in ``_e``
-        (G_P e) and ``_de`` (G_D ė); returns ``out``."""
 
     def compute(self, q: np.ndarray, dq: np.ndarray, ref: Reference) -> np.ndarray:
         """τ [Nm], shape (n,), for measured q [rad], q̇ [rad/s] and the reference."""
@@ -98,16 +96,11 @@ class ControlLaw(ABC):
     def _param(self, gain: str) -> str:
         return f"{self.name}.{gain}"
 
-    def _weighted_errors(
-        self, q: np.ndarray, dq: np.ndarray, ref: Reference, errors: np.ndarray | None
-    ) -> None:
-        """``_e`` = G_P (q_d − q) and ``_de`` = G_D (q̇_d − q̇), with [G_P; G_D] in
-        ``_gain_rows`` (set by :meth:`_set_gains`); ``errors`` as in :meth:`compute_into`."""
-        if errors is None:
-            subtract(ref.q, q, self._e)
-            subtract(ref.dq, dq, self._de)
-            errors = self._err
-        multiply(errors, self._gain_rows, self._err)
+    def _errors_of(self, q: np.ndarray, dq: np.ndarray, ref: Reference) -> np.ndarray:
+        """[q_d − q; q̇_d − q̇] in ``_err``, for a caller that did not give them."""
+        subtract(ref.q, q, self._e)
+        subtract(ref.dq, dq, self._de)
+        return self._err
 
 
 class AccelerationLaw(ControlLaw):
@@ -117,7 +110,17 @@ class AccelerationLaw(ControlLaw):
     item 5): a subclass only validates its gains into ``_gain_rows`` = [G_P; G_D].
     """
 
-    def _torque(self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray) -> np.ndarray:
+    def compute_into(
+        self,
+        q: np.ndarray,
+        dq: np.ndarray,
+        ref: Reference,
+        out: np.ndarray,
+        errors: np.ndarray | None = None,
+    ) -> np.ndarray:
+        if errors is None:
+            errors = self._errors_of(q, dq, ref)
+        multiply(errors, self._gain_rows, self._err)
         y = self._y
         add(self._e, self._de, y)
         add(y, ref.ddq, y)

@@ -87,6 +87,9 @@ class TrajectorySampler:
         self._coeffs = np.zeros((0, 6, 3, n))
         self._final: np.ndarray | None = None  # held after the end; None = no reference yet
         self._work = np.zeros((3, n))
+        # The Reference last given the rest values (_final, 0, 0) since the motion last
+        # changed: sampling into it again at rest writes nothing (the steady hold).
+        self._at_rest_in: Reference | None = None
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -252,6 +255,7 @@ class TrajectorySampler:
             kind,
         )
         self._times, self._coeffs, self._final = times, coeffs, knots[-1].q.copy()
+        self._at_rest_in = None
 
     def hold(self, q: npt.ArrayLike) -> None:
         """Stop any trajectory and hold ``q``, shape (n,) [rad], at rest."""
@@ -260,6 +264,7 @@ class TrajectorySampler:
             raise TrajectoryError(f"hold position must be finite, got {q_arr}")
         self._times, self._coeffs = [], self._coeffs[:0]
         self._final = q_arr
+        self._at_rest_in = None
 
     def hold_current(self, now: float) -> None:
         """Stop any trajectory and hold the reference position sampled at ``now`` [s]."""
@@ -270,15 +275,19 @@ class TrajectorySampler:
     def sample(self, now: float, out: Reference) -> Reference:
         """Write q_d [rad], q̇_d [rad/s], q̈_d [rad/s²] at ``now`` [s] into ``out``, shape (n,).
 
-        Times before the trajectory was set are clamped to its start.
+        Times before the trajectory was set are clamped to its start. At rest (holding, or
+        past the end) ``out`` is written once: sampling into the same ``out`` again writes
+        nothing until the motion changes, so only the sampler may write ``out``'s arrays.
         """
-        if self._final is None:
-            raise TrajectoryError("no reference yet: call hold() or set_trajectory() first")
         times = self._times
         if not times or now > times[-1]:
-            out.q[:] = self._final
-            out.dq.fill(0.0)
-            out.ddq.fill(0.0)
+            if out is not self._at_rest_in:
+                if self._final is None:
+                    raise TrajectoryError("no reference yet: call hold() or set_trajectory() first")
+                out.q[:] = self._final
+                out.dq.fill(0.0)
+                out.ddq.fill(0.0)
+                self._at_rest_in = out
             return out
         k = min(max(bisect_right(times, now) - 1, 0), len(times) - 2)
         work = evaluate(self._coeffs[k], max(now - times[k], 0.0), self._work)
