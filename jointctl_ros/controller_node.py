@@ -63,11 +63,10 @@ _LEVELS = {
     "stale": DiagnosticStatus.WARN,
     "fault": DiagnosticStatus.ERROR,
 }
-STALE_CHECK_PERIOD = 0.05  # [s] wall clock
+STALE_CHECK_PERIOD = 0.05  # [s] wall clock; also the loop's longest wait
 STATUS_PERIOD = 1.0  # [s] wall clock; also the diagnostics period
 LOG_THROTTLE = 2.0  # [s] between repeats of the same kind of rejection
 CYCLE_BUDGET = 0.001  # [s] a cycle longer than one 1 kHz period counts as an overrun
-WAIT_TIMEOUT = 0.5  # [s] the loop wakes at least this often (shutdown is signalled anyway)
 
 
 class JointSpaceController(Node):
@@ -92,6 +91,7 @@ class JointSpaceController(Node):
         self._encoder = CommandEncoder(cfg.n)
         self._state_encoder = ControllerStateEncoder(cfg.joints)
         self._decimation_count = 0
+        self._next_stale_check = 0.0  # [s] monotonic
         self._last_status: tuple[Any, ...] = ()
         self._last_state = ""
         self._logged_kinds: dict[str, float] = {}
@@ -115,9 +115,9 @@ class JointSpaceController(Node):
         self.trajectory_action = TrajectoryAction(
             self, self.controller, cfg.action_monitor_rate, self._publish_status, self._lock
         )
-        # Staleness and status are judged on the wall clock, whatever the node's ROS time.
+        # Status (like staleness, in the loop) is judged on the wall clock, whatever the
+        # node's ROS time.
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(STALE_CHECK_PERIOD, self._on_stale_check, clock=wall)
         self.create_timer(STATUS_PERIOD, self._on_status_timer, clock=wall)
         # Registered after declaring, so the declarations themselves are not "changes".
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -165,16 +165,28 @@ class JointSpaceController(Node):
 
     # ------------------------------------------------------------------ cycle
     def _serve(self, loop: WaitLoop) -> None:
-        """One turn of the loop thread: wait, answer the newest waiting state."""
-        if not loop.wait(WAIT_TIMEOUT):
-            return
-        raw, skipped = loop.take_newest()
-        if raw is not None:
-            self.skipped_states += skipped
-            self.handle_state(raw)
+        """One turn of the loop thread: wait, answer the newest waiting state.
 
-    def handle_state(self, raw: bytes) -> None:
-        """One cycle on a serialized joint state: at most one command published.
+        Staleness is judged here too, on the wall clock: when no state came for a check
+        period, and every check period while states come but are refused (an accepted
+        state is fresh by definition). No executor timer: its wake-ups would compete
+        with this loop for the GIL.
+        """
+        if loop.wait(STALE_CHECK_PERIOD):
+            raw, skipped = loop.take_newest()
+            if raw is None:
+                return
+            self.skipped_states += skipped
+            if self.handle_state(raw):
+                return
+        now = time.monotonic()
+        if now >= self._next_stale_check:
+            self._next_stale_check = now + STALE_CHECK_PERIOD
+            self._check_stale()
+
+    def handle_state(self, raw: bytes) -> bool:
+        """One cycle on a serialized joint state: at most one command published; True if
+        one was.
 
         The command goes out first; what only observers read (``~/controller_state``,
         ``~/lyapunov``, ``~/status``) follows it, so the driver's answer never waits for
@@ -185,7 +197,7 @@ class JointSpaceController(Node):
             command = self._cycle(raw, start)
             if command is None:
                 self._cycles.add(time.monotonic() - start)
-                return
+                return False
             self._publish_command(command)
             answered = time.monotonic()
             # The observers' share, written out here: a call more per cycle is measurable.
@@ -201,6 +213,7 @@ class JointSpaceController(Node):
             if (self._last_state != RUNNING or c.monitor.fault) and c.state != self._last_state:
                 self._publish_status()
             self._cycles.add(time.monotonic() - start, answered - start)
+        return True
 
     def _on_loop_start(self) -> None:
         warning = set_fifo_priority(self._priority)
@@ -272,6 +285,7 @@ class JointSpaceController(Node):
             self._log_throttled(f"trajectory rejected, motion unchanged: {exc}")
             self._publish_status()
             return
+        self.trajectory_action.watch()  # reports the goal's end in ~/status
         end = self.controller.sampler.end_time
         # Debug, not info: a flood of goals must not spend the executor on logging.
         self.get_logger().debug(
@@ -292,7 +306,7 @@ class JointSpaceController(Node):
         return response
 
     # ------------------------------------------------------------------ timers
-    def _on_stale_check(self) -> None:
+    def _check_stale(self) -> None:
         with self._lock:
             stale = self.controller.check_stale()
         if stale:

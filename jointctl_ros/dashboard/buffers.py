@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from jointctl_ros.core.safety import all_finite
+
 
 class PlotBuffer:
     """The last ``window`` seconds of ``n_series`` signals sampled at common times.
@@ -55,7 +57,9 @@ class PlotBuffer:
         row = np.asarray(values, dtype=float)
         if row.shape != (self.n_series,):
             raise ValueError(f"expected {self.n_series} values, got shape {row.shape}")
-        self._y[i] = np.where(np.isfinite(row), row, np.nan)
+        self._y[i] = row
+        if not all_finite(row):
+            self._y[i][~np.isfinite(row)] = np.nan
         if self._count < capacity:
             self._count += 1
         else:

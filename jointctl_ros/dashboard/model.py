@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from jointctl_ros.dashboard.buffers import PlotBuffer
 
@@ -76,17 +77,18 @@ class DashboardModel:
         self,
         t: float,
         joints: Sequence[str],
-        q_d: Sequence[float],
-        q: Sequence[float],
-        e: Sequence[float],
-        tau: Sequence[float],
+        q_d: npt.ArrayLike,
+        q: npt.ArrayLike,
+        e: npt.ArrayLike,
+        tau: npt.ArrayLike,
     ) -> None:
         with self._lock:
             if tuple(joints) != self._joints:
                 self._reshape(joints)
             self._t = t
-            self._q_d, self._q = np.array(q_d, dtype=float), np.array(q, dtype=float)
-            self._e, self._tau = np.array(e, dtype=float), np.array(tau, dtype=float)
+            # No copies: the arrays are only read (a decoder's are read-only views).
+            self._q_d, self._q = np.asarray(q_d, dtype=float), np.asarray(q, dtype=float)
+            self._e, self._tau = np.asarray(e, dtype=float), np.asarray(tau, dtype=float)
             self.error.append(t, self._e)
             if self._limits is not None and len(self._tau) == len(self._limits):
                 self.torque.append(t, self._tau / self._limits)

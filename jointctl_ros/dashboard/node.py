@@ -35,14 +35,15 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.nanoseconds import seconds_from
 from jointctl_ros.core.param_types import ParamSpec, typed
 from jointctl_ros.dashboard import meshes
 from jointctl_ros.dashboard.buffers import per_joint
 from jointctl_ros.dashboard.model import DashboardModel
 from jointctl_ros.dashboard.page import DashboardPage, RobotInfo, gains_from_parameters
+from jointctl_ros.ros.codec import ControllerStateDecoder, ControllerStateFields, decode_float64
 from jointctl_ros.ros.qos import LATCHED
 from jointctl_ros.ros.runner import declare_from_table, run_node
-from jointctl_ros.ros.stamps import seconds_of
 from jointctl_ros.ros.wait_loop import callback_reader
 
 NODE_NAME = "dashboard"
@@ -164,8 +165,9 @@ class Dashboard(Node):
         self._traj_pub = self.create_publisher(JointTrajectory, f"{ctl}/joint_trajectory", 10)
         self._wrench_pub = self.create_publisher(WrenchStamped, f"{bridge}/apply_wrench", 10)
         # The per-cycle streams are read in threads of their own (lean readers: one wait
-        # set each, the bytes deserialized there), not through the executor, whose wake-up
-        # per message would cost the shared cores more than the message itself.
+        # set each, the bytes decoded there by the codec), not through the executor, whose
+        # wake-up per message would cost the shared cores more than the message itself; a
+        # typed deserialization of controller_state alone costs ~75 µs.
         self._readers = [
             callback_reader(
                 self,
@@ -174,9 +176,16 @@ class Dashboard(Node):
                 WATCH,
                 self._on_controller_state,
                 self._reader_failed,
+                ControllerStateDecoder().decode,
             ),
             callback_reader(
-                self, Float64, f"{ctl}/lyapunov", WATCH, self._on_lyapunov, self._reader_failed
+                self,
+                Float64,
+                f"{ctl}/lyapunov",
+                WATCH,
+                self.model.on_lyapunov,
+                self._reader_failed,
+                decode_float64,
             ),
         ]
         self.create_subscription(String, f"{ctl}/status", self._on_status, LATCHED)
@@ -214,19 +223,15 @@ class Dashboard(Node):
             )
 
     # ------------------------------------------------------------------ topics
-    def _on_controller_state(self, msg: JointTrajectoryControllerState) -> None:
-        t = seconds_of(msg.header.stamp)
+    def _on_controller_state(self, msg: ControllerStateFields) -> None:
+        t = seconds_from(msg.sec, msg.nanosec)
+        q = msg.feedback[0]
         self.model.on_controller_state(
-            t,
-            msg.joint_names,
-            msg.reference.positions,
-            msg.feedback.positions,
-            msg.error.positions,
-            msg.output.effort,
+            t, msg.joint_names, msg.reference[0], q, msg.error[0], msg.effort
         )
         self._latest_t = t
         if self._first_q is None:
-            self._first_q = list(msg.feedback.positions)
+            self._first_q = q.tolist()
         push = self._push
         if push is not None:
             if push.sim_end is None:  # pushed before any state: this one starts the clock
@@ -239,9 +244,6 @@ class Dashboard(Node):
         self.get_logger().error(
             f"reading {topic}: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0
         )
-
-    def _on_lyapunov(self, msg: Float64) -> None:
-        self.model.on_lyapunov(msg.data)
 
     def _on_status(self, msg: String) -> None:
         try:

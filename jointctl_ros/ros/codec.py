@@ -104,11 +104,17 @@ class _Reader:
             raise StateError(f"{self.what}: {field} has {count} values for {expected} names")
         if count == 0:
             return np.zeros(0)
+        return np.frombuffer(self.raw, "<f8", count, self.skip(count, 8, field))
+
+    def skip(self, count: int, size: int, field: str) -> int:
+        """Step over ``count`` 8-aligned elements of ``size`` bytes; returns their offset."""
+        if count == 0:
+            return self.offset
         self.align(8)
-        if count > (len(self.raw) - self.offset) // 8:
-            raise self.fail(f"{field} claims {count} values, more than the bytes hold")
-        start = self._need(8 * count, field)
-        return np.frombuffer(self.raw, "<f8", count, start)
+        if count > (len(self.raw) - self.offset) // size:
+            what = "values" if size == 8 else "elements"
+            raise self.fail(f"{field} claims {count} {what}, more than the bytes hold")
+        return self._need(size * count, field)
 
 
 def _open(raw: bytes, what: str) -> _Reader:
@@ -632,3 +638,99 @@ class ControllerStateEncoder:
             a[5][:], a[6][:] = error
             a[7][:] = effort
         return bytes(self._buffer)
+
+
+class ControllerStateFields(NamedTuple):
+    """What observers read of a control_msgs/JointTrajectoryControllerState; arrays are
+    read-only views of the bytes, empty where the writer sent none."""
+
+    sec: int
+    nanosec: int
+    joint_names: tuple[str, ...]
+    reference: tuple[np.ndarray, np.ndarray, np.ndarray]  # positions, velocities, accelerations
+    feedback: tuple[np.ndarray, np.ndarray]  # positions, velocities
+    error: tuple[np.ndarray, np.ndarray]  # positions, velocities
+    effort: np.ndarray  # output.effort
+
+
+class _StateLayout(NamedTuple):
+    size: int
+    names: tuple[str, ...]
+    arrays: tuple[tuple[int, int], ...]  # (offset, count) of the 8 arrays read
+    skeleton: tuple[tuple[int, bytes], ...]  # every other byte after the stamp, by offset
+
+
+#: JointTrajectoryPoint's double sequences, in order
+_POINT_FIELDS = ("positions", "velocities", "accelerations", "effort")
+#: which (point, field) of reference, feedback, error, output ControllerStateFields holds
+_READ = ((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (2, 0), (2, 1), (3, 3))
+#: bytes of geometry_msgs Transform (7 doubles) and Twist (6 doubles)
+_TRANSFORM, _TWIST = 56, 48
+
+
+class ControllerStateDecoder:
+    """control_msgs/JointTrajectoryControllerState bytes -> :class:`ControllerStateFields`.
+
+    For observers reading the controller at full rate (dashboard, demo monitor,
+    recorder): rclpy's deserialization builds some fifty Python objects per message.
+    Every field is bounds-checked (malformed bytes raise StateError); the offsets of a
+    message are kept, and the next message whose size and bytes outside the stamp and
+    the eight arrays are the same is read at those offsets without parsing it again.
+    """
+
+    def __init__(self) -> None:
+        self._layout: _StateLayout | None = None
+
+    def decode(self, raw: bytes) -> ControllerStateFields:
+        lay = self._layout
+        if (
+            lay is not None
+            and len(raw) == lay.size
+            and all(raw.startswith(part, at) for at, part in lay.skeleton)
+            and raw[:2] in _LE_ENCAPSULATIONS
+        ):
+            sec, nanosec = _STAMP.unpack_from(raw, _ORIGIN)
+            return self._fields(raw, sec, nanosec, lay)
+        return self._parse(raw)
+
+    @staticmethod
+    def _fields(raw: bytes, sec: int, nanosec: int, lay: _StateLayout) -> ControllerStateFields:
+        a = [_frombuffer(raw, "<f8", count, at) for at, count in lay.arrays]
+        return ControllerStateFields(
+            sec, nanosec, lay.names, (a[0], a[1], a[2]), (a[3], a[4]), (a[5], a[6]), a[7]
+        )
+
+    def _parse(self, raw: bytes) -> ControllerStateFields:
+        self._layout = None
+        r = _open(raw, "controller_state")
+        sec, nanosec = r.stamp("header.stamp")
+        r.string("header.frame_id")
+        names = tuple(r.string("joint_names") for _ in range(r.u32("joint_names count")))
+        spans: list[list[tuple[int, int]]] = []
+        for point in ("reference", "feedback", "error", "output"):
+            fields = []
+            for field in _POINT_FIELDS:
+                count = r.u32(f"{point}.{field} count")
+                fields.append((r.skip(count, 8, f"{point}.{field}"), count))
+            r.stamp(f"{point}.time_from_start")
+            spans.append(fields)
+        for _ in range(r.u32("multi_dof_joint_names count")):
+            r.string("multi_dof_joint_names")
+        for point in ("reference", "feedback", "error", "output"):
+            what = f"multi_dof_{point}"
+            r.skip(r.u32(f"{what}.transforms count"), _TRANSFORM, f"{what}.transforms")
+            r.skip(r.u32(f"{what}.velocities count"), _TWIST, f"{what}.velocities")
+            r.skip(r.u32(f"{what}.accelerations count"), _TWIST, f"{what}.accelerations")
+            r.stamp(f"{what}.time_from_start")
+        r.f64("speed_scaling_factor")
+        arrays = tuple(spans[point][field] for point, field in _READ)
+        # The skeleton: what lies between the stamp and the arrays read, and after them.
+        skeleton, at = [], _ORIGIN + 8
+        for start, count in sorted(arrays):
+            if start > at:
+                skeleton.append((at, raw[at:start]))
+            at = max(at, start + 8 * count)
+        skeleton.append((at, raw[at:]))
+        skeleton.append((0, raw[:_ORIGIN]))
+        lay = self._layout = _StateLayout(len(raw), names, arrays, tuple(skeleton))
+        return self._fields(raw, sec, nanosec, lay)

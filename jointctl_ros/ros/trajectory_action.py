@@ -2,8 +2,9 @@
 
 Runs on the node's executor, apart from the per-state hot path: a goal is checked and
 handed to :meth:`Controller.set_trajectory` (which preempts the running one), and a wall
-timer at ``action_monitor_rate`` publishes feedback and turns the goal's recorded
-:class:`~jointctl_ros.core.trajectory.tolerances.Outcome` into the action's result.
+timer at ``action_monitor_rate`` (running only while a goal does) publishes feedback and
+turns the goal's recorded :class:`~jointctl_ros.core.trajectory.tolerances.Outcome` into
+the action's result.
 
 Every goal is accepted at the protocol level and an invalid one ends at once, aborted
 with JTC's error code and the reason in ``error_string`` (a bare rejection carries no
@@ -157,6 +158,15 @@ class TrajectoryAction:
         )
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._timer = node.create_timer(1.0 / rate, self._on_tick, clock=wall)
+        # Ticking only while a goal runs or its end is still to be reported: an idle
+        # controller's executor then wakes once a second (status), not 20 times, and
+        # every executor wake-up competes with the joint-state loop for the GIL.
+        self._timer.cancel()
+
+    def watch(self) -> None:
+        """Check goals from now on until none is left to report: call when a goal starts
+        (an action goal does so itself; the node calls it for a topic goal)."""
+        self._timer.reset()
 
     # ------------------------------------------------------------------ goals
     async def _execute(self, handle: ServerGoalHandle) -> Any:
@@ -173,6 +183,7 @@ class TrajectoryAction:
             return Result(error_code=code, error_string=str(exc))
         done = Future()
         self._running[goal_id] = _Running(handle, done)
+        self.watch()
         with self._lock:
             self._tick_status()
         outcome: Outcome = await done
@@ -202,6 +213,11 @@ class TrajectoryAction:
     def _on_tick(self) -> None:
         with self._lock:
             self._check_goals()
+            ended = self._ctrl.goal_id == 0 or self._last_goal[1]
+        # Goals start on this executor only (never in the loop thread): none can start
+        # between this check and the cancel.
+        if ended and not self._running:
+            self._timer.cancel()
 
     def _check_goals(self) -> None:
         ctrl = self._ctrl

@@ -318,15 +318,18 @@ def callback_reader(
     qos: QoSProfile,
     callback: Callable[[Any], None],
     on_error: Callable[[str, BaseException], None],
+    decode: Callable[[bytes], Any] | None = None,
 ) -> TopicReader[None]:
-    """A :class:`TopicReader` that hands each message, deserialized, to ``callback`` in
-    its own thread and keeps none: a subscription callback without the executor's
-    wake-up per message. An exception in ``callback`` goes to ``on_error(topic, exc)``
-    and the next message is read as usual."""
+    """A :class:`TopicReader` that hands each message to ``callback`` in its own thread
+    and keeps none: a subscription callback without the executor's wake-up per message.
+    The message is ``decode(bytes)`` (default: rclpy's deserialization into
+    ``msg_type``). An exception in ``decode`` or ``callback`` goes to
+    ``on_error(topic, exc)`` and the next message is read as usual."""
+    read = decode or (lambda raw: deserialize_message(raw, msg_type))
 
     def deliver(raw: bytes) -> None:
         try:
-            callback(deserialize_message(raw, msg_type))
+            callback(read(raw))
         except Exception as exc:
             on_error(topic, exc)
 

@@ -36,8 +36,9 @@ import yaml
 
 from jointctl_ros import version_text
 from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.nanoseconds import seconds_from
 from jointctl_ros.paths import PACKAGE, SOURCE_ROOT, is_source_checkout
-from jointctl_ros.ros.stamps import seconds_of
+from jointctl_ros.ros.codec import ControllerStateDecoder, ControllerStateFields
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
 
 ROBOT_CONFIGS = ("iiwa", "panda")
@@ -288,7 +289,7 @@ class Demo:
         self.node.create_subscription(String, f"{CONTROLLER}/status", self._on_status, latched)
         self.node.create_subscription(String, "robot_description", self._on_description, latched)
         # The monitor reads every controller_state in a thread of its own (lean reader:
-        # one wait set, bytes deserialized there), not through the executor.
+        # one wait set, the bytes decoded there by the codec), not through the executor.
         from jointctl_ros.ros.qos import deep
         from jointctl_ros.ros.wait_loop import callback_reader
 
@@ -304,6 +305,7 @@ class Demo:
             deep(50),
             self._on_state,
             failed,
+            ControllerStateDecoder().decode,
         )
         self._goal_pub = self.node.create_publisher(
             JointTrajectory, f"{CONTROLLER}/joint_trajectory", 10
@@ -331,16 +333,15 @@ class Demo:
     def _on_description(self, msg: Any) -> None:
         self._description = msg.data
 
-    def _on_state(self, msg: Any) -> None:
-        t = seconds_of(msg.header.stamp)
-        ref, err, out = msg.reference, msg.error, msg.output
-        e = [abs(x) for x in err.positions]
+    def _on_state(self, msg: ControllerStateFields) -> None:
+        t = seconds_from(msg.sec, msg.nanosec)
+        e = msg.error[0].tolist()
         sq = sum(x * x for x in e) / max(len(e), 1)
         with self._lock:
             self._joints = list(msg.joint_names)
-            self._q_ref = list(ref.positions)
+            self._q_ref = msg.reference[0].tolist()
             self._samples.append(
-                (t, sq, max(e, default=0.0), max(map(abs, out.effort), default=0.0))
+                (t, sq, max(map(abs, e), default=0.0), max(map(abs, msg.effort), default=0.0))
             )
             while self._samples and self._samples[0][0] < t - 1.0:
                 self._samples.popleft()

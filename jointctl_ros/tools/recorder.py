@@ -47,6 +47,7 @@ from jointctl_ros.core.lockstep import answered_stamp
 from jointctl_ros.core.nanoseconds import seconds_from
 from jointctl_ros.ros.background_node import BackgroundNode
 from jointctl_ros.ros.codec import (
+    ControllerStateDecoder,
     decode_float64,
     decode_float64_array,
     decode_joint_state,
@@ -54,7 +55,6 @@ from jointctl_ros.ros.codec import (
 )
 from jointctl_ros.ros.parameter_msgs import set_parameters_request
 from jointctl_ros.ros.qos import LATCHED, deep
-from jointctl_ros.ros.stamps import seconds_of
 from jointctl_ros.ros.wait_loop import MessageInfo
 
 CONTROLLER = "joint_space_controller"
@@ -223,6 +223,7 @@ class Recorder:
         #: (wall, key -> value) of each bridge simulation status on /diagnostics
         self.diagnostics: list[tuple[float, dict[str, str]]] = []
         self._orders: dict[str, tuple[list[str], list[int]]] = {}
+        self._state_decoder = ControllerStateDecoder()  # used by the controller_state reader
         self._trajectory_pub: Publisher | None = None
         self.states: list[StateSample] = []
         self.commands: list[CommandSample] = []
@@ -348,19 +349,14 @@ class Recorder:
 
     def _on_controller_state(self, raw: bytes, info: MessageInfo) -> None:
         wall = time.monotonic()
-        msg = deserialize_message(raw, JointTrajectoryControllerState)
+        msg = self._state_decoder.decode(raw)
         idx = self._columns("controller_state", msg.joint_names)
-        ref, fb, err, out = msg.reference, msg.feedback, msg.error, msg.output
-        # in the order of ControlArrays' fields
-        fields_sent = (
-            (ref.positions, ref.velocities, ref.accelerations),
-            (fb.positions, fb.velocities, err.positions, err.velocities, out.effort),
-        )
-        values = (np.asarray(a, dtype=float)[idx] for group in fields_sent for a in group)
-        arrays: dict[str, Any] = dict(zip(_ARRAYS, values, strict=True))
+        # in the order of ControlArrays' fields; indexing copies out of the bytes
+        fields_sent = (*msg.reference, *msg.feedback, *msg.error, msg.effort)
+        arrays: dict[str, Any] = dict(zip(_ARRAYS, (a[idx] for a in fields_sent), strict=True))
         sample = ControllerSample(
             **arrays,
-            stamp=seconds_of(msg.header.stamp),
+            stamp=seconds_from(msg.sec, msg.nanosec),
             wall=wall,
             joint_names=list(msg.joint_names),
             sent=info,

@@ -137,7 +137,7 @@ def capture(node: Node, topic: str) -> list[Any]:
     return sent
 
 
-def callback(node: Node, topic: str) -> Callable[[Any], None]:
+def callback(node: Node, topic: str) -> Callable[[Any], object]:
     """The node's handler of ``topic``; the loop threads' byte handlers take the message
     serialized, as they receive it."""
     if isinstance(node, JointSpaceController) and topic == "/joint_states":

@@ -178,3 +178,39 @@ def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F
         f"{deserialize_message(expected[mismatched[0]], Float64MultiArray).data}"
     )
     assert len({raw[-8 * N :] for raw in sent}) > STATES // 2  # the commands did vary
+
+
+def test_the_goal_monitor_ticks_only_while_a_goal_is_to_report(context: Context) -> None:  # noqa: F811
+    """An idle controller's executor has no 20 Hz timer to serve (each of its wake-ups
+    competes with the joint-state loop): the action monitor runs from a goal's start
+    until its end is reported, and staleness is judged in the loop thread."""
+    node = JointSpaceController(
+        context=context,
+        parameter_overrides=[
+            Parameter("urdf_path", value=URDF),
+            Parameter("joints", value=list(JOINTS)),
+            Parameter("state_timeout", value=3600.0),
+        ],
+    )
+    action = node.trajectory_action
+    try:
+        ticking = [t.timer_period_ns for t in node.timers if not t.is_canceled()]
+        assert ticking == [1_000_000_000]  # the status and diagnostics timer only
+        zeros = np.zeros(N)
+
+        def state(i: int) -> bytes:
+            return encode_joint_state(1, i * 1_000_000, list(JOINTS), np.asarray(HOME), zeros)
+
+        assert node.handle_state(state(0))
+        node._on_trajectory(goal(1))  # 0.2 s to HOME, where the arm is
+        assert not action._timer.is_canceled()
+        goal_id = node.controller.goal_id
+        for i in range(1, 400):  # 0.4 s of states: past the goal's end
+            assert node.handle_state(state(i))
+        outcome = node.controller.outcome(goal_id)
+        assert outcome is not None and outcome.succeeded, outcome
+        action._on_tick()  # reports the end ...
+        assert action._timer.is_canceled()  # ... and stops
+        assert node._last_status[1] == "running" and "succeeded" in node._last_status[-1]
+    finally:
+        node.destroy_node()

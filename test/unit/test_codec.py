@@ -189,6 +189,54 @@ def test_controller_state_encoder_is_the_message(
     assert deserialize_message(ours, JointTrajectoryControllerState) == msg
 
 
+def controller_state(data: st.DataObject, names: list[str], sec: int) -> Any:
+    """A JointTrajectoryControllerState with any field filled (multi-DOF ones too)."""
+    from geometry_msgs.msg import Transform, Twist
+
+    msg = JointTrajectoryControllerState()
+    msg.header.stamp = Time(sec=sec, nanosec=data.draw(st.integers(0, 10**9 - 1)))
+    msg.header.frame_id = data.draw(names_text)
+    msg.joint_names = names
+    for point in (msg.reference, msg.feedback, msg.error, msg.output):
+        for field in ("positions", "velocities", "accelerations", "effort"):
+            length = data.draw(st.sampled_from([0, len(names)]))
+            setattr(point, field, data.draw(st.lists(floats, min_size=length, max_size=length)))
+        point.time_from_start.sec = data.draw(st.integers(-(2**31), 2**31 - 1))
+    msg.multi_dof_joint_names = data.draw(st.lists(names_text, max_size=2))
+    for point in (msg.multi_dof_reference, msg.multi_dof_output):
+        point.transforms = [Transform()] * data.draw(st.integers(0, 2))
+        point.accelerations = [Twist()] * data.draw(st.integers(0, 2))
+    msg.speed_scaling_factor = data.draw(floats)
+    return msg
+
+
+@FAST
+@given(st.lists(names_text, min_size=0, max_size=4, unique=True), st.data())
+def test_controller_state_decoder_reads_the_message(names: list[str], data: st.DataObject) -> None:
+    """Any writer's message decodes to its fields; a second message of the same shape
+    (the cached offsets) and one of another shape decode right too."""
+    decoder = codec.ControllerStateDecoder()
+    first = controller_state(data, names, 1)
+    same_shape = deserialize_message(serialize_message(first), JointTrajectoryControllerState)
+    same_shape.header.stamp.sec = 2
+    for point in (same_shape.reference, same_shape.feedback, same_shape.error, same_shape.output):
+        point.positions = [x + 1.0 for x in point.positions]
+        point.effort = [x - 1.0 for x in point.effort]
+    other = controller_state(data, names, 3)
+    for msg in (first, same_shape, other, first):
+        got = decoder.decode(serialize_message(msg))
+        assert (got.sec, got.nanosec) == (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        assert got.joint_names == tuple(names)
+        ref, fb, err, out = msg.reference, msg.feedback, msg.error, msg.output
+        expected = [
+            ref.positions, ref.velocities, ref.accelerations,
+            fb.positions, fb.velocities, err.positions, err.velocities, out.effort,
+        ]  # fmt: skip
+        arrays = [*got.reference, *got.feedback, *got.error, got.effort]
+        for have, want in zip(arrays, expected, strict=True):
+            assert have.tolist() == list(want)
+
+
 # ---------------------------------------------------------------------- the decoder's checks
 JOINTS = ("j1", "j2", "j3")
 
@@ -237,10 +285,14 @@ def test_decoder_refuses_bad_states(raw: bytes, text: str) -> None:
 @given(st.data())
 def test_malformed_bytes_raise_state_error_only(data: st.DataObject) -> None:
     """Truncated, cut or overwritten bytes: a StateError or a valid decoding, nothing else."""
+    ones = np.ones(3)
     good = [
         state_bytes(),
         codec.encode_float64_array([1.0, 2.0, 3.0], [codec.Dimension("answers:1.5", 3, 3)]),
         codec.encode_clock(3, 4),
+        codec.ControllerStateEncoder(JOINTS).encode(
+            1, 2, (ones, ones, ones), (ones, ones), (ones, ones), ones
+        ),
     ]
     raw = bytearray(data.draw(st.sampled_from(good)))
     cut = data.draw(st.integers(0, len(raw)))
@@ -256,6 +308,7 @@ def test_malformed_bytes_raise_state_error_only(data: st.DataObject) -> None:
         codec.CommandDecoder(3).decode,
         codec.decode_clock,
         codec.decode_float64,
+        codec.ControllerStateDecoder().decode,
     ]
     for decode in decoders:
         with contextlib.suppress(StateError):
