@@ -71,7 +71,7 @@ FULL = Plan(
     pipeline_rounds=40,
     wake_rounds=10,
     latency_subjects=("iiwa", "panda", *(s for s in SCALING if s != "iiwa")),
-    latency_rounds=30,
+    latency_rounds=120,
     latency_burst=20,
     lockstep_rounds=4,
     lockstep_candidates=("controller", "controller_every_cycle", "echo", "lean_echo"),

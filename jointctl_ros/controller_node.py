@@ -200,6 +200,7 @@ class JointSpaceController(Node):
                 return False
             self._publish_command(command)
             answered = time.monotonic()
+            self.controller.prepare_next()
             # The observers' share, written out here: a call more per cycle is measurable.
             decimation = self.config.state_decimation
             if decimation:

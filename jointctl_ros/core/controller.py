@@ -232,6 +232,12 @@ class Controller:
         self.commands += 1
         return self.command
 
+    def prepare_next(self) -> None:
+        """Work for the next cycle that needs no state (the torque filter's rate window),
+        done now: for a loop that has sent its command and waits. Results are the same
+        with or without it."""
+        self.filter.prepare()
+
     def _check_arrays(self, q: np.ndarray, dq: np.ndarray) -> None:
         if q.shape != (self.n,) or dq.shape != (self.n,):
             raise StateError(

@@ -80,6 +80,7 @@ class TorqueFilter:
         self._step = np.zeros(n)  # rate bound per step [Nm], for Δt = self._dt_key
         self._dt_key: float | None = None
         self._lo, self._hi = np.empty(n), np.empty(n)
+        self._window_ready = False  # [_lo, _hi] is the window around _last for Δt _dt_key
         self._raw_copy = np.zeros(n)
         self._raw = self._raw_copy  # the last input (non-finite entries replaced)
         self._applied = self._rate_applied = False
@@ -107,6 +108,7 @@ class TorqueFilter:
 
         With ``tau=None`` the next command is not rate-limited (only clamped).
         """
+        self._window_ready = False
         if tau is None:
             self._has_last = False
             self._last.fill(0.0)
@@ -145,24 +147,46 @@ class TorqueFilter:
         self._rate_applied = self._has_last
         if self._has_last:
             if dt != self._dt_key:  # Δt is constant in a steady loop (NaN never matches)
-                self._dt_key = dt
-                step_dt = min(dt if math.isfinite(dt) and dt > 0 else 0.0, self.max_step_dt)
-                if step_dt > 0:
-                    np.multiply(self.max_torque_rate, step_dt, out=self._step)
-                else:
-                    # inf * 0 would be nan: a disabled limit stays disabled at Δt = 0.
-                    np.copyto(self._step, np.where(np.isinf(self.max_torque_rate), np.inf, 0.0))
-            lo, hi, step = self._lo, self._hi, self._step
-            np.maximum(np.subtract(last, step, out=lo), self._neg_limit, out=lo)
-            np.minimum(np.add(last, step, out=hi), self.effort_limit, out=hi)
+                self._set_step(dt)
+                self._window_ready = False
+            if not self._window_ready:
+                self._window()
+            lo, hi = self._lo, self._hi
         else:
             lo, hi = self._neg_limit, self.effort_limit
         np.minimum(np.maximum(tau, lo, out=last), hi, out=last)
         self._has_last = self._applied = True
+        self._window_ready = False
         if out is None:
             return last
         out[...] = last
         return out
+
+    def prepare(self) -> None:
+        """Compute the next :meth:`apply`'s rate window now, for the same Δt as the last.
+
+        For a loop that has sent its command and waits for the next state: the window
+        work leaves the path from state to command. A different Δt or a reset makes the
+        next apply compute it itself, so the result never depends on this call.
+        """
+        if self._has_last and not self._window_ready:
+            self._window()
+
+    def _set_step(self, dt: float) -> None:
+        self._dt_key = dt
+        step_dt = min(dt if math.isfinite(dt) and dt > 0 else 0.0, self.max_step_dt)
+        if step_dt > 0:
+            np.multiply(self.max_torque_rate, step_dt, out=self._step)
+        else:
+            # inf * 0 would be nan: a disabled limit stays disabled at Δt = 0.
+            np.copyto(self._step, np.where(np.isinf(self.max_torque_rate), np.inf, 0.0))
+
+    def _window(self) -> None:
+        """[lo, hi]: the rate window around the last command, within the effort limits."""
+        last, step, lo, hi = self._last, self._step, self._lo, self._hi
+        np.maximum(np.subtract(last, step, out=lo), self._neg_limit, out=lo)
+        np.minimum(np.add(last, step, out=hi), self.effort_limit, out=hi)
+        self._window_ready = True
 
 
 class TrackingMonitor:

@@ -180,6 +180,8 @@ def test_filter_matches_a_plain_reference(rate: float | list[float]) -> None:
             ref.nonfinite_count,
         ), k
         np.testing.assert_array_equal(f.last, expected)
+        if k % 3:  # the loop's form: the next window computed ahead, for the same Δt
+            f.prepare()
 
 
 @pytest.mark.filterwarnings("ignore:overflow encountered")
