@@ -64,8 +64,9 @@ def goal(k: int) -> JointTrajectory:
     return msg
 
 
-def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F811
-    node = JointSpaceController(
+def controller(context: Context) -> JointSpaceController:  # noqa: F811
+    """The node in this process, never stale (its states come from this test)."""
+    return JointSpaceController(
         context=context,
         parameter_overrides=[
             Parameter("urdf_path", value=URDF),
@@ -73,6 +74,10 @@ def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F
             Parameter("state_timeout", value=3600.0),
         ],
     )
+
+
+def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F811
+    node = controller(context)
     log: list[tuple[str, Any]] = []  # appended under the node's lock, in applied order
     ctl = node.controller
     first_config = node.config
@@ -184,14 +189,7 @@ def test_the_goal_monitor_ticks_only_while_a_goal_is_to_report(context: Context)
     """An idle controller's executor has no 20 Hz timer to serve (each of its wake-ups
     competes with the joint-state loop): the action monitor runs from a goal's start
     until its end is reported, and staleness is judged in the loop thread."""
-    node = JointSpaceController(
-        context=context,
-        parameter_overrides=[
-            Parameter("urdf_path", value=URDF),
-            Parameter("joints", value=list(JOINTS)),
-            Parameter("state_timeout", value=3600.0),
-        ],
-    )
+    node = controller(context)
     action = node.trajectory_action
     try:
         ticking = [t.timer_period_ns for t in node.timers if not t.is_canceled()]

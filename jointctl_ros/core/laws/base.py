@@ -18,7 +18,7 @@ class ControlLaw(ABC):
 
     Subclasses set :attr:`name` and :attr:`parameters` (the gain names, each with its
     default and a description) and implement :meth:`_set_gains`, :meth:`gains` and
-    :meth:`compute_into` (or inherit it from a family such as :class:`AccelerationLaw`).
+    :meth:`_torque`; :meth:`compute_into` weighs the errors for them.
 
     ``gravity_compensated_by_driver``: real Franka and KUKA drivers add g(q) themselves;
     then the law leaves g(q) out of τ.
@@ -68,7 +68,6 @@ class ControlLaw(ABC):
     def gains(self) -> dict[str, np.ndarray]:
         """The gains in force, by name, each of shape (n,)."""
 
-    @abstractmethod
     def compute_into(
         self,
         q: np.ndarray,
@@ -80,12 +79,18 @@ class ControlLaw(ABC):
         """Write τ [Nm] (shape (n,)) into ``out`` and return it.
 
         ``errors``: [q_d − q; q̇_d − q̇], shape (2n,), when the caller has computed them
-        already (the controller has, for its tracking monitor); else computed here
-        (:meth:`_errors_of`). A law scales them by ``_gain_rows`` into ``_err``, whose
-        halves ``_e`` = G_P e and ``_de`` = G_D ė it then combines: written out in each law
-        rather than split into helpers, as every call costs the loop more than the
-        arithmetic of 7 joints.
+        already (the controller has, for its tracking monitor); else computed here.
         """
+        if errors is None:
+            errors = self._errors_of(q, dq, ref)
+        multiply(errors, self._gain_rows, self._err)  # [G_P e; G_D ė], one ufunc
+        return self._torque(q, dq, ref, out)
+
+    @abstractmethod
+    def _torque(self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray) -> np.ndarray:
+        """τ into ``out`` from q, q̇, the reference and the weighted errors in ``_e``
+        (G_P e) and ``_de`` (G_D ė); returns ``out``. Written out in each law, without
+        helper calls: every call costs the loop more than the arithmetic of 7 joints."""
 
     def compute(self, q: np.ndarray, dq: np.ndarray, ref: Reference) -> np.ndarray:
         """τ [Nm], shape (n,), for measured q [rad], q̇ [rad/s] and the reference."""
@@ -110,17 +115,7 @@ class AccelerationLaw(ControlLaw):
     item 5): a subclass only validates its gains into ``_gain_rows`` = [G_P; G_D].
     """
 
-    def compute_into(
-        self,
-        q: np.ndarray,
-        dq: np.ndarray,
-        ref: Reference,
-        out: np.ndarray,
-        errors: np.ndarray | None = None,
-    ) -> np.ndarray:
-        if errors is None:
-            errors = self._errors_of(q, dq, ref)
-        multiply(errors, self._gain_rows, self._err)
+    def _torque(self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray) -> np.ndarray:
         y = self._y
         add(self._e, self._de, y)
         add(y, ref.ddq, y)

@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
-from numpy import add, multiply
+from numpy import add
 
 from jointctl_ros.core.gains import joint_vector
 from jointctl_ros.core.laws.base import ControlLaw
@@ -37,17 +37,7 @@ class PDGravity(ControlLaw):
     def gains(self) -> dict[str, np.ndarray]:
         return {"kp": self.kp, "kd": self.kd}
 
-    def compute_into(
-        self,
-        q: np.ndarray,
-        dq: np.ndarray,
-        ref: Reference,
-        out: np.ndarray,
-        errors: np.ndarray | None = None,
-    ) -> np.ndarray:
-        if errors is None:
-            errors = self._errors_of(q, dq, ref)
-        multiply(errors, self._gain_rows, self._err)
+    def _torque(self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray) -> np.ndarray:
         e, de = self._e, self._de  # K_P e, K_D ė
         if self._gravity_by_driver:
             add(e, de, out)
