@@ -9,7 +9,12 @@ services that would phone out are off.
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
+import weakref
 from typing import Any
+
+from jointctl_ros.tools.processes import scratch_root
 
 CHROMIUM = os.environ.get("JOINTCTL_CHROMIUM", "/usr/bin/chromium")
 CHROMEDRIVER = os.environ.get("JOINTCTL_CHROMEDRIVER", "/usr/bin/chromedriver")
@@ -40,7 +45,16 @@ def headless_chromium(window: tuple[int, int], logs: bool = False) -> Any:
         options.add_argument(arg)
     if logs:
         options.set_capability("goog:loggingPrefs", {"browser": "ALL", "performance": "ALL"})
-    driver = webdriver.Chrome(options=options, service=Service(CHROMEDRIVER))
+    # Chromium leaves its singleton-socket folders in $TMPDIR: give it one of its own,
+    # removed once the driver is gone (after quit(), at the latest at exit).
+    scratch = tempfile.mkdtemp(prefix="jointctl-chromium-", dir=scratch_root())
+    service = Service(CHROMEDRIVER, env={**os.environ, "TMPDIR": scratch})
+    try:
+        driver = webdriver.Chrome(options=options, service=service)
+    except BaseException:
+        shutil.rmtree(scratch, ignore_errors=True)
+        raise
+    weakref.finalize(driver, shutil.rmtree, scratch, ignore_errors=True)
     # A loaded 2-core machine renders WebGL in software slowly: generous limits.
     driver.set_page_load_timeout(120)
     driver.set_script_timeout(120)
