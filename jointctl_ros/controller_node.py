@@ -174,11 +174,12 @@ class JointSpaceController(Node):
         """
         if loop.wait(STALE_CHECK_PERIOD):
             raw, skipped = loop.take_newest()
-            if raw is None:
-                return
-            self.skipped_states += skipped
-            if self.handle_state(raw):
-                return
+            if raw is not None:
+                self.skipped_states += skipped
+                if self.handle_state(raw):
+                    return
+        # No command this turn (a timeout, a refused state, a wake-up with nothing to
+        # take): time to judge staleness.
         now = time.monotonic()
         if now >= self._next_stale_check:
             self._next_stale_check = now + STALE_CHECK_PERIOD

@@ -85,9 +85,11 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
         client.wait_for(lambda: len(rec.statuses) > heartbeats, 5.0, "a status heartbeat")
         assert len(rec.commands) == commands_at_stale, "commands while stale"
         assert rec.status["state"] == "stale"
-        # The controller's last command goes to the dead bridge: that publish may block
-        # (SHM_PUBLISH_BLOCK), and with it the controller's watchdog.
-        assert stale_at - killed_at < timeout + 0.5 + SHM_PUBLISH_BLOCK, "stale reported late"
+        # The controller's last commands go to the dead bridge: each publish may block
+        # (SHM_PUBLISH_BLOCK) the whole process, its watchdog with it. Two blocks were
+        # seen once under the full parallel suite (stale 3.0 s after the kill).
+        bound = timeout + 0.5 + 2 * SHM_PUBLISH_BLOCK
+        assert stale_at - killed_at < bound, "stale reported late"
         stale_lines = lines_matching(ctl.output(), r"stale")
         assert len(stale_lines) == 1, f"stale must be logged once: {stale_lines}"
         last_command_wall = rec.commands[-1][0]
