@@ -99,6 +99,7 @@ def lockstep(
     for name in names:
         out[name] = {
             "steps_per_s": summary(rates[name]),
+            "steps_per_s_per_round": [round(rate) for rate in rates[name]],
             "real_time_factor_median": summary(rates[name])["median"] * dt,
             "lockstep_misses": misses[name],
         }

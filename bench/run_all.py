@@ -71,9 +71,9 @@ FULL = Plan(
     pipeline_rounds=40,
     wake_rounds=10,
     latency_subjects=("iiwa", "panda", *(s for s in SCALING if s != "iiwa")),
-    latency_rounds=120,
+    latency_rounds=200,
     latency_burst=20,
-    lockstep_rounds=4,
+    lockstep_rounds=8,
     lockstep_candidates=("controller", "controller_every_cycle", "echo", "lean_echo"),
     lockstep_segment=3.0,
     realtime_rates=(1000.0, 500.0),
@@ -84,8 +84,8 @@ FULL = Plan(
     pair_segment=5.0,
     events_executor=True,
     latency_variants=True,
-    dashboard_rounds=4,
-    dashboard_segment=5.0,
+    dashboard_rounds=6,
+    dashboard_segment=4.0,
 )
 SMOKE = Plan(
     compute_subjects=("iiwa", "chain-30"),

@@ -44,6 +44,7 @@ from jointctl_ros.core.controller import FAULT, RUNNING, STALE, Controller
 from jointctl_ros.core.exceptions import JointCtlError, StateError, TrajectoryError
 from jointctl_ros.core.lockstep import answer_label
 from jointctl_ros.core.nanoseconds import seconds_from
+from jointctl_ros.ros import wait_loop
 from jointctl_ros.ros.codec import (
     CommandEncoder,
     ControllerStateEncoder,
@@ -190,8 +191,9 @@ class JointSpaceController(Node):
         one was.
 
         The command goes out first; what only observers read (``~/controller_state``,
-        ``~/lyapunov``, ``~/status``) follows it, so the driver's answer never waits for
-        them and they run while the driver steps.
+        ``~/lyapunov``, ``~/status``) follows it, after the CPU is offered to whatever the
+        publish woke (:data:`~jointctl_ros.ros.wait_loop.yield_cpu`), so the driver's
+        answer never waits for them and they run while the driver steps.
         """
         start = time.monotonic()  # also the state's arrival time, for the staleness check
         with self._lock:
@@ -201,6 +203,8 @@ class JointSpaceController(Node):
                 return False
             self._publish_command(command)
             answered = time.monotonic()
+            # The driver first (in lockstep it waits for this command), then the rest.
+            wait_loop.yield_cpu()
             self.controller.prepare_next()
             # The observers' share, written out here: a call more per cycle is measurable.
             decimation = self.config.state_decimation

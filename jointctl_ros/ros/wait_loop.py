@@ -17,6 +17,7 @@ its own thread.
 from __future__ import annotations
 
 import contextlib
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -68,6 +69,18 @@ def raw_publisher(
     per-message checks of ``Publisher.publish`` are skipped.
     """
     return node.create_publisher(msg_type, topic, qos).handle.publish_raw
+
+
+def _no_yield() -> None:
+    """Where the platform has no sched_yield: the next wait gives the CPU up instead."""
+
+
+#: Give this CPU to a thread that is ready to run, and continue after it (``sched_yield``).
+#: For a loop that has just published its answer and has work left before its next wait:
+#: the reader the publish woke (in lockstep, the driver's middleware thread) may have been
+#: queued on this CPU, and the scheduler would let it wait until this thread blocks or its
+#: time slice ends. Under SCHED_FIFO it yields only to threads of the same priority.
+yield_cpu: Callable[[], None] = getattr(os, "sched_yield", _no_yield)
 
 
 class WaitLoop:

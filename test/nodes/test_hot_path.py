@@ -212,3 +212,37 @@ def test_the_goal_monitor_ticks_only_while_a_goal_is_to_report(context: Context)
         assert node._last_status[1] == "running" and "succeeded" in node._last_status[-1]
     finally:
         node.destroy_node()
+
+
+def test_the_cycle_yields_the_cpu_between_the_command_and_the_observers(
+    context: Context,  # noqa: F811
+    monkeypatch: Any,
+) -> None:
+    """Per state: the command is published, then the CPU is offered to what the publish
+    woke (the driver waiting for it), and only then ``~/controller_state`` is sent; a
+    refused state neither publishes nor yields."""
+    node = controller(context)
+    events: list[str] = []
+    monkeypatch.setattr("jointctl_ros.ros.wait_loop.yield_cpu", lambda: events.append("yield"))
+    monkeypatch.setattr(node, "_publish_command", lambda raw: events.append("command"))
+    monkeypatch.setattr(
+        node, "_publish_controller_state_raw", lambda raw: events.append("controller_state")
+    )
+    try:
+        zeros = np.zeros(N)
+        every = node.config.state_decimation
+        assert every >= 1
+        for i in range(every):
+            raw = encode_joint_state(1, i * 1_000_000, list(JOINTS), np.asarray(HOME), zeros)
+            assert node.handle_state(raw)
+        assert events == ["command", "yield"] * (every - 1) + [
+            "command",
+            "yield",
+            "controller_state",
+        ]
+        events.clear()
+        stale = encode_joint_state(0, 0, list(JOINTS), np.asarray(HOME), zeros)  # out of order
+        assert not node.handle_state(stale)
+        assert events == []
+    finally:
+        node.destroy_node()
