@@ -33,7 +33,6 @@ _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
 _F64 = struct.Struct("<d")
 _DIM_TAIL = struct.Struct("<II")
-_ZEROS = bytes(8)
 _frombuffer = np.frombuffer
 
 

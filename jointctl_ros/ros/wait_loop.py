@@ -83,6 +83,11 @@ def _no_yield() -> None:
 yield_cpu: Callable[[], None] = getattr(os, "sched_yield", _no_yield)
 
 
+def _deserializer(msg_type: Any) -> Callable[[bytes], Any]:
+    """The readers' default decoding: rclpy's deserialization into ``msg_type``."""
+    return lambda raw: deserialize_message(raw, msg_type)
+
+
 class WaitLoop:
     """One raw subscription of ``node`` and a stop guard, waited on by one thread.
 
@@ -250,9 +255,7 @@ class TopicReader(Generic[T]):
         keep: int | None = None,
         decode_info: Callable[[bytes, MessageInfo], T] | None = None,
     ) -> None:
-        self._decode: Callable[[bytes], T] = decode or (
-            lambda raw: deserialize_message(raw, msg_type)
-        )
+        self._decode: Callable[[bytes], T] = decode or _deserializer(msg_type)
         self._decode_info = decode_info
         self._keep = keep
         self.samples: list[tuple[float, T]] = []
@@ -338,7 +341,7 @@ def callback_reader(
     The message is ``decode(bytes)`` (default: rclpy's deserialization into
     ``msg_type``). An exception in ``decode`` or ``callback`` goes to
     ``on_error(topic, exc)`` and the next message is read as usual."""
-    read = decode or (lambda raw: deserialize_message(raw, msg_type))
+    read = decode or _deserializer(msg_type)
 
     def deliver(raw: bytes) -> None:
         try:
