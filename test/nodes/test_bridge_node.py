@@ -119,6 +119,42 @@ class Probe:
     def send(self, tau: npt.ArrayLike) -> None:
         self.pub.publish(Float64MultiArray(data=np.asarray(tau, dtype=float).tolist()))
 
+    def send_refused(self, label: str, total: int, timeout: float = 60.0) -> dict[str, str]:
+        """Send zero torques labelled ``label``, which the bridge must refuse as stale,
+        until its ``stale_commands`` reaches ``total``; return that diagnostics reading.
+
+        Bursts of at most 5, which the bridge's reader queue (keep last 10) holds even
+        when a busy machine lets the bridge read them late; the commands of a burst not
+        counted within 5 s are sent again (a loaded run once lost a whole burst in
+        transit). Only a refused command raises the count, so a taken one cannot help.
+        """
+        zero = np.zeros(len(IIWA))  # would let the arm fall if it were applied
+        deadline = time.monotonic() + timeout
+        reading = self.diags[-1]
+        while (counted := int(reading["stale_commands"])) < total:
+            assert time.monotonic() < deadline, f"{counted} of {total} stale commands counted"
+            want = min(counted + 5, total)
+            for _ in range(want - counted):
+                self.pub.publish(tagged(zero, label))
+                time.sleep(0.02)
+            hit = self.stale_reading(want, 5.0)
+            reading = self.diags[-1] if hit is None else hit
+        return reading
+
+    def stale_reading(self, at_least: int, timeout: float) -> dict[str, str] | None:
+        """The first new diagnostics reading with ``stale_commands`` >= ``at_least``, or
+        None after ``timeout`` [s]."""
+        start = len(self.diags)
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            hit = next(
+                (d for d in self.diags[start:] if int(d["stale_commands"]) >= at_least), None
+            )
+            if hit is not None:
+                return hit
+            time.sleep(0.02)
+        return None
+
     def wrench(
         self, link: str, force: Sequence[float], torque: Sequence[float] = (0, 0, 0)
     ) -> None:
@@ -510,22 +546,10 @@ def test_realtime_watchdog_judges_tagged_commands_by_the_state_they_answer(
         timed_out = probe.wait_diag(lambda d: d["timeout_active"] == "True")
         received = int(timed_out["commands_received"])
         braked = probe.states[-1]
-        zero = np.zeros(len(IIWA))  # would let the arm fall if it were applied
         stale = int(timed_out["stale_commands"])
-        # 30 commands answering the first state, in bursts the bridge's reader queue (keep
-        # last 10) holds even when a busy machine lets the bridge read them late.
-        for _burst in range(6):
-            for _ in range(5):
-                probe.pub.publish(tagged(zero, tag_of(first.stamp)))
-                time.sleep(0.02)
-            stale += 5
-
-            def refused(d: dict[str, str], n: int = stale) -> bool:
-                return int(d["stale_commands"]) >= n
-
-            probe.wait_diag(refused)
-        probe.pub.publish(tagged(zero, tag_of(braked.stamp + 3600.0)))  # a state never published
-        d = probe.wait_diag(lambda d: int(d["stale_commands"]) >= 31)
+        # 30 commands answering the first state, then one answering a state never published.
+        probe.send_refused(tag_of(first.stamp), stale + 30)
+        d = probe.send_refused(tag_of(braked.stamp + 3600.0), stale + 31)
         assert d["timeout_active"] == "True" and d["braked"] == "True", d
         assert int(d["commands_received"]) == received, "a stale command was taken"
         held = [s for s in probe.states if s.stamp >= braked.stamp]
