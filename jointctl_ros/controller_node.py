@@ -18,6 +18,8 @@ import re
 import sys
 import threading
 import time
+from collections import OrderedDict
+from collections.abc import Callable
 from typing import Any
 
 from control_msgs.msg import JointTrajectoryControllerState
@@ -41,7 +43,7 @@ from jointctl_ros.core.config import (
     usage,
 )
 from jointctl_ros.core.controller import FAULT, RUNNING, STALE, Controller
-from jointctl_ros.core.exceptions import JointCtlError, StateError, TrajectoryError
+from jointctl_ros.core.exceptions import JointCtlError, StateError, TrajectoryError, bounded
 from jointctl_ros.core.lockstep import answer_label
 from jointctl_ros.core.nanoseconds import seconds_from
 from jointctl_ros.ros import wait_loop
@@ -67,6 +69,8 @@ _LEVELS = {
 STALE_CHECK_PERIOD = 0.05  # [s] wall clock; also the loop's longest wait
 STATUS_PERIOD = 1.0  # [s] wall clock; also the diagnostics period
 LOG_THROTTLE = 2.0  # [s] between repeats of the same kind of rejection
+LOG_KINDS = 32  # kinds of rejection the throttle remembers (the least recent go first)
+LOG_BURST = 20  # lines at most per LOG_THROTTLE window, whatever their kinds
 CYCLE_BUDGET = 0.001  # [s] a cycle longer than one 1 kHz period counts as an overrun
 
 
@@ -95,7 +99,7 @@ class JointSpaceController(Node):
         self._next_stale_check = 0.0  # [s] monotonic
         self._last_status: tuple[Any, ...] = ()
         self._last_state = ""
-        self._logged_kinds: dict[str, float] = {}
+        self._rejection_log = RejectionLog()
         self._cycles = CycleStats(CYCLE_BUDGET, answer_times=True)
         self._gc = GcWatch()
         self.skipped_states = 0  # older states not answered because a newer one waited
@@ -151,7 +155,7 @@ class JointSpaceController(Node):
             with self._lock:
                 self.controller.apply_config(config)
         except JointCtlError as exc:
-            reason = str(exc)
+            reason = bounded(str(exc))
             self.get_logger().warning(f"parameter change refused: {reason}")
             return SetParametersResult(successful=False, reason=reason)
         previous_law = self.config.law
@@ -159,7 +163,7 @@ class JointSpaceController(Node):
         if config.law != previous_law:
             self.get_logger().info(f"law switched from {previous_law} to {config.law}")
         self.get_logger().info(
-            "parameters changed: " + ", ".join(f"{k}={v!r}" for k, v in changes.items())
+            bounded("parameters changed: " + ", ".join(f"{k}={v!r}" for k, v in changes.items()))
         )
         self._publish_status()
         return SetParametersResult(successful=True)
@@ -267,19 +271,19 @@ class JointSpaceController(Node):
         self._publish_status()
 
     def _log_throttled(self, line: str, error: bool = False) -> None:
-        """Log ``line`` unless the same kind of line (numbers aside) was logged recently.
+        """Log ``line`` (cut to :data:`~jointctl_ros.core.exceptions.REASON_LIMIT`)
+        unless :class:`RejectionLog` holds it back.
 
         rclpy throttles per call site, which would hide a second, different problem.
         """
-        kind = _kind(line)
-        now = time.monotonic()
-        if now - self._logged_kinds.get(kind, -1e9) >= LOG_THROTTLE:
-            self._logged_kinds[kind] = now
-            # Two call sites: rclpy refuses one site logging at two severities.
-            if error:
-                self.get_logger().error(line)
-            else:
-                self.get_logger().warning(line)
+        text = self._rejection_log.admit(line)
+        if text is None:
+            return
+        # Two call sites: rclpy refuses one site logging at two severities.
+        if error:
+            self.get_logger().error(text)
+        else:
+            self.get_logger().warning(text)
 
     # ------------------------------------------------------------------ commands
     def _on_trajectory(self, msg: JointTrajectoryMsg) -> None:
@@ -381,8 +385,51 @@ class JointSpaceController(Node):
 
 
 def _kind(reason: str) -> str:
-    """A rejection reason without its numbers: repeats of one problem share a kind."""
-    return re.sub(r"[-+]?\d[\d.e+-]*", "#", reason)
+    """A rejection reason without its numbers and quoted text (joint names, values a
+    sender chose), cut short: repeats of one problem share a kind."""
+    return re.sub(r"[-+]?\d[\d.e+-]*", "#", re.sub(r"'[^']*'", "'…'", reason))[:120]
+
+
+class RejectionLog:
+    """Which rejection lines reach the log: bounded in memory and in rate.
+
+    A kind of line (:func:`_kind`) is logged at once, then at most every
+    :data:`LOG_THROTTLE` s; the throttle remembers the :data:`LOG_KINDS` most recent
+    kinds; and at most :data:`LOG_BURST` lines pass per window of :data:`LOG_THROTTLE` s
+    whatever their kinds, so a sender cycling through new names cannot flood the log.
+    A held-back line is counted, and the next line that passes says how many there were.
+    """
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
+        self._clock = clock
+        self.kinds: OrderedDict[str, float] = OrderedDict()  # kind -> when last logged
+        self._window_start = -1e9
+        self._window_lines = 0
+        self.held_back = 0
+
+    def admit(self, line: str) -> str | None:
+        """The text to log for ``line`` (bounded), or None to hold it back."""
+        now = self._clock()
+        kind = _kind(line)
+        last = self.kinds.get(kind)
+        if last is not None and now - last < LOG_THROTTLE:
+            self.held_back += 1
+            return None
+        if now - self._window_start >= LOG_THROTTLE:
+            self._window_start, self._window_lines = now, 0
+        if self._window_lines >= LOG_BURST:
+            self.held_back += 1
+            return None
+        self._window_lines += 1
+        self.kinds[kind] = now
+        self.kinds.move_to_end(kind)
+        while len(self.kinds) > LOG_KINDS:
+            self.kinds.popitem(last=False)
+        text = bounded(line)
+        if self.held_back:
+            text += f" ({self.held_back} rejection line(s) held back before this one)"
+            self.held_back = 0
+        return text
 
 
 def _print_help() -> None:

@@ -20,8 +20,14 @@ import numpy as np
 
 from jointctl_ros.core import robots
 from jointctl_ros.core.exceptions import ConfigError, ModelError
-from jointctl_ros.core.gains import joint_vector
-from jointctl_ros.core.laws import LAWS, law_class, make_law
+from jointctl_ros.core.gains import (
+    STABILITY_LIMIT,
+    discrete_stability_problem,
+    inertia_floor,
+    joint_vector,
+)
+from jointctl_ros.core.laws import LAWS, ControlLaw, law_class, make_law
+from jointctl_ros.core.laws.base import AccelerationLaw
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.param_types import (
     ParamSpec,
@@ -40,7 +46,11 @@ def _gain_specs() -> dict[str, ParamSpec]:
     for law_name, cls in LAWS.items():
         for gain, (default, doc) in cls.parameters.items():
             specs[f"{law_name}.{gain}"] = ParamSpec(
-                float(default), "float_or_list", f"{doc}; scalar or one per joint, > 0", True
+                float(default),
+                "float_or_list",
+                f"{doc}; scalar or one per joint, > 0; the active law's gains must keep "
+                "its error stable at control_period (docs/controller.md)",
+                True,
             )
     return specs
 
@@ -70,29 +80,50 @@ PARAMETERS: dict[str, ParamSpec] = {
     "torque_limits": ParamSpec(
         [],
         "float_or_list",
-        "|τ_i| limit [Nm]; empty: the URDF effort limits; may only lower them, > 0.",
+        "|τ_i| limit [Nm]; empty: the URDF effort limits; may only lower them, > 0. "
+        "Runtime: may only be lowered.",
         True,
     ),
     "max_torque_rate": ParamSpec(
-        1000.0, "float_or_list", "Torque rate limit [Nm/s], > 0 (.inf disables).", True
+        1000.0,
+        "float_or_list",
+        "Torque rate limit [Nm/s], > 0 (.inf disables). Runtime: may only be lowered.",
+        True,
     ),
     "max_tracking_error": ParamSpec(
         0.5,
         "float_or_list",
-        "|q_d − q| [rad] beyond which a fault latches (hold with damping), > 0 (.inf disables).",
+        "|q_d − q| [rad] beyond which a fault latches (hold with damping), > 0 (.inf "
+        "disables). Runtime: may only be lowered.",
         True,
     ),
     "fault_damping": ParamSpec(
         0.5,
         "float_or_list",
-        "Damping d [Nm·s/rad] of the fault torque g(q) − d·q̇, ≥ 0. Keep d·Δt/B_ii < 1.",
+        "Damping d [Nm·s/rad] of the fault torque g(q) − d·q̇, ≥ 0, d·Δt/B_ii < 2 with "
+        "Δt = control_period and B_ii its smallest over the joint ranges (< 1: no sign "
+        "flips). Runtime: may only be raised.",
         True,
     ),
     "state_timeout": ParamSpec(
         0.5,
         "float",
-        "Wall time [s] without a joint state after which the controller is stale, > 0.",
+        "Wall time [s] without a joint state after which the controller is stale, in "
+        "(0, 3600]. Runtime: may only be lowered.",
         True,
+    ),
+    "max_state_future": ParamSpec(
+        0.1,
+        "float",
+        "A joint state stamped more than this [s] after the newest accepted state plus the "
+        "wall time since it arrived is refused, in (0, 3600]. Runtime: may only be lowered.",
+        True,
+    ),
+    "control_period": ParamSpec(
+        0.001,
+        "float",
+        "Period Δt [s] of the driver's joint states: the Δt of the discrete stability "
+        "check of the gains and of fault_damping, in (0, 1].",
     ),
     "gravity_compensated_by_driver": ParamSpec(
         False, "bool", "The driver adds g(q) itself (Franka, KUKA FRI): leave g(q) out of τ."
@@ -179,6 +210,10 @@ class ControllerConfig:
     max_tracking_error: np.ndarray  # [rad], +inf = off
     fault_damping: np.ndarray  # [Nm·s/rad]
     state_timeout: float  # [s]
+    max_state_future: float  # [s]
+    control_period: float  # [s], the Δt of the stability checks
+    #: smallest B_ii(q) found over the joint ranges, shape (n,) [kg m² or kg]
+    inertia_floor: np.ndarray
     gravity_compensated_by_driver: bool
     state_decimation: int
     qos_best_effort: bool
@@ -208,7 +243,43 @@ class ControllerConfig:
         for name, value in changes.items():
             kind = "float" if joint_constraint(name) is not None else PARAMETERS[name].kind
             merged[name] = typed(name, value, kind)
-        return _build(merged, model)
+        config = _build(merged, model, self.inertia_floor)
+        _check_tightened(self, config, changes)
+        return config
+
+
+#: safety limits a runtime change may only tighten: parameter -> (direction, unit); a
+#: config file or an override at start sets them freely
+TIGHTEN_ONLY: dict[str, tuple[str, str]] = {
+    "torque_limits": ("lowered", "Nm"),
+    "max_torque_rate": ("lowered", "Nm/s"),
+    "max_tracking_error": ("lowered", "rad"),
+    "fault_damping": ("raised", "Nm·s/rad"),
+    "state_timeout": ("lowered", "s"),
+    "max_state_future": ("lowered", "s"),
+}
+
+
+def _check_tightened(
+    current: ControllerConfig, new: ControllerConfig, changes: Mapping[str, Any]
+) -> None:
+    """ConfigError naming the parameter, the joint and both values if ``new`` loosens a
+    safety limit of ``current``."""
+    for name, (direction, unit) in TIGHTEN_ONLY.items():
+        before = np.broadcast_to(np.asarray(getattr(current, name), dtype=float), (current.n,))
+        after = np.broadcast_to(np.asarray(getattr(new, name), dtype=float), (current.n,))
+        looser = after < before if direction == "raised" else after > before
+        if not looser.any():
+            continue
+        i = int(np.flatnonzero(looser)[0])
+        where = f"joint {current.joints[i]!r}: " if np.ndim(getattr(current, name)) else ""
+        raise ConfigError(
+            name,
+            changes.get(name, current.values.get(name)),
+            f"may only be {direction} at runtime (set a looser value in the config file "
+            f"or an override at start): {where}{before[i]:g} {unit} in force, "
+            f"{after[i]:g} {unit} requested",
+        )
 
 
 def load(params: Mapping[str, Any] | None = None) -> tuple[ControllerConfig, RobotModel]:
@@ -231,7 +302,8 @@ def load(params: Mapping[str, Any] | None = None) -> tuple[ControllerConfig, Rob
         _check_joint_constraint(name, value, model.joint_names)
     for name, spec in joint_constraint_parameters(model.joint_names).items():
         values[name] = typed(name, per_joint.get(name, spec.default), spec.kind)
-    return _build(values, model), model
+    floor = inertia_floor(model.B, model.position_lower, model.position_upper)
+    return _build(values, model, floor), model
 
 
 def _check_joint_constraint(name: str, value: Any, joints: Sequence[str]) -> None:
@@ -276,17 +348,22 @@ def _model(values: Mapping[str, Any]) -> RobotModel:
         raise ConfigError(parameter, source, f"must give a usable robot model ({text})") from None
 
 
-def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
+def _build(values: Mapping[str, Any], model: RobotModel, floor: np.ndarray) -> ControllerConfig:
     n = model.n
     law = values["law"]
     law_class(law)  # ConfigError listing the known laws
     gbd = values["gravity_compensated_by_driver"]
+    period = values["control_period"]
+    if not (math.isfinite(period) and 0 < period <= 1):
+        raise ConfigError("control_period", period, "must be > 0 and <= 1 s")
     gains: dict[str, Mapping[str, np.ndarray]] = {}
     for law_name, cls in LAWS.items():
         raw = {gain: values[f"{law_name}.{gain}"] for gain in cls.parameters}
         # make_law is the single place gain rules live; keep its validated vectors.
         built = make_law(law_name, model, raw, gbd)
         gains[law_name] = MappingProxyType(dict(built.gains()))
+        if law_name == law:
+            _check_stable(built, floor, period)
 
     urdf_limits = np.asarray(model.effort_limit, dtype=float)
     if values["torque_limits"] in ([], ()):
@@ -311,9 +388,23 @@ def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
     rate = joint_vector("max_torque_rate", values["max_torque_rate"], n, allow_inf=True)
     tracking = joint_vector("max_tracking_error", values["max_tracking_error"], n, allow_inf=True)
     damping = joint_vector("fault_damping", values["fault_damping"], n, allow_zero=True)
+    rate_dt = damping * period / floor
+    if np.any(rate_dt >= STABILITY_LIMIT):
+        i = int(np.flatnonzero(rate_dt >= STABILITY_LIMIT)[0])
+        raise ConfigError(
+            "fault_damping",
+            values["fault_damping"],
+            f"is unstable on joint {model.joint_names[i]!r}: d·Δt/B_ii = {rate_dt[i]:.4g} "
+            f"must be < {STABILITY_LIMIT:g} (Δt = control_period {period:g} s, B_ii ≥ "
+            f"{floor[i]:.4g} kg·m², its smallest over the joint ranges), i.e. "
+            f"d < {STABILITY_LIMIT * floor[i] / period:.4g} Nm·s/rad",
+        )
     timeout = values["state_timeout"]
     if not (math.isfinite(timeout) and 0 < timeout <= 3600):
         raise ConfigError("state_timeout", timeout, "must be > 0 and <= 3600 s")
+    future = values["max_state_future"]
+    if not (math.isfinite(future) and 0 < future <= 3600):
+        raise ConfigError("max_state_future", future, "must be > 0 and <= 3600 s")
     decimation = values["state_decimation"]
     if decimation < 0:
         raise ConfigError("state_decimation", decimation, "must be >= 0 (0: off)")
@@ -338,12 +429,41 @@ def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
         max_tracking_error=tracking,
         fault_damping=damping,
         state_timeout=float(timeout),
+        max_state_future=float(future),
+        control_period=float(period),
+        inertia_floor=floor,
         gravity_compensated_by_driver=gbd,
         state_decimation=decimation,
         qos_best_effort=values["qos_best_effort"],
         tolerances=tolerances,
         action_monitor_rate=float(monitor_rate),
         values=MappingProxyType(dict(values)),
+    )
+
+
+def _check_stable(law: ControlLaw, floor: np.ndarray, dt: float) -> None:
+    """ConfigError naming the joint, the gain and its bound unless every joint's error
+    dynamics under ``law`` is stable when sampled every ``dt`` (docs/controller.md)."""
+    problem = discrete_stability_problem(*law.error_rates(floor), dt)
+    if problem is None:
+        return
+    i, gains = problem.joint, law.gains()
+    joint = law.model.joint_names[i]
+    gain = law.damping_gain
+    value = float(gains[gain][i])
+    if problem.upper and problem.factor <= 0:
+        parameter = f"{law.name}.{law.stiffness_gain}"
+        bound = f"{law.stiffness_gain} is too large for any damping"
+    else:
+        parameter = f"{law.name}.{gain}"
+        side = "<" if problem.upper else ">"
+        bound = f"{gain} of {joint} must be {side} {value * problem.factor:.4g} (is {value:.4g})"
+    inertia = "" if isinstance(law, AccelerationLaw) else f", B_ii ≥ {floor[i]:.4g} kg·m²"
+    raise ConfigError(
+        parameter,
+        [float(x) for x in gains[parameter.split(".", 1)[1]]],
+        f"makes the error of joint {joint!r} unstable at control_period {dt:g} s "
+        f"({problem.text}{inertia}): {bound}",
     )
 
 

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from jointctl_ros.core.config import ControllerConfig
-from jointctl_ros.core.exceptions import StateError, TrajectoryError
+from jointctl_ros.core.exceptions import StateError, TrajectoryError, bounded
 from jointctl_ros.core.laws import ControlLaw, law_class, make_law
 from jointctl_ros.core.laws.pd_gravity import PDGravity, lyapunov
 from jointctl_ros.core.model import RobotModel
@@ -64,6 +64,7 @@ class Controller:
         self.filter = TorqueFilter(config.torque_limits, config.max_torque_rate)
         self.monitor = TrackingMonitor(config.max_tracking_error, model.joint_names)
         self._fault_damping = np.array(config.fault_damping)
+        self._max_future = config.max_state_future
         # Buffers of the hot path (no allocation per cycle). The measured state, the
         # reference and the errors are each [position; velocity] halves of one flat array:
         # e and ė come from one ufunc and reach the law as one array (on 7 joints a numpy
@@ -118,13 +119,13 @@ class Controller:
         return {
             "law": self.law.name,
             "state": self.state,
-            "fault_reason": self.monitor.reason,
+            "fault_reason": bounded(self.monitor.reason),
             "commands": self.commands,
             "rejected_states": self.rejected_states,
             "rejected_trajectories": self.rejected_trajectories,
             "accepted_trajectories": self.accepted_trajectories,
             "goal_start": self.goal_start,
-            "last_rejection": self.last_rejection,
+            "last_rejection": bounded(self.last_rejection),
             "goal": self._goal_status(),
         }
 
@@ -138,7 +139,7 @@ class Controller:
             "id": self.goal_id,
             "state": outcome.state,
             "error_code": outcome.code,
-            "error_string": outcome.message,
+            "error_string": bounded(outcome.message),
         }
 
     def outcome(self, goal_id: int) -> Outcome | None:
@@ -154,7 +155,7 @@ class Controller:
     def reject_state(self, reason: str) -> None:
         """Count a state rejected before it reached :meth:`update` (e.g. by the reader)."""
         self.rejected_states += 1
-        self.last_rejection = reason
+        self.last_rejection = bounded(reason)
 
     # ------------------------------------------------------------------ cycle
     def update(
@@ -168,14 +169,19 @@ class Controller:
         """One control cycle; returns the command [Nm] (an internal buffer) or None.
 
         Args:
-            stamp: time of the state [s]; must increase strictly from state to state.
+            stamp: time of the state [s]; must increase strictly from state to state, and
+                may lead the newest accepted state by at most the wall time since its
+                arrival plus ``max_state_future`` (a state stamped further ahead is refused
+                and does not displace the newest state).
             q: measured positions [rad], shape (n,), in the controller's joint order.
             dq: measured velocities [rad/s], shape (n,).
-            wall_time: monotonic wall time of arrival [s] (default: now), for staleness.
+            wall_time: monotonic wall time of arrival [s] (default: now), for staleness
+                and the future-stamp check.
             arrays_checked: q and q̇ were checked already (length, NaN/Inf); only the
                 stamp is checked here.
 
-        A state that is unusable (wrong shape, NaN/Inf, stamp not after the previous) is
+        A state that is unusable (wrong shape, NaN/Inf, stamp not after the previous or
+        too far ahead of it) is
         rejected: no command, counted, the reason in :attr:`last_rejection`.
         """
         if not arrays_checked:
@@ -194,11 +200,19 @@ class Controller:
     ) -> np.ndarray | None:
         """:meth:`update` with the measured state as one checked array [q; q̇], shape (2n,),
         as jointctl_ros.ros.codec.JointStateDecoder gives it: the node's cycle."""
-        last = self.last_stamp
-        # The steady case in one comparison; anything else goes to the check that names it.
-        if self._restart or last is None or not last < stamp < math.inf:
+        last, last_wall = self.last_stamp, self._last_wall
+        wall = time.monotonic() if wall_time is None else wall_time
+        # The steady case in one chained comparison (after the newest accepted state, and
+        # not further ahead of it than the wall time since it plus max_state_future);
+        # anything else goes to the check that names it.
+        if (
+            self._restart
+            or last is None
+            or last_wall is None
+            or not last < stamp <= last + (wall - last_wall) + self._max_future
+        ):
             try:
-                self._check_stamp(stamp)
+                self._check_stamp(stamp, wall)
             except StateError as exc:
                 self.reject_state(str(exc))
                 return None
@@ -228,7 +242,7 @@ class Controller:
         # The filter's own buffer: its last command, which is this cycle's.
         self.command = self.filter.apply(tau, dt)
         self.last_stamp = stamp
-        self._last_wall = time.monotonic() if wall_time is None else wall_time
+        self._last_wall = wall
         self.commands += 1
         return self.command
 
@@ -249,13 +263,22 @@ class Controller:
             check_finite("position", q, self.joint_names)
             check_finite("velocity", dq, self.joint_names)
 
-    def _check_stamp(self, stamp: float) -> None:
+    def _check_stamp(self, stamp: float, wall: float) -> None:
         if not math.isfinite(stamp):
             raise StateError(f"stamp is not finite ({stamp})")
-        if not self._restart and self.last_stamp is not None and stamp <= self.last_stamp:
-            word = "repeated" if stamp == self.last_stamp else "out of order"
+        last = self.last_stamp
+        if self._restart or last is None or self._last_wall is None:
+            return  # the first state, or the first after a stale spell: any stamp
+        if stamp <= last:
+            word = "repeated" if stamp == last else "out of order"
+            raise StateError(f"stamp {stamp:.9f} s is {word} (previous state {last:.9f} s)")
+        elapsed = wall - self._last_wall
+        if stamp - last > elapsed + self._max_future:
             raise StateError(
-                f"stamp {stamp:.9f} s is {word} (previous state {self.last_stamp:.9f} s)"
+                f"stamp {stamp:.9f} s is {stamp - last:.6g} s after the newest accepted "
+                f"state ({last:.9f} s), which arrived {elapsed:.6g} s ago: more than "
+                f"max_state_future {self._max_future:g} s in the future; refused, the "
+                "newest state is kept"
             )
 
     def _start_holding(self) -> None:
@@ -419,6 +442,7 @@ class Controller:
         monitor.fault, monitor.reason = self.monitor.fault, self.monitor.reason
         self.law, self.filter, self.monitor = law, filt, monitor
         self._fault_damping = np.array(config.fault_damping)
+        self._max_future = config.max_state_future
         self.config = config
 
     def _make_law(self, config: ControllerConfig, name: str) -> ControlLaw:

@@ -35,3 +35,16 @@ class TrajectoryError(JointCtlError):
 
 class StateError(JointCtlError):
     """A measured joint state is unusable (missing joint, wrong length, NaN/Inf)."""
+
+
+#: longest reason [characters] a node puts in a log line, ~/status or a service reply: a
+#: reason can quote what a sender chose (joint names, values), of any length
+REASON_LIMIT = 400
+
+
+def bounded(text: str, limit: int = REASON_LIMIT) -> str:
+    """``text`` cut to at most ``limit`` characters, the cut marked with how much went."""
+    if len(text) <= limit:
+        return text
+    tail = f"… ({len(text) - limit} more characters)"
+    return text[: max(0, limit - len(tail))] + tail

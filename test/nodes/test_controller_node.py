@@ -9,25 +9,33 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
 import pytest
+import rclpy
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from jointctl_ros.controller_node import LOG_BURST, LOG_KINDS, JointSpaceController
+from jointctl_ros.core.exceptions import REASON_LIMIT
 from jointctl_ros.paths import SOURCE_ROOT
-from jointctl_ros.ros.stamps import seconds_of
+from jointctl_ros.ros.stamps import seconds_of, to_time
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
 from jointctl_ros.tools.recorder import pair_lyapunov
 from test.support.client import RosClient
 from test.support.driver import FakeDriver
 from test.support.models import iiwa
-from test.support.names import JOINTS
+from test.support.names import JOINTS, PD_GAINS, URDF
 from test.support.processes import managed
-from test.support.recorder import ControllerSample, Recorder, Status
+from test.support.recorder import RECORD_QOS, ControllerSample, Recorder, Status
 
 # A namespace of its own too: other test sessions on this machine may share the domain id.
 NS = f"/controller_test_{os.getpid()}"
@@ -36,7 +44,8 @@ Q0 = np.array([0.1, 0.5, -0.2, -1.2, 0.3, 0.8, 0.2])
 #: state_timeout long: SetParameters calls and waits between two states take well over a
 #: second on a busy machine, and a stale spell resets the reference to the measured pose;
 #: only the staleness test sets a short one
-BASE = {"law": "pd_gravity", "max_torque_rate": float("inf"), "state_timeout": 30.0}
+BASE = {"law": "pd_gravity", **PD_GAINS, "max_torque_rate": float("inf"), "state_timeout": 30.0}
+KP, KD = PD_GAINS["pd_gravity.kp"], PD_GAINS["pd_gravity.kd"]
 
 
 @contextmanager
@@ -108,7 +117,7 @@ def test_commands_state_topics_faulty_input_and_hold(ros_domain: int) -> None:
         np.testing.assert_allclose(cycle.de, -dq)
         client.wait_for(lambda: len(rec.commands) == 22, 5, "the command")
         np.testing.assert_allclose(cycle.tau, last_command(drv))
-        kp, kd = 100.0, 10.0  # the law defaults
+        kp, kd = KP, KD
         np.testing.assert_allclose(
             last_command(drv), model.g(q) + kp * (Q0 - q) - kd * dq, atol=1e-9
         )
@@ -165,7 +174,7 @@ def test_each_lyapunov_value_is_recorded_with_the_controller_state_of_its_cycle(
     with running_controller(ros_domain) as (_proc, drv):
         rec, client = drv.recorder, drv.client
         model = iiwa()
-        kp = 100.0  # the law default
+        kp = KP
         drv.step(Q0)  # the reference holds Q0 from here on
 
         with_v: set[int] = set()  # stamps [µs] of the cycles whose V must be paired
@@ -223,9 +232,19 @@ def test_runtime_law_switch_gain_change_and_refusals(ros_domain: int) -> None:
             ("inverse_dynamics.omega", [1.0, 2.0], "a list of 7 values"),
             ("law", "bang_bang", "law: must be one of"),
             ("max_tracking_error", 0.0, "max_tracking_error"),
+            # Safety limits may only be tightened at runtime; gains must stay stable.
+            ("max_tracking_error", 1.0, "max_tracking_error: may only be lowered at runtime"),
+            ("fault_damping", 0.1, "fault_damping: may only be raised at runtime"),
+            ("state_timeout", 60.0, "30 s in force, 60 s requested"),
+            ("pd_gravity.kd", 10.0, "kd of lbr_iiwa_joint_7 must be < 1.88 (is 10)"),
         ]:
             result = set_parameter(drv, name, value)
             assert not result.successful and words in result.reason, (name, result.reason)
+        # Tightening goes through (and a config file at start set the loose values).
+        assert set_parameter(drv, "state_timeout", 20.0).successful
+        assert set_parameter(drv, "torque_limits", 250.0).successful
+        result = set_parameter(drv, "torque_limits", [])
+        assert not result.successful and "250 Nm in force, 300 Nm requested" in result.reason
         # Read-only at runtime.
         result = set_parameter(drv, "joints", ["a"])
         assert not result.successful and result.reason
@@ -264,6 +283,85 @@ def test_fault_stale_and_resume(ros_domain: int) -> None:
         np.testing.assert_allclose(drv.step(q2, stamp=0.5), model.g(q2), atol=1e-9)
         status_where(drv, lambda s: s["state"] == "running", "running again")
         assert proc.alive()
+
+
+def test_a_state_stamped_far_ahead_is_refused_and_the_commands_go_on(ros_domain: int) -> None:
+    """Anyone may publish on joint_states: one state stamped 1000 s ahead gets no command,
+    and every real state after it is answered as before (it does not become the newest)."""
+    with running_controller(ros_domain) as (proc, drv):
+        rec, client = drv.recorder, drv.client
+        intruder = client.node.create_publisher(JointState, rec.states_topic, RECORD_QOS)
+        client.wait_for(lambda: intruder.get_subscription_count() > 0, 10, "intruder matched")
+        for _ in range(20):
+            drv.step(Q0)
+        before = len(rec.commands)
+        intruder.publish(drv.message(position=Q0 + 0.3, stamp=drv.t + 1000.0))
+        refused = status_where(
+            drv, lambda s: "max_state_future" in s["last_rejection"], "the future state refused"
+        )
+        assert "1000" in refused["last_rejection"] and refused["rejected_states"] == 1
+        assert len(rec.commands) == before, "the future state was answered"
+        # The real states right after it: each answered at once, holding Q0.
+        gaps = []
+        for _ in range(200):
+            sent = time.monotonic()
+            np.testing.assert_allclose(drv.step(Q0, timeout=5.0), iiwa().g(Q0), atol=1e-9)
+            gaps.append(time.monotonic() - sent)
+        assert len(rec.commands) == before + 200
+        assert rec.answered[-1] == pytest.approx(drv.t - drv.dt, abs=1e-9)
+        final = status_where(drv, lambda s: s["state"] == "running", "still running")
+        assert final["rejected_states"] == 1, final
+        print(f"\nafter the future state: 200 answers, slowest {max(gaps) * 1e3:.1f} ms")
+        assert proc.alive()
+
+
+def _letters(k: int) -> str:
+    """A name of letters only for ``k`` (numbers would make every name one kind)."""
+    return "".join(chr(ord("a") + (k // 26**i) % 26) for i in range(3))
+
+
+def test_rejection_reasons_and_their_log_are_bounded(ros_domain: int) -> None:
+    """States naming ever new, long joints (none of the controlled ones), each through the
+    node's cycle (in process, so none is skipped): the reason kept for ~/status is cut to
+    REASON_LIMIT, the throttle remembers at most LOG_KINDS kinds, and at most LOG_BURST
+    lines reach the log per LOG_THROTTLE window instead of one per new name."""
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    node = JointSpaceController(
+        context=context,
+        parameter_overrides=[
+            Parameter("urdf_path", value=URDF),
+            Parameter("joints", value=list(JOINTS)),
+            Parameter("state_timeout", value=3600.0),
+        ],
+    )
+    logged: list[str] = []
+
+    class Logger:
+        def error(self, text: str) -> None:
+            logged.append(text)
+
+        warning = error
+
+    node.get_logger = Logger  # type: ignore[method-assign]
+    try:
+        count = 300
+        for k in range(count):
+            msg = JointState()
+            msg.header.stamp = to_time(1.0 + k * 1e-3)
+            msg.name = [f"joint_{_letters(k)}_{'x' * 2000}_{_letters(i)}" for i in range(7)]
+            msg.position = msg.velocity = [0.0] * 7
+            assert not node.handle_state(serialize_message(msg))
+        status = node.controller.status()
+        assert status["rejected_states"] == count
+        assert 0 < len(status["last_rejection"]) <= REASON_LIMIT
+        assert status["last_rejection"].endswith("more characters)")
+        assert logged and all(len(text) <= REASON_LIMIT + 80 for text in logged)
+        assert len(logged) <= 2 * LOG_BURST, f"{len(logged)} log lines for {count} rejections"
+        assert len(node._rejection_log.kinds) <= LOG_KINDS
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
 
 
 def _run(args: list[str], domain: int) -> subprocess.CompletedProcess[str]:

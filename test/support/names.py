@@ -18,3 +18,8 @@ CONTROLLER = "joint_space_controller"
 BRIDGE = "sim_bridge"
 COMMANDS = "effort_controller/commands"
 JOINT_STATES = "joint_states"
+
+#: PD + g gains the controller accepts on the iiwa at 1 kHz for tests that do not care
+#: about the gains: the law's default kp = 100 Nm/rad with kd = 1 Nm·s/rad (its default
+#: kd = 10 makes the light wrist unstable, which the discrete stability check refuses)
+PD_GAINS = {"pd_gravity.kp": 100.0, "pd_gravity.kd": 1.0}

@@ -19,9 +19,11 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 from jointctl_ros.core.config import PARAMETERS, load, usage
 from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.exceptions import ConfigError, StateError, TrajectoryError
+from jointctl_ros.core.laws import make_law
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from jointctl_ros.ros.messages import JointStateReader, trajectory_from_msg, trajectory_to_msg
+from test.support.names import PD_GAINS
 
 Q0 = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
 DT = 1e-3
@@ -35,7 +37,7 @@ def step(c: Controller, t: float, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
 
 
 def make(**params: object) -> Controller:
-    config, model = load({"law": "pd_gravity", **params})
+    config, model = load({"law": "pd_gravity", **PD_GAINS, **params})
     return Controller(config, model)
 
 
@@ -156,7 +158,7 @@ def test_runtime_gain_change_is_validated_and_refusal_changes_nothing() -> None:
 
 
 def test_runtime_config_changes_are_validated_against_the_rules() -> None:
-    config, model = load({"law": "pd_gravity"})
+    config, model = load({"law": "pd_gravity", **PD_GAINS})
     new = config.with_changes({"law": "impedance", "impedance.stiffness": 80.0}, model)
     assert new.law == "impedance"
     np.testing.assert_allclose(new.gains["impedance"]["stiffness"], 80.0)
@@ -174,7 +176,7 @@ def test_apply_config_keeps_the_rate_limit_across_the_change() -> None:
     c.update(0.0, Q0, np.zeros(7))
     before = c.command.copy()
     # Much stiffer gains and a position error: the filter still allows 100 Nm/s only.
-    c.apply_config(c.config.with_changes({"pd_gravity.kp": 5000.0}, c.model))
+    c.apply_config(c.config.with_changes({"pd_gravity.kp": 1000.0}, c.model))
     q = Q0 + 0.05
     command = c.update(DT, q, np.zeros(7))
     assert command is not None
@@ -183,15 +185,15 @@ def test_apply_config_keeps_the_rate_limit_across_the_change() -> None:
 
 # ---------------------------------------------------------------------- faults
 def test_fault_holds_with_damping_until_hold_or_a_new_trajectory() -> None:
-    c = make(max_tracking_error=0.1, fault_damping=2.0, max_torque_rate=float("inf"))
+    c = make(max_tracking_error=0.1, fault_damping=1.5, max_torque_rate=float("inf"))
     c.update(0.0, Q0, np.zeros(7))
     q, dq = Q0.copy(), np.full(7, 0.3)
     q[2] += 0.15  # beyond 0.1 rad
     command = step(c, DT, q, dq)
     assert c.state == "fault" and "lbr_iiwa_joint_3" in c.fault_reason
-    np.testing.assert_allclose(command, c.model.g(q) - 2.0 * dq, atol=1e-9)
+    np.testing.assert_allclose(command, c.model.g(q) - 1.5 * dq, atol=1e-9)
     # Latched, even when the error is gone.
-    np.testing.assert_allclose(step(c, 2 * DT, Q0, dq), c.model.g(Q0) - 2.0 * dq, atol=1e-9)
+    np.testing.assert_allclose(step(c, 2 * DT, Q0, dq), c.model.g(Q0) - 1.5 * dq, atol=1e-9)
     assert c.state == "fault"
     # An invalid trajectory does not clear it.
     bad = JointTrajectory(("nope",), (TrajectoryPoint(1.0, (0.0,)),))
@@ -255,7 +257,7 @@ def test_a_goal_sent_while_stale_is_refused_not_silently_dropped() -> None:
     # Once states flow again, the same goal is accepted and runs.
     c.update(0.0, Q0, np.zeros(7), wall_time=101.0)
     c.set_trajectory(goal)
-    c.update(1.0, Q0, np.zeros(7), wall_time=101.5)
+    c.update(1.0, Q0, np.zeros(7), wall_time=102.0)
     np.testing.assert_allclose(c.ref.q, Q0 + 0.1)
 
 
@@ -336,8 +338,14 @@ def test_shipped_gains_are_stable_at_1khz_for_every_law(robot: str) -> None:
 
 
 def test_uniform_pd_gains_would_trip_the_fault_on_the_light_iiwa_wrist() -> None:
-    """Why the shipped PD gains are inertia-scaled (docs/theory.md, item 7)."""
-    c = make(**{"pd_gravity.kp": 100.0, "pd_gravity.kd": 10.0, "max_tracking_error": 0.3})
+    """Why the shipped PD gains are inertia-scaled (docs/theory.md, item 7): the config
+    refuses the uniform gains, and run anyway (the law built directly) they trip the
+    tracking fault on the wrist."""
+    uniform = {"pd_gravity.kp": 100.0, "pd_gravity.kd": 10.0}
+    with pytest.raises(ConfigError, match=r"pd_gravity\.kd: .*'lbr_iiwa_joint_7' unstable"):
+        make(**uniform)
+    c = make(max_tracking_error=0.3)
+    c.law = make_law("pd_gravity", c.model, {"kp": 100.0, "kd": 10.0})
     q, dq = Q0.copy(), np.zeros(7)
     q[6] += 0.01
     for k in range(300):

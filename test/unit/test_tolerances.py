@@ -25,6 +25,7 @@ from jointctl_ros.core.trajectory.tolerances import (
     resolve,
     with_overrides,
 )
+from test.support.names import PD_GAINS
 
 Q0 = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
 DT = 1e-3
@@ -156,7 +157,7 @@ def test_constraint_parameters_are_validated_and_change_at_runtime() -> None:
 
 # ---------------------------------------------------------------------- in the pipeline
 def make(**params: object) -> Controller:
-    config, model = load({"law": "pd_gravity", **params})
+    config, model = load({"law": "pd_gravity", **PD_GAINS, **params})
     return Controller(config, model)
 
 

@@ -29,6 +29,10 @@ class ControlLaw(ABC):
     _gain_rows: np.ndarray
     #: gain name -> (default, description); the node declares them as ``<name>.<gain>``.
     parameters: ClassVar[Mapping[str, tuple[float, str]]]
+    #: the gains that set the error's stiffness and its damping (the discrete stability
+    #: check names them): e.g. "kp" and "kd"
+    stiffness_gain: ClassVar[str]
+    damping_gain: ClassVar[str]
 
     def __init__(
         self,
@@ -67,6 +71,13 @@ class ControlLaw(ABC):
     @abstractmethod
     def gains(self) -> dict[str, np.ndarray]:
         """The gains in force, by name, each of shape (n,)."""
+
+    def error_rates(self, inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Stiffness k [1/s²] and damping d [1/s] of each joint's error, ë + d ė + k e = 0,
+        on a decoupled joint of inertia ``inertia`` (shape (n,)): G_P / B_ii and G_D / B_ii
+        for a law whose gains act on torque."""
+        n = self.n
+        return self._gain_rows[:n] / inertia, self._gain_rows[n:] / inertia
 
     def compute_into(
         self,
@@ -114,6 +125,12 @@ class AccelerationLaw(ControlLaw):
     Inverse dynamics and impedance control are both this law with other gains (docs/theory.md,
     item 5): a subclass only validates its gains into ``_gain_rows`` = [G_P; G_D].
     """
+
+    def error_rates(self, inertia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """G_P and G_D themselves: the law multiplies them by B(q), which cancels the
+        inertia (exact model)."""
+        n = self.n
+        return self._gain_rows[:n].copy(), self._gain_rows[n:].copy()
 
     def _torque(self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray) -> np.ndarray:
         y = self._y

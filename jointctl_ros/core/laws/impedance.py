@@ -32,6 +32,8 @@ class Impedance(AccelerationLaw):
         "damping": (5.0, "desired joint damping D_d per joint [Nm·s/rad]"),
         "inertia": (0.5, "desired joint inertia M_d per joint [kg m²]"),
     }
+    stiffness_gain: ClassVar[str] = "stiffness"
+    damping_gain: ClassVar[str] = "damping"
 
     def _set_gains(self, gains: Mapping[str, Any]) -> None:
         self.stiffness = joint_vector(self._param("stiffness"), gains["stiffness"], self.n)

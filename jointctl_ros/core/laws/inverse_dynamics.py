@@ -24,6 +24,8 @@ class InverseDynamics(AccelerationLaw):
         "omega": (20.0, "natural frequency ω of each joint's error dynamics [rad/s]"),
         "zeta": (1.0, "damping ratio ζ of each joint's error dynamics [-]"),
     }
+    stiffness_gain: ClassVar[str] = "omega"
+    damping_gain: ClassVar[str] = "zeta"
 
     def _set_gains(self, gains: Mapping[str, Any]) -> None:
         self.omega = joint_vector(self._param("omega"), gains["omega"], self.n)

@@ -28,6 +28,8 @@ class PDGravity(ControlLaw):
         "kp": (100.0, "proportional gain K_P per joint [Nm/rad]"),
         "kd": (10.0, "derivative gain K_D per joint [Nm·s/rad]"),
     }
+    stiffness_gain: ClassVar[str] = "kp"
+    damping_gain: ClassVar[str] = "kd"
 
     def _set_gains(self, gains: Mapping[str, Any]) -> None:
         self.kp = joint_vector(self._param("kp"), gains["kp"], self.n)
