@@ -32,6 +32,9 @@ TIMEOUT_POLICIES = ("brake", "zero", "damp")
 _WINDOW = WindowOptions()  # the camera angles' defaults
 
 
+#: |τ| bound [Nm or N] of a joint without a URDF effort limit (the default of the parameter)
+DEFAULT_EFFORT_LIMIT = 100.0
+
 PARAMETERS: dict[str, ParamSpec] = {
     "urdf_path": ParamSpec(
         "",
@@ -113,6 +116,12 @@ PARAMETERS: dict[str, ParamSpec] = {
         "or the centre of its box.",
     ),
     "gravity": ParamSpec(-9.81, "float", "Gravity along world z [m/s^2]."),
+    "default_effort_limit": ParamSpec(
+        DEFAULT_EFFORT_LIMIT,
+        "float",
+        "|τ| bound [Nm or N] applied to a joint whose URDF gives no effort limit (effort 0 "
+        "or missing), and the brake's force there; finite, > 0.",
+    ),
     "joint_friction": ParamSpec(
         0.0,
         "float_or_list",
@@ -160,6 +169,7 @@ class BridgeConfig:
     gui: bool = False
     window: WindowOptions = field(default_factory=WindowOptions)
     gravity: float = -9.81
+    default_effort_limit: float = DEFAULT_EFFORT_LIMIT
     joint_friction: tuple[float, ...] = ()
     joint_damping: tuple[float, ...] = ()
     payload_mass: float = 0.0
@@ -247,6 +257,7 @@ class BridgeConfig:
         _positive("log_period", v["log_period"], upper=3600.0)
         if not math.isfinite(v["gravity"]):
             raise ConfigError("gravity", v["gravity"], "must be finite")
+        _positive("default_effort_limit", v["default_effort_limit"], upper=1e6)
         friction = _per_joint("joint_friction", v["joint_friction"], n)
         damping = _per_joint("joint_damping", v["joint_damping"], n)
         _non_negative("payload_mass", v["payload_mass"])
@@ -274,6 +285,7 @@ class BridgeConfig:
             gui=v["gui"],
             window=window,
             gravity=v["gravity"],
+            default_effort_limit=v["default_effort_limit"],
             joint_friction=friction,
             joint_damping=damping,
             payload_mass=v["payload_mass"],
@@ -296,6 +308,7 @@ class BridgeConfig:
             "initial_positions": self.initial_positions,
             "time_step": self.time_step,
             "gravity": self.gravity,
+            "default_effort_limit": self.default_effort_limit,
             "gui": self.gui,
             "window": self.window,
             "joint_friction": self.joint_friction,

@@ -53,6 +53,7 @@ from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.gains import joint_vector
 from jointctl_ros.core.robots import pybullet_data_path
 from sim_bridge import urdf as urdf_tools
+from sim_bridge.config import DEFAULT_EFFORT_LIMIT
 from sim_bridge.urdf import UrdfError
 from sim_bridge.window import (
     CameraView,
@@ -73,8 +74,6 @@ _FIT_FILL = 0.85
 # Bisection steps of the camera distance: 3 % of the box-based distance, in about half a
 # second of TinyRenderer time per step for the Panda's meshes on a busy machine.
 _FIT_STEPS = 5
-# Force used by the brake on joints whose URDF gives no effort limit.
-_UNLIMITED_BRAKE = 1e6
 
 
 class SimulatorError(ValueError):
@@ -111,6 +110,9 @@ class Simulator:
             returns here.
         time_step: physics step [s].
         gravity: z component of gravity [m/s²].
+        default_effort_limit: |τ| bound [Nm or N] of a joint whose URDF gives no effort
+            limit (effort 0 or missing): its torque is clamped to it and its brake
+            pushes with at most that much.
         gui: open pybullet's GUI instead of ``DIRECT``.
         window: how the GUI window opens (camera, panels, title); default: framed on
             the robot, panels off, pybullet's title.
@@ -131,6 +133,7 @@ class Simulator:
         time_step: float = 0.001,
         gravity: float = -9.81,
         gui: bool = False,
+        default_effort_limit: float = DEFAULT_EFFORT_LIMIT,
         joint_friction: float | Sequence[float] | None = None,
         joint_damping: float | Sequence[float] | None = None,
         payload_mass: float = 0.0,
@@ -144,6 +147,10 @@ class Simulator:
             raise SimulatorError(f"time_step must be finite and > 0 s, got {time_step}")
         if not math.isfinite(gravity):
             raise SimulatorError(f"gravity must be finite, got {gravity}")
+        if not (math.isfinite(default_effort_limit) and default_effort_limit > 0):
+            raise SimulatorError(
+                f"default_effort_limit must be finite and > 0, got {default_effort_limit}"
+            )
         self.urdf_text, folder = load_urdf_text(urdf)
         try:
             root = urdf_tools.parse(self.urdf_text)
@@ -244,7 +251,7 @@ class Simulator:
             self._link_index[info[12].decode()] = j
             if info[2] != p.JOINT_FIXED:
                 movable_idx.append(j)
-                limits[name] = float(info[10]) if info[10] > 0 else math.inf
+                limits[name] = float(info[10]) if info[10] > 0 else default_effort_limit
         self._idx = [joint_index[name] for name in self.joint_names]
         # calculateMassMatrix wants every movable joint, in pybullet order.
         self._movable_idx = movable_idx
@@ -468,7 +475,7 @@ class Simulator:
         if self._braked:
             return
         self._brake_q = self.state()[0]
-        force = np.where(np.isfinite(self.effort_limit), self.effort_limit, _UNLIMITED_BRAKE)
+        force = self.effort_limit
         p.setJointMotorControlArray(
             self._body,
             self._idx,

@@ -80,6 +80,31 @@ def test_one_command_per_state_and_repeated_or_old_stamps_are_refused() -> None:
     assert c.update(10 * DT, Q0, np.zeros(7)) is not None
 
 
+def test_a_state_stamped_too_far_ahead_is_refused_and_keeps_the_newest_state() -> None:
+    """The lead a stamp may have over the newest accepted state: the wall time since that
+    state arrived plus max_state_future (0.1 s by default)."""
+    c = make(max_tracking_error=float("inf"))
+    for k in range(5):
+        assert c.update(k * DT, Q0, np.zeros(7), wall_time=50.0 + k * DT) is not None
+    last = c.last_stamp
+    assert c.update(1000.0, Q0 + 0.3, np.zeros(7), wall_time=50.0045) is None
+    assert "max_state_future 0.1 s in the future" in c.last_rejection
+    assert "refused, the newest state is kept" in c.last_rejection
+    assert (c.last_stamp, c.commands, c.rejected_states) == (last, 5, 1)
+    # The real states go on from where they were; the reference was never at Q0 + 0.3.
+    for k in range(5, 10):
+        command = c.update(k * DT, Q0, np.zeros(7), wall_time=50.0 + k * DT)
+        assert command is not None
+        np.testing.assert_allclose(command, c.model.g(Q0), atol=1e-9)
+    # Within the tolerance: accepted; and the allowed lead grows with the wall time.
+    assert c.update(0.009 + 0.09, Q0, np.zeros(7), wall_time=50.0095) is not None
+    assert c.update(0.099 + 0.2, Q0, np.zeros(7), wall_time=50.0095 + 0.15) is not None
+    assert c.update(0.299 + 0.3, Q0, np.zeros(7), wall_time=50.16) is None
+    # After a stale spell (a restarted driver) any stamp starts afresh.
+    assert c.check_stale(60.0)
+    assert c.update(5000.0, Q0, np.zeros(7), wall_time=60.001) is not None
+
+
 def test_decoder_checked_arrays_skip_only_the_array_checks() -> None:
     """arrays_checked (the node's decoder checked length and finiteness) gives the same
     commands and still refuses a stamp that does not advance."""

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import math
+import re
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
+from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.model import Payload, RobotModel
 from jointctl_ros.core.robots import default_joints, urdf_path
+from sim_bridge.config import DEFAULT_EFFORT_LIMIT, BridgeConfig
 from sim_bridge.simulator import Simulator, SimulatorError
 
 FINGERS = {"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02}
@@ -310,3 +315,48 @@ def test_render_gives_an_rgb_image() -> None:
         image = sim.render(64, 48)
         assert image.shape == (48, 64, 3) and image.dtype == np.uint8
         assert image.std() > 1.0  # the arm is visible, not a blank frame
+
+
+def _iiwa_without_effort_limits() -> str:
+    """The iiwa URDF with joint 6's effort 0 and joint 7's effort attribute removed."""
+    count = iter(range(1, 8))
+
+    def edit(match: re.Match[str]) -> str:
+        k = next(count)
+        tag = match.group(0)
+        if k == 6:
+            return tag.replace('effort="300"', 'effort="0"')
+        return tag.replace('effort="300" ', "") if k == 7 else tag
+
+    return re.sub(r"<limit [^>]*>", edit, Path(urdf_path("iiwa")).read_text())
+
+
+@pytest.mark.parametrize("bound", [None, 42.0])
+def test_a_joint_without_a_urdf_effort_limit_is_clamped_to_the_configured_bound(
+    bound: float | None,
+) -> None:
+    """Effort 0 or missing in the URDF: the joint gets the bridge's default_effort_limit
+    (100 Nm unless given), for commands and for the brake."""
+    kwargs = {} if bound is None else {"default_effort_limit": bound}
+    folder = Path(urdf_path("iiwa")).parent
+    with Simulator(
+        _iiwa_without_effort_limits(), default_joints("iiwa"), mesh_dirs=[folder], **kwargs
+    ) as sim:
+        expected = DEFAULT_EFFORT_LIMIT if bound is None else bound
+        np.testing.assert_array_equal(sim.effort_limit, [300.0] * 5 + [expected] * 2)
+        applied = sim.step(np.array([1e6, -1e6, 0.0, 0.0, 0.0, -1e9, 1e9]))
+        np.testing.assert_array_equal(applied, [300.0, -300.0, 0, 0, 0, -expected, expected])
+        np.testing.assert_array_equal(sim.state()[2], applied)
+        braked = sim.hold()
+        assert np.all(np.abs(braked) <= sim.effort_limit + 1e-9), braked
+    with pytest.raises(SimulatorError, match="default_effort_limit"):
+        Simulator(urdf_path("iiwa"), default_effort_limit=math.inf)
+
+
+def test_the_bridge_config_passes_the_effort_bound_and_checks_it() -> None:
+    assert BridgeConfig.from_params({}).simulator_kwargs()["default_effort_limit"] == 100.0
+    config = BridgeConfig.from_params({"default_effort_limit": 25.0})
+    assert config.simulator_kwargs()["default_effort_limit"] == 25.0
+    for bad in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(ConfigError, match=r"^default_effort_limit: must be"):
+            BridgeConfig.from_params({"default_effort_limit": bad})
