@@ -337,7 +337,7 @@ def test_a_joint_without_a_urdf_effort_limit_is_clamped_to_the_configured_bound(
 ) -> None:
     """Effort 0 or missing in the URDF: the joint gets the bridge's default_effort_limit
     (100 Nm unless given), for commands and for the brake."""
-    kwargs = {} if bound is None else {"default_effort_limit": bound}
+    kwargs: dict[str, Any] = {} if bound is None else {"default_effort_limit": bound}
     folder = Path(urdf_path("iiwa")).parent
     with Simulator(
         _iiwa_without_effort_limits(), default_joints("iiwa"), mesh_dirs=[folder], **kwargs
