@@ -55,6 +55,11 @@ joint_space_controller:
     # d·Δt/B_ii = 0.02 ≪ 1, stable at 1 kHz even on the light wrist.
     fault_damping: [31.0, 51.7, 9.88, 10.7, 0.253, 0.175, 0.02]   # [Nm s/rad]
     state_timeout: 0.5             # [s wall] generous: the test machine is shared and busy
+    max_state_future: 0.1          # [s] a state stamped further ahead is refused
+    # The period the gains and fault_damping are checked at (the discrete stability rule
+    # in docs/controller.md): the bridge's time_step. At runtime the safety limits above
+    # may only be tightened; a looser value goes here.
+    control_period: 0.001          # [s]
     gravity_compensated_by_driver: false   # the bridge applies exactly our torque
     # ~/controller_state at 100 Hz (a 1 kHz loop): enough to watch, like the 50 Hz
     # state_publish_rate of joint_trajectory_controller; publishing it every cycle costs

@@ -59,6 +59,11 @@ joint_space_controller:
     # Fault damping d_i = 20 s⁻¹ · B_ii(q0): a 50 ms velocity decay, d·Δt/B_ii = 0.02.
     fault_damping: [36.6, 52.4, 39.5, 33.9, 16.4, 14.7, 12.0]   # [Nm s/rad]
     state_timeout: 0.5             # [s wall]
+    max_state_future: 0.1          # [s] a state stamped further ahead is refused
+    # The period the gains and fault_damping are checked at (the discrete stability rule
+    # in docs/controller.md): the bridge's time_step. At runtime the safety limits above
+    # may only be tightened; a looser value goes here.
+    control_period: 0.001          # [s]
     gravity_compensated_by_driver: false
     # ~/controller_state at 100 Hz (a 1 kHz loop): enough to watch, like the 50 Hz
     # state_publish_rate of joint_trajectory_controller; publishing it every cycle costs
