@@ -190,7 +190,9 @@ def run(
         client.wait(lambda: False, 0.5)  # let the queues drain
         before = client.commands
         probe_start = time.monotonic()
-        client.states.publish(_state(t_stamp + 1.0))
+        # The next stamp, newer than every flood state; not further ahead, or the
+        # controller refuses it as stamped in the future (max_state_future).
+        client.states.publish(_state(t_stamp))
         answered_probe = client.wait(lambda: client.commands > before, 5.0)
         probe = time.monotonic() - probe_start if answered_probe else None
         last = client.statuses[-1][1] if client.statuses else {}

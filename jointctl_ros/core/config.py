@@ -115,8 +115,9 @@ PARAMETERS: dict[str, ParamSpec] = {
     "max_state_future": ParamSpec(
         0.1,
         "float",
-        "A joint state stamped more than this [s] after the newest accepted state plus the "
-        "wall time since it arrived is refused, in (0, 3600]. Runtime: may only be lowered.",
+        "A joint state whose stamp − arrival time exceeds that of the recent accepted "
+        "states by more than this [s] is refused, in (0, 3600]. Runtime: may only be "
+        "lowered.",
         True,
     ),
     "control_period": ParamSpec(

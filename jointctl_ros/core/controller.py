@@ -38,6 +38,9 @@ WAITING, RUNNING, STALE, FAULT = "waiting", "running", "stale", "fault"
 #: reference velocity), and the shortest such stop [s]
 STOP_DECELERATION = 4.0
 MIN_STOP_TIME = 0.1
+#: wall time [s] of one window of the stream's lead over the wall clock (stamp − arrival):
+#: the future-stamp check compares with the largest lead of the last one to two windows
+LEAD_WINDOW = 0.5
 #: outcomes kept for :meth:`Controller.outcome` (goals that ended, newest last)
 KEPT_OUTCOMES = 16
 
@@ -84,6 +87,10 @@ class Controller:
         # Bookkeeping.
         self.last_stamp: float | None = None
         self._last_wall: float | None = None
+        # The stream's lead over the wall clock (stamp − arrival) of recent accepted
+        # states, for the future-stamp check (see _track_lead).
+        self._lead = self._lead_previous = self._lead_current = 0.0
+        self._lead_window_start = -math.inf
         self._restart = True  # the next accepted state (re)initialises the hold
         self._stale = False
         self.commands = 0
@@ -170,9 +177,9 @@ class Controller:
 
         Args:
             stamp: time of the state [s]; must increase strictly from state to state, and
-                may lead the newest accepted state by at most the wall time since its
-                arrival plus ``max_state_future`` (a state stamped further ahead is refused
-                and does not displace the newest state).
+                stamp − arrival may exceed the largest such lead of the states accepted
+                in the last 0.5–1 s by at most ``max_state_future`` (a state stamped
+                further ahead is refused and does not displace the newest state).
             q: measured positions [rad], shape (n,), in the controller's joint order.
             dq: measured velocities [rad/s], shape (n,).
             wall_time: monotonic wall time of arrival [s] (default: now), for staleness
@@ -200,16 +207,15 @@ class Controller:
     ) -> np.ndarray | None:
         """:meth:`update` with the measured state as one checked array [q; q̇], shape (2n,),
         as jointctl_ros.ros.codec.JointStateDecoder gives it: the node's cycle."""
-        last, last_wall = self.last_stamp, self._last_wall
+        last = self.last_stamp
         wall = time.monotonic() if wall_time is None else wall_time
         # The steady case in one chained comparison (after the newest accepted state, and
-        # not further ahead of it than the wall time since it plus max_state_future);
-        # anything else goes to the check that names it.
+        # stamp − arrival not beyond the stream's lead plus max_state_future); anything
+        # else goes to the check that names it.
         if (
             self._restart
             or last is None
-            or last_wall is None
-            or not last < stamp <= last + (wall - last_wall) + self._max_future
+            or not last < stamp <= wall + self._lead + self._max_future
         ):
             try:
                 self._check_stamp(stamp, wall)
@@ -217,6 +223,7 @@ class Controller:
                 self.reject_state(str(exc))
                 return None
         dt = 0.0 if self._restart or last is None else stamp - last
+        self._track_lead(stamp - wall, wall, self._restart or last is None)
         self._state[...] = state
         if self._restart:
             self._start_holding()
@@ -267,19 +274,31 @@ class Controller:
         if not math.isfinite(stamp):
             raise StateError(f"stamp is not finite ({stamp})")
         last = self.last_stamp
-        if self._restart or last is None or self._last_wall is None:
+        if self._restart or last is None:
             return  # the first state, or the first after a stale spell: any stamp
         if stamp <= last:
             word = "repeated" if stamp == last else "out of order"
             raise StateError(f"stamp {stamp:.9f} s is {word} (previous state {last:.9f} s)")
-        elapsed = wall - self._last_wall
-        if stamp - last > elapsed + self._max_future:
+        ahead = stamp - (wall + self._lead)
+        if ahead > self._max_future:
             raise StateError(
-                f"stamp {stamp:.9f} s is {stamp - last:.6g} s after the newest accepted "
-                f"state ({last:.9f} s), which arrived {elapsed:.6g} s ago: more than "
-                f"max_state_future {self._max_future:g} s in the future; refused, the "
-                "newest state is kept"
+                f"stamp {stamp:.9f} s is {ahead:.6g} s ahead of the state stream (newest "
+                f"accepted state {last:.9f} s): more than max_state_future "
+                f"{self._max_future:g} s in the future; refused, the newest state is kept"
             )
+
+    def _track_lead(self, lead: float, wall: float, restart: bool) -> None:
+        """Keep :attr:`_lead`: the largest stamp − arrival [s] of the states accepted in
+        the last one to two :data:`LEAD_WINDOW` of wall time (the least delayed of them:
+        the stream's clock against the wall clock). Two windows, no history: constant work
+        per cycle."""
+        if restart or wall - self._lead_window_start >= LEAD_WINDOW:
+            self._lead_previous = lead if restart else self._lead_current
+            self._lead_current = lead
+            self._lead_window_start = wall
+        elif lead > self._lead_current:
+            self._lead_current = lead
+        self._lead = max(self._lead_previous, self._lead_current)
 
     def _start_holding(self) -> None:
         """Hold the measured position; the filter starts from the law's torque at rest."""

@@ -299,7 +299,9 @@ def test_a_state_stamped_far_ahead_is_refused_and_the_commands_go_on(ros_domain:
         refused = status_where(
             drv, lambda s: "max_state_future" in s["last_rejection"], "the future state refused"
         )
-        assert "1000" in refused["last_rejection"] and refused["rejected_states"] == 1
+        assert f"stamp {drv.t + 1000.0:.9f} s" in refused["last_rejection"]
+        assert "ahead of the state stream" in refused["last_rejection"]
+        assert refused["rejected_states"] == 1
         assert len(rec.commands) == before, "the future state was answered"
         # The real states right after it: each answered at once, holding Q0.
         gaps = []

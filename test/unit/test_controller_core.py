@@ -81,8 +81,8 @@ def test_one_command_per_state_and_repeated_or_old_stamps_are_refused() -> None:
 
 
 def test_a_state_stamped_too_far_ahead_is_refused_and_keeps_the_newest_state() -> None:
-    """The lead a stamp may have over the newest accepted state: the wall time since that
-    state arrived plus max_state_future (0.1 s by default)."""
+    """A state's lead (stamp − arrival) may exceed the largest lead of the recent accepted
+    states by max_state_future (0.1 s by default)."""
     c = make(max_tracking_error=float("inf"))
     for k in range(5):
         assert c.update(k * DT, Q0, np.zeros(7), wall_time=50.0 + k * DT) is not None
@@ -103,6 +103,23 @@ def test_a_state_stamped_too_far_ahead_is_refused_and_keeps_the_newest_state() -
     # After a stale spell (a restarted driver) any stamp starts afresh.
     assert c.check_stale(60.0)
     assert c.update(5000.0, Q0, np.zeros(7), wall_time=60.001) is not None
+
+
+def test_fresh_states_after_a_delayed_one_are_not_taken_for_future_ones() -> None:
+    """A driver that stalls 0.3 s and then flushes its queue: the controller answers a
+    state that arrived 0.3 s late, and the fresh states after it (0.3 s further on in
+    stamp than in arrival) are still accepted: the check compares with the least
+    delayed recent state, not with the newest one."""
+    c = make(max_tracking_error=float("inf"))
+    for k in range(100):
+        assert c.update(k * DT, Q0, np.zeros(7), wall_time=50.0 + k * DT) is not None
+    # Stamped 0.1 s, arriving 0.3 s late; then on time again.
+    assert c.update(0.1, Q0, np.zeros(7), wall_time=50.4) is not None
+    for k in range(401, 500):
+        assert c.update(k * DT, Q0, np.zeros(7), wall_time=50.0 + k * DT) is not None, k
+    assert c.rejected_states == 0
+    # A stamp 1000 s ahead is still refused.
+    assert c.update(1000.0, Q0, np.zeros(7), wall_time=50.5) is None
 
 
 def test_decoder_checked_arrays_skip_only_the_array_checks() -> None:
