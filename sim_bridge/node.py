@@ -33,7 +33,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
-from jointctl_ros.core.exceptions import StateError
+from jointctl_ros.core.exceptions import StateError, bounded
 from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.core.nanoseconds import seconds_from, split_ns
 from jointctl_ros.ros.codec import CommandDecoder, JointStateEncoder, encode_clock
@@ -164,7 +164,7 @@ class SimBridge(Node):
             stepping.reject()
             # Throttled per kind, not per call site: one kind of bad command must not hide
             # another.
-            text = str(exc)
+            text = bounded(str(exc))
             kind = (
                 "non-finite" if "non-finite" in text else "malformed" if "malformed" in text else ""
             )
@@ -275,7 +275,8 @@ class SimBridge(Node):
         link = msg.header.frame_id
         if link not in self.sim.link_names:
             self.get_logger().warning(
-                f"apply_wrench ignored: unknown link {link!r} in header.frame_id "
+                f"apply_wrench ignored: unknown link {bounded(repr(link), 80)} in "
+                "header.frame_id "
                 f"(links: {', '.join(self.sim.link_names)})",
                 throttle_duration_sec=1.0,
             )

@@ -6,6 +6,7 @@ BridgeConfig is tested directly at the end (no process).
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import re
@@ -580,6 +581,16 @@ def test_apply_wrench_moves_the_arm(ros_domain: int) -> None:
         moved = probe.wait_states(300)
         assert drift(moved, still[0].q) > 0.01
         client.wait_for(lambda: "unknown link 'no_such_link'" in proc.output(), 15, "warning")
+        # A link name of any length is named in the log cut short (the warning is
+        # throttled to one a second: sent until it shows).
+        for _ in range(10):
+            probe.wrench("x" * 100_000, (0, 0, 10))
+            with contextlib.suppress(AssertionError):
+                client.wait_for(lambda: "more characters)" in proc.output(), 1.5, "cut name")
+                break
+        lines = [line for line in proc.output().splitlines() if "unknown link" in line]
+        assert any("more characters)" in line for line in lines), lines[-1][:300]
+        assert all(len(line) < 1000 for line in lines), max(map(len, lines))
         probe.controller = None
 
 
