@@ -24,7 +24,13 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from jointctl_ros.controller_node import LOG_BURST, LOG_KINDS, JointSpaceController
+from jointctl_ros.controller_node import (
+    LOG_BURST,
+    LOG_KINDS,
+    LOG_THROTTLE,
+    JointSpaceController,
+    RejectionLog,
+)
 from jointctl_ros.core.exceptions import REASON_LIMIT
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.stamps import seconds_of, to_time
@@ -359,11 +365,36 @@ def test_rejection_reasons_and_their_log_are_bounded(ros_domain: int) -> None:
         assert 0 < len(status["last_rejection"]) <= REASON_LIMIT
         assert status["last_rejection"].endswith("more characters)")
         assert logged and all(len(text) <= REASON_LIMIT + 80 for text in logged)
+        print(
+            f"\n{count} rejections: {len(logged)} log lines, {len(node._rejection_log.kinds)} kinds"
+        )
         assert len(logged) <= 2 * LOG_BURST, f"{len(logged)} log lines for {count} rejections"
         assert len(node._rejection_log.kinds) <= LOG_KINDS
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def test_the_rejection_log_is_bounded_in_kinds_and_in_lines() -> None:
+    """Lines of ever new kinds (a sender cycling through names): at most LOG_BURST pass
+    per LOG_THROTTLE window, at most LOG_KINDS kinds are remembered, and the next line
+    that passes counts the held-back ones; a kind seen before passes again after
+    LOG_THROTTLE."""
+    now = [0.0]
+    log = RejectionLog(clock=lambda: now[0])
+    passed = []
+    for k in range(300):
+        now[0] = k * 1e-3  # 300 lines within 0.3 s: one window
+        text = log.admit(f"joint state rejected: problem {_letters(k)} x")
+        if text is not None:
+            passed.append(text)
+    assert len(passed) == LOG_BURST
+    assert len(log.kinds) <= LOG_KINDS and log.held_back == 300 - LOG_BURST
+    now[0] = LOG_THROTTLE + 0.5
+    text = log.admit("joint state rejected: problem aaa x")
+    assert text is not None
+    assert text.endswith(f"({300 - LOG_BURST} rejection line(s) held back before this one)")
+    assert log.admit("joint state rejected: problem aaa x") is None  # throttled again
 
 
 def _run(args: list[str], domain: int) -> subprocess.CompletedProcess[str]:
