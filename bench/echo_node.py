@@ -31,6 +31,7 @@ from std_msgs.msg import Float64MultiArray
 from jointctl_ros.core.exceptions import StateError
 from jointctl_ros.core.lockstep import answer_label
 from jointctl_ros.ros.codec import CommandEncoder, decode_joint_state
+from jointctl_ros.ros.discovery import keep_dds_local
 from jointctl_ros.ros.qos import io_qos
 from jointctl_ros.ros.wait_loop import LoopThread, WaitLoop, raw_publisher
 
@@ -108,6 +109,7 @@ def main(args: list[str] | None = None) -> int:
     if kind not in ("single", "events", "lean"):
         print(f"[echo] --executor must be single, events or lean, got {kind!r}", file=sys.stderr)
         return 2
+    keep_dds_local()
     rclpy.init(args=argv)
     node: Node | None = None
     try:

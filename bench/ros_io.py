@@ -8,7 +8,6 @@ thread): a sample's clock starts and stops in the same thread that spins.
 
 from __future__ import annotations
 
-import os
 import sys
 import tempfile
 import time
@@ -23,10 +22,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from jointctl_ros.paths import SOURCE_ROOT as REPO
+from jointctl_ros.ros.discovery import keep_dds_local
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
 
 # DDS stays on this machine, in the probe (this process) as in every child.
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+keep_dds_local()
 CONFIG = REPO / "config"
 
 

@@ -20,8 +20,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 
+from jointctl_ros.ros.discovery import keep_dds_local
 from jointctl_ros.ros.wait_loop import MessageInfo, TopicReader
-from jointctl_ros.tools.processes import keep_dds_local
 
 T = TypeVar("T")
 

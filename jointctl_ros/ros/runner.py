@@ -22,6 +22,7 @@ from rclpy.node import Node
 from jointctl_ros import version_text
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.param_types import ParamSpec
+from jointctl_ros.ros.discovery import keep_dds_local
 
 _TYPES = {
     "str": ParameterType.PARAMETER_STRING,
@@ -95,7 +96,8 @@ def run_node(
     ``[<name>] <words> <error>`` for one of ``startup_errors`` (checked in order, after
     the parameter errors), raised while the node is being built. Any other error
     propagates. ``--version`` before any ``--ros-args`` prints the version and returns 0
-    without initialising rclpy.
+    without initialising rclpy. Discovery stays on loopback unless the environment names
+    a range (:mod:`jointctl_ros.ros.discovery`).
     """
     argv = list(sys.argv if args is None else args)
     own = argv[1 : argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
@@ -107,6 +109,7 @@ def run_node(
         ((InvalidParameterTypeException, ParameterException), "invalid parameter: "),
         *startup_errors,
     ]
+    keep_dds_local()
     rclpy.init(args=args)
     node: Node | None = None
     code = 0

@@ -39,6 +39,8 @@ from jointctl_ros.core.laws import LAWS
 from jointctl_ros.core.nanoseconds import seconds_from
 from jointctl_ros.paths import PACKAGE, SOURCE_ROOT, is_source_checkout
 from jointctl_ros.ros.codec import ControllerStateDecoder, ControllerStateFields
+from jointctl_ros.ros.discovery import RANGE_ENV, keep_dds_local
+from jointctl_ros.tools.domains import MAX_DOMAIN, RUN_DOMAINS, process_domain
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
 
 ROBOT_CONFIGS = ("iiwa", "panda")
@@ -144,7 +146,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--demo", action="store_true", help="send a demo trajectory and print tracking lines"
     )
-    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: environment or 0)")
+    parser.add_argument(
+        "--domain-id",
+        type=int,
+        help="ROS_DOMAIN_ID (default: the environment's, else a free non-zero id, printed)",
+    )
     parser.add_argument(
         "--log-dir",
         type=Path,
@@ -173,8 +179,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error(f"--web-port must be in 0..65535 (got {args.web_port})")
     if not (math.isfinite(args.duration) and args.duration >= 0):
         parser.error(f"--duration must be >= 0 seconds (got {args.duration})")
-    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
-        parser.error(f"--domain-id must be in 0..232 (got {args.domain_id})")
+    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN:
+        parser.error(f"--domain-id must be in 0..{MAX_DOMAIN} (got {args.domain_id})")
     return args
 
 
@@ -424,6 +430,18 @@ class Demo:
 
 
 # ---------------------------------------------------------------------- main
+def domain_from_environment() -> int:
+    """``$ROS_DOMAIN_ID`` as an id Fast DDS accepts, else a BringupError naming it."""
+    text = os.environ["ROS_DOMAIN_ID"]
+    try:
+        domain = int(text)
+    except ValueError:
+        domain = -1
+    if not 0 <= domain <= MAX_DOMAIN:
+        raise BringupError(f"ROS_DOMAIN_ID={text!r} is not a domain id in 0..{MAX_DOMAIN}")
+    return domain
+
+
 class Bringup:
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
@@ -445,15 +463,24 @@ class Bringup:
             self.stop.set()
 
     def environment(self) -> dict[str, str]:
-        if "ROS_AUTOMATIC_DISCOVERY_RANGE" in os.environ:
-            value = os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
-            print(f"bringup: ROS_AUTOMATIC_DISCOVERY_RANGE={value} (from your environment)")
-        else:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-            print("bringup: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (set by bringup)")
+        """The children's environment; prints where it came from and the lines a second
+        terminal needs to join this run."""
+        chosen = os.environ.get(RANGE_ENV)
+        discovery = keep_dds_local()
+        origin = "from your environment" if chosen else "set by bringup"
+        print(f"bringup: {RANGE_ENV}={discovery} ({origin})")
         if self.args.domain_id is not None:
-            os.environ["ROS_DOMAIN_ID"] = str(self.args.domain_id)
-        return ros_env(int(os.environ.get("ROS_DOMAIN_ID", "0")))
+            domain, origin = self.args.domain_id, "--domain-id"
+        elif os.environ.get("ROS_DOMAIN_ID"):
+            domain, origin = domain_from_environment(), "from your environment"
+        else:
+            # Domain 0 is every ROS program's default: a free id of its own keeps this
+            # run apart from them, and from other runs, experiments and tests.
+            domain, origin = process_domain(RUN_DOMAINS), "claimed, free"
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        print(f"bringup: ROS_DOMAIN_ID={domain} ({origin}); a second terminal joins with:")
+        print(f"    export ROS_DOMAIN_ID={domain} {RANGE_ENV}={discovery}")
+        return ros_env(domain)
 
     def run(self) -> int:
         args = self.args

@@ -16,10 +16,15 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO
 
-#: Fast DDS accepts 0-232 with the default port mapping; 0 is left to the user's own nodes
+#: the largest id Fast DDS accepts with the default port mapping
+MAX_DOMAIN = 232
+#: 0 is left to the user's own nodes
 TEST_DOMAINS = range(1, 201)
 #: experiment runs take ids the tests never use
-EXPERIMENT_DOMAINS = range(201, 233)
+EXPERIMENT_DOMAINS = range(201, MAX_DOMAIN + 1)
+#: a bringup run the user did not give a domain: any non-zero id (the lock keeps it
+#: apart from tests and experiments running at the same time)
+RUN_DOMAINS = range(1, MAX_DOMAIN + 1)
 
 _held: list[IO[str]] = []
 

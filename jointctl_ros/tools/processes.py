@@ -4,7 +4,7 @@ benchmarks and tests). No rclpy import: children are plain ``python -m`` process
 Each child runs in its own process group, so stopping it also stops anything it spawned;
 ``stop`` sends SIGINT (the nodes shut down cleanly on it), then SIGKILL after a grace
 period. DDS discovery is kept on this machine unless the caller's environment already
-chose otherwise.
+chose otherwise (:mod:`jointctl_ros.ros.discovery`).
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any, Self
+
+from jointctl_ros.ros.discovery import confine_discovery
 
 #: executables of this package -> module run with ``python -m``
 NODES = {
@@ -46,18 +48,12 @@ def ros_env(
 ) -> dict[str, str]:
     """Environment for a child node: loopback-only discovery unless already set."""
     env = dict(os.environ if base is None else base)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    confine_discovery(env)
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     env["PYTHONUNBUFFERED"] = "1"
     env.update(extra)
     return env
-
-
-def keep_dds_local() -> None:
-    """Loopback-only discovery for this process's own rclpy context, unless the user
-    chose a range: ``ros_env`` covers children, this covers the caller itself."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 def format_param(value: Any) -> str:

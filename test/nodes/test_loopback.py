@@ -30,6 +30,7 @@ from test.support.client import RosClient
 from test.support.commands import bridge_cmd, controller_cmd
 from test.support.processes import managed
 from test.support.recorder import Recorder
+from test.support.sockets import socket_inodes, udp_sockets
 
 SIOCGIFADDR = 0x8915
 PROBE_GROUP, PROBE_PORT = "239.255.77.77", 9  # organisation-local multicast, discard port
@@ -107,17 +108,6 @@ def send_probe(ifname: str, address: str, probe: bytes) -> None:
         s.sendto(b"RTPS" + probe, (PROBE_GROUP, PROBE_PORT))
 
 
-def socket_inodes(pid: int) -> set[str]:
-    inodes = set()
-    with contextlib.suppress(OSError):
-        for fd in Path(f"/proc/{pid}/fd").iterdir():
-            with contextlib.suppress(OSError):
-                target = os.readlink(fd)
-                if target.startswith("socket:["):
-                    inodes.add(target[8:-1])
-    return inodes
-
-
 def port_owner(port: int) -> int | None:
     """The pid holding the UDP socket bound to local ``port`` (IPv4 or IPv6), if any."""
     inodes = set()
@@ -153,19 +143,6 @@ def command_line(pid: int) -> str:
     with contextlib.suppress(OSError):
         return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()[:120]
     return "?"
-
-
-def udp_sockets(pid: int) -> list[str]:
-    """Local addresses of the UDP (IPv4) sockets a process holds, from /proc."""
-    inodes = socket_inodes(pid)
-    found = []
-    for line in Path("/proc/net/udp").read_text().splitlines()[1:]:
-        fields = line.split()
-        if fields[9] in inodes:
-            host, port = fields[1].split(":")
-            addr = socket.inet_ntoa(struct.pack("<I", int(host, 16)))
-            found.append(f"{addr}:{int(port, 16)}")
-    return sorted(found)
 
 
 def test_dds_traffic_stays_on_loopback(ros_domain: int) -> None:

@@ -32,6 +32,7 @@ from std_msgs.msg import Float64MultiArray
 
 from jointctl_ros.core import robots
 from jointctl_ros.core.model import RobotModel
+from jointctl_ros.ros.discovery import keep_dds_local
 from jointctl_ros.ros.stamps import to_time
 
 EXTRA_JOINT = "fake_tool_joint"
@@ -170,6 +171,7 @@ class IntegratorDriver(Node):
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
     args = parse_args(remove_ros_args(argv)[1:])
+    keep_dds_local()
     rclpy.init(args=argv)
     node = IntegratorDriver(args)
     executor = SingleThreadedExecutor()

@@ -32,7 +32,7 @@ SUMMARY = re.compile(r"\[demo\] t_sim=\s*([\d.]+) s .* max_e=([\d.e+-]+) rad .* 
 class Bringup:
     """A running ``python -m jointctl_ros.tools.bringup`` whose output lines are queued."""
 
-    def __init__(self, args: list[str], domain: int) -> None:
+    def __init__(self, args: list[str], domain: int | None) -> None:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "jointctl_ros.tools.bringup", *args],
             cwd=SOURCE_ROOT,
@@ -92,7 +92,7 @@ def group_alive(pgid: int) -> bool:
 
 
 @contextmanager
-def bringup(args: list[str], domain: int) -> Iterator[Bringup]:
+def bringup(args: list[str], domain: int | None) -> Iterator[Bringup]:
     """Run bringup; whatever happens, nothing it started survives the block."""
     run = Bringup(args, domain)
     try:

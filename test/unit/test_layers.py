@@ -1,9 +1,9 @@
 """The layers show in the folders, and the folders keep to their layer.
 
 ``jointctl_ros/core`` imports neither rclpy (nor any ROS message package) nor pybullet,
-and nothing of the package outside ``core``; the simulator side of ``sim_bridge`` runs
-without ROS. The README's module table names every module, and every path it names
-exists.
+and nothing of the package outside ``core``; ``jointctl_ros/ros`` imports only ``core``
+and itself; the simulator side of ``sim_bridge`` runs without ROS. The README's module
+table names every module, and every path it names exists.
 """
 
 from __future__ import annotations
@@ -79,6 +79,22 @@ def test_simulator_side_of_the_bridge_imports_no_ros(path: Path) -> None:
         assert top not in ROS_PACKAGES, f"{path.name} imports {name}: must run without ROS"
         if top == "jointctl_ros":
             assert name.startswith("jointctl_ros.core"), f"{path.name} imports {name}"
+
+
+def ros_layer_files() -> list[Path]:
+    return sorted((SOURCE_ROOT / "jointctl_ros" / "ros").rglob("*.py"))
+
+
+@pytest.mark.parametrize("path", ros_layer_files(), ids=lambda p: str(p.relative_to(SOURCE_ROOT)))
+def test_the_ros_layer_imports_only_the_core_and_itself(path: Path) -> None:
+    """The rclpy glue sits on the core; the nodes, tools and experiments sit on it."""
+    for name in imported_modules(path):
+        top = name.split(".")[0]
+        assert top != "sim_bridge", f"{path.name} imports {name}"
+        if top == "jointctl_ros":
+            assert name in ("jointctl_ros", "jointctl_ros.paths") or name.startswith(
+                ("jointctl_ros.core", "jointctl_ros.ros")
+            ), f"{path.name} imports {name}: the ros layer may import only core and ros"
 
 
 def test_importing_the_core_loads_no_ros_and_no_pybullet() -> None:
