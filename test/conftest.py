@@ -30,6 +30,7 @@ os.environ.pop("ROS_STATIC_PEERS", None)
 
 _run_dir: Path | None = None  # set only in the process that made the folder
 _log_root: Path | None = None  # the run's folder, in every process of the run
+_kept: Path | None = None  # the run's folder once it is known to stay
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -51,20 +52,34 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
         shutil.rmtree(_run_dir, ignore_errors=True)
         return
     _remove_empty_folders(_run_dir)
-    if not _run_dir.exists():
-        return
-    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
-    if reporter is not None:
-        reporter.write_line(f"node logs of this run kept in {_run_dir}")
+    if _run_dir.exists():
+        global _kept
+        _kept = _run_dir
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    # With the summary, on a line of its own (a line written at sessionfinish would follow
+    # xdist's progress dots on the same line).
+    if _kept is not None:
+        terminalreporter.ensure_newline()
+        terminalreporter.write_line(f"node logs of this run kept in {_kept}")
 
 
 def _remove_empty_folders(root: Path) -> None:
-    """Remove every folder below ``root`` (and ``root``) that holds no file."""
-    for folder in sorted((p for p in root.rglob("*") if p.is_dir()), reverse=True):
+    """Remove every folder below ``root`` (and ``root``) that holds no file.
+
+    Walked bottom-up without following links: pytest's ``*current`` links point at
+    sibling folders, are not folders themselves, and dangle once their folder is gone;
+    such a dangling link is removed with it, a link to a kept folder stays.
+    """
+    for top, dirs, files in os.walk(root, topdown=False):
+        folder = Path(top)
+        for name in (*dirs, *files):
+            entry = folder / name
+            if entry.is_symlink() and not entry.exists():
+                entry.unlink()
         if not any(folder.iterdir()):
             folder.rmdir()
-    if not any(root.iterdir()):
-        root.rmdir()
 
 
 _FAILED = pytest.StashKey[bool]()
