@@ -3,6 +3,10 @@ PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# Every package the venv gets, transitive ones and build tools included, pinned with the
+# hashes of its files: `make lock` writes it from the direct pins in requirements*.txt.
+LOCK := requirements.lock
+PIP := $(BIN)/pip install --quiet --disable-pip-version-check
 # control_msgs has no wheel: interfaces/build.py builds it into .venv (its own stamp
 # skips the build when these files are unchanged).
 INTERFACES := $(wildcard interfaces/control_msgs/msg/*.msg interfaces/control_msgs/action/*.action) \
@@ -13,16 +17,30 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 PYTEST_WORKERS ?= 2
 DURATION ?= 12
 
-.PHONY: run test lint unit bench bench-smoke experiments soak network venv clean hooks
+.PHONY: run test lint unit bench bench-smoke experiments soak network venv lock clean hooks
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt requirements-dev.txt setup.py setup.cfg package.xml $(INTERFACES)
+# Only what the lock names, each file checked against its hash. The build tools go in
+# first and sdists are built against them (--no-build-isolation), so no unhashed
+# setuptools is fetched for a build either.
+$(STAMP): $(LOCK) setup.py setup.cfg package.xml $(INTERFACES)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements-dev.txt
-	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	awk '/^(setuptools|wheel)==/ {p = 1} p {print} p && !/\\$$/ {p = 0}' $(LOCK) \
+		> $(VENV)/build-tools.lock
+	$(PIP) --require-hashes --no-deps -r $(VENV)/build-tools.lock
+	$(PIP) --require-hashes --no-build-isolation -r $(LOCK)
+	$(PIP) --no-deps --no-build-isolation -e .
 	$(BIN)/python interfaces/build.py
 	touch $(STAMP)
+
+# After a change of requirements*.txt (or interfaces/requirements.txt): re-resolve and
+# re-hash; pins of untouched packages stay unless UPGRADE=--upgrade.
+UPGRADE ?=
+lock: $(STAMP)
+	$(BIN)/uv pip compile --quiet --no-config --generate-hashes $(UPGRADE) \
+		--python-version 3.11 --python-platform x86_64-unknown-linux-gnu \
+		--custom-compile-command "make lock" requirements-dev.txt -o $(LOCK)
 
 # The demo with the web dashboard; bringup prints its URL (127.0.0.1 only).
 run: $(STAMP)
