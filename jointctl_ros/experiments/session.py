@@ -69,6 +69,20 @@ class Recorder(recorder.Recorder):
                 return int(count)
         return 0
 
+    def lyapunov_reached(self, t: float) -> bool:
+        """Whether the V of the cycle stamped ``t`` [s] has been recorded; True when no V
+        is (not recording, or a law that publishes none). V is a bare Float64, sent right
+        after its cycle's controller_state: the writer's clock tells which cycle it is."""
+        values = self.lyapunov_samples
+        if not self.recording or not values:
+            return True
+        cycle = None
+        for sample in reversed(self.controller_states):
+            if sample.stamp < t - 1e-9:
+                break
+            cycle = sample
+        return cycle is not None and values[-1].sent.source_ns > cycle.sent.source_ns
+
     def start_recording(self) -> None:
         self.clear()
         self.recording = True
@@ -209,18 +223,22 @@ class Session(Started):
         return self.rec.state_time
 
     def wait_until(self, t: float, what: str = "") -> None:
-        """Wait until both recorded streams reach the simulated time ``t`` [s].
+        """Wait until every recorded stream reaches the simulated time ``t`` [s].
 
         joint_states and controller_state come from two processes over two sockets, so
         on a loaded machine one may be delivered well behind the other; waiting only for
         joint_states would cut the end off the controller's record (whose last samples
-        are what a final-error metric averages).
+        are what a final-error metric averages). ``~/lyapunov`` is read by a reader of
+        its own, which can lag the controller_state reader by several cycles: while V is
+        recorded, the wait includes the V of the cycle at ``t``.
         """
         span = max(t - self.now, 0.0)
         rec = self.rec
         # Generous: a loaded machine may run the lockstep loop well below real time.
         self.wait_for(
-            lambda: rec.state_time >= t - 1e-9 and rec.sim_time >= t - 1e-9,
+            lambda: (
+                rec.state_time >= t - 1e-9 and rec.sim_time >= t - 1e-9 and rec.lyapunov_reached(t)
+            ),
             30.0 + 20.0 * span,
             what or f"simulated time {t:.3f} s",
         )

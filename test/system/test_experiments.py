@@ -157,6 +157,35 @@ def test_a_recording_with_lost_samples_is_repeated_then_refused() -> None:
         common.without_gaps(lambda: (holed, 0.0))
 
 
+def test_the_unanswered_state_before_a_step_onset_is_not_a_lost_sample() -> None:
+    """The controller answers the newest state: the last state before the bridge's reset
+    may go unanswered (its controller_state never sent). That is before t0, outside the
+    measurement, so the run is taken as it is; a sample missing from t0 on is not."""
+    law = make_law("inverse_dynamics", iiwa(), {"omega": 10.0, "zeta": 1.0})
+    ref = lambda t: Reference.hold(Q_HOME)  # noqa: E731
+    full = recording_from_trace(simulate(iiwa(), law, ref, Q_HOME + 0.1, t_end=0.05, dt=DT), ref)
+    onset = 20
+    t0 = float(full.t_c[onset])
+
+    def without(index: int) -> Recording:
+        keep = np.ones(full.t_c.size, dtype=bool)
+        keep[index] = False
+        return dataclasses.replace(full, **{f: getattr(full, f)[keep] for f in CONTROL_FIELDS})
+
+    skipped = without(onset - 1)
+    calls: list[int] = []
+
+    def record() -> tuple[Recording, float]:
+        calls.append(1)
+        return skipped, t0
+
+    assert common.without_gaps(record) == (skipped, t0) and len(calls) == 1
+    with pytest.raises(ExperimentError, match="lost controller_state samples in 3 runs"):
+        common.without_gaps(lambda: (without(onset + 1), t0))
+    with pytest.raises(ExperimentError, match="lost controller_state samples in 3 runs"):
+        common.without_gaps(lambda: (skipped, math.nan))
+
+
 def test_lyapunov_analysis_on_the_exact_closed_loop() -> None:
     """Developed against numeric_sim: V recomputed from a record never rises for PD+g."""
     model = iiwa()

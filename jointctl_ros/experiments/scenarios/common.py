@@ -139,17 +139,22 @@ def step_response(
 def without_gaps(
     record: Callable[[], tuple[Recording, float]], attempts: int = 3
 ) -> tuple[Recording, float]:
-    """``record()`` until its recording has every controller_state sample.
+    """``record()`` until its recording has every controller_state sample from t0 on.
 
     The controller keeps a bounded history for a subscriber that reads late; on an
     overloaded machine the recorder can fall further behind than that and lose samples,
     which would hide a peak or shift a settling time. Such a run is repeated rather than
-    measured.
+    measured. What comes before t0 is context for the plots, not measured, and may miss a
+    cycle by design: the controller answers the newest state it has, so when the bridge's
+    reset state arrives before the controller took the last state of the old pose, that
+    state is never answered (beside two CPU hogs on two cores: about one step response
+    in three). A NaN t0 (the onset itself was lost) counts the whole recording.
     """
     lost = 0
     for _ in range(attempts):
         rec, t0 = record()
-        lost = rec.gaps(DT) + rec.lyapunov_lost()
+        measured = rec if math.isnan(t0) else rec.window(t0)
+        lost = measured.gaps(DT) + rec.lyapunov_lost()
         if lost == 0:
             return rec, t0
     raise ExperimentError(
