@@ -10,12 +10,12 @@ from __future__ import annotations
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from jointctl_ros.dashboard.buffers import PlotBuffer
+from jointctl_ros.dashboard.inputs import Status
 
 
 @dataclass(frozen=True)
@@ -32,7 +32,7 @@ class Snapshot:
     e: np.ndarray | None  # q_d − q [rad]
     tau: np.ndarray | None  # commanded [Nm]
     torque_limits: np.ndarray | None  # [Nm], shape (n,)
-    status: Mapping[str, Any] = field(default_factory=dict)
+    status: Status | None = None
     diagnostics: Mapping[str, str] = field(default_factory=dict)
     lyapunov: float | None = None
 
@@ -57,7 +57,7 @@ class DashboardModel:
         self._e: np.ndarray | None = None
         self._tau: np.ndarray | None = None
         self._limits: np.ndarray | None = None
-        self._status: dict[str, Any] = {}
+        self._status: Status | None = None
         self._diagnostics: dict[str, str] = {}
         self._lyapunov: float | None = None
         self.error = PlotBuffer(1, window, capacity)
@@ -101,9 +101,9 @@ class DashboardModel:
             if self._t is not None:
                 self.energy.append(self._t, [value])
 
-    def on_status(self, status: Mapping[str, Any]) -> None:
+    def on_status(self, status: Status) -> None:
         with self._lock:
-            self._status = dict(status)
+            self._status = status
 
     def on_diagnostics(self, values: Mapping[str, str]) -> None:
         with self._lock:
@@ -134,7 +134,7 @@ class DashboardModel:
                 e=copy(self._e),
                 tau=copy(self._tau),
                 torque_limits=copy(self._limits),
-                status=dict(self._status),
+                status=self._status,
                 diagnostics=dict(self._diagnostics),
                 lyapunov=self._lyapunov,
             )

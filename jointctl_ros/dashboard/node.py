@@ -11,8 +11,8 @@ works the same against a real driver. The page itself is served by viser
 
 from __future__ import annotations
 
-import json
 import math
+import os
 import sys
 import threading
 import time
@@ -33,14 +33,30 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from jointctl_ros.core.exceptions import ConfigError
+from jointctl_ros.core.exceptions import ConfigError, StateError
 from jointctl_ros.core.laws import LAWS
 from jointctl_ros.core.nanoseconds import seconds_from
 from jointctl_ros.core.param_types import ParamSpec, typed
-from jointctl_ros.dashboard import meshes
+from jointctl_ros.core.safety import all_finite
+from jointctl_ros.dashboard import access, meshes
 from jointctl_ros.dashboard.buffers import per_joint
+from jointctl_ros.dashboard.commands import CommandError, CommandLimits, check_law
+from jointctl_ros.dashboard.inputs import (
+    InputError,
+    Intake,
+    check_description,
+    check_lyapunov,
+    check_state,
+    parse_diagnostics,
+    parse_status,
+)
 from jointctl_ros.dashboard.model import DashboardModel
-from jointctl_ros.dashboard.page import DashboardPage, RobotInfo, gains_from_parameters
+from jointctl_ros.dashboard.page import (
+    DashboardPage,
+    ReadOnlyActions,
+    RobotInfo,
+    gains_from_parameters,
+)
 from jointctl_ros.ros.codec import ControllerStateDecoder, ControllerStateFields, decode_float64
 from jointctl_ros.ros.qos import LATCHED
 from jointctl_ros.ros.runner import declare_from_table, run_node
@@ -62,6 +78,26 @@ PARAMETERS: dict[str, ParamSpec] = {
         "machines: whoever reaches the page can move the arm.",
     ),
     "port": ParamSpec(8080, "int", "TCP port of the page (0: any free port); 0-65535."),
+    "allowed_hosts": ParamSpec(
+        [],
+        "str_list",
+        "Further names (or addresses) the page may be reached under, without the port: "
+        "requests whose Host header names neither these, loopback nor host are refused.",
+    ),
+    "read_only": ParamSpec(
+        False,
+        "bool",
+        "Show everything, drive nothing: no publisher, service client or parameter "
+        "request to the robot is made, and every control is refused.",
+    ),
+    "min_goal_duration": ParamSpec(
+        0.1, "float", "Shortest duration of a goal sent from the page [s], > 0."
+    ),
+    "max_goal_duration": ParamSpec(
+        60.0, "float", "Longest duration of a goal sent from the page [s], >= min_goal_duration."
+    ),
+    "max_push_force": ParamSpec(100.0, "float", "Largest |force| of a push [N], > 0."),
+    "max_push_duration": ParamSpec(10.0, "float", "Longest push [s of simulated time], > 0."),
     "controller": ParamSpec("/joint_space_controller", "str", "The controller node's name."),
     "bridge": ParamSpec("/sim_bridge", "str", "The bridge (or driver) node's name."),
     "urdf_path": ParamSpec(
@@ -95,6 +131,16 @@ def validate(values: dict[str, Any]) -> dict[str, Any]:
         raise ConfigError("plot_window", out["plot_window"], "must be > 0 s")
     if out["plot_points"] < 10:
         raise ConfigError("plot_points", out["plot_points"], "must be >= 10")
+    for name in ("min_goal_duration", "max_push_force", "max_push_duration"):
+        if not (math.isfinite(out[name]) and out[name] > 0):
+            raise ConfigError(name, out[name], "must be a finite number > 0")
+    if not (
+        math.isfinite(out["max_goal_duration"])
+        and out["max_goal_duration"] >= out["min_goal_duration"]
+    ):
+        raise ConfigError(
+            "max_goal_duration", out["max_goal_duration"], "must be finite and >= min_goal_duration"
+        )
     if out["port"] and not port_free(out["host"], out["port"]):
         # viser would silently take the next free port; the URL printed would be wrong.
         raise ConfigError("port", out["port"], f"must be free on {out['host']} (it is in use)")
@@ -127,17 +173,16 @@ def port_free(host: str, port: int) -> bool:
     return True
 
 
-def page_url(host: str, port: int) -> str:
-    shown = f"[{host}]" if ":" in host else host
-    return f"http://{shown}:{port}/"
-
-
 class Dashboard(Node):
     """The dashboard node; serves the page from its constructor until destroyed."""
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        self.cfg = validate(declare_from_table(self, PARAMETERS, "dashboard"))
+        # Read once at the start; read-only, so that a change from the domain cannot look
+        # adopted when it is not.
+        values = declare_from_table(self, PARAMETERS, "dashboard", read_only=set(PARAMETERS))
+        self.cfg = validate(values)
+        self.read_only: bool = self.cfg["read_only"]
         ctl, bridge = self.cfg["controller"], self.cfg["bridge"]
         self.model = DashboardModel(self.cfg["plot_window"])
         self._lock = threading.Lock()
@@ -156,47 +201,65 @@ class Dashboard(Node):
         self._push_lock = threading.Lock()
         self._latest_t: float | None = None
 
-        import viser
+        self.intake = Intake(self.get_logger().warning)
+        self._limits: CommandLimits | None = None
 
-        self.server = viser.ViserServer(host=self.cfg["host"], port=self.cfg["port"], verbose=False)
-        self.url = page_url(self.cfg["host"], self.server.get_port())
-        self.page = DashboardPage(self.server, self, self.model, self.cfg["plot_points"])
+        token = os.environ.get(access.TOKEN_ENV) or access.new_token()
+        self.server, self.access = access.serve(
+            self.cfg["host"], self.cfg["port"], token, self.cfg["allowed_hosts"]
+        )
+        self.url = access.page_url(self.cfg["host"], self.server.get_port(), token)
+        actions = ReadOnlyActions() if self.read_only else self
+        self.page = DashboardPage(
+            self.server, actions, self.model, self.cfg["plot_points"], read_only=self.read_only
+        )
+        if isinstance(actions, ReadOnlyActions):
+            actions.page = self.page
 
-        self._traj_pub = self.create_publisher(JointTrajectory, f"{ctl}/joint_trajectory", 10)
-        self._wrench_pub = self.create_publisher(WrenchStamped, f"{bridge}/apply_wrench", 10)
+        if not self.read_only:  # read-only: nothing exists that could reach the robot
+            self._traj_pub = self.create_publisher(JointTrajectory, f"{ctl}/joint_trajectory", 10)
+            self._wrench_pub = self.create_publisher(WrenchStamped, f"{bridge}/apply_wrench", 10)
+            self._hold = self.create_client(Trigger, f"{ctl}/hold")
+            self._reset = self.create_client(Trigger, f"{bridge}/reset")
+            self._pause = self.create_client(SetBool, f"{bridge}/pause")
+            self._set_params = self.create_client(
+                SetParametersAtomically, f"{ctl}/set_parameters_atomically"
+            )
+        self._topics = {
+            "state": f"{ctl}/controller_state",
+            "lyapunov": f"{ctl}/lyapunov",
+            "status": f"{ctl}/status",
+            "diagnostics": "/diagnostics",
+            "description": "robot_description",
+        }
         # The per-cycle streams are read in threads of their own (lean readers: one wait
         # set each, the bytes decoded there by the codec), not through the executor, whose
         # wake-up per message would cost the shared cores more than the message itself; a
         # typed deserialization of controller_state alone costs ~75 µs.
+        self._state_decoder = ControllerStateDecoder()
         self._readers = [
             callback_reader(
                 self,
                 JointTrajectoryControllerState,
-                f"{ctl}/controller_state",
+                self._topics["state"],
                 WATCH,
                 self._on_controller_state,
                 self._reader_failed,
-                ControllerStateDecoder().decode,
+                self._decode_state,
             ),
             callback_reader(
                 self,
                 Float64,
-                f"{ctl}/lyapunov",
+                self._topics["lyapunov"],
                 WATCH,
                 self.model.on_lyapunov,
                 self._reader_failed,
-                decode_float64,
+                lambda raw: check_lyapunov(decode_float64(raw)),
             ),
         ]
-        self.create_subscription(String, f"{ctl}/status", self._on_status, LATCHED)
+        self.create_subscription(String, self._topics["status"], self._on_status, LATCHED)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self.create_subscription(String, "robot_description", self._on_description, LATCHED)
-        self._hold = self.create_client(Trigger, f"{ctl}/hold")
-        self._reset = self.create_client(Trigger, f"{bridge}/reset")
-        self._pause = self.create_client(SetBool, f"{bridge}/pause")
-        self._set_params = self.create_client(
-            SetParametersAtomically, f"{ctl}/set_parameters_atomically"
-        )
         self._get_params = self.create_client(GetParameters, f"{ctl}/get_parameters")
         self._get_bridge_params = self.create_client(GetParameters, f"{bridge}/get_parameters")
 
@@ -214,8 +277,9 @@ class Dashboard(Node):
             self._load_robot(None)
 
         host = self.cfg["host"]
+        mode = ", read-only" if self.read_only else ""
         if host in LOOPBACK:
-            self.get_logger().info(f"dashboard at {self.url} (this machine only)")
+            self.get_logger().info(f"dashboard at {self.url} (this machine only{mode})")
         else:
             self.get_logger().warning(
                 f"dashboard at {self.url} listens on {host}, reachable from other machines: "
@@ -223,6 +287,9 @@ class Dashboard(Node):
             )
 
     # ------------------------------------------------------------------ topics
+    def _decode_state(self, raw: bytes) -> ControllerStateFields:
+        return check_state(self._state_decoder.decode(raw), self._joints)
+
     def _on_controller_state(self, msg: ControllerStateFields) -> None:
         t = seconds_from(msg.sec, msg.nanosec)
         q = msg.feedback[0]
@@ -240,29 +307,29 @@ class Dashboard(Node):
                 self._end_push(push)
 
     def _reader_failed(self, topic: str, exc: BaseException) -> None:
+        if isinstance(exc, InputError | StateError):  # what the decoder or the check refused
+            self.intake.reject(topic, exc)
+            return
         # A bug, not bad input: say so (the reader goes on with the next message).
         self.get_logger().error(
             f"reading {topic}: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0
         )
 
     def _on_status(self, msg: String) -> None:
-        try:
-            status = json.loads(msg.data)
-        except ValueError:
-            self.get_logger().warning("~/status is not JSON", throttle_duration_sec=5.0)
-            return
-        if isinstance(status, dict):
+        status = self.intake.take(self._topics["status"], lambda: parse_status(msg.data))
+        if status is not None:
             self.model.on_status(status)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         name = f"{self.cfg['bridge']}: simulation"
-        for status in msg.status:
-            if status.name == name:
-                self.model.on_diagnostics({kv.key: kv.value for kv in status.values})
+        values = parse_diagnostics(msg.status, name)  # strings by type: only clipped
+        if values is not None:
+            self.model.on_diagnostics(values)
 
     def _on_description(self, msg: String) -> None:
-        if msg.data and msg.data != self._urdf_xml:
-            self._load_robot(msg.data)
+        xml = self.intake.take(self._topics["description"], lambda: check_description(msg.data))
+        if xml and xml != self._urdf_xml:
+            self._load_robot(xml)
 
     # ------------------------------------------------------------------ robot and setup
     def _load_robot(self, xml: str | None) -> None:
@@ -371,7 +438,18 @@ class Dashboard(Node):
         limits = self._torque_limits or torque_limits(urdf, joints)
         if limits is not None:
             self.model.set_torque_limits(limits)
-        self.page.set_robot_info(info)
+        cfg = self.cfg
+        self._limits = CommandLimits(
+            joints=info.joints,
+            lower=info.lower,
+            upper=info.upper,
+            links=info.links,
+            min_goal_duration=cfg["min_goal_duration"],
+            max_goal_duration=cfg["max_goal_duration"],
+            max_push_force=cfg["max_push_force"],
+            max_push_duration=cfg["max_push_duration"],
+        )
+        self.page.set_robot_info(info, self._limits)
         self.get_logger().info(f"page ready for {', '.join(joints)}")
 
     def _home(self, joints: Sequence[str]) -> list[float]:
@@ -409,7 +487,19 @@ class Dashboard(Node):
 
         future.add_done_callback(finished)
 
+    def _checked(self, what: str) -> CommandLimits | None:
+        """The bounds of the page's requests; None (refusal shown) before the robot is known."""
+        if self._limits is None:
+            self.page.report(False, f"{what}: the robot's joints are not known yet")
+        return self._limits
+
     def set_law(self, law: str) -> None:
+        try:
+            law = check_law(law)
+        except CommandError as exc:
+            self.page.report(False, str(exc))
+            self.page.show_law(self._law)
+            return
         previous = self._law
 
         def done(ok: bool, text: str) -> None:
@@ -421,6 +511,15 @@ class Dashboard(Node):
         self._set_parameters([Parameter("law", Parameter.Type.STRING, law)], done)
 
     def set_gains(self, gains: dict[str, list[float]]) -> None:
+        limits = self._checked("gains")
+        if limits is None:
+            return
+        try:
+            gains = limits.gains(gains)
+        except CommandError as exc:
+            self.page.report_gains(False, str(exc))
+            return
+
         def done(ok: bool, text: str) -> None:
             if ok:
                 self._gains.update(gains)
@@ -441,10 +540,15 @@ class Dashboard(Node):
 
     def go(self, positions: list[float], duration: float) -> None:
         """One quintic segment to ``positions`` [rad], at rest at its end."""
-        joints = self._joints
-        if joints is None:
-            self.page.report(False, "go: the controller's joints are not known yet")
+        limits = self._checked("go")
+        if limits is None:
             return
+        try:
+            positions, duration = limits.go(positions, duration)
+        except CommandError as exc:
+            self.page.report(False, str(exc))
+            return
+        joints = limits.joints
         point = JointTrajectoryPoint(
             positions=positions, velocities=[0.0] * len(joints), accelerations=[0.0] * len(joints)
         )
@@ -460,7 +564,7 @@ class Dashboard(Node):
 
         snap = self.model.snapshot()
         joints, urdf = self._joints, self._urdf
-        if joints is None or urdf is None or snap.q_d is None:
+        if joints is None or urdf is None or snap.q_d is None or not all_finite(snap.q_d):
             self.page.report(False, "demo: no reference pose yet")
             return
         lower, upper = position_limits(urdf, joints)
@@ -495,6 +599,7 @@ class Dashboard(Node):
         self._trigger(self._reset, "reset")
 
     def pause(self, paused: bool) -> None:
+        paused = bool(paused)
         if not self._pause.service_is_ready():
             self.page.report(False, f"pause: {self._pause.srv_name} is not available")
             return
@@ -510,6 +615,14 @@ class Dashboard(Node):
 
     def push(self, link: str, force: tuple[float, float, float], duration: float) -> None:
         """Apply ``force`` [N] at ``link`` for ``duration`` [s of simulated time]."""
+        limits = self._checked("push")
+        if limits is None:
+            return
+        try:
+            link, force, duration = limits.push(link, force, duration)
+        except CommandError as exc:
+            self.page.report(False, str(exc))
+            return
         new = Push(
             link=link,
             duration=duration,
@@ -543,7 +656,8 @@ class Dashboard(Node):
     def destroy_node(self) -> None:
         for reader in self._readers:
             reader.close()
-        self._end_push()
+        if not self.read_only:
+            self._end_push()
         self.server.stop()
         super().destroy_node()
 

@@ -6,6 +6,11 @@ the node reports back through :meth:`DashboardPage.report` /
 :meth:`DashboardPage.report_gains`. Every browser connected to the server sees the same
 page; viser sends each newcomer the current state, so a browser that comes or goes
 changes nothing here.
+
+Every value from the robot side reaches the page's markdown through
+:func:`~jointctl_ros.dashboard.markup.md` (escaped, clipped); every request the page
+makes is checked by the node (:mod:`~jointctl_ros.dashboard.commands`), whatever the
+browser sends.
 """
 
 from __future__ import annotations
@@ -26,6 +31,9 @@ from jointctl_ros.dashboard.buffers import (
     parse_joint_values,
     per_joint,
 )
+from jointctl_ros.dashboard.commands import CommandLimits
+from jointctl_ros.dashboard.inputs import DIAGNOSTIC_KEYS
+from jointctl_ros.dashboard.markup import clip, md
 from jointctl_ros.dashboard.model import DashboardModel, Snapshot
 
 #: plots are redrawn less often than the arm: each redraw resends the whole history
@@ -43,17 +51,6 @@ COLORS = (
     "#7f7f7f",
     "#bcbd22",
     "#17becf",
-)
-#: bridge diagnostics shown, with their labels
-DIAGNOSTIC_KEYS = (
-    ("real_time_factor", "rtf"),
-    ("steps", "steps"),
-    ("lockstep_misses", "misses"),
-    ("late_answers", "late answers"),
-    ("late_commands", "late commands"),
-    ("timeout_active", "watchdog active"),
-    ("timeouts", "watchdog timeouts"),
-    ("paused", "paused"),
 )
 
 
@@ -78,6 +75,43 @@ class Actions(Protocol):
     def push(self, link: str, force: tuple[float, float, float], duration: float) -> None: ...
 
 
+class ReadOnlyActions:
+    """The actions of a read-only dashboard: each one refused, on the page, nothing sent.
+    ``page`` is set once the page exists."""
+
+    page: DashboardPage | None = None
+
+    def _refuse(self, what: str) -> None:
+        if self.page is not None:
+            self.page.report(False, f"{what}: this dashboard is read-only")
+
+    def set_law(self, law: str) -> None:
+        self._refuse("law")
+        if self.page is not None and self.page._info is not None:
+            self.page.show_law(self.page._info.law)
+
+    def set_gains(self, gains: dict[str, list[float]]) -> None:
+        self._refuse("gains")
+
+    def go(self, positions: list[float], duration: float) -> None:
+        self._refuse("go")
+
+    def demo_motion(self) -> None:
+        self._refuse("demo")
+
+    def hold(self) -> None:
+        self._refuse("hold")
+
+    def reset(self) -> None:
+        self._refuse("reset")
+
+    def pause(self, paused: bool) -> None:
+        self._refuse("pause")
+
+    def push(self, link: str, force: tuple[float, float, float], duration: float) -> None:
+        self._refuse("push")
+
+
 @dataclass(frozen=True)
 class RobotInfo:
     """What the joint-dependent part of the page is built from."""
@@ -92,13 +126,13 @@ class RobotInfo:
 
 
 def _short(joint: str) -> str:
-    """A joint label that fits the panel: the trailing number, else the name."""
+    """A joint label that fits the panel: the trailing number, else the name (clipped)."""
     digits = ""
     for ch in reversed(joint):
         if not ch.isdigit():
             break
         digits = ch + digits
-    return f"joint {digits}" if digits else joint
+    return f"joint {digits[-6:]}" if digits else clip(joint, 40)
 
 
 def _uplot_series(joints: Sequence[str]) -> tuple[dict[str, Any], ...]:
@@ -119,10 +153,19 @@ class DashboardPage:
         actions: the node's side of the controls.
         model: where the node's callbacks write; read at each update.
         plot_points: decimated points per plotted history.
+        read_only: the controls are shown disabled (the node refuses them anyway).
     """
 
-    def __init__(self, server: Any, actions: Actions, model: DashboardModel, plot_points: int):
+    def __init__(
+        self,
+        server: Any,
+        actions: Actions,
+        model: DashboardModel,
+        plot_points: int,
+        read_only: bool = False,
+    ):
         self.server = server
+        self.read_only = read_only
         self.actions = actions
         self.model = model
         self.plot_points = plot_points
@@ -131,7 +174,8 @@ class DashboardPage:
         self._drawn_version = -1
         self._robot: Any = None  # (ViserUrdf of the measured pose, of the reference)
         self._ghost: Any = None
-        self._cfg_index: np.ndarray | None = None  # controller joint i -> URDF cfg slot
+        #: (the joint list it is for, controller joint i -> URDF cfg slot)
+        self._cfg_index: tuple[tuple[str, ...], np.ndarray] | None = None
         self._cfg = np.zeros(0)
         self._info: RobotInfo | None = None
         self._gain_fields: dict[str, list[Any]] = {}
@@ -168,11 +212,18 @@ class DashboardPage:
         self.monitor.dock_left()
         self.monitor.set_width(430)
 
-        self.action_md = gui.add_markdown("**last action**: none")
+        off = self.read_only
+        self.action_md = gui.add_markdown(
+            "**read-only**: this page shows the robot and drives nothing"
+            if off
+            else "**last action**: none"
+        )
         with gui.add_folder("controller"):
-            self.law = gui.add_dropdown("law", tuple(LAWS), initial_value=next(iter(LAWS)))
+            self.law = gui.add_dropdown(
+                "law", tuple(LAWS), initial_value=next(iter(LAWS)), disabled=off
+            )
             self.law.on_update(self._on_law)
-            self.hold_button = gui.add_button("hold")
+            self.hold_button = gui.add_button("hold", disabled=off)
             self.hold_button.on_click(lambda _event: self.actions.hold())
         self.gains_anchor = gui.add_folder("gains")
         with self.gains_anchor:
@@ -181,9 +232,9 @@ class DashboardPage:
         with self.motion_anchor:
             self.motion_md = gui.add_markdown("waiting for the robot")
         with gui.add_folder("bridge"):
-            self.reset_button = gui.add_button("reset")
+            self.reset_button = gui.add_button("reset", disabled=off)
             self.reset_button.on_click(lambda _event: self.actions.reset())
-            self.paused = gui.add_checkbox("paused", initial_value=False)
+            self.paused = gui.add_checkbox("paused", initial_value=False, disabled=off)
             self.paused.on_update(lambda _event: self.actions.pause(bool(self.paused.value)))
         self.push_anchor = gui.add_folder("push")
         with self.push_anchor:
@@ -206,9 +257,11 @@ class DashboardPage:
             self._cfg_index = None
             self._drawn_version = -1
 
-    def set_robot_info(self, info: RobotInfo) -> None:
-        """Build the joint-dependent controls and plots (once per joint list)."""
+    def set_robot_info(self, info: RobotInfo, limits: CommandLimits) -> None:
+        """Build the joint-dependent controls and plots (once per joint list); the
+        widgets' ranges are ``limits``, the node's own bounds."""
         with self._lock:
+            self._limits = limits
             if self._info is not None and self._info.joints == info.joints:
                 self._info = info
                 self._fill_gains(info.gains)
@@ -216,8 +269,8 @@ class DashboardPage:
             self._info = info
             self._build_plots(info.joints)
             self._build_gains(info)
-            self._build_motion(info)
-            self._build_push(info)
+            self._build_motion(info, limits)
+            self._build_push(info, limits)
             self.law.value = info.law
 
     def _build_plots(self, joints: Sequence[str]) -> None:
@@ -270,10 +323,14 @@ class DashboardPage:
                         name = f"{law}.{gain}"
                         gui.add_markdown(f"`{gain}`: {doc}")
                         self._gain_fields[name] = [
-                            gui.add_text(f"{gain} {_short(j).removeprefix('joint ')}", "")
+                            gui.add_text(
+                                f"{gain} {_short(j).removeprefix('joint ')}",
+                                "",
+                                disabled=self.read_only,
+                            )
                             for j in info.joints
                         ]
-                    button = gui.add_button(f"apply {law} gains")
+                    button = gui.add_button(f"apply {law} gains", disabled=self.read_only)
                     button.on_click(lambda _event, law=law: self._on_apply_gains(law))
         self.gains_md.content = "values per joint; refused values are shown here"
         self._fill_gains(info.gains)
@@ -284,42 +341,71 @@ class DashboardPage:
                 for field, value in zip(fields, gains[name], strict=False):
                     field.value = format_number(value)
 
-    def _build_motion(self, info: RobotInfo) -> None:
+    def _build_motion(self, info: RobotInfo, limits: CommandLimits) -> None:
         gui = self.server.gui
+        off = self.read_only
         with self.motion_anchor:
             self.motion_md.content = "move the sliders, then **go**"
             self._sliders = []
-            for joint, lo, hi, home in zip(
-                info.joints, info.lower, info.upper, info.home, strict=True
-            ):
-                lo_, hi_ = (lo, hi) if math.isfinite(lo) and math.isfinite(hi) else (-3.14, 3.14)
+            for i, (joint, home) in enumerate(zip(info.joints, info.home, strict=True)):
+                lo, hi = limits.target_range(i)
+                # Rounded inwards: a slider end is then a target the node accepts.
+                lo_, hi_ = math.ceil(lo * 1000) / 1000, math.floor(hi * 1000) / 1000
                 self._sliders.append(
                     gui.add_slider(
                         _short(joint),
-                        min=round(lo_, 3),
-                        max=round(hi_, 3),
+                        min=lo_,
+                        max=hi_,
                         step=0.01,
                         initial_value=float(np.clip(round(home, 2), lo_, hi_)),
+                        disabled=off,
                     )
                 )
-            self.duration = gui.add_number("duration [s]", 2.0, min=0.1, max=60.0, step=0.1)
-            self.go_button = gui.add_button("go")
+            self.duration = gui.add_number(
+                "duration [s]",
+                float(np.clip(2.0, limits.min_goal_duration, limits.max_goal_duration)),
+                min=limits.min_goal_duration,
+                max=limits.max_goal_duration,
+                step=0.1,
+                disabled=off,
+            )
+            self.go_button = gui.add_button("go", disabled=off)
             self.go_button.on_click(lambda _event: self._on_go())
-            self.from_pose = gui.add_button("sliders ← current pose")
+            self.from_pose = gui.add_button("sliders ← current pose", disabled=off)
             self.from_pose.on_click(lambda _event: self._sliders_to_current())
-            self.home_button = gui.add_button("preset: home")
+            self.home_button = gui.add_button("preset: home", disabled=off)
             self.home_button.on_click(lambda _event: self._on_home())
-            self.demo_button = gui.add_button("preset: demo motion")
+            self.demo_button = gui.add_button("preset: demo motion", disabled=off)
             self.demo_button.on_click(lambda _event: self.actions.demo_motion())
 
-    def _build_push(self, info: RobotInfo) -> None:
+    def _build_push(self, info: RobotInfo, limits: CommandLimits) -> None:
         gui = self.server.gui
+        off = self.read_only
+        top = limits.max_push_force
         with self.push_anchor:
-            self.push_md.content = "a force on a link (world frame), for a while"
-            self.push_link = gui.add_dropdown("link", info.links, initial_value=info.links[0])
-            self.push_force = gui.add_vector3("force [N]", (0.0, 10.0, 0.0), step=1.0)
-            self.push_duration = gui.add_number("for [s]", 0.5, min=0.01, max=10.0, step=0.05)
-            self.push_button = gui.add_button("push")
+            self.push_md.content = md(
+                "a force on a link (world frame), for a while; |force| ≤ {:g} N", top
+            )
+            self.push_link = gui.add_dropdown(
+                "link", info.links, initial_value=info.links[0], disabled=off
+            )
+            self.push_force = gui.add_vector3(
+                "force [N]",
+                (0.0, min(10.0, top), 0.0),
+                step=1.0,
+                min=(-top, -top, -top),
+                max=(top, top, top),
+                disabled=off,
+            )
+            self.push_duration = gui.add_number(
+                "for [s]",
+                min(0.5, limits.max_push_duration),
+                min=0.01,
+                max=limits.max_push_duration,
+                step=0.05,
+                disabled=off,
+            )
+            self.push_button = gui.add_button("push", disabled=off)
             self.push_button.on_click(lambda _event: self._on_push())
 
     # ------------------------------------------------------------------ control callbacks
@@ -347,16 +433,8 @@ class DashboardPage:
         self.actions.set_gains(gains)
 
     def _on_go(self) -> None:
-        try:
-            duration = float(self.duration.value)
-            positions = [float(s.value) for s in self._sliders]
-        except (TypeError, ValueError) as exc:
-            self.report(False, f"go: {exc}")
-            return
-        if not (math.isfinite(duration) and duration > 0):
-            self.report(False, f"go: the duration must be > 0 s (got {self.duration.value})")
-            return
-        self.actions.go(positions, duration)
+        # Whatever the widgets hold: the node checks every value against its bounds.
+        self.actions.go([s.value for s in self._sliders], self.duration.value)
 
     def _on_home(self) -> None:
         if self._info is None:
@@ -374,28 +452,22 @@ class DashboardPage:
             slider.value = float(np.clip(round(float(value), 2), slider.min, slider.max))
 
     def _on_push(self) -> None:
-        try:
-            force = tuple(float(x) for x in self.push_force.value)
-            duration = float(self.push_duration.value)
-        except (TypeError, ValueError) as exc:
-            self.report(False, f"push: {exc}")
-            return
-        if len(force) != 3 or not all(math.isfinite(x) for x in force):
-            self.report(False, f"push: the force must be three finite numbers (got {force})")
-            return
-        if not (math.isfinite(duration) and duration > 0):
-            self.report(False, f"push: the duration must be > 0 s (got {duration})")
-            return
-        self.actions.push(str(self.push_link.value), (force[0], force[1], force[2]), duration)
+        self.actions.push(self.push_link.value, self.push_force.value, self.push_duration.value)
 
     # ------------------------------------------------------------------ results
     def report(self, ok: bool, text: str) -> None:
-        """The outcome of the latest action, for every browser."""
-        mark = "ok" if ok else "**refused**"
-        self.action_md.content = f"**last action**: {mark}: {text}"
+        """The outcome of the latest action, for every browser (``text`` shown as text:
+        it carries the robot's replies)."""
+        if ok:
+            self.action_md.content = md("**last action**: ok: {}", text)
+        else:
+            self.action_md.content = md("**last action**: **refused**: {}", text)
 
     def report_gains(self, ok: bool, text: str) -> None:
-        self.gains_md.content = f"applied: {text}" if ok else f"**refused**: {text}"
+        if ok:
+            self.gains_md.content = md("applied: {}", text)
+        else:
+            self.gains_md.content = md("**refused**: {}", text)
         self.report(ok, text)
 
     def show_law(self, law: str) -> None:
@@ -420,13 +492,15 @@ class DashboardPage:
     def _draw_arm(self, snap: Snapshot) -> None:
         if self._robot is None or snap.q is None or snap.q_d is None:
             return
-        if self._cfg_index is None:
+        if self._cfg_index is None or self._cfg_index[0] != snap.joints:
             lookup = {name: i for i, name in enumerate(self._urdf_joints)}
-            self._cfg_index = np.array([lookup.get(j, -1) for j in snap.joints], dtype=int)
-        known = self._cfg_index >= 0
-        self._cfg[self._cfg_index[known]] = snap.q[known]
+            slots = np.array([lookup.get(j, -1) for j in snap.joints], dtype=int)
+            self._cfg_index = (snap.joints, slots)
+        index = self._cfg_index[1]
+        known = (index >= 0) & np.isfinite(snap.q) & np.isfinite(snap.q_d)
+        self._cfg[index[known]] = snap.q[known]
         self._robot.update_cfg(self._cfg)
-        self._cfg[self._cfg_index[known]] = snap.q_d[known]
+        self._cfg[index[known]] = snap.q_d[known]
         self._ghost.update_cfg(self._cfg)
 
     def _update_plots(self) -> None:
@@ -438,40 +512,42 @@ class DashboardPage:
             handle = self._plots.get(name)
             if handle is not None and len(data[0]) >= 2 and len(data) == len(handle.series):
                 handle.data = data
-        text = f"peak |e| in the plot: {1e3 * self.model.error_peak():.3f} mrad"
+        text = md("peak |e| in the plot: {:.3f} mrad", 1e3 * self.model.error_peak())
         if self._peak_md is not None and text != self._peak_md.content:
             self._peak_md.content = text
         value = self.model.snapshot().lyapunov
         if value is not None and self._energy_md is not None:
-            self._energy_md.content = f"V: {value:.4g} J (latest)"
+            self._energy_md.content = md("V: {:.4g} J (latest)", value)
 
     def _update_text(self, snap: Snapshot) -> None:
         status = snap.status
-        law = status.get("law")
-        if law in LAWS and self._info is not None and law != self._info.law:
-            self.show_law(str(law))  # changed elsewhere, e.g. `ros2 param set`
-        if status:
-            state = status.get("state", "?")
-            lines = [
-                f"**controller**: `{state}` · law `{status.get('law', '?')}`"
-                + (f" · t = {snap.t:.2f} s" if snap.t is not None else ""),
-            ]
-            if status.get("fault_reason"):
-                lines.append(f"**fault**: {status['fault_reason']}")
+        if status is not None:
+            law = status.law
+            if law in LAWS and self._info is not None and law != self._info.law:
+                self.show_law(law)  # changed elsewhere, e.g. `ros2 param set`
+            head = md("**controller**: {} · law {}", status.state or "?", law or "?")
+            if snap.t is not None:
+                head += md(" · t = {:.2f} s", snap.t)
+            lines = [head]
+            if status.fault_reason:
+                lines.append(md("**fault**: {}", status.fault_reason))
             lines.append(
-                f"commands {status.get('commands', 0)} · goals accepted "
-                f"{status.get('accepted_trajectories', 0)}, rejected "
-                f"{status.get('rejected_trajectories', 0)} · states rejected "
-                f"{status.get('rejected_states', 0)}"
+                md(
+                    "commands {} · goals accepted {}, rejected {} · states rejected {}",
+                    status.commands,
+                    status.accepted_trajectories,
+                    status.rejected_trajectories,
+                    status.rejected_states,
+                )
             )
-            if status.get("last_rejection"):
-                lines.append(f"last rejection: {status['last_rejection']}")
+            if status.last_rejection:
+                lines.append(md("last rejection: {}", status.last_rejection))
             text = "  \n".join(lines)
             if text != self.status_md.content:
                 self.status_md.content = text
         diag = snap.diagnostics
         if diag:
-            parts = [f"{label} {diag[key]}" for key, label in DIAGNOSTIC_KEYS if key in diag]
+            parts = [md("{} {}", label, diag[key]) for key, label in DIAGNOSTIC_KEYS if key in diag]
             text = "**bridge**: " + " · ".join(parts)
             if text != self.diag_md.content:
                 self.diag_md.content = text

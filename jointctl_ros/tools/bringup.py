@@ -162,7 +162,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--web-host",
         default="127.0.0.1",
         help="dashboard address (default 127.0.0.1, this machine only; any other address "
-        "lets whoever reaches the page move the arm)",
+        "lets whoever reaches the page and has its URL move the arm)",
+    )
+    parser.add_argument(
+        "--web-read-only",
+        action="store_true",
+        help="the dashboard shows everything and drives nothing (docs/dashboard.md)",
     )
     args = parser.parse_args(argv)
     if args.max_rtf is not None and not 0.0 <= args.max_rtf <= 100.0:
@@ -518,15 +523,21 @@ class Bringup:
 
     def _start_dashboard(self, env: dict[str, str], log_dir: Path) -> None:
         """The web dashboard beside the nodes; it reaches them only through ROS."""
+        from jointctl_ros.dashboard.access import TOKEN_ENV, new_token, page_url
+
         host, port = self.args.web_host, self.args.web_port
-        cmd = node_command("dashboard", params={"host": host, "port": port})
-        proc = NodeProcess(cmd, env, "dashboard", log_dir=log_dir)
+        params = {"host": host, "port": port, "read_only": self.args.web_read_only}
+        cmd = node_command("dashboard", params=params)
+        # The token goes by environment, which only this user can read (a command line
+        # or a ROS parameter can be read by anyone on the machine or the domain).
+        token = new_token()
+        proc = NodeProcess(cmd, {**env, TOKEN_ENV: token}, "dashboard", log_dir=log_dir)
         self.procs.append(proc)
         print(f"bringup: started dashboard (pid {proc.pid}), log {proc.log_path}", flush=True)
         threading.Thread(target=self._watch, args=(proc,), daemon=True).start()
-        shown = f"[{host}]" if ":" in host else host
-        where = "any free port (see its log line)" if port == 0 else f"http://{shown}:{port}/"
-        print(f"bringup: dashboard at {where}", flush=True)
+        where = "any free port (see its log line)" if port == 0 else page_url(host, port, token)
+        mode = " (read-only)" if self.args.web_read_only else ""
+        print(f"bringup: dashboard at {where}{mode}", flush=True)
         if host not in ("127.0.0.1", "localhost", "::1"):
             print(
                 f"bringup: WARNING: the dashboard listens on {host}: whoever reaches the page "

@@ -32,7 +32,7 @@ from test.support.domains import claim_domain
 
 T = TypeVar("T")
 CONTROLLER = "/joint_space_controller"
-URL_LINE = re.compile(r"dashboard at (http://127\.0\.0\.1:\d+/)")
+URL_LINE = re.compile(r"dashboard at (http://127\.0\.0\.1:\d+/[\w-]+/)")
 WINDOW = (1440, 900)
 VISER_THROTTLE = 1.0  # [s] well past viser's 50 ms input throttle, also when the browser is starved
 

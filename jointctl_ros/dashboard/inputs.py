@@ -1,0 +1,184 @@
+"""Everything the dashboard reads from the robot side, checked in one place (no ROS).
+
+Each topic the node reads has one parse function here that turns a message into a
+typed, bounded value or raises :class:`InputError` naming the field and the rule; the
+node hands every message through :meth:`Intake.take`, which logs the first bad message
+of each topic (later ones are counted) and skips it, so nothing malformed, oversized or
+unexpected reaches the model or the page. Strings are clipped here
+(:func:`~jointctl_ros.dashboard.markup.clip`) and escaped where the page shows them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import numpy as np
+
+from jointctl_ros.core.exceptions import StateError
+from jointctl_ros.dashboard.markup import clip
+from jointctl_ros.ros.codec import ControllerStateFields
+
+T = TypeVar("T")
+
+MAX_STATUS_CHARS = 64 * 1024  # a real ~/status is ~0.5 kB
+MAX_DESCRIPTION_CHARS = 16 * 1024 * 1024  # a URDF with inline meshes stays far below
+MAX_JOINTS = 64
+#: bridge diagnostics shown, with their labels; any other key is dropped
+DIAGNOSTIC_KEYS = (
+    ("real_time_factor", "rtf"),
+    ("steps", "steps"),
+    ("lockstep_misses", "misses"),
+    ("late_answers", "late answers"),
+    ("late_commands", "late commands"),
+    ("timeout_active", "watchdog active"),
+    ("timeouts", "watchdog timeouts"),
+    ("paused", "paused"),
+)
+_DIAGNOSTIC_NAMES = frozenset(key for key, _label in DIAGNOSTIC_KEYS)
+
+
+class InputError(ValueError):
+    """A message from the robot side that the dashboard does not take."""
+
+
+@dataclass(frozen=True)
+class Status:
+    """The ``~/status`` fields the page shows; texts clipped, counts >= 0."""
+
+    state: str = ""
+    law: str = ""
+    fault_reason: str = ""
+    last_rejection: str = ""
+    commands: int = 0
+    accepted_trajectories: int = 0
+    rejected_trajectories: int = 0
+    rejected_states: int = 0
+
+
+_STATUS_TEXTS = ("state", "law", "fault_reason", "last_rejection")
+_STATUS_COUNTS = ("commands", "accepted_trajectories", "rejected_trajectories", "rejected_states")
+
+
+def parse_status(data: str) -> Status:
+    """``~/status`` JSON -> :class:`Status`; InputError naming the field otherwise."""
+    if len(data) > MAX_STATUS_CHARS:
+        raise InputError(f"~/status: {len(data)} characters, more than {MAX_STATUS_CHARS}")
+    try:
+        obj = json.loads(data)
+    except (ValueError, RecursionError):
+        raise InputError("~/status is not JSON") from None
+    if not isinstance(obj, dict):
+        raise InputError(f"~/status must be a JSON object (got {type(obj).__name__})")
+    fields: dict[str, Any] = {}
+    for name in _STATUS_TEXTS:
+        value = obj.get(name)
+        if value is not None and not isinstance(value, str):
+            raise InputError(f"~/status field {name!r} must be a string (got {_kind(value)})")
+        fields[name] = clip(value or "")
+    for name in _STATUS_COUNTS:
+        value = obj.get(name, 0)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise InputError(
+                f"~/status field {name!r} must be an integer >= 0 (got {_kind(value)})"
+            )
+        fields[name] = value
+    return Status(**fields)
+
+
+def parse_diagnostics(entries: Iterable[Any], name: str) -> dict[str, str] | None:
+    """The shown values of the status called ``name`` in a DiagnosticArray's ``status``
+    list (each with ``.name`` and ``.values`` of ``.key``/``.value``), clipped; None when
+    the array has no such status."""
+    for status in entries:
+        if status.name == name:
+            return {
+                kv.key: clip(kv.value, 40) for kv in status.values if kv.key in _DIAGNOSTIC_NAMES
+            }
+    return None
+
+
+def check_state(msg: ControllerStateFields, joints: Sequence[str] | None) -> ControllerStateFields:
+    """A controller_state whose arrays match its joint list (and ``joints``, the
+    controller's, once known); ``output.effort`` may be empty (NaN then)."""
+    names = msg.joint_names
+    n = len(names)
+    if not 1 <= n <= MAX_JOINTS:
+        raise InputError(f"controller_state: {n} joints, must be 1..{MAX_JOINTS}")
+    if len(set(names)) != n:
+        raise InputError("controller_state: a joint name repeats")
+    if joints is not None and tuple(names) != tuple(joints):
+        raise InputError(
+            f"controller_state: joints {clip(list(names))} differ from the controller's "
+            f"{clip(list(joints))}"
+        )
+    arrays = {
+        "reference.positions": msg.reference[0],
+        "feedback.positions": msg.feedback[0],
+        "error.positions": msg.error[0],
+    }
+    for field, values in arrays.items():
+        if len(values) != n:
+            raise InputError(f"controller_state: {field} has {len(values)} values for {n} joints")
+    effort = msg.effort
+    if len(effort) == 0:
+        effort = np.full(n, np.nan)
+    elif len(effort) != n:
+        raise InputError(f"controller_state: output.effort has {len(effort)} values for {n} joints")
+    if not (math.isfinite(msg.sec) and 0 <= msg.nanosec < 1_000_000_000):
+        raise InputError(f"controller_state: stamp {msg.sec}.{msg.nanosec} is not a time")
+    return msg._replace(effort=effort)
+
+
+def check_lyapunov(value: float) -> float:
+    if not math.isfinite(value):
+        raise InputError(f"lyapunov: {value} is not a finite number")
+    return value
+
+
+def check_description(xml: str) -> str:
+    if len(xml) > MAX_DESCRIPTION_CHARS:
+        raise InputError(
+            f"robot_description: {len(xml)} characters, more than {MAX_DESCRIPTION_CHARS}"
+        )
+    return xml
+
+
+def _kind(value: Any) -> str:
+    return f"{type(value).__name__} {clip(repr(value), 40)}"
+
+
+class Intake:
+    """The one way a message gets in: parsed, or logged (the first per topic) and skipped.
+
+    Args:
+        warn: where the first rejection of each topic is logged.
+    """
+
+    def __init__(self, warn: Callable[[str], None]) -> None:
+        self._warn = warn
+        self._lock = threading.Lock()
+        #: skipped messages per topic; the keys are the node's own topic names
+        self.skipped: dict[str, int] = {}
+
+    def take(self, topic: str, parse: Callable[[], T]) -> T | None:
+        """``parse()``'s value, or None when it raised InputError/StateError."""
+        try:
+            return parse()
+        except (InputError, StateError) as exc:
+            self.reject(topic, exc)
+            return None
+
+    def reject(self, topic: str, exc: BaseException) -> None:
+        with self._lock:
+            count = self.skipped.get(topic, 0) + 1
+            self.skipped[topic] = count
+        if count == 1:
+            self._warn(
+                f"skipped a message on {topic}: {clip(exc)} "
+                "(later bad messages on this topic are counted, not logged)"
+            )

@@ -1,0 +1,95 @@
+"""Who the dashboard's server answers: raw HTTP and WebSocket requests to 127.0.0.1 with
+foreign Host and Origin headers, without and with a wrong or the right token, against a
+real dashboard process (docs/dashboard.md, "Access"). Nothing leaves this machine: the
+foreign names are only written into the headers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from jointctl_ros.tools.processes import NodeProcess
+from test.support.commands import node_cmd
+from test.support.dashboard_client import (
+    http_status,
+    page_address,
+    page_socket,
+    ws_handshake_status,
+)
+from test.support.processes import managed
+
+EXTRA_NAME = "robot-pc.example"
+
+
+@pytest.fixture
+def dashboard(ros_domain: int) -> Iterator[tuple[NodeProcess, str, int, str]]:
+    cmd = node_cmd(
+        "dashboard", ros_args=["-p", "port:=0", "-p", f"allowed_hosts:=['{EXTRA_NAME}']"]
+    )
+    with managed(cmd, ros_domain, "dashboard") as proc:
+        url, port, path = page_address(proc)
+        yield proc, url, port, path
+
+
+def cases(port: int, path: str) -> list[tuple[str, str, dict[str, str], bool]]:
+    """(what, path, headers, accepted) for the page and its WebSocket alike."""
+    own = f"127.0.0.1:{port}"
+    token = path.strip("/")
+    wrong = ("A" if token[:1] != "A" else "B") + token[1:]
+    return [
+        ("the printed URL", path, {"Host": own}, True),
+        ("with the page's own Origin", path, {"Host": own, "Origin": f"http://{own}"}, True),
+        ("as localhost", path, {"Host": f"localhost:{port}"}, True),
+        ("as [::1]", path, {"Host": f"[::1]:{port}", "Origin": f"http://[::1]:{port}"}, True),
+        ("under an allowed name", path, {"Host": f"{EXTRA_NAME}:{port}"}, True),
+        ("a rebinding name", path, {"Host": f"attacker.example:{port}"}, False),
+        ("the right name, another port", path, {"Host": f"127.0.0.1:{port + 1}"}, False),
+        ("no Host", path, {}, False),
+        ("two Hosts", path, {"Host": own, "host": f"attacker.example:{port}"}, False),
+        ("another site's page", path, {"Host": own, "Origin": "http://attacker.example"}, False),
+        ("a sandboxed page", path, {"Host": own, "Origin": "null"}, False),
+        ("an Origin on another port", path, {"Host": own, "Origin": "http://127.0.0.1:1"}, False),
+        ("no token", "/", {"Host": own}, False),
+        ("a wrong token", f"/{wrong}/", {"Host": own}, False),
+        ("the token as a prefix", f"/{token}x/", {"Host": own}, False),
+        ("a token in the query", f"/?token={token}", {"Host": own}, False),
+    ]
+
+
+def test_http_requests_need_the_host_the_origin_and_the_token(
+    dashboard: tuple[NodeProcess, str, int, str],
+) -> None:
+    _proc, _url, port, path = dashboard
+    wrong = []
+    for what, request_path, headers, accepted in cases(port, path):
+        status, body = http_status(port, request_path, headers)
+        if (status == 200) != accepted or (not accepted and status != 403):
+            wrong.append(f"{what}: {status} {body[:60]!r}")
+        if accepted and "<html" not in body.lower():
+            wrong.append(f"{what}: no page ({body[:60]!r})")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_websocket_handshakes_need_the_host_the_origin_and_the_token(
+    dashboard: tuple[NodeProcess, str, int, str],
+) -> None:
+    _proc, _url, port, path = dashboard
+    wrong = []
+    for what, request_path, headers, accepted in cases(port, path):
+        # the page's client opens the WebSocket at its own URL without the last slash
+        ws_path = request_path.rstrip("/") or "/"
+        status = ws_handshake_status(port, ws_path, headers)
+        if status != (101 if accepted else 403):
+            wrong.append(f"{what}: {status}")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_the_page_socket_with_the_token_gets_the_page(
+    dashboard: tuple[NodeProcess, str, int, str],
+) -> None:
+    proc, url, _port, _path = dashboard
+    with page_socket(url) as page:
+        page.wait_markdown(r"controller\*\*: no status yet", 30.0)
+    assert proc.alive()
