@@ -121,10 +121,16 @@ def guard(
 
 
 def serve(
-    host: str, port: int, token: str, allowed_hosts: Iterable[str] = ()
+    host: str,
+    port: int,
+    token: str,
+    allowed_hosts: Iterable[str] = (),
+    reject: Callable[[Exception], None] | None = None,
 ) -> tuple[Any, Access]:
     """A started ``viser.ViserServer`` on ``host:port`` whose every request passes the
-    :class:`Access` returned with it (the port is the one bound, also for port 0).
+    :class:`Access` returned with it (the port is the one bound, also for port 0), and
+    whose pages may change widget values only (:func:`values_only`; ``reject`` hears of
+    every other update).
 
     viser opens its ``websockets`` server in its constructor; the hook is added to that
     call, and this fails closed (the server stopped, RuntimeError raised) if viser
@@ -150,9 +156,40 @@ def serve(
     if not guarded:
         server.stop()
         raise RuntimeError("viser did not start its server through websockets' serve(): unguarded")
+    try:
+        values_only(server, reject or (lambda _exc: None))
+    except (AttributeError, KeyError, ValueError) as exc:
+        server.stop()
+        raise RuntimeError(f"viser's GUI update handler was not found: {exc}") from exc
     access = Access.for_server(host, server.get_port(), token, allowed_hosts)
     policy.append(access)
     return server, access
+
+
+def values_only(server: Any, reject: Callable[[Exception], None]) -> None:
+    """Let a page's GUI updates change widgets' values and nothing else.
+
+    viser sets whatever attribute of its widget state an update names (its callbacks,
+    its ``removed`` flag, ...), and casts a value with the widget's type, which raises on
+    a value that does not convert. The page only ever sends values: anything else is
+    refused here, and so is a value viser cannot cast.
+    """
+    from viser import _messages
+
+    handler = server.gui._handle_gui_updates
+    websock = server._websock_server
+    websock.unregister_handler(_messages.GuiUpdateMessage, handler)
+
+    async def values(client_id: Any, message: Any) -> None:
+        if not isinstance(message.updates, dict) or set(message.updates) != {"value"}:
+            reject(ValueError(f"a page's update of {sorted(message.updates)}: only values"))
+            return
+        try:
+            await handler(client_id, message)
+        except (TypeError, ValueError, OverflowError) as exc:
+            reject(exc)
+
+    websock.register_handler(_messages.GuiUpdateMessage, values)
 
 
 @contextlib.contextmanager

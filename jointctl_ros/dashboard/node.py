@@ -206,7 +206,11 @@ class Dashboard(Node):
 
         token = os.environ.get(access.TOKEN_ENV) or access.new_token()
         self.server, self.access = access.serve(
-            self.cfg["host"], self.cfg["port"], token, self.cfg["allowed_hosts"]
+            self.cfg["host"],
+            self.cfg["port"],
+            token,
+            self.cfg["allowed_hosts"],
+            lambda exc: self.intake.reject("the page's WebSocket", exc),
         )
         self.url = access.page_url(self.cfg["host"], self.server.get_port(), token)
         actions = ReadOnlyActions() if self.read_only else self
@@ -343,8 +347,11 @@ class Dashboard(Node):
 
                     text = robots.resolve_urdf(self.cfg["urdf_path"], "").text()
                 urdf, missing = meshes.load_robot(text, meshes.search_dirs(self.cfg["urdf_path"]))
-            except Exception as exc:  # a bad URDF leaves the page without the arm, not dead
-                self.get_logger().error(f"cannot draw the robot: {exc}")
+            except Exception as exc:  # a bad URDF leaves the page as it was, not dead
+                if xml is None:
+                    self.get_logger().error(f"cannot draw the robot: {exc}")
+                else:  # from the topic: bad input like any other
+                    self.intake.reject(self._topics["description"], exc)
                 return
             if missing:
                 self.get_logger().warning(

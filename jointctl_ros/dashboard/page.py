@@ -507,7 +507,9 @@ class DashboardPage:
         plots = self.model.plots(self.plot_points)
         # Errors of a good controller are ~1e-4 rad, which uPlot's ticks round to 0.
         t, *e = plots["error"]
-        plots["error"] = (t, *(1e3 * y for y in e))
+        with np.errstate(over="ignore", invalid="ignore"):
+            mrad = [1e3 * y for y in e]
+        plots["error"] = (t, *(np.where(np.isfinite(y), y, np.nan) for y in mrad))
         for name, data in plots.items():
             handle = self._plots.get(name)
             if handle is not None and len(data[0]) >= 2 and len(data) == len(handle.series):

@@ -143,11 +143,14 @@ class PageSocket:
             return predicate(self.messages)
 
     def widget(self, label: str, timeout: float = 60.0) -> str:
-        """The uuid of the widget labelled ``label`` (once the page has built it)."""
+        """The uuid of the input labelled ``label`` (once the page has built it); folders
+        are not inputs, though one may have the same label."""
 
         def find(messages: list[dict[str, Any]]) -> str | None:
             for m in messages:
                 props = m.get("props")
+                if m.get("type") == "GuiFolderMessage":
+                    continue
                 if isinstance(props, dict) and props.get("label") == label:
                     return str(m["uuid"])
             return None

@@ -1,0 +1,95 @@
+"""A read-only dashboard refuses every control on the server: a page that presses every
+button over the real WebSocket (also after re-enabling them) gets a refusal each time,
+and the node has no publisher, service client or parameter client that reaches the
+robot (docs/dashboard.md, "Access").
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rcl_interfaces.srv import GetParameters
+from rclpy.parameter import parameter_value_to_python
+from trajectory_msgs.msg import JointTrajectory
+
+from test.support.client import RosClient
+from test.support.commands import controller_cmd, node_cmd
+from test.support.dashboard_client import page_address, page_socket
+from test.support.names import URDF
+from test.support.processes import assert_no_traceback, managed
+
+CTL = "/joint_space_controller"
+#: what a dashboard that drives would own: topics it publishes, services it calls
+DRIVING_TOPICS = {f"{CTL}/joint_trajectory", "/sim_bridge/apply_wrench"}
+DRIVING_SERVICES = {
+    f"{CTL}/hold",
+    f"{CTL}/set_parameters_atomically",
+    "/sim_bridge/reset",
+    "/sim_bridge/pause",
+}
+#: each control and the action its refusal names, in an order where no two refusals in
+#: a row read the same ("preset: home" is a go): viser sends no unchanged text again
+CONTROLS = (
+    ("go", "go"),
+    ("hold", "hold"),
+    ("preset: home", "go"),
+    ("reset", "reset"),
+    ("preset: demo motion", "demo"),
+    ("push", "push"),
+    ("apply pd_gravity gains", "gains"),
+)
+
+
+def law(client: RosClient) -> Any:
+    reply = client.call(
+        GetParameters, f"{CTL}/get_parameters", GetParameters.Request(names=["law"])
+    )
+    return parameter_value_to_python(reply.values[0])
+
+
+def test_a_read_only_dashboard_refuses_every_control_server_side(ros_domain: int) -> None:
+    dashboard = node_cmd(
+        "dashboard", ros_args=["-p", "port:=0", "-p", "read_only:=true", "-p", f"urdf_path:={URDF}"]
+    )
+    with (
+        managed(controller_cmd(), ros_domain, "controller"),
+        managed(dashboard, ros_domain, "dashboard") as dash,
+        RosClient(ros_domain, "read_only_test") as client,
+    ):
+        sent: list[JointTrajectory] = []
+        client.node.create_subscription(JointTrajectory, f"{CTL}/joint_trajectory", sent.append, 10)
+        url, _port, _path = page_address(dash)
+        law_before = law(client)
+        with page_socket(url) as page:
+            go = page.widget("go", 90.0)  # the controls exist once the robot is known
+            built = next(m for m in page.messages if m.get("uuid") == go)
+            assert built["props"]["disabled"] is True, built["props"]
+            for label, action in CONTROLS:
+                # A page may re-enable a button itself: the server must not care.
+                page.send("GuiUpdateMessage", uuid=page.widget(label), updates={"disabled": False})
+                since = page.count()
+                page.click(label)
+                page.wait_markdown(
+                    rf"refused\*\*: {action}\\: this dashboard is read\\-only", 30.0, since
+                )
+            since = page.count()
+            page.send("GuiUpdateMessage", uuid=page.widget("law"), updates={"value": "pd_gravity"})
+            page.wait_markdown(r"refused\*\*: law\\: this dashboard is read\\-only", 30.0, since)
+        assert law(client) == law_before
+
+        # The dashboard's subscriptions are discovered with everything it created before
+        # them; it created nothing that drives.
+        def graph() -> tuple[set[str], set[str]] | None:
+            node = client.node
+            subs = {t for t, _ in node.get_subscriber_names_and_types_by_node("dashboard", "/")}
+            if f"{CTL}/status" not in subs:
+                return None
+            pubs = {t for t, _ in node.get_publisher_names_and_types_by_node("dashboard", "/")}
+            calls = {s for s, _ in node.get_client_names_and_types_by_node("dashboard", "/")}
+            return pubs, calls
+
+        pubs, calls = client.wait_for(graph, 30.0, "the dashboard in the ROS graph")
+        assert not pubs & DRIVING_TOPICS, pubs
+        assert not calls & DRIVING_SERVICES, calls
+        assert not sent, sent
+        assert_no_traceback(dash)
