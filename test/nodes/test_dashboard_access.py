@@ -6,7 +6,7 @@ foreign names are only written into the headers.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import pytest
 
@@ -58,32 +58,42 @@ def cases(port: int, path: str) -> list[tuple[str, str, dict[str, str], bool]]:
     ]
 
 
+def refused_wrongly(port: int, path: str, answer: Callable[[str, dict[str, str]], str]) -> str:
+    """The cases whose ``answer(path, headers)`` ("accepted", "refused" or what else came)
+    is not the expected one, one per line."""
+    wrong = []
+    for what, request_path, headers, accepted in cases(port, path):
+        got = answer(request_path, headers)
+        if got != ("accepted" if accepted else "refused"):
+            wrong.append(f"{what}: {got}")
+    return "\n".join(wrong)
+
+
 def test_http_requests_need_the_host_the_origin_and_the_token(
     dashboard: tuple[NodeProcess, str, int, str],
 ) -> None:
     _proc, _url, port, path = dashboard
-    wrong = []
-    for what, request_path, headers, accepted in cases(port, path):
+
+    def answer(request_path: str, headers: dict[str, str]) -> str:
         status, body = http_status(port, request_path, headers)
-        if (status == 200) != accepted or (not accepted and status != 403):
-            wrong.append(f"{what}: {status} {body[:60]!r}")
-        if accepted and "<html" not in body.lower():
-            wrong.append(f"{what}: no page ({body[:60]!r})")
-    assert not wrong, "\n".join(wrong)
+        if status == 200 and "<html" in body.lower():
+            return "accepted"
+        return "refused" if status == 403 else f"{status} {body[:60]!r}"
+
+    assert not (wrong := refused_wrongly(port, path, answer)), wrong
 
 
 def test_websocket_handshakes_need_the_host_the_origin_and_the_token(
     dashboard: tuple[NodeProcess, str, int, str],
 ) -> None:
     _proc, _url, port, path = dashboard
-    wrong = []
-    for what, request_path, headers, accepted in cases(port, path):
+
+    def answer(request_path: str, headers: dict[str, str]) -> str:
         # the page's client opens the WebSocket at its own URL without the last slash
-        ws_path = request_path.rstrip("/") or "/"
-        status = ws_handshake_status(port, ws_path, headers)
-        if status != (101 if accepted else 403):
-            wrong.append(f"{what}: {status}")
-    assert not wrong, "\n".join(wrong)
+        status = ws_handshake_status(port, request_path.rstrip("/") or "/", headers)
+        return {101: "accepted", 403: "refused"}.get(status, str(status))
+
+    assert not (wrong := refused_wrongly(port, path, answer)), wrong
 
 
 def test_the_page_socket_with_the_token_gets_the_page(

@@ -38,7 +38,8 @@ def http_status(port: int, path: str, headers: dict[str, str]) -> tuple[int, str
             conn.putheader(name, value)
         conn.endheaders()
         response = conn.getresponse()
-        return response.status, response.read(200).decode(errors="replace")
+        status = response.status
+        return status, "" if status == 101 else response.read(200).decode(errors="replace")
     finally:
         conn.close()
 
@@ -54,22 +55,8 @@ def ws_handshake_status(port: int, path: str, headers: dict[str, str]) -> int:
         "Sec-WebSocket-Version": "13",
         "Sec-WebSocket-Protocol": f"viser-v{viser.__version__}",
     }
-    status, _body = _raw(port, path, {**headers, **upgrade})
+    status, _body = http_status(port, path, {**headers, **upgrade})
     return status
-
-
-def _raw(port: int, path: str, headers: dict[str, str]) -> tuple[int, str]:
-    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
-    try:
-        conn.putrequest("GET", path, skip_host=True, skip_accept_encoding=True)
-        for name, value in headers.items():
-            conn.putheader(name, value)
-        conn.endheaders()
-        response = conn.getresponse()
-        status = response.status
-        return status, "" if status == 101 else response.read(200).decode(errors="replace")
-    finally:
-        conn.close()
 
 
 class PageSocket:
