@@ -516,3 +516,31 @@ def test_the_law_drop_down_switches_the_law_and_the_lyapunov_plot_fills(stack: S
     wait_until(lambda: "law pd_gravity" in page_text(stack.driver), 30.0, "the status line")
     energy = re.compile(r"V: ([\d.e+-]+) J \(latest\)")
     wait_until(lambda: energy.search(page_text(stack.driver)), 30.0, "V on the page")
+
+
+def test_robot_side_text_is_shown_as_text(stack: Stack) -> None:
+    """A rejection reason naming a joint chosen by whoever publishes: shown literally,
+    never rendered as markdown or HTML (viser's markdown allows raw HTML)."""
+    from selenium.webdriver.common.by import By
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    open_page(stack)
+    hostile = "<img src=x onerror=window.pwned=1>**j** [l](javascript:x)"
+    pub = stack.client.node.create_publisher(JointTrajectory, f"{CONTROLLER}/joint_trajectory", 10)
+    names = list(stack.states[-1].joint_names)
+    msg = JointTrajectory(joint_names=[*names, hostile])
+    point = JointTrajectoryPoint(positions=[0.0] * (len(names) + 1))
+    point.time_from_start.sec = 1
+    msg.points = [point]
+
+    def shown() -> bool:
+        pub.publish(msg)  # until the controller has matched the publisher and refused it
+        return hostile in page_text(stack.driver)
+
+    try:
+        wait_until(shown, 30.0, "the rejection reason on the page", poll=0.5)
+    finally:
+        stack.client.node.destroy_publisher(pub)
+    assert stack.driver.execute_script("return window.pwned === undefined")
+    assert not stack.driver.find_elements(By.XPATH, "//img[@src='x']")
+    assert not stack.driver.find_elements(By.XPATH, "//a[contains(@href, 'javascript')]")
