@@ -104,34 +104,60 @@ def parse_diagnostics(entries: Iterable[Any], name: str) -> dict[str, str] | Non
 
 def check_state(msg: ControllerStateFields, joints: Sequence[str] | None) -> ControllerStateFields:
     """A controller_state whose arrays match its joint list (and ``joints``, the
-    controller's, once known); ``output.effort`` may be empty (NaN then)."""
+    controller's, once known, checked by :func:`check_joint_names`); ``output.effort``
+    may be empty (NaN then). Runs per message: the common case costs a comparison."""
     names = msg.joint_names
     n = len(names)
-    if not 1 <= n <= MAX_JOINTS:
-        raise InputError(f"controller_state: {n} joints, must be 1..{MAX_JOINTS}")
-    if len(set(names)) != n:
-        raise InputError("controller_state: a joint name repeats")
-    if joints is not None and tuple(names) != tuple(joints):
-        raise InputError(
-            f"controller_state: joints {clip(list(names))} differ from the controller's "
-            f"{clip(list(joints))}"
-        )
-    arrays = {
-        "reference.positions": msg.reference[0],
-        "feedback.positions": msg.feedback[0],
-        "error.positions": msg.error[0],
-    }
-    for field, values in arrays.items():
+    if joints is not None:
+        if names != tuple(joints):
+            raise InputError(
+                f"controller_state: joints {clip(list(names))} differ from the controller's "
+                f"{clip(list(joints))}"
+            )
+    elif not 1 <= n <= MAX_JOINTS or len(set(names)) != n:
+        raise InputError(f"controller_state: {n} joints, must be 1..{MAX_JOINTS} unique names")
+    for field, values in (
+        ("reference.positions", msg.reference[0]),
+        ("feedback.positions", msg.feedback[0]),
+        ("error.positions", msg.error[0]),
+    ):
         if len(values) != n:
             raise InputError(f"controller_state: {field} has {len(values)} values for {n} joints")
-    effort = msg.effort
-    if len(effort) == 0:
-        effort = np.full(n, np.nan)
-    elif len(effort) != n:
-        raise InputError(f"controller_state: output.effort has {len(effort)} values for {n} joints")
-    if not (math.isfinite(msg.sec) and 0 <= msg.nanosec < 1_000_000_000):
+    if len(msg.effort) != n:
+        if len(msg.effort):
+            raise InputError(
+                f"controller_state: output.effort has {len(msg.effort)} values for {n} joints"
+            )
+        msg = msg._replace(effort=np.full(n, np.nan))
+    if not 0 <= msg.nanosec < 1_000_000_000:
         raise InputError(f"controller_state: stamp {msg.sec}.{msg.nanosec} is not a time")
-    return msg._replace(effort=effort)
+    return msg
+
+
+def check_joint_names(value: Any, what: str) -> tuple[str, ...]:
+    """A parameter's joint list: 1..MAX_JOINTS unique non-empty strings."""
+    if isinstance(value, str) or not isinstance(value, Sequence):
+        raise InputError(f"{what}: must be a list of joint names (got {_kind(value)})")
+    names = tuple(value)
+    if not 1 <= len(names) <= MAX_JOINTS:
+        raise InputError(f"{what}: {len(names)} joints, must be 1..{MAX_JOINTS}")
+    if not all(isinstance(n, str) and n for n in names) or len(set(names)) != len(names):
+        raise InputError(f"{what}: names must be unique non-empty strings (got {clip(names)})")
+    return names
+
+
+def check_numbers(value: Any, n: int, what: str, positive: bool = False) -> list[float]:
+    """A parameter's per-joint numbers: ``n`` finite floats (> 0 if ``positive``)."""
+    if isinstance(value, str) or not isinstance(value, Sequence) or len(value) != n:
+        raise InputError(f"{what}: must be {n} numbers (got {_kind(value)})")
+    out = []
+    for x in value:
+        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+            raise InputError(f"{what}: {clip(repr(x), 40)} is not a finite number")
+        if positive and not x > 0:
+            raise InputError(f"{what}: {x} must be > 0")
+        out.append(float(x))
+    return out
 
 
 def check_lyapunov(value: float) -> float:

@@ -45,7 +45,9 @@ from jointctl_ros.dashboard.inputs import (
     InputError,
     Intake,
     check_description,
+    check_joint_names,
     check_lyapunov,
+    check_numbers,
     check_state,
     parse_diagnostics,
     parse_status,
@@ -194,6 +196,7 @@ class Dashboard(Node):
         self._first_q: list[float] | None = None
         self._urdf: Any = None
         self._urdf_xml: str | None = None
+        self._bad_xml: str | None = None  # the latest robot_description that did not load
         self._pending: set[str] = set()  # setup requests in flight
         self._bridge_asked_at: float | None = None
         self._built = False
@@ -332,7 +335,7 @@ class Dashboard(Node):
 
     def _on_description(self, msg: String) -> None:
         xml = self.intake.take(self._topics["description"], lambda: check_description(msg.data))
-        if xml and xml != self._urdf_xml:
+        if xml and xml not in (self._urdf_xml, self._bad_xml):  # a repeat is not parsed again
             self._load_robot(xml)
 
     # ------------------------------------------------------------------ robot and setup
@@ -351,6 +354,7 @@ class Dashboard(Node):
                 if xml is None:
                     self.get_logger().error(f"cannot draw the robot: {exc}")
                 else:  # from the topic: bad input like any other
+                    self._bad_xml = xml
                     self.intake.reject(self._topics["description"], exc)
                 return
             if missing:
@@ -407,28 +411,44 @@ class Dashboard(Node):
 
     def _on_controller_params(self, values: dict[str, Any]) -> None:
         self._pending.discard("controller")
-        joints = tuple(values.get("joints") or ())
-        if not joints:
+        if not values.get("joints"):
             return  # asked again at the next setup tick
-        self._law = str(values.get("law", ""))
+        what = f"{self.cfg['controller']}/get_parameters"
+        joints = self.intake.take(what, lambda: check_joint_names(values["joints"], "joints"))
+        if joints is None:
+            return
+        law = values.get("law")
+        self._law = law if isinstance(law, str) and law in LAWS else ""
         self._gains = gains_from_parameters(
             {k: v for k, v in values.items() if k in self._gain_names()}, len(joints)
         )
-        try:
-            self._torque_limits = per_joint(values["torque_limits"], len(joints))
-        except (KeyError, TypeError, ValueError):
-            self._torque_limits = None  # empty: the URDF's effort limits apply
+        limits: list[float] | None = None
+        if values.get("torque_limits"):  # empty: the URDF's effort limits apply
+            n = len(joints)
+            limits = self.intake.take(
+                what,
+                lambda: check_numbers(
+                    per_joint_or_none(values["torque_limits"], n), n, "torque_limits", True
+                ),
+            )
+        self._torque_limits = limits
         self._joints = joints
         self._maybe_build()
 
     def _on_bridge_params(self, values: dict[str, Any]) -> None:
         self._pending.discard("bridge")
-        joints = list(values.get("joints") or ())
-        initial = list(values.get("initial_positions") or ())
-        if joints and len(initial) == len(joints):
-            self._bridge_home = dict(zip(joints, map(float, initial), strict=True))
-        else:
-            self._bridge_home = {}  # the bridge starts at zeros, or it is a real driver
+        what = f"{self.cfg['bridge']}/get_parameters"
+
+        def home() -> dict[str, float]:
+            if not values.get("joints"):
+                return {}  # the bridge starts at zeros, or it is a real driver
+            joints = check_joint_names(values["joints"], "joints")
+            initial = check_numbers(
+                values.get("initial_positions"), len(joints), "initial_positions"
+            )
+            return dict(zip(joints, initial, strict=True))
+
+        self._bridge_home = self.intake.take(what, home) or {}
 
     def _maybe_build(self) -> None:
         with self._lock:
@@ -667,6 +687,15 @@ class Dashboard(Node):
             self._end_push()
         self.server.stop()
         super().destroy_node()
+
+
+def per_joint_or_none(value: Any, n: int) -> Any:
+    """A scalar or 1-list parameter broadcast to ``n`` joints; anything else unchanged
+    (the check that follows names what is wrong with it)."""
+    try:
+        return per_joint(value, n)
+    except (TypeError, ValueError):
+        return value
 
 
 def _duration(seconds: float) -> Any:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import string
+from typing import Any
 
 import numpy as np
 import pytest
@@ -91,13 +92,13 @@ def test_a_controller_state_must_match_its_joints_and_the_controllers() -> None:
     assert np.isnan(check_state(fields(), None).effort).all()  # no effort sent: NaN
     for bad, match in (
         (fields(("j2", "j1")), "differ"),
-        (fields(("j1", "j1")), "repeats"),
+        (fields(("j1", "j1")), "unique"),
         (fields(JOINTS, n=3), "3 values for 2 joints"),
         (fields(()), "0 joints"),
         (fields(tuple(f"j{i}" for i in range(100))), "100 joints"),
     ):
         with pytest.raises(InputError, match=match):
-            check_state(bad, JOINTS if "differ" in match else None)
+            check_state(bad, JOINTS if match in ("differ", "3 values for 2 joints") else None)
 
 
 def test_lyapunov_must_be_finite() -> None:
@@ -210,3 +211,18 @@ def test_access_accepts_the_served_names_with_the_port_only() -> None:
     assert access.strip(f"/{token}/x") == "/x" and access.strip(f"/{token}") == "/"
     with pytest.raises(ValueError, match="token"):
         Access.for_server("127.0.0.1", 8080, "short")
+
+
+def test_parameter_replies_are_checked_like_messages() -> None:
+    from jointctl_ros.dashboard.inputs import check_joint_names, check_numbers
+
+    assert check_joint_names(["a", "b"], "joints") == ("a", "b")
+    bad_names: list[Any] = ["abc", ["a", "a"], ["a", ""], [1, 2], [], ["j"] * 65]
+    for names in bad_names:
+        with pytest.raises(InputError, match="joints"):
+            check_joint_names(names, "joints")
+    assert check_numbers([1, 2.5], 2, "torque_limits", positive=True) == [1.0, 2.5]
+    bad_numbers: list[Any] = [[1.0], [1.0, math.inf], [1.0, -2.0], "12", [1.0, True]]
+    for values in bad_numbers:
+        with pytest.raises(InputError, match="torque_limits"):
+            check_numbers(values, 2, "torque_limits", positive=True)
