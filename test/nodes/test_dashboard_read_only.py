@@ -1,12 +1,18 @@
 """A read-only dashboard refuses every control on the server: a page that presses every
 button over the real WebSocket (also after re-enabling them) gets a refusal each time,
 and the node has no publisher, service client or parameter client that reaches the
-robot (docs/dashboard.md, "Access").
+robot; ``bringup --web --web-read-only`` starts it so, with the token it prints
+(docs/dashboard.md, "Access").
 """
 
 from __future__ import annotations
 
+import re
+import socket
+import sys
+from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 from rcl_interfaces.srv import GetParameters
 from rclpy.parameter import parameter_value_to_python
@@ -14,9 +20,9 @@ from trajectory_msgs.msg import JointTrajectory
 
 from test.support.client import RosClient
 from test.support.commands import controller_cmd, node_cmd
-from test.support.dashboard_client import page_address, page_socket
+from test.support.dashboard_client import http_status, page_address, page_socket
 from test.support.names import URDF
-from test.support.processes import assert_no_traceback, managed
+from test.support.processes import assert_no_traceback, managed, wait_output
 
 CTL = "/joint_space_controller"
 #: what a dashboard that drives would own: topics it publishes, services it calls
@@ -93,3 +99,34 @@ def test_a_read_only_dashboard_refuses_every_control_server_side(ros_domain: int
         assert not calls & DRIVING_SERVICES, calls
         assert not sent, sent
         assert_no_traceback(dash)
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def test_bringup_passes_read_only_and_its_token_to_the_dashboard(
+    ros_domain: int, tmp_path: Path
+) -> None:
+    port = free_port()
+    cmd = [
+        sys.executable,
+        "-m",
+        "jointctl_ros.tools.bringup",
+        *("--web", "--web-read-only", "--web-port", str(port)),
+        *("--domain-id", str(ros_domain), "--log-dir", str(tmp_path)),
+    ]
+    with managed(cmd, ros_domain, "bringup") as run:
+        printed = re.compile(
+            rf"bringup: dashboard at (http://127\.0\.0\.1:{port}/[\w-]+/) \(read-only\)"
+        )
+        m = printed.search(wait_output(run, printed.pattern, 60.0))
+        assert m is not None
+        # The node's own line: the same URL (the token came by environment), read-only.
+        own = rf"\[dashboard\]: dashboard at {re.escape(m[1])} \(this machine only, read-only\)"
+        wait_output(run, own, 120.0)
+        status, _body = http_status(port, urlsplit(m[1]).path, {"Host": f"127.0.0.1:{port}"})
+        assert status == 200
+        assert http_status(port, "/", {"Host": f"127.0.0.1:{port}"})[0] == 403
