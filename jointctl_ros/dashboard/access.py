@@ -167,17 +167,21 @@ def serve(
 
 
 def values_only(server: Any, reject: Callable[[Exception], None]) -> None:
-    """Let a page's GUI updates change widgets' values and nothing else.
+    """Let a page change widgets' values and nothing else.
 
     viser sets whatever attribute of its widget state an update names (its callbacks,
     its ``removed`` flag, ...), and casts a value with the widget's type, which raises on
-    a value that does not convert. The page only ever sends values: anything else is
-    refused here, and so is a value viser cannot cast.
+    a value that does not convert; it also acts on messages the dashboard has no use
+    for, one of which (``ShareUrlRequest``) opens a tunnel to viser's public share
+    server. Only value updates are handed on (camera poses go to each client's own
+    handler, untouched); every other message a page sends is refused here, and so is a
+    value viser cannot cast.
     """
     from viser import _messages
 
     handler = server.gui._handle_gui_updates
     websock = server._websock_server
+    others = [cls for cls in websock._incoming_handlers if cls is not _messages.GuiUpdateMessage]
     websock.unregister_handler(_messages.GuiUpdateMessage, handler)
 
     async def values(client_id: Any, message: Any) -> None:
@@ -189,7 +193,13 @@ def values_only(server: Any, reject: Callable[[Exception], None]) -> None:
         except (TypeError, ValueError, OverflowError) as exc:
             reject(exc)
 
+    def refuse(_client_id: Any, message: Any) -> None:
+        reject(ValueError(f"a page's {type(message).__name__}: not taken by the dashboard"))
+
     websock.register_handler(_messages.GuiUpdateMessage, values)
+    for cls in others:
+        websock.unregister_handler(cls)
+        websock.register_handler(cls, refuse)
 
 
 @contextlib.contextmanager

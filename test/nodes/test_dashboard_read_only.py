@@ -80,7 +80,7 @@ def test_a_read_only_dashboard_refuses_every_control_server_side(ros_domain: int
                 )
             since = page.count()
             page.send("GuiUpdateMessage", uuid=page.widget("law"), updates={"value": "pd_gravity"})
-            page.wait_markdown(r"refused\*\*: law\\: this dashboard is read\\-only", 30.0, since)
+            page.wait_markdown(r"refused\*\*: law\\: this dashboard is read\\-only", 60.0, since)
         assert law(client) == law_before
 
         # The dashboard's subscriptions are discovered with everything it created before

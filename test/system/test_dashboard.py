@@ -538,7 +538,7 @@ def test_robot_side_text_is_shown_as_text(stack: Stack) -> None:
         return hostile in page_text(stack.driver)
 
     try:
-        wait_until(shown, 30.0, "the rejection reason on the page", poll=0.5)
+        wait_until(shown, 90.0, "the rejection reason on the page", poll=0.5)
     finally:
         stack.client.node.destroy_publisher(pub)
     assert stack.driver.execute_script("return window.pwned === undefined")

@@ -226,3 +226,38 @@ def test_parameter_replies_are_checked_like_messages() -> None:
     for values in bad_numbers:
         with pytest.raises(InputError, match="torque_limits"):
             check_numbers(values, 2, "torque_limits", positive=True)
+
+
+def test_a_page_may_change_widget_values_and_nothing_else() -> None:
+    """On a real viser server on 127.0.0.1: the handlers that act on a page's messages.
+    Checked on the handler table, not by sending: viser's own ShareUrlRequest handler
+    would open a connection to its public share server."""
+    import asyncio
+
+    from viser import _messages
+
+    from jointctl_ros.dashboard.access import serve
+
+    refused: list[Exception] = []
+    server, _access = serve("127.0.0.1", 0, "t" * 32, reject=refused.append)
+    try:
+        handlers = server._websock_server._incoming_handlers
+        assert len(handlers[_messages.ShareUrlRequest]) == 1
+        assert "request_share_url" not in repr(handlers[_messages.ShareUrlRequest][0].__code__)
+        slider = server.gui.add_slider("s", min=0.0, max=1.0, step=0.1, initial_value=0.5)
+        (values,) = handlers[_messages.GuiUpdateMessage]
+
+        def send(updates: dict[str, Any]) -> None:
+            asyncio.run(values(0, _messages.GuiUpdateMessage(slider._impl.uuid, updates)))
+
+        send({"removed": True})
+        send({"value": "not a number"})
+        assert len(refused) == 2 and not slider._impl.removed and slider.value == 0.5
+        send({"value": 0.7})
+        assert slider.value == 0.7
+        for cls, (handler,) in handlers.items():
+            if cls is not _messages.GuiUpdateMessage:
+                handler(0, None)
+        assert len(refused) == 2 + len(handlers) - 1
+    finally:
+        server.stop()
