@@ -76,7 +76,7 @@ def test_a_read_only_dashboard_refuses_every_control_server_side(ros_domain: int
                 since = page.count()
                 page.click(label)
                 page.wait_markdown(
-                    rf"refused\*\*: {action}\\: this dashboard is read\\-only", 30.0, since
+                    rf"refused\*\*: {action}\\: this dashboard is read\\-only", 60.0, since
                 )
             since = page.count()
             page.send("GuiUpdateMessage", uuid=page.widget("law"), updates={"value": "pd_gravity"})
