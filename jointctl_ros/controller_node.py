@@ -52,7 +52,6 @@ from jointctl_ros.ros.codec import (
     encode_float64,
 )
 from jointctl_ros.ros.loop_stats import CycleStats, GcWatch, set_fifo_priority
-from jointctl_ros.ros.messages import trajectory_from_msg
 from jointctl_ros.ros.qos import LATCHED, MONITOR_HISTORY, deep, io_qos
 from jointctl_ros.ros.runner import declare_from_table, run_node
 from jointctl_ros.ros.trajectory_action import TrajectoryAction
@@ -111,7 +110,9 @@ class JointSpaceController(Node):
         self._publish_lyapunov = raw_publisher(self, Float64, "~/lyapunov", monitor)
         self._status_pub = self.create_publisher(String, "~/status", LATCHED)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointTrajectoryMsg, "~/joint_trajectory", self._on_trajectory, 10)
+        self.create_subscription(
+            JointTrajectoryMsg, "~/joint_trajectory", self._on_trajectory, 10, raw=True
+        )
         self.create_service(Trigger, "~/hold", self._on_hold)
         self.trajectory_action = TrajectoryAction(
             self, self.controller, cfg.action_monitor_rate, self._publish_status, self._lock
@@ -282,11 +283,11 @@ class JointSpaceController(Node):
                 self.get_logger().warning(line)
 
     # ------------------------------------------------------------------ commands
-    def _on_trajectory(self, msg: JointTrajectoryMsg) -> None:
+    def _on_trajectory(self, msg: bytes | JointTrajectoryMsg) -> None:
+        # Taken as CDR bytes (no message object per point); checked and prepared without
+        # the loop's lock, only the swap, O(1), takes it.
         try:
-            traj = trajectory_from_msg(msg)
-            with self._lock:
-                self.controller.set_trajectory(traj)
+            self.trajectory_action.intake.take(msg)
         except TrajectoryError as exc:
             self._log_throttled(f"trajectory rejected, motion unchanged: {exc}")
             self._publish_status()
@@ -295,7 +296,7 @@ class JointSpaceController(Node):
         end = self.controller.sampler.end_time
         # Debug, not info: a flood of goals must not spend the executor on logging.
         self.get_logger().debug(
-            f"trajectory accepted: {len(traj.points)} point(s) for {', '.join(traj.joint_names)}"
+            f"trajectory accepted as goal {self.controller.goal_id}"
             + (f", ends at t={end:.3f} s" if end is not None else "")
         )
         self._publish_status()

@@ -29,6 +29,7 @@ from jointctl_ros.core.param_types import (
     require_unique_joints,
     typed,
 )
+from jointctl_ros.core.trajectory.sampler import TrajectoryLimits
 from jointctl_ros.core.trajectory.tolerances import Tolerances
 
 NODE_NAME = "joint_space_controller"
@@ -123,6 +124,31 @@ PARAMETERS: dict[str, ParamSpec] = {
         "Time [s] after a goal's last point to meet its goal tolerance, ≥ 0 (0: no limit).",
         True,
     ),
+    # What one trajectory or goal may ask for; set at start (a config file), never loosened
+    # at runtime. Defaults fit any real arm: 10 000 points is 100 s at 100 Hz or 10 s at
+    # 1 kHz (planners send tens to hundreds), 64 names a whole humanoid.
+    "trajectory.max_points": ParamSpec(
+        10_000,
+        "int",
+        "Most points a trajectory or goal may have, 1..1000000; more: refused unread.",
+    ),
+    "trajectory.max_joint_names": ParamSpec(
+        64,
+        "int",
+        "Most joint names a trajectory or goal may list, >= the number of controlled "
+        "joints, <= 100000; more: refused unread.",
+    ),
+    "trajectory.max_start_delay": ParamSpec(
+        10.0,
+        "float",
+        "Latest start [s] after now a header.stamp may ask for, > 0 (.inf: no limit).",
+    ),
+    "trajectory.acceleration_limits": ParamSpec(
+        math.inf,
+        "float_or_list",
+        "|q̈| [rad/s²] a trajectory may imply (given accelerations, Δv/Δt of a segment, "
+        "the change of Δq/Δt at a point); scalar or one per joint, > 0 (.inf: not checked).",
+    ),
     "loop_priority": ParamSpec(
         0,
         "int",
@@ -185,6 +211,9 @@ class ControllerConfig:
     #: default path/goal tolerances of trajectory goals (the constraints.* parameters)
     tolerances: Tolerances
     action_monitor_rate: float  # [Hz]
+    #: caps on a trajectory's points, joint names and start (the trajectory.* parameters)
+    trajectory_limits: TrajectoryLimits
+    acceleration_limits: np.ndarray  # [rad/s²], +inf = not checked
     #: the typed parameter values this config was built from (for runtime updates)
     values: Mapping[str, Any]
 
@@ -321,6 +350,7 @@ def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
     monitor_rate = values["action_monitor_rate"]
     if not (math.isfinite(monitor_rate) and 0 < monitor_rate <= 1000):
         raise ConfigError("action_monitor_rate", monitor_rate, "must be > 0 and <= 1000 Hz")
+    trajectory_limits, acceleration_limits = _trajectory_limits(values, n)
     if not 0 <= values["loop_priority"] <= 99:
         raise ConfigError("loop_priority", values["loop_priority"], "must be in 0..99 (0: off)")
     return ControllerConfig(
@@ -343,8 +373,33 @@ def _build(values: Mapping[str, Any], model: RobotModel) -> ControllerConfig:
         qos_best_effort=values["qos_best_effort"],
         tolerances=tolerances,
         action_monitor_rate=float(monitor_rate),
+        trajectory_limits=trajectory_limits,
+        acceleration_limits=acceleration_limits,
         values=MappingProxyType(dict(values)),
     )
+
+
+def _trajectory_limits(values: Mapping[str, Any], n: int) -> tuple[TrajectoryLimits, np.ndarray]:
+    points = values["trajectory.max_points"]
+    if not 1 <= points <= 1_000_000:
+        raise ConfigError("trajectory.max_points", points, "must be in 1..1000000")
+    names = values["trajectory.max_joint_names"]
+    if not n <= names <= 100_000:
+        raise ConfigError(
+            "trajectory.max_joint_names",
+            names,
+            f"must be >= the number of controlled joints ({n}) and <= 100000",
+        )
+    delay = values["trajectory.max_start_delay"]
+    if not (delay > 0 and not math.isnan(delay)):
+        raise ConfigError("trajectory.max_start_delay", delay, "must be > 0 s (.inf: no limit)")
+    accel = joint_vector(
+        "trajectory.acceleration_limits",
+        values["trajectory.acceleration_limits"],
+        n,
+        allow_inf=True,
+    )
+    return TrajectoryLimits(int(points), int(names), float(delay)), accel
 
 
 def _tolerances(values: Mapping[str, Any], joints: Sequence[str]) -> Tolerances:

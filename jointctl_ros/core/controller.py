@@ -24,7 +24,13 @@ from jointctl_ros.core.laws.pd_gravity import PDGravity, lyapunov
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.reference import Reference
 from jointctl_ros.core.safety import TorqueFilter, TrackingMonitor, all_finite, check_finite
-from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint, TrajectorySampler
+from jointctl_ros.core.trajectory import (
+    JointTrajectory,
+    PackedTrajectory,
+    PreparedTrajectory,
+    TrajectoryPoint,
+    TrajectorySampler,
+)
 from jointctl_ros.core.trajectory.tolerances import (
     PATH_TOLERANCE_VIOLATED,
     SUCCESSFUL,
@@ -57,7 +63,12 @@ class Controller:
         self.n = n = model.n
         self.joint_names = model.joint_names
         self.sampler = TrajectorySampler(
-            model.joint_names, model.position_lower, model.position_upper, model.velocity_limit
+            model.joint_names,
+            model.position_lower,
+            model.position_upper,
+            model.velocity_limit,
+            config.acceleration_limits,
+            config.trajectory_limits,
         )
         self.config = config
         self.law: ControlLaw = self._make_law(config, config.law)
@@ -298,19 +309,45 @@ class Controller:
         return False
 
     # ------------------------------------------------------------------ commands
+    def prepare(
+        self, traj: JointTrajectory | PackedTrajectory, now: float | None = None
+    ) -> PreparedTrajectory:
+        """Check ``traj`` and compute its segments, changing nothing of the motion.
+
+        The work that grows with the trajectory happens here, so a node calls this
+        outside its loop's lock; :meth:`set_trajectory` then swaps the result in. ``now``
+        defaults to the last state's stamp. A refusal is counted (``~/status``) and
+        raised as TrajectoryError.
+        """
+        try:
+            if self.last_stamp is None:
+                raise TrajectoryError("no joint state received yet")
+            return self.sampler.prepare(traj, self.last_stamp if now is None else now)
+        except TrajectoryError as exc:
+            self.refuse_trajectory(exc)
+            raise
+
+    def refuse_trajectory(self, exc: TrajectoryError) -> None:
+        """Count a trajectory refused on its way in (by :meth:`prepare` or before it)."""
+        self.rejected_trajectories += 1
+        self.last_rejection = f"trajectory rejected: {exc}"
+
     def set_trajectory(
         self,
-        traj: JointTrajectory,
+        traj: JointTrajectory | PackedTrajectory | PreparedTrajectory,
         now: float | None = None,
         tolerances: Tolerances | None = None,
     ) -> int:
         """Start ``traj`` (time base: state stamps) as a new goal; return its goal id.
 
         ``now`` defaults to the last state's stamp; ``tolerances`` to the configured
-        defaults. A running goal is preempted. A latched fault is cleared, and then the
-        motion starts from the current measured position (no jump). Raises
-        TrajectoryError and changes nothing if refused.
+        defaults. A :class:`PreparedTrajectory` is swapped in at a cost independent of
+        its length; anything else is prepared first. A running goal is preempted. A
+        latched fault is cleared, and then the motion starts from the current measured
+        position (no jump). Raises TrajectoryError and changes nothing if refused.
         """
+        if not isinstance(traj, PreparedTrajectory):
+            traj = self.prepare(traj, now)
         try:
             if self.last_stamp is None:
                 raise TrajectoryError("no joint state received yet")
@@ -319,13 +356,9 @@ class Controller:
                 # restarted), which would silently discard an accepted goal.
                 raise TrajectoryError("no current joint state (stale); send the goal again later")
             now = self.last_stamp if now is None else now
-            self.sampler.validate(traj, now)
-            if self.monitor.fault:
-                self.sampler.hold(self.q)
-            self.sampler.set_trajectory(traj, now, self.q)
+            self.sampler.start(traj, now, self.q, from_measured=self.monitor.fault)
         except TrajectoryError as exc:
-            self.rejected_trajectories += 1
-            self.last_rejection = f"trajectory rejected: {exc}"
+            self.refuse_trajectory(exc)
             raise
         self.monitor.clear()
         self.accepted_trajectories += 1
@@ -354,14 +387,21 @@ class Controller:
         if speed == 0.0 and not np.any(current.ddq):
             self.sampler.hold(current.q)
             return "holding the current reference"
-        duration = max(MIN_STOP_TIME, 2.0 * speed / STOP_DECELERATION)
+        # Within the configured acceleration limits, so the stop itself is never refused.
+        deceleration = min(STOP_DECELERATION, float(np.min(self.config.acceleration_limits)))
+        duration = max(MIN_STOP_TIME, 2.0 * speed / deceleration)
         lower, upper = self.model.position_lower, self.model.position_upper
         target = np.clip(current.q + 0.5 * duration * current.dq, lower, upper)
         stop = JointTrajectory(
             self.joint_names,
             (TrajectoryPoint(duration, tuple(target), (0.0,) * self.n, (0.0,) * self.n),),
         )
-        self.sampler.set_trajectory(stop, now, self.q)
+        try:
+            self.sampler.set_trajectory(stop, now, self.q)
+        except TrajectoryError:
+            # A reference already beyond a velocity limit: no stop within it, hold at once.
+            self.sampler.hold(current.q)
+            return "holding the current reference"
         return f"stopping within {duration:.2f} s, then holding"
 
     def hold(self, now: float | None = None) -> str:

@@ -1,7 +1,9 @@
 """``~/follow_joint_trajectory``: control_msgs/action/FollowJointTrajectory on the controller.
 
-Runs on the node's executor, apart from the per-state hot path: a goal is checked and
-handed to :meth:`Controller.set_trajectory` (which preempts the running one), and a wall
+Runs on the node's executor, apart from the per-state hot path: a goal goes through the
+:class:`TrajectoryIntake` that the ``~/joint_trajectory`` topic uses too (caps, one check,
+the segments computed outside the loop's lock, then an O(1) swap under it, which
+preempts the running goal), and a wall
 timer at ``action_monitor_rate`` (running only while a goal does) publishes feedback and
 turns the goal's recorded :class:`~jointctl_ros.core.trajectory.tolerances.Outcome` into
 the action's result.
@@ -14,6 +16,7 @@ docs/controller.md.
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
@@ -30,7 +33,12 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.exceptions import TrajectoryError
-from jointctl_ros.core.trajectory import JointTrajectory
+from jointctl_ros.core.trajectory import (
+    JointNamesError,
+    PreparedTrajectory,
+    StartTimeError,
+    check_caps,
+)
 from jointctl_ros.core.trajectory.tolerances import (
     INVALID_GOAL,
     INVALID_JOINTS,
@@ -41,11 +49,14 @@ from jointctl_ros.core.trajectory.tolerances import (
     Tolerances,
     with_overrides,
 )
-from jointctl_ros.ros.messages import doubles, trajectory_from_msg
+from jointctl_ros.ros.messages import doubles, packed_from_cdr, packed_from_msg
 from jointctl_ros.ros.stamps import seconds_of, to_time
 
 ACTION_NAME = "~/follow_joint_trajectory"
 Result = FollowJointTrajectory.Result
+#: points freed at a time when a taken goal's message is let go: freeing a big message
+#: at once is one long C loop that holds the GIL, which the joint-state loop needs
+RELEASE_CHUNK = 256
 
 
 class InvalidGoalError(Exception):
@@ -66,15 +77,103 @@ def _overrides(entries: list[JointTolerance]) -> list[JointToleranceOverride]:
     return [JointToleranceOverride(e.name, e.position, e.velocity, e.acceleration) for e in entries]
 
 
-def goal_from_msg(goal: Any, controller: Controller) -> tuple[JointTrajectory, Tolerances]:
-    """Check a FollowJointTrajectory goal and convert it; raises :class:`InvalidGoalError`.
+class TrajectoryIntake:
+    """From a trajectory message to the running motion, for the topic and the action.
 
-    The joint-name and header-stamp checks come first so that they get their own codes
-    (INVALID_JOINTS, OLD_HEADER_TIMESTAMP); everything else is INVALID_GOAL.
+    The caps are checked before any point is read; the message is converted to arrays,
+    checked once and its segments computed in the calling thread (the executor) without
+    the loop's lock; only the swap, whose cost does not grow with the trajectory, takes
+    it. So a goal of any size lands between two cycles and never holds a cycle up.
     """
-    known = controller.joint_names
-    msg = goal.trajectory
-    names = list(msg.joint_names)
+
+    def __init__(self, controller: Controller, lock: AbstractContextManager[Any]) -> None:
+        self._ctrl = controller
+        self._lock = lock
+
+    def take(self, msg: Any, tolerances: Tolerances | None = None) -> int:
+        """Start ``msg`` (trajectory_msgs/JointTrajectory, or its CDR bytes); its goal
+        id. Raises TrajectoryError (counted in ``~/status``) and changes nothing when
+        refused."""
+        return self.start(prepare_msg(msg, self._ctrl), tolerances)
+
+    def start(self, prepared: PreparedTrajectory, tolerances: Tolerances | None = None) -> int:
+        """Swap a prepared trajectory in, under the loop's lock; its goal id."""
+        with self._lock:
+            return self._ctrl.set_trajectory(prepared, tolerances=tolerances)
+
+
+def prepare_msg(msg: Any, controller: Controller) -> PreparedTrajectory:
+    """Caps, arrays, the one check and the segments of a trajectory message (or its CDR
+    bytes), without touching the motion; a refusal is counted and raised as
+    TrajectoryError."""
+    limits = controller.config.trajectory_limits
+    try:
+        if isinstance(msg, (bytes, bytearray, memoryview)):
+            packed = packed_from_cdr(bytes(msg), limits)
+        else:
+            packed = packed_from_msg(msg, limits)
+    except TrajectoryError as exc:
+        controller.refuse_trajectory(exc)
+        raise
+    return controller.prepare(packed)
+
+
+def release_points(msg: Any) -> None:
+    """Empty ``msg.points`` a chunk at a time (see :data:`RELEASE_CHUNK`)."""
+    points = msg.points
+    while points:
+        del points[-RELEASE_CHUNK:]
+
+
+class _GoalServer(ActionServer):
+    """rclpy's action server, the garbage collector paused from the take of a goal
+    request until its points have been read and let go (:meth:`resume_gc`).
+
+    rclpy builds a goal's message objects in one call (several per point). The
+    collections that such a burst of allocations triggers walk every one of them with
+    the GIL held, tens of milliseconds for a big goal, during which the joint-state loop
+    cannot run. Let go point by point (:func:`release_points`), they leave the
+    collector's counts as they found them, and no collection walks them.
+    """
+
+    _paused = False
+
+    def take_data(self) -> Any:
+        paused = not self._paused and gc.isenabled()
+        if paused:
+            gc.disable()
+        try:
+            data = super().take_data()
+        except BaseException:
+            if paused:
+                gc.enable()
+            raise
+        if paused and "goal" in data:
+            self._paused = True
+        elif paused:
+            gc.enable()
+        return data
+
+    def resume_gc(self) -> None:
+        """Collect again as usual: the goal taken last is read and let go."""
+        if self._paused:
+            self._paused = False
+            gc.enable()
+
+
+def goal_from_msg(goal: Any, controller: Controller) -> tuple[PreparedTrajectory, Tolerances]:
+    """Check and prepare a FollowJointTrajectory goal; raises :class:`InvalidGoalError`
+    with JTC's error code (INVALID_JOINTS for the joint names, OLD_HEADER_TIMESTAMP for
+    a trajectory already over, else INVALID_GOAL)."""
+    tolerances = goal_tolerances(goal, controller)
+    try:
+        return prepare_msg(goal.trajectory, controller), tolerances
+    except TrajectoryError as exc:
+        raise InvalidGoalError(error_code(exc), str(exc)) from None
+
+
+def goal_tolerances(goal: Any, controller: Controller) -> Tolerances:
+    """Check a FollowJointTrajectory goal's own fields; raises :class:`InvalidGoalError`."""
     multi = goal.multi_dof_trajectory
     if (
         multi.joint_names
@@ -83,38 +182,28 @@ def goal_from_msg(goal: Any, controller: Controller) -> tuple[JointTrajectory, T
         or (goal.component_goal_tolerance)
     ):
         raise InvalidGoalError(INVALID_JOINTS, "multi-DOF joints are not controlled here")
-    if not names:
-        raise InvalidGoalError(INVALID_JOINTS, "trajectory has no joint_names")
-    unknown = [name for name in names if name not in known]
-    if unknown:
-        raise InvalidGoalError(
-            INVALID_JOINTS,
-            f"unknown joint(s) {', '.join(map(repr, unknown))}; known joints: {', '.join(known)}",
-        )
-    duplicates = sorted({name for name in names if names.count(name) > 1})
-    if duplicates:
-        raise InvalidGoalError(INVALID_JOINTS, f"duplicate joint name(s): {', '.join(duplicates)}")
-    traj = trajectory_from_msg(msg)
-    now = controller.last_stamp
-    if traj.start_time != 0.0 and traj.points and now is not None:
-        end = traj.start_time + traj.points[-1].time_from_start
-        if end <= now:
-            raise InvalidGoalError(
-                OLD_HEADER_TIMESTAMP,
-                f"trajectory ends at {end:.3f} s (header stamp + last time_from_start), "
-                f"not after now ({now:.3f} s)",
-            )
+    limits = controller.config.trajectory_limits
     try:
-        tolerances = with_overrides(
+        # A tolerance entry per joint name at most: the cap bounds the work here too.
+        check_caps(max(len(goal.path_tolerance), len(goal.goal_tolerance)), 0, limits)
+        return with_overrides(
             controller.config.tolerances,
-            known,
+            controller.joint_names,
             _overrides(goal.path_tolerance),
             _overrides(goal.goal_tolerance),
             seconds_of(goal.goal_time_tolerance),
         )
     except TrajectoryError as exc:
         raise InvalidGoalError(INVALID_GOAL, str(exc)) from None
-    return traj, tolerances
+
+
+def error_code(exc: TrajectoryError) -> int:
+    """JTC's error code for a refused trajectory."""
+    if isinstance(exc, JointNamesError):
+        return INVALID_JOINTS
+    if isinstance(exc, StartTimeError):
+        return OLD_HEADER_TIMESTAMP
+    return INVALID_GOAL
 
 
 class TrajectoryAction:
@@ -148,7 +237,8 @@ class TrajectoryAction:
         self._feedback.desired = JointTrajectoryPoint()
         self._feedback.actual = JointTrajectoryPoint()
         self._feedback.error = JointTrajectoryPoint()
-        self.server = ActionServer(
+        self.intake = TrajectoryIntake(controller, lock)
+        self.server = _GoalServer(
             node,
             FollowJointTrajectory,
             ACTION_NAME,
@@ -170,13 +260,15 @@ class TrajectoryAction:
 
     # ------------------------------------------------------------------ goals
     async def _execute(self, handle: ServerGoalHandle) -> Any:
-        ctrl = self._ctrl
         try:
-            with self._lock:
-                traj, tolerances = goal_from_msg(handle.request, ctrl)
-                goal_id = ctrl.set_trajectory(traj, tolerances=tolerances)
+            try:
+                prepared, tolerances = goal_from_msg(handle.request, self._ctrl)
+            finally:
+                release_points(handle.request.trajectory)  # read: not needed any more
+                self.server.resume_gc()
+            goal_id = self.intake.start(prepared, tolerances)
         except (InvalidGoalError, TrajectoryError) as exc:
-            code = exc.code if isinstance(exc, InvalidGoalError) else INVALID_GOAL
+            code = exc.code if isinstance(exc, InvalidGoalError) else error_code(exc)
             self._node.get_logger().warning(f"follow_joint_trajectory goal refused: {exc}")
             handle.abort()
             self._on_change()

@@ -440,7 +440,8 @@ def trajectories(draw: st.DrawFn, now: float) -> JointTrajectory:
 @settings(max_examples=200, deadline=None)
 @given(trajectories(now=20.0), trajectories(now=20.5))
 def test_random_trajectories_are_finite_and_hit_their_knots(traj, traj2) -> None:
-    sampler = make_sampler()
+    # Random knots imply any speed: the limits have tests of their own.
+    sampler = make_sampler(np.full(N, np.inf))
     now, t_r = 20.0, 20.5
     sampler.set_trajectory(traj, now, Q0)
     # replace mid-motion by a second random trajectory, so it starts from a moving reference

@@ -71,7 +71,7 @@ CASES = [
         "duplicate joints",
         lambda c: goal(["lbr_iiwa_joint_1", "lbr_iiwa_joint_1"]),
         Result.INVALID_JOINTS,
-        "duplicate joint name(s): lbr_iiwa_joint_1",
+        "duplicate joint name(s): 'lbr_iiwa_joint_1'",
     ),
     (
         "component tolerance",
