@@ -17,6 +17,7 @@ docs/controller.md.
 from __future__ import annotations
 
 import gc
+import sys
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
@@ -57,6 +58,11 @@ Result = FollowJointTrajectory.Result
 #: points freed at a time when a taken goal's message is let go: freeing a big message
 #: at once is one long C loop that holds the GIL, which the joint-state loop needs
 RELEASE_CHUNK = 256
+#: the interpreter's thread switch interval [s] in the controller's process: a thread
+#: that wants the GIL waits this long before the holder is asked to drop it (Python's
+#: default is 5 ms). The joint-state loop takes the GIL twice per cycle; while the
+#: executor converts a big goal (rclpy's own Python code), each take waited up to 5 ms.
+GIL_SWITCH_INTERVAL = 0.001
 
 
 class InvalidGoalError(Exception):
@@ -89,6 +95,7 @@ class TrajectoryIntake:
     def __init__(self, controller: Controller, lock: AbstractContextManager[Any]) -> None:
         self._ctrl = controller
         self._lock = lock
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
 
     def take(self, msg: Any, tolerances: Tolerances | None = None) -> int:
         """Start ``msg`` (trajectory_msgs/JointTrajectory, or its CDR bytes); its goal
