@@ -168,7 +168,9 @@ def at_rest(loop: Loop, seconds: float = 0.3, since: float = -np.inf) -> tuple[n
     return q[-1], float(np.abs(q - q[0]).max())
 
 
-def assert_holds(loop: Loop, settle: float = 0.4, seconds: float = 0.2) -> np.ndarray:
+def assert_holds(
+    loop: Loop, settle: float = 0.4, seconds: float = 0.2, after: float = -np.inf
+) -> np.ndarray:
     """The arm comes to rest on a reference that stays put; returns q.
 
     A push cleared from here lands an unknown (wall-clock) while later, so the test
@@ -177,10 +179,16 @@ def assert_holds(loop: Loop, settle: float = 0.4, seconds: float = 0.2) -> np.nd
     cycle's feedback and reference come from one ``controller_state`` sample, so they
     are judged as the controller saw them. An arm that does not hold never gets there
     and the wait fails; then it must stay put for ``seconds`` more.
+
+    ``settle`` counts from the later of the recorded streams' time and ``after`` [s, the
+    controller's time of the event that starts the hold]. The recorded streams trail the
+    loop by however long this process was kept from reading them: a window judged from
+    their time alone can begin before the event (on a loaded machine, 200 cycles of the
+    hold before an abort, and then the abort's new hold looked like a moving reference).
     """
     rec = loop.recorder
-    # Only cycles stamped after now + settle count (the recorded streams may trail the loop).
-    since = max(rec.sim_time, rec.states[-1].stamp if rec.states else -1.0) + settle
+    # Only cycles stamped after the event (or now) + settle count.
+    since = max(rec.sim_time, rec.states[-1].stamp if rec.states else -1.0, after) + settle
     rec.wait_sim_time(since)
 
     def resting_on_hold() -> bool:
@@ -270,7 +278,19 @@ def test_an_impossible_goal_time_aborts_with_goal_tolerance_violated(
         Result.GOAL_TOLERANCE_VIOLATED,
     )
     assert "after the last point (goal_time 0.01 s)" in result.error_string
-    assert_holds(loop, settle=0.6)
+    # The abort comes in the first cycle more than goal_time after the last point: its
+    # time in the controller's clock, whatever this process has read so far.
+    status_of_abort = loop.recorder.wait_status(
+        lambda s: (s.get("goal") or {}).get("error_code") == Result.GOAL_TOLERANCE_VIOLATED,
+        30.0,
+        "the aborted goal in ~/status",
+        latest=False,
+    )
+    aborted = float(status_of_abort["goal_start"]) + 0.02 + 0.01
+    assert_holds(loop, settle=0.6, after=aborted)
+    # From the abort on, one reference: nothing of the goal keeps moving it.
+    after_abort = loop.recorder.trace(aborted + 0.002)
+    assert np.abs(after_abort.q_d - after_abort.q_d[0]).max() < 1e-9, "moved after the abort"
 
 
 def test_cancel_stops_smoothly_and_holds(client: Client, loop: Loop) -> None:
