@@ -34,12 +34,7 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.exceptions import TrajectoryError
-from jointctl_ros.core.trajectory import (
-    JointNamesError,
-    PreparedTrajectory,
-    StartTimeError,
-    check_caps,
-)
+from jointctl_ros.core.trajectory import JointNamesError, PreparedTrajectory, StartTimeError
 from jointctl_ros.core.trajectory.tolerances import (
     INVALID_GOAL,
     INVALID_JOINTS,
@@ -189,10 +184,16 @@ def goal_tolerances(goal: Any, controller: Controller) -> Tolerances:
         or (goal.component_goal_tolerance)
     ):
         raise InvalidGoalError(INVALID_JOINTS, "multi-DOF joints are not controlled here")
-    limits = controller.config.trajectory_limits
+    cap = controller.config.trajectory_limits.max_joint_names
+    for field in ("path_tolerance", "goal_tolerance"):
+        # One entry per joint at most is meaningful: the cap bounds the work here too.
+        entries = len(getattr(goal, field))
+        if entries > cap:
+            raise InvalidGoalError(
+                INVALID_GOAL,
+                f"{field} has {entries} entries, more than trajectory.max_joint_names = {cap}",
+            )
     try:
-        # A tolerance entry per joint name at most: the cap bounds the work here too.
-        check_caps(max(len(goal.path_tolerance), len(goal.goal_tolerance)), 0, limits)
         return with_overrides(
             controller.config.tolerances,
             controller.joint_names,

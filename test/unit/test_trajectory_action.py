@@ -64,6 +64,20 @@ def _old(controller: Controller) -> Any:
     return g
 
 
+def _many_points(k: int) -> Any:
+    g = goal()
+    g.trajectory.points = [
+        JointTrajectoryPoint(positions=[0.0], time_from_start=Duration(sec=1 + i)) for i in range(k)
+    ]
+    return g
+
+
+def _later(delay: float) -> Any:
+    g = goal()
+    g.trajectory.header.stamp.sec = int(1.002 + delay)
+    return g
+
+
 CASES = [
     ("unknown joint", lambda c: goal(["elbow"]), Result.INVALID_JOINTS, "unknown joint(s) 'elbow'"),
     ("no joints", lambda c: goal([]), Result.INVALID_JOINTS, "no joint_names"),
@@ -85,6 +99,30 @@ CASES = [
         lambda c: goal(goal_tolerance=[JointTolerance(name="lbr_iiwa_joint_1", velocity=-3.0)]),
         Result.INVALID_GOAL,
         "goal_tolerance velocity of joint 'lbr_iiwa_joint_1' = -3.0 is not a tolerance",
+    ),
+    (
+        "more tolerance entries than joint names may be",
+        lambda c: goal(goal_tolerance=[JointTolerance(name="lbr_iiwa_joint_1")] * 65),
+        Result.INVALID_GOAL,
+        "goal_tolerance has 65 entries, more than trajectory.max_joint_names = 64",
+    ),
+    (
+        "over the point cap",
+        lambda c: _many_points(10_001),
+        Result.INVALID_GOAL,
+        "trajectory has 10001 points, more than trajectory.max_points = 10000",
+    ),
+    (
+        "over the joint-name cap",
+        lambda c: goal(["lbr_iiwa_joint_1"] * 65),
+        Result.INVALID_JOINTS,
+        "names 65 joints, more than trajectory.max_joint_names = 64",
+    ),
+    (
+        "a start too far ahead",
+        lambda c: _later(12.0),
+        Result.INVALID_GOAL,
+        "later than trajectory.max_start_delay = 10 s",
     ),
     (
         "illegal goal time",
