@@ -340,7 +340,9 @@ def test_reference_jump_is_rate_and_torque_limited(ros_domain: int) -> None:
         client.wait_for(lambda: len(rec.controller_states) > 20, 30.0, "cycles")
         start = len(rec.controller_states)
         far = np.array(HOME) + np.array([0.8, 0.6, 0.8, 0.6, 0.8, 0.6, 0.8])
-        pub.publish(trajectory_msg(JOINTS, [0.05], [far]))  # 0.8 rad in 50 ms
+        # 0.8 rad in 0.1 s: 8 rad/s, just inside the URDF's 10 rad/s (a faster jump is
+        # refused by the trajectory checks before it reaches the torque filter).
+        pub.publish(trajectory_msg(JOINTS, [0.1], [far]))
         client.wait_for(
             lambda: len(rec.controller_states) > start + 800, 90.0, "0.8 s after the jump"
         )
