@@ -34,9 +34,9 @@ from std_msgs.msg import Float64MultiArray
 from jointctl_ros.core.lockstep import answered_stamp
 from jointctl_ros.core.nanoseconds import NS_PER_S
 from jointctl_ros.ros.codec import decode_float64_array, decode_joint_state, encode_joint_state
+from jointctl_ros.ros.discovery import keep_dds_local
 from jointctl_ros.ros.qos import deep, io_qos
 from jointctl_ros.ros.wait_loop import MessageInfo, TopicReader, raw_publisher
-from jointctl_ros.ros.discovery import keep_dds_local
 from test.support.names import HOME, JOINTS
 
 #: the readers' history: a stalled reader thread must lose nothing of a few seconds' run
