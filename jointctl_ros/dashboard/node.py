@@ -285,12 +285,19 @@ class Dashboard(Node):
 
         host = self.cfg["host"]
         mode = ", read-only" if self.read_only else ""
+        where = "this machine only" if host in LOOPBACK else f"listening on {host}"
+        # The URL carries the token: on this process's standard output only. The ROS
+        # logger also writes ~/.ros/log (readable by other users) and /rosout (by anyone
+        # on the domain).
+        print(f"dashboard at {self.url} ({where}{mode})", flush=True)
+        served = f"page served on port {self.server.get_port()}{mode}; its URL (with the token) "
         if host in LOOPBACK:
-            self.get_logger().info(f"dashboard at {self.url} (this machine only{mode})")
+            self.get_logger().info(served + "is on standard output")
         else:
             self.get_logger().warning(
-                f"dashboard at {self.url} listens on {host}, reachable from other machines: "
-                "whoever reaches the page can move the arm (docs/dashboard.md)"
+                served + f"is on standard output. It listens on {host}, reachable from other "
+                "machines: whoever reaches the page and has its URL can move the arm "
+                "(docs/dashboard.md)"
             )
 
     # ------------------------------------------------------------------ topics

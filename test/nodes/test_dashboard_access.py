@@ -7,6 +7,7 @@ foreign names are only written into the headers.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import pytest
 
@@ -103,3 +104,34 @@ def test_the_page_socket_with_the_token_gets_the_page(
     with page_socket(url) as page:
         page.wait_markdown(r"controller\*\*: no status yet", 30.0)
     assert proc.alive()
+
+
+def test_the_token_reaches_neither_rosout_nor_the_ros_log(ros_domain: int) -> None:
+    """The URL is printed on the node's standard output only: /rosout is readable by
+    anyone on the domain, ~/.ros/log files by other users of the machine."""
+    from rcl_interfaces.msg import Log
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from test.support.client import RosClient
+
+    # /rosout keeps its latest lines for late readers (transient local): none is missed
+    kept = QoSProfile(
+        depth=1000,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        reliability=ReliabilityPolicy.RELIABLE,
+    )
+    logged: list[str] = []
+    with RosClient(ros_domain, "rosout_reader") as client:
+
+        def keep(msg: Any) -> None:
+            logged.append(str(msg.msg))
+
+        client.node.create_subscription(Log, "/rosout", keep, kept)
+        cmd = node_cmd("dashboard", ros_args=["-p", "port:=0"])
+        with managed(cmd, ros_domain, "dashboard") as proc:
+            _url, port, path = page_address(proc)
+            client.wait_for(
+                lambda: any(f"port {port}" in line for line in logged), 30.0, "its /rosout line"
+            )
+    token = path.strip("/")
+    assert token and not [line for line in logged if token in line], logged

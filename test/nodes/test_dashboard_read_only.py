@@ -125,7 +125,7 @@ def test_bringup_passes_read_only_and_its_token_to_the_dashboard(
         m = printed.search(wait_output(run, printed.pattern, 60.0))
         assert m is not None
         # The node's own line: the same URL (the token came by environment), read-only.
-        own = rf"\[dashboard\]: dashboard at {re.escape(m[1])} \(this machine only, read-only\)"
+        own = rf"\[dashboard\] dashboard at {re.escape(m[1])} \(this machine only, read-only\)"
         wait_output(run, own, 120.0)
         status, _body = http_status(port, urlsplit(m[1]).path, {"Host": f"127.0.0.1:{port}"})
         assert status == 200
