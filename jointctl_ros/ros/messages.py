@@ -190,11 +190,18 @@ def packed_from_cdr(raw: bytes, limits: TrajectoryLimits) -> PackedTrajectory:
     counts = points[0][0]
     layouts = [_point_layout((start - _CDR_ORIGIN) % 8, counts)]
     layouts.append(_point_layout((start - _CDR_ORIGIN + layouts[0].size) % 8, counts))
-    pair = layouts[0].size + layouts[1].size
+    # A point's size depends only on its start offset modulo 8 (0 or 4). A size that is a
+    # multiple of 8 keeps the next point at the same phase, any other flips it: so either
+    # every point after the first has point 1's layout, or the two layouts alternate.
+    s0, s1 = layouts[0].size, layouts[1].size
     index = np.arange(k)
-    odd = index % 2
-    offsets = start + (index // 2) * pair + odd * layouts[0].size
-    end = int(offsets[-1]) + layouts[(k - 1) % 2].size
+    if s0 % 8 == 0 or s1 % 8:
+        odd = index % 2  # alternating (or, with s0 % 8 == 0, both layouts the same)
+        offsets = start + (index // 2) * (s0 + s1) + odd * s0
+    else:
+        odd = (index > 0).astype(np.int64)  # point 0, then point 1's phase for good
+        offsets = start + np.where(index > 0, s0 + (index - 1) * s1, 0)
+    end = int(offsets[-1]) + layouts[int(odd[-1])].size
     words = np.frombuffer(raw, "<u4", (len(raw) - _CDR_ORIGIN) // 4, _CDR_ORIGIN)
     found = np.empty((k, 4), dtype=np.int64)
     if end <= len(raw):
@@ -204,7 +211,7 @@ def packed_from_cdr(raw: bytes, limits: TrajectoryLimits) -> PackedTrajectory:
         differ = np.flatnonzero((found != np.asarray(counts)).any(axis=1))
     else:
         differ = np.array([k - 1])  # the bytes end early: read on, to say where
-    if differ.size or end != len(raw):
+    if differ.size:  # bytes after the last point are padding (some writers leave some)
         return _packed_by_walking(raw, names, (sec, nanosec), k, start, limits)
     m = len(names)
     if counts[0] != m or counts[1] not in (0, m) or counts[2] not in (0, counts[1]):

@@ -16,9 +16,12 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from jointctl_ros.core.exceptions import TrajectoryError
 from jointctl_ros.core.trajectory import PackedTrajectory, TrajectoryLimits
+from jointctl_ros.ros import messages as ros_messages
 from jointctl_ros.ros.messages import packed_from_cdr, packed_from_msg
 
 LIMITS = TrajectoryLimits(max_points=100, max_joint_names=20)
+#: what a C string holds: no NUL, no lone surrogate
+TEXT = st.characters(blacklist_categories=["Cs"], blacklist_characters="\x00")
 floats = st.floats(allow_nan=False, allow_infinity=False, width=64)
 
 
@@ -27,10 +30,10 @@ def messages(draw: st.DrawFn) -> JointTrajectory:
     m = draw(st.integers(0, 8))
     k = draw(st.integers(0, 6))
     msg = JointTrajectory()
-    msg.header.frame_id = draw(st.text(st.characters(blacklist_characters="\x00"), max_size=9))
+    msg.header.frame_id = draw(st.text(TEXT, max_size=9))
     msg.header.stamp.sec = draw(st.integers(0, 2**31 - 1))
     msg.header.stamp.nanosec = draw(st.integers(0, 999_999_999))
-    name = st.text(st.characters(blacklist_characters="\x00"), max_size=12)  # C strings
+    name = st.text(TEXT, max_size=12)  # C strings
     msg.joint_names = draw(st.lists(name, min_size=m, max_size=m))
     given_v, given_a = draw(st.booleans()), draw(st.booleans())
     for _ in range(k):
@@ -96,6 +99,32 @@ def test_the_caps_are_answered_from_the_counts() -> None:
     names_end = raw.index(b"a\x00") + 4  # the name, its NUL and the padding to 4
     with pytest.raises(TrajectoryError, match=r"has 4294967295 points"):
         packed_from_cdr(raw[:names_end] + b"\xff\xff\xff\xff", LIMITS)
+
+
+@pytest.mark.parametrize("fields", ["positions", "velocities", "accelerations"])
+@pytest.mark.parametrize("k", [1, 2, 3, 4, 7])
+@pytest.mark.parametrize("m", [1, 2, 7])
+def test_regular_points_are_read_in_one_gather_per_field(
+    monkeypatch: pytest.MonkeyPatch, fields: str, k: int, m: int
+) -> None:
+    # Every layout phase sequence (constant, alternating, first point apart) stays on the
+    # fast path: reading point by point is only for points that differ.
+    def walked(*_args: object) -> None:
+        raise AssertionError("read point by point")
+
+    monkeypatch.setattr(ros_messages, "_packed_by_walking", walked)
+    msg = JointTrajectory()
+    msg.joint_names = [f"j{i}" for i in range(m)]
+    rng = np.random.default_rng(k * 10 + m)
+    for i in range(k):
+        p = JointTrajectoryPoint(positions=rng.normal(size=m).tolist())
+        if fields != "positions":
+            p.velocities = rng.normal(size=m).tolist()
+        if fields == "accelerations":
+            p.accelerations = rng.normal(size=m).tolist()
+        p.time_from_start = Duration(sec=i + 1)
+        msg.points.append(p)
+    assert_same(packed_from_cdr(serialize_message(msg), LIMITS), packed_from_msg(msg, LIMITS))
 
 
 def test_a_point_that_differs_from_point_0_is_named() -> None:
