@@ -42,6 +42,8 @@ from test.support.recorder import Recorder
 #: the bound the issue states: no answer later than this after the state it is owed to
 MAX_ANSWER_DELAY = 0.020  # [s]
 MAX_POINTS = int(PARAMETERS["trajectory.max_points"].default)
+#: a send gap of the driver longer than this marks a state sent late (1 kHz: 1 ms)
+DRIVER_HICCUP_NS = 5_000_000
 #: SCHED_FIFO priorities: the controller's loop thread, the controller's other threads
 #: (middleware, executor), the driver process
 LOOP_PRIORITY, NODE_PRIORITY, DRIVER_PRIORITY = 50, 10, 20
@@ -70,10 +72,16 @@ def taken(status: dict[str, Any]) -> int:
 
 
 def answer_delays(record: Any, begin_ns: int, end_ns: int) -> tuple[np.ndarray, int]:
-    """For each state sent in [begin_ns, end_ns): the time [s] until the first command
-    answering it or a later state; and how many such states got no answer at all."""
+    """For each state sent in [begin_ns, end_ns) on the driver's regular pace: the time
+    [s] until the first command answering it or a later state; and how many such
+    states got no answer at all."""
     sent, stamps = record["state_sent_ns"], record["state_stamp_ns"]
-    window = (sent >= begin_ns) & (sent < end_ns)
+    # A state's source timestamp is taken inside its write; a driver descheduled right
+    # after it sends the state late (and the next one late too). Such a state says
+    # nothing of the controller: it is left out. A stall of the controller leaves the
+    # driver's sends regular, so the states sent during it are all judged.
+    regular = np.append(np.diff(sent) <= DRIVER_HICCUP_NS, False)
+    window = (sent >= begin_ns) & (sent < end_ns) & regular
     sent, stamps = sent[window], stamps[window]
     order = np.argsort(record["command_sent_ns"], kind="stable")
     published = record["command_sent_ns"][order]
