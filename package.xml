@@ -32,6 +32,7 @@
   <!-- the web dashboard -->
   <exec_depend>python3-viser-pip</exec_depend>
   <exec_depend>python3-yourdfpy-pip</exec_depend>
+  <exec_depend>python3-websockets</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

@@ -189,6 +189,10 @@ class Stepping:
         self.expected_tag = tag
 
 
+#: steps a :class:`Pacer` lets catch up back to back after a stall
+CATCH_UP_STEPS = 10
+
+
 class Pacer:
     """Lockstep's optional speed limit: no faster than ``max_rtf`` simulated seconds per
     wall second.
@@ -199,7 +203,7 @@ class Pacer:
     there. ``max_rtf`` 0 turns the limit off (every answer is stepped at once).
     """
 
-    def __init__(self, time_step: float, max_rtf: float, burst: int = 10) -> None:
+    def __init__(self, time_step: float, max_rtf: float, burst: int = CATCH_UP_STEPS) -> None:
         self.period = time_step / max_rtf if max_rtf > 0 else 0.0
         self._slack = burst * self.period
         self._due = -float("inf")

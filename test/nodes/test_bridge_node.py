@@ -38,6 +38,7 @@ from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.stamps import seconds_of, to_time
 from jointctl_ros.tools.processes import NodeProcess
 from sim_bridge.config import PARAMETERS, BridgeConfig
+from sim_bridge.stepping import CATCH_UP_STEPS
 from test.support.client import RosClient
 from test.support.commands import node_cmd
 from test.support.processes import managed
@@ -479,12 +480,22 @@ def test_lockstep_speed_limit_holds_the_loop_to_its_factor(ros_domain: int) -> N
         probe.controller = gravity_controller(model)  # answers every state at once
         probe.wait_states(50)
         # The bridge's own measure (its steps over its wall clock per diagnostics period),
-        # free of the reader's delays; a busy machine can only slow the loop further.
-        # The first report may hold the start's catch-up burst (at most 10 steps).
-        reports = [probe.wait_diag(lambda d: True) for _ in range(4)][1:]
-        rates = [float(d["real_time_factor"]) for d in reports]
-        print(f"lockstep at most 0.25: rtf per diagnostics period {rates}")
-        assert max(rates) <= 0.25 * 1.05
+        # free of the reader's delays. The periods follow each other, so each one's wall
+        # time is its simulated time over its rate. After a stall the pacer catches up at
+        # most CATCH_UP_STEPS steps, so in any wall time W it takes at most
+        # W / period + CATCH_UP_STEPS + 1 steps; the first report also holds the start.
+        reports = [probe.wait_diag(lambda d: True) for _ in range(4)]
+        sim = [float(d["sim_time"]) for d in reports]
+        rates = [float(d["real_time_factor"]) for d in reports[1:]]
+        simulated = sim[-1] - sim[0]
+        wall = sum((b - a) / r for a, b, r in zip(sim[:-1], sim[1:], rates, strict=True))
+        period = 0.001 / 0.25  # time_step / max_real_time_factor [s]
+        bound = 0.25 * (1.0 + (CATCH_UP_STEPS + 1) * period / wall)
+        print(
+            f"lockstep at most 0.25: rtf per diagnostics period {rates}, "
+            f"{simulated / wall:.4f} over {wall:.2f} s (bound {bound:.4f})"
+        )
+        assert simulated / wall <= bound
         assert probe.wait_states(100, timeout=30)  # and it does run
 
 

@@ -34,6 +34,7 @@ ROSDEP_KEYS = {
     "pybullet": "python3-pybullet-pip",
     "viser": "python3-viser-pip",
     "yourdfpy": "python3-yourdfpy-pip",
+    "websockets": "python3-websockets",
 }
 OWN_PACKAGES = {"jointctl_ros", "sim_bridge"}
 
