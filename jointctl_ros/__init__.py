@@ -6,7 +6,7 @@ nor pybullet; the nodes are thin shells on top of it.
 
 # The one place the version is written: setup.py reads it from here, package.xml and
 # CHANGELOG.rst's top entry repeat it (test/unit/test_release_metadata.py checks that).
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 
 def version_text() -> str:

@@ -33,7 +33,7 @@ from rclpy.task import Future
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.core.controller import Controller
-from jointctl_ros.core.exceptions import TrajectoryError
+from jointctl_ros.core.exceptions import TrajectoryError, bounded
 from jointctl_ros.core.trajectory import JointNamesError, PreparedTrajectory, StartTimeError
 from jointctl_ros.core.trajectory.tolerances import (
     INVALID_GOAL,
@@ -277,10 +277,11 @@ class TrajectoryAction:
             goal_id = self.intake.start(prepared, tolerances)
         except (InvalidGoalError, TrajectoryError) as exc:
             code = exc.code if isinstance(exc, InvalidGoalError) else error_code(exc)
-            self._node.get_logger().warning(f"follow_joint_trajectory goal refused: {exc}")
+            reason = bounded(str(exc))  # it may quote what the client sent
+            self._node.get_logger().warning(f"follow_joint_trajectory goal refused: {reason}")
             handle.abort()
             self._on_change()
-            return Result(error_code=code, error_string=str(exc))
+            return Result(error_code=code, error_string=reason)
         done = Future()
         self._running[goal_id] = _Running(handle, done)
         self.watch()
