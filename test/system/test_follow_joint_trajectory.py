@@ -168,6 +168,32 @@ def at_rest(loop: Loop, seconds: float = 0.3, since: float = -np.inf) -> tuple[n
     return q[-1], float(np.abs(q - q[0]).max())
 
 
+def stop_end(loop: Loop, since: float) -> float:
+    """The stamp [s] of the first recorded controller cycle after ``since`` whose reference
+    is at rest after one that moved: where a stop ended, in the controller's own clock.
+
+    A goal canceled after ``since`` moves its reference from ``since`` until the cancel,
+    and the stop moves it on until the hold.
+    """
+    rec = loop.recorder
+
+    def found() -> float | None:
+        moved = False
+        for c in list(rec.controller_states):
+            if c.stamp < since:
+                continue
+            if np.any(c.dq_d != 0.0):
+                moved = True
+            elif moved:
+                return c.stamp
+        return None
+
+    rec.client.wait_for(lambda: found() is not None, WALL_PER_SIM * 5.0 + 20.0, "the stop's end")
+    end = found()
+    assert end is not None
+    return end
+
+
 def assert_holds(
     loop: Loop, settle: float = 0.4, seconds: float = 0.2, after: float = -np.inf
 ) -> np.ndarray:
@@ -304,15 +330,17 @@ def test_cancel_stops_smoothly_and_holds(client: Client, loop: Loop) -> None:
         cancel = handle.cancel_goal_async()
     loop.client.wait_for(cancel.done, 30.0, "the cancel response")
     assert len(cancel.result().goals_canceling) == 1
-    canceled_at = rec.sim_time
     status, result = client.result(handle, 2.0)
     assert (status, result.error_code) == (GoalStatus.STATUS_CANCELED, Result.SUCCESSFUL)
-    rec.wait_sim_time(canceled_at + 0.5)
-    trace = rec.trace(start, canceled_at + 0.5)
+    # The recorded streams may trail the loop by more than the goal's first half second:
+    # the stop is found in the controller's own record, not by this process's clock.
+    stopped_at = stop_end(loop, start + 0.5)
+    rec.wait_sim_time(stopped_at + 0.3)
+    trace = rec.trace(start, stopped_at + 0.3)
     # No torque step beyond the rate limit, no reference jump, then a hold at rest.
     assert_continuous(trace, RATE_LIMIT * 1.0001, what="tau")
     assert_continuous(trace, 1.0, what="q_d")
-    q = assert_holds(loop, settle=0.0)
+    q = assert_holds(loop, settle=0.0, after=stopped_at)
     assert np.all(np.abs(q - Q0_ARR) < 0.3 - 0.02), "stopped before the goal"
 
 
