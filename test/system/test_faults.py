@@ -99,10 +99,25 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
         bridge2_cmd = bridge_cmd(initial_positions=RESTART_POSE.tolist())
         with managed(bridge2_cmd, ros_domain, "bridge2") as bridge2:
             rec.wait_status(lambda s: s["state"] == "running", 30.0, "running again")
+            states = rec.controller_states
+
+            def restart() -> int | None:
+                # The recorder may still be reading the old bridge's last cycles when the
+                # stale status comes: the new bridge's first cycle is where the clock
+                # goes back.
+                for i in range(max(first, 1), len(states)):
+                    if states[i].stamp < states[i - 1].stamp:
+                        return i
+                return None
+
             client.wait_for(
-                lambda: len(rec.controller_states) >= first + 300, 60.0, "300 cycles after restart"
+                lambda: (i := restart()) is not None and len(states) >= i + 300,
+                60.0,
+                "300 cycles after restart",
             )
-            after = rec.controller_states[first:]
+            begin = restart()
+            assert begin is not None
+            after = states[begin:]
             assert after[0].stamp < last_stamp_before, "expected the new bridge's clock"
             q0, tau0 = after[0].q, after[0].tau
             np.testing.assert_allclose(q0, RESTART_POSE, atol=1e-9)

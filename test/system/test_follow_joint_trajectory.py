@@ -8,6 +8,7 @@ on simulated time and on action futures, with wall-clock timeouts.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -286,8 +287,12 @@ def test_a_push_beyond_the_path_tolerance_aborts_and_holds(client: Client, loop:
         "path tolerance violated" in result.error_string
         and "rad exceeds ±0.005" in result.error_string
     )
-    # Held where the push had taken it, under the active law (no collapse).
-    assert_holds(loop)
+    # Held where the push had taken it, under the active law (no collapse), from the
+    # abort's time in the controller's clock (the reason names it), whatever this process
+    # has read so far.
+    match = re.search(r"violated at t=([0-9.]+) s", result.error_string)
+    assert match, result.error_string
+    assert_holds(loop, after=float(match.group(1)))
     loop.assert_alive()
 
 
