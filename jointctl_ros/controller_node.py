@@ -56,7 +56,7 @@ from jointctl_ros.ros.codec import (
 from jointctl_ros.ros.loop_stats import CycleStats, GcWatch, set_fifo_priority
 from jointctl_ros.ros.qos import LATCHED, MONITOR_HISTORY, deep, io_qos
 from jointctl_ros.ros.runner import declare_from_table, run_node
-from jointctl_ros.ros.trajectory_action import TrajectoryAction
+from jointctl_ros.ros.trajectory_action import GIL_SWITCH_INTERVAL, TrajectoryAction
 from jointctl_ros.ros.wait_loop import LoopThread, WaitLoop, raw_publisher
 
 _LEVELS = {
@@ -128,6 +128,8 @@ class JointSpaceController(Node):
         # Registered after declaring, so the declarations themselves are not "changes".
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
+        # The process's threads are known from here on: the loop's GIL waits shortened.
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         self._state_loop = WaitLoop(self, JointState, "joint_states", io)
         self._loop = LoopThread(
             self._state_loop, self._serve, self._on_loop_error, "joint_states", self._on_loop_start

@@ -17,7 +17,6 @@ docs/controller.md.
 from __future__ import annotations
 
 import gc
-import sys
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
@@ -90,7 +89,6 @@ class TrajectoryIntake:
     def __init__(self, controller: Controller, lock: AbstractContextManager[Any]) -> None:
         self._ctrl = controller
         self._lock = lock
-        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
 
     def take(self, msg: Any, tolerances: Tolerances | None = None) -> int:
         """Start ``msg`` (trajectory_msgs/JointTrajectory, or its CDR bytes); its goal
