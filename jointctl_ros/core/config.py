@@ -49,7 +49,7 @@ def _gain_specs() -> dict[str, ParamSpec]:
             specs[f"{law_name}.{gain}"] = ParamSpec(
                 float(default),
                 "float_or_list",
-                f"{doc}; scalar or one per joint, > 0; the active law's gains must keep "
+                f"{doc}; scalar or one per joint; the active law's gains must keep "
                 "its error stable at control_period (docs/controller.md)",
                 True,
             )

@@ -28,10 +28,10 @@ from jointctl_ros.core.laws import LAWS
 from jointctl_ros.dashboard.buffers import (
     Throttle,
     format_number,
-    parse_joint_values,
     per_joint,
 )
 from jointctl_ros.dashboard.commands import CommandLimits
+from jointctl_ros.dashboard.gain_panel import LawFolder, gain_panel, read_gains
 from jointctl_ros.dashboard.inputs import DIAGNOSTIC_KEYS
 from jointctl_ros.dashboard.markup import clip, md
 from jointctl_ros.dashboard.model import DashboardModel, Snapshot
@@ -178,6 +178,7 @@ class DashboardPage:
         self._cfg_index: tuple[tuple[str, ...], np.ndarray] | None = None
         self._cfg = np.zeros(0)
         self._info: RobotInfo | None = None
+        self._gain_panel: dict[str, LawFolder] = {}
         self._gain_fields: dict[str, list[Any]] = {}
         self._gain_folders: dict[str, Any] = {}
         self._sliders: list[Any] = []
@@ -314,24 +315,20 @@ class DashboardPage:
             folder.remove()
         self._gain_folders.clear()
         self._gain_fields.clear()
+        panel = gain_panel([_short(j).removeprefix("joint ") for j in info.joints])
+        self._gain_panel = {spec.law: spec for spec in panel}
         with self.gains_anchor:
-            for law, cls in LAWS.items():
-                folder = gui.add_folder(f"{law} gains", visible=law == info.law)
-                self._gain_folders[law] = folder
+            for spec in panel:
+                folder = gui.add_folder(spec.title, visible=spec.law == info.law)
+                self._gain_folders[spec.law] = folder
                 with folder:
-                    for gain, (_default, doc) in cls.parameters.items():
-                        name = f"{law}.{gain}"
-                        gui.add_markdown(f"`{gain}`: {doc}")
-                        self._gain_fields[name] = [
-                            gui.add_text(
-                                f"{gain} {_short(j).removeprefix('joint ')}",
-                                "",
-                                disabled=self.read_only,
-                            )
-                            for j in info.joints
+                    for row in spec.rows:
+                        gui.add_markdown(row.text)
+                        self._gain_fields[row.parameter] = [
+                            gui.add_text(label, "", disabled=self.read_only) for label in row.fields
                         ]
-                    button = gui.add_button(f"apply {law} gains", disabled=self.read_only)
-                    button.on_click(lambda _event, law=law: self._on_apply_gains(law))
+                    button = gui.add_button(spec.button, color=spec.color, disabled=self.read_only)
+                    button.on_click(lambda _event, law=spec.law: self._on_apply_gains(law))
         self.gains_md.content = "values per joint; refused values are shown here"
         self._fill_gains(info.gains)
 
@@ -420,16 +417,16 @@ class DashboardPage:
         info = self._info
         if info is None:
             return
-        gains = {}
-        for gain in LAWS[law].parameters:
-            name = f"{law}.{gain}"
-            try:
-                gains[name] = parse_joint_values(
-                    [str(f.value) for f in self._gain_fields[name]], info.joints, name
-                )
-            except ValueError as exc:
-                self.report_gains(False, str(exc))
-                return
+        spec = self._gain_panel[law]
+        texts = {
+            row.parameter: [str(f.value) for f in self._gain_fields[row.parameter]]
+            for row in spec.rows
+        }
+        try:
+            gains = read_gains(spec, texts, info.joints)
+        except ValueError as exc:
+            self.report_gains(False, str(exc))
+            return
         self.actions.set_gains(gains)
 
     def _on_go(self) -> None:

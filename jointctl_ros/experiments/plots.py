@@ -13,10 +13,17 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
+from jointctl_ros.core.laws import LAWS
 from jointctl_ros.experiments.recording import Recording
 
 DPI = 100
-LAW_COLORS = {"pd_gravity": "tab:red", "inverse_dynamics": "tab:blue", "impedance": "tab:green"}
+
+
+def law_style(key: str) -> tuple[str, str | None]:
+    """(label, colour) of a series: the law's own when ``key`` names a registered law,
+    else the key itself and matplotlib's next colour (None)."""
+    cls = LAWS.get(key)
+    return (cls.label, cls.color) if cls is not None else (key, None)
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -79,12 +86,15 @@ def tracking(
     drawn_ref = False
     for law, (rec, t0) in runs.items():
         t = rec.t_c - t0
-        color = LAW_COLORS.get(law, "k")
+        label, color = law_style(law)
+        color = color or "k"
         if not drawn_ref:
             axes[0].plot(t, rec.q_d[:, joint], color="k", lw=2.5, alpha=0.3, label="q_d")
             drawn_ref = True
-        axes[0].plot(t, rec.q_fb[:, joint], color=color, lw=1, label=law)
-        axes[1].semilogy(t, np.maximum(np.linalg.norm(rec.e, axis=1), 1e-8), color=color, label=law)
+        axes[0].plot(t, rec.q_fb[:, joint], color=color, lw=1, label=label)
+        axes[1].semilogy(
+            t, np.maximum(np.linalg.norm(rec.e, axis=1), 1e-8), color=color, label=label
+        )
     axes[0].set_ylabel(f"{runs and next(iter(runs.values()))[0].joint_names[joint]} [rad]")
     axes[0].legend(fontsize=8)
     axes[0].set_title(title)
@@ -163,12 +173,14 @@ def grouped_bars(
     series: Mapping[str, Sequence[float]],
     log: bool = True,
 ) -> Path:
-    """Bars per group (x) and series (colour), e.g. RMS error per condition and law."""
+    """Bars per group (x) and series (colour), e.g. RMS error per condition and law (a
+    law's series in its label and colour)."""
     fig, ax = plt.subplots(figsize=(8, 4))
     width = 0.8 / max(len(series), 1)
     x = np.arange(len(groups))
-    for i, (label, values) in enumerate(series.items()):
-        ax.bar(x + (i - (len(series) - 1) / 2) * width, values, width, label=label)
+    for i, (key, values) in enumerate(series.items()):
+        label, color = law_style(key)
+        ax.bar(x + (i - (len(series) - 1) / 2) * width, values, width, label=label, color=color)
     ax.set_xticks(x, groups, fontsize=8)
     if log:
         ax.set_yscale("log")

@@ -17,14 +17,14 @@ import math
 import sys
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 from jointctl_ros import version_text
 from jointctl_ros.analysis.numeric_sim import simulate
 from jointctl_ros.core import robots
-from jointctl_ros.core.gains import inertia_scaled_pd_gains
-from jointctl_ros.core.laws import LAWS, make_law
+from jointctl_ros.core.laws import LAWS, law_class, make_law
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.reference import Reference
 
@@ -35,15 +35,13 @@ FREQUENCY = 0.5  # [Hz]
 OFFSET = 0.1  # initial regulation error [rad]
 
 
-def demo_gains(model: RobotModel, law: str) -> dict[str, object]:
-    """Gains that behave at 1 kHz on the iiwa (PD scaled by the joint inertia at Q0)."""
-    if law == "pd_gravity":
-        kp, kd = inertia_scaled_pd_gains(model.B(Q0), omega=20.0, zeta=1.0)
-        return {"kp": kp.tolist(), "kd": kd.tolist()}
-    if law == "inverse_dynamics":
-        return {"omega": 20.0, "zeta": 1.0}
-    # M_d = 1 kg m², K_d = 400 Nm/rad, D_d = 40 Nm s/rad: ω = 20 rad/s, ζ = 1 per joint.
-    return {"stiffness": 400.0, "damping": 40.0, "inertia": 1.0}
+OMEGA, ZETA, INERTIA = 20.0, 1.0, 1.0  # the laws' presets [rad/s], [-], [kg m²]
+
+
+def demo_gains(model: RobotModel, law: str) -> dict[str, Any]:
+    """The law's preset for (ω, ζ) = (20 rad/s, 1) around Q0: gains that behave at 1 kHz
+    on the iiwa (a torque law's scaled by the joint inertia at Q0)."""
+    return law_class(law).preset(model.B(Q0), OMEGA, ZETA, INERTIA)
 
 
 def sinusoid(q0: np.ndarray, amplitude: float, frequency: float) -> Callable[[float], Reference]:
@@ -84,7 +82,7 @@ def run_case(
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="jointctl-core-demo",
-        description="The three joint-space laws on the iiwa, integrated on the rigid-body "
+        description="The joint-space laws on the iiwa, integrated on the rigid-body "
         "model (no ROS, no physics engine); prints a tracking table.",
     )
     parser.add_argument("--version", action="version", version=version_text())

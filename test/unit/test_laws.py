@@ -8,7 +8,16 @@ import numpy as np
 import pytest
 
 from jointctl_ros.core.exceptions import ConfigError
-from jointctl_ros.core.laws import LAWS, Impedance, InverseDynamics, PDGravity, make_law
+from jointctl_ros.core.laws import (
+    LAWS,
+    ControlLaw,
+    Impedance,
+    InverseDynamics,
+    PDGravity,
+    check_law_class,
+    make_law,
+    registered,
+)
 from jointctl_ros.core.laws.impedance import static_deflection
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.reference import Reference
@@ -189,3 +198,82 @@ def test_gains_are_read_only() -> None:
     law = make_law("pd_gravity", ROBOTS["iiwa"](), {"kp": 50.0})
     with pytest.raises(ValueError):
         law.gains()["kp"][0] = 1.0
+
+
+@pytest.mark.parametrize("name", sorted(LAWS))
+def test_each_preset_gives_the_error_dynamics_it_promises(model: RobotModel, name: str) -> None:
+    """ë + 2ζω ė + ω² e = 0 around q0, read from the law's own error rates."""
+    q0 = model.random_configuration(np.random.default_rng(3))
+    B_q0 = model.B(q0)
+    for omega, zeta, inertia in ((10.0, 1.0, 1.0), (20.0, 0.5, 0.3)):
+        law = make_law(name, model, LAWS[name].preset(B_q0, omega, zeta, inertia))
+        k, d = law.error_rates(np.diag(B_q0))
+        np.testing.assert_allclose(k, omega**2, rtol=1e-12)
+        np.testing.assert_allclose(d, 2.0 * zeta * omega, rtol=1e-12)
+
+
+def test_the_presets_of_the_shipped_laws() -> None:
+    B = np.diag([2.0, 0.5, 0.01])
+    assert PDGravity.preset(B, 10.0, 0.5) == {"kp": [200.0, 50.0, 1.0], "kd": [20.0, 5.0, 0.1]}
+    assert InverseDynamics.preset(B, 10.0, 0.5, 3.0) == {"omega": 10.0, "zeta": 0.5}
+    assert Impedance.preset(B, 10.0, 0.5, 0.5) == {
+        "stiffness": 50.0,
+        "damping": 5.0,
+        "inertia": 0.5,
+    }
+
+
+@pytest.mark.parametrize("name", sorted(LAWS))
+def test_each_gain_states_the_rule_the_law_enforces(name: str) -> None:
+    for gain, (default, doc) in LAWS[name].parameters.items():
+        assert doc.endswith(", > 0"), doc
+        make_law(name, ROBOTS["iiwa"](), {gain: default})
+        with pytest.raises(ConfigError, match=re.escape(f"{name}.{gain}: entry 0 must be > 0")):
+            make_law(name, ROBOTS["iiwa"](), {gain: 0.0})
+
+
+def test_labels_and_colours_tell_the_laws_apart() -> None:
+    assert len({cls.label for cls in LAWS.values()}) == len(LAWS)
+    assert len({cls.color.lower() for cls in LAWS.values()}) == len(LAWS)
+    for cls in LAWS.values():
+        check_law_class(cls)
+
+
+class _Incomplete(PDGravity):
+    name = "incomplete"
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"name": "Bad Name"}, "_Incomplete.name = 'Bad Name': must match"),
+        ({"label": ""}, "_Incomplete.label = '': must be a non-empty text"),
+        ({"color": "red"}, "_Incomplete.color = 'red': must look like #rrggbb"),
+        ({"parameters": {}}, "_Incomplete.parameters: must map each gain"),
+        ({"parameters": {"kp": 1.0, "kd": 1.0}}, "_Incomplete.parameters['kp'] = 1.0"),
+        ({"damping_gain": "d"}, "_Incomplete.damping_gain = 'd': must name one of its"),
+    ],
+)
+def test_a_law_that_declares_too_little_is_not_registered(
+    changes: dict[str, object], message: str
+) -> None:
+    cls = type("_Incomplete", (_Incomplete,), changes)
+    with pytest.raises(TypeError, match=re.escape(message)), registered(cls):
+        pass
+    assert set(LAWS) == {"pd_gravity", "inverse_dynamics", "impedance"}
+
+
+def test_a_law_without_presets_is_not_registered() -> None:
+    class NoPreset(ControlLaw):
+        name = "no_preset"
+        _set_gains = PDGravity._set_gains
+        gains = PDGravity.gains
+        _torque = PDGravity._torque
+
+    with pytest.raises(TypeError, match="NoPreset: implements no preset"):
+        check_law_class(NoPreset)
+    with (
+        pytest.raises(ValueError, match="'pd_gravity' is registered already"),
+        registered(PDGravity),
+    ):
+        pass

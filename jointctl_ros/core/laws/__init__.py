@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import inspect
+import re
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from typing import Any
 
 from jointctl_ros.core.exceptions import ConfigError
@@ -17,6 +20,71 @@ LAWS: dict[str, type[ControlLaw]] = {
     InverseDynamics.name: InverseDynamics,
     Impedance.name: Impedance,
 }
+
+
+#: what a law's ``name`` may be: it is a ROS parameter value and the prefix of its gains
+_NAME = re.compile(r"[a-z][a-z0-9_]*")
+_COLOR = re.compile(r"#[0-9a-fA-F]{6}")
+
+
+def check_law_class(cls: type) -> None:
+    """Raise TypeError naming what ``cls`` fails to declare for the registry."""
+    where = getattr(cls, "__name__", repr(cls))
+    if not (isinstance(cls, type) and issubclass(cls, ControlLaw)):
+        raise TypeError(f"{where}: a law must subclass ControlLaw")
+    if inspect.isabstract(cls):
+        missing = ", ".join(sorted(cls.__abstractmethods__))
+        raise TypeError(f"{where}: implements no {missing}")
+    name = getattr(cls, "name", None)
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise TypeError(f"{where}.name = {name!r}: must match {_NAME.pattern}")
+    for attribute in ("label", "preset_rule"):
+        value = getattr(cls, attribute, None)
+        if not isinstance(value, str) or not value:
+            raise TypeError(f"{where}.{attribute} = {value!r}: must be a non-empty text")
+    color = getattr(cls, "color", None)
+    if not isinstance(color, str) or not _COLOR.fullmatch(color):
+        raise TypeError(f"{where}.color = {color!r}: must look like #rrggbb")
+    parameters = getattr(cls, "parameters", None)
+    if not isinstance(parameters, Mapping) or not parameters:
+        raise TypeError(f"{where}.parameters: must map each gain to (default, description)")
+    for gain, entry in parameters.items():
+        if not (isinstance(gain, str) and _NAME.fullmatch(gain)):
+            raise TypeError(f"{where}.parameters: gain name {gain!r} must match {_NAME.pattern}")
+        if not (
+            isinstance(entry, tuple)
+            and len(entry) == 2
+            and isinstance(entry[0], int | float)
+            and isinstance(entry[1], str)
+        ):
+            raise TypeError(f"{where}.parameters[{gain!r}] = {entry!r}: must be (default, text)")
+    for attribute in ("stiffness_gain", "damping_gain"):
+        gain = getattr(cls, attribute, None)
+        if gain not in parameters:
+            raise TypeError(f"{where}.{attribute} = {gain!r}: must name one of its parameters")
+
+
+for _cls in LAWS.values():
+    check_law_class(_cls)
+
+
+@contextmanager
+def registered(*classes: type[ControlLaw]) -> Iterator[None]:
+    """``LAWS`` with ``classes`` added for the ``with`` block, in this process only (a
+    test's throwaway law); a shipped law is a line in ``LAWS`` instead."""
+    for cls in classes:
+        check_law_class(cls)
+        if cls.name in LAWS:
+            raise ValueError(f"law {cls.name!r} is registered already")
+    names = [cls.name for cls in classes]
+    if len(set(names)) != len(names):
+        raise ValueError(f"laws registered twice: {names}")
+    LAWS.update({cls.name: cls for cls in classes})
+    try:
+        yield
+    finally:
+        for name in names:
+            del LAWS[name]
 
 
 def law_class(name: str) -> type[ControlLaw]:
@@ -34,7 +102,7 @@ def make_law(
 ) -> ControlLaw:
     """Build a law by name; gains not given take the law's defaults."""
     cls = law_class(name)
-    merged = {key: default for key, (default, _doc) in cls.parameters.items()}
+    merged: dict[str, Any] = cls.defaults()
     for key, value in (gains or {}).items():
         if key not in cls.parameters:
             raise ConfigError(
@@ -50,6 +118,8 @@ __all__ = [
     "Impedance",
     "InverseDynamics",
     "PDGravity",
+    "check_law_class",
     "law_class",
     "make_law",
+    "registered",
 ]

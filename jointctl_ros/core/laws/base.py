@@ -16,18 +16,27 @@ from jointctl_ros.core.reference import Reference
 class ControlLaw(ABC):
     """τ = law(q, q̇, q_d, q̇_d, q̈_d) for one robot model.
 
-    Subclasses set :attr:`name` and :attr:`parameters` (the gain names, each with its
-    default and a description) and implement :meth:`_set_gains`, :meth:`gains` and
-    :meth:`_torque`; :meth:`compute_into` weighs the errors for them.
+    Subclasses set :attr:`name`, :attr:`label`, :attr:`color`, :attr:`parameters` (the
+    gain names, each with its default and a description that states its rule) and
+    :attr:`preset_rule`, and implement :meth:`preset`, :meth:`_set_gains`, :meth:`gains`
+    and :meth:`_torque`; :meth:`compute_into` weighs the errors for them.
 
     ``gravity_compensated_by_driver``: real Franka and KUKA drivers add g(q) themselves;
     then the law leaves g(q) out of τ.
     """
 
     name: ClassVar[str]
+    #: how plots, tables' notes and the dashboard name the law, e.g. "PD + gravity"
+    label: ClassVar[str]
+    #: the law's colour in plots and on the dashboard, "#rrggbb"
+    color: ClassVar[str]
+    #: how :meth:`preset` chooses the gains, for the experiments' notes; ``{inertia}`` is
+    #: replaced by the preset's inertia
+    preset_rule: ClassVar[str]
     #: [G_P; G_D], shape (2n,): the gains that scale [e; ė], set by ``_set_gains``
     _gain_rows: np.ndarray
-    #: gain name -> (default, description); the node declares them as ``<name>.<gain>``.
+    #: gain name -> (default, description with unit and rule); the node declares them as
+    #: ``<name>.<gain>``.
     parameters: ClassVar[Mapping[str, tuple[float, str]]]
     #: the gains that set the error's stiffness and its damping (the discrete stability
     #: check names them): e.g. "kp" and "kd"
@@ -63,6 +72,25 @@ class ControlLaw(ABC):
         # Bound once here, not looked up per cycle.
         self._rnea = self.model.rnea_function(gravity=not self._gravity_by_driver)
         self._gravity = self.model.gravity_function()
+
+    @classmethod
+    @abstractmethod
+    def preset(
+        cls, B_q0: np.ndarray, omega: float, zeta: float, inertia: float = 1.0
+    ) -> dict[str, Any]:
+        """Gains that give every joint's error ë + 2ζω ė + ω² e = 0 around q0, by gain name.
+
+        Args:
+            B_q0: mass matrix at q0, shape (n, n), for a law whose gains act on torque.
+            omega: natural frequency [rad/s].
+            zeta: damping ratio [-].
+            inertia: desired joint inertia [kg m²], for a law that takes one.
+        """
+
+    @classmethod
+    def defaults(cls) -> dict[str, float]:
+        """The default of every gain, by gain name."""
+        return {gain: default for gain, (default, _doc) in cls.parameters.items()}
 
     @abstractmethod
     def _set_gains(self, gains: Mapping[str, Any]) -> None:

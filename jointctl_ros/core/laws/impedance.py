@@ -27,13 +27,27 @@ from jointctl_ros.core.model import RobotModel
 
 class Impedance(AccelerationLaw):
     name: ClassVar[str] = "impedance"
+    label: ClassVar[str] = "impedance"
+    color: ClassVar[str] = "#2ca02c"
     parameters: ClassVar[Mapping[str, tuple[float, str]]] = {
-        "stiffness": (50.0, "desired joint stiffness K_d per joint [Nm/rad]"),
-        "damping": (5.0, "desired joint damping D_d per joint [Nm·s/rad]"),
-        "inertia": (0.5, "desired joint inertia M_d per joint [kg m²]"),
+        "stiffness": (50.0, "desired joint stiffness K_d per joint [Nm/rad], > 0"),
+        "damping": (5.0, "desired joint damping D_d per joint [Nm·s/rad], > 0"),
+        "inertia": (0.5, "desired joint inertia M_d per joint [kg m²], > 0"),
     }
     stiffness_gain: ClassVar[str] = "stiffness"
     damping_gain: ClassVar[str] = "damping"
+    preset_rule: ClassVar[str] = "K_d = M_dω², D_d = 2ζωM_d with M_d = {inertia:g} kg m²"
+
+    @classmethod
+    def preset(
+        cls, B_q0: np.ndarray, omega: float, zeta: float, inertia: float = 1.0
+    ) -> dict[str, Any]:
+        """K_d = M_d ω², D_d = 2ζω M_d with M_d = ``inertia``; ``B_q0`` is not used."""
+        return {
+            "stiffness": inertia * omega * omega,
+            "damping": 2.0 * zeta * omega * inertia,
+            "inertia": inertia,
+        }
 
     def _set_gains(self, gains: Mapping[str, Any]) -> None:
         self.stiffness = joint_vector(self._param("stiffness"), gains["stiffness"], self.n)

@@ -20,12 +20,22 @@ from jointctl_ros.core.laws.base import AccelerationLaw
 
 class InverseDynamics(AccelerationLaw):
     name: ClassVar[str] = "inverse_dynamics"
+    label: ClassVar[str] = "inverse dynamics"
+    color: ClassVar[str] = "#1f77b4"
     parameters: ClassVar[Mapping[str, tuple[float, str]]] = {
-        "omega": (20.0, "natural frequency ω of each joint's error dynamics [rad/s]"),
-        "zeta": (1.0, "damping ratio ζ of each joint's error dynamics [-]"),
+        "omega": (20.0, "natural frequency ω of each joint's error dynamics [rad/s], > 0"),
+        "zeta": (1.0, "damping ratio ζ of each joint's error dynamics [-], > 0"),
     }
     stiffness_gain: ClassVar[str] = "omega"
     damping_gain: ClassVar[str] = "zeta"
+    preset_rule: ClassVar[str] = "omega = ω, zeta = ζ"
+
+    @classmethod
+    def preset(
+        cls, B_q0: np.ndarray, omega: float, zeta: float, inertia: float = 1.0
+    ) -> dict[str, Any]:
+        """(ω, ζ) as given: B(q) cancels, so neither ``B_q0`` nor ``inertia`` is used."""
+        return {"omega": omega, "zeta": zeta}
 
     def _set_gains(self, gains: Mapping[str, Any]) -> None:
         self.omega = joint_vector(self._param("omega"), gains["omega"], self.n)

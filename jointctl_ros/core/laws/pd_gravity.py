@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy import add
 
-from jointctl_ros.core.gains import joint_vector
+from jointctl_ros.core.gains import inertia_scaled_pd_gains, joint_vector
 from jointctl_ros.core.laws.base import ControlLaw
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.reference import Reference
@@ -24,12 +24,24 @@ from jointctl_ros.core.reference import Reference
 
 class PDGravity(ControlLaw):
     name: ClassVar[str] = "pd_gravity"
+    label: ClassVar[str] = "PD + gravity"
+    color: ClassVar[str] = "#d62728"
     parameters: ClassVar[Mapping[str, tuple[float, str]]] = {
-        "kp": (100.0, "proportional gain K_P per joint [Nm/rad]"),
-        "kd": (10.0, "derivative gain K_D per joint [Nm·s/rad]"),
+        "kp": (100.0, "proportional gain K_P per joint [Nm/rad], > 0"),
+        "kd": (10.0, "derivative gain K_D per joint [Nm·s/rad], > 0"),
     }
     stiffness_gain: ClassVar[str] = "kp"
     damping_gain: ClassVar[str] = "kd"
+    preset_rule: ClassVar[str] = "kp_i = B_ii(q0)ω², kd_i = 2ζωB_ii(q0) (inertia-scaled)"
+
+    @classmethod
+    def preset(
+        cls, B_q0: np.ndarray, omega: float, zeta: float, inertia: float = 1.0
+    ) -> dict[str, Any]:
+        """Inertia-scaled gains: the only PD gains stable at 1 kHz on a light wrist
+        (docs/theory.md item 7); ``inertia`` is not used."""
+        kp, kd = inertia_scaled_pd_gains(B_q0, omega, zeta)
+        return {"kp": kp.tolist(), "kd": kd.tolist()}
 
     def _set_gains(self, gains: Mapping[str, Any]) -> None:
         self.kp = joint_vector(self._param("kp"), gains["kp"], self.n)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jointctl_ros.core.laws.impedance import static_deflection
+from jointctl_ros.core.laws.impedance import Impedance, static_deflection
 from jointctl_ros.experiments import metrics, plots
 from jointctl_ros.experiments.context import DT, ExperimentContext
 from jointctl_ros.experiments.recording import Recording
@@ -24,7 +24,7 @@ from jointctl_ros.experiments.scenarios import common
 from jointctl_ros.experiments.session import ExperimentError, Session
 
 NAME = "compliance"
-LAW = "impedance"
+LAW = Impedance.name
 FORCE = np.array([0.0, 0.0, -2.0])  # [N], world frame, at the end-effector link origin
 INERTIA = 0.5  # [kg m²] M_d of the sweeps
 STIFFNESS = (100.0, 200.0, 400.0, 800.0)  # [Nm/rad]
@@ -92,7 +92,7 @@ def push_onset(rec: Recording, t_sent: float) -> float | None:
 def run(ctx: ExperimentContext) -> ScenarioResult:
     result = ScenarioResult(NAME)
     if not ctx.wants(LAW):
-        result.summary.append("skipped: needs the impedance law")
+        result.summary.append(f"skipped: needs the {LAW} law")
         return result
     model, n, link = ctx.model, ctx.model.n, ctx.end_effector
     q_c = common.home(ctx.robot)

@@ -15,13 +15,14 @@ from __future__ import annotations
 import numpy as np
 
 from jointctl_ros.analysis.second_order import msd_response, step_overshoot
+from jointctl_ros.core.laws import InverseDynamics
 from jointctl_ros.experiments import metrics, plots
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.results import ScenarioResult, Table
 from jointctl_ros.experiments.scenarios import common, gain_sets
 
 NAME = "damping"
-LAW = "inverse_dynamics"
+LAW = InverseDynamics.name
 ZETAS = (0.5, 1.0, 2.0)
 #: q0 − q_d [rad]: alternating signs, equal magnitude (one analytic curve per panel)
 OFFSET = np.array([0.2, -0.2, 0.2, -0.2, 0.2, -0.2, 0.2])
@@ -30,7 +31,7 @@ OFFSET = np.array([0.2, -0.2, 0.2, -0.2, 0.2, -0.2, 0.2])
 def run(ctx: ExperimentContext) -> ScenarioResult:
     result = ScenarioResult(NAME)
     if not ctx.wants(LAW):
-        result.summary.append("skipped: needs the inverse_dynamics law")
+        result.summary.append(f"skipped: needs the {LAW} law")
         return result
     q_d = common.home(ctx.robot)
     q0 = q_d + OFFSET

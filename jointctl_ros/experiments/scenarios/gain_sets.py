@@ -13,11 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from jointctl_ros.core.gains import inertia_scaled_pd_gains
+from jointctl_ros.core.laws import LAWS, make_law
 from jointctl_ros.core.model import RobotModel
+from jointctl_ros.experiments.context import ExperimentContext
 
 OMEGA = 10.0  # [rad/s]
 ZETA = 1.0  # [-]
+INERTIA = 1.0  # [kg m²] the desired inertia of a law that takes one (impedance's M_d)
 #: the seed's example impedance: M_d = 0.5, D_d = 5, K_d = 50 -> ω = 10 rad/s, ζ = 0.5
 SEED_IMPEDANCE = {"stiffness": 50.0, "damping": 5.0, "inertia": 0.5}
 
@@ -27,22 +29,45 @@ def comparable(
     q0: np.ndarray,
     omega: float = OMEGA,
     zeta: float = ZETA,
-    inertia: float = 1.0,
+    inertia: float = INERTIA,
 ) -> dict[str, dict[str, Any]]:
-    """Gains of all three laws with the same (ω, ζ) around ``q0``."""
-    kp, kd = inertia_scaled_pd_gains(model.B(q0), omega, zeta)
-    return {
-        "pd_gravity": {"kp": kp.tolist(), "kd": kd.tolist()},
-        "inverse_dynamics": {"omega": omega, "zeta": zeta},
-        "impedance": {
-            "stiffness": inertia * omega * omega,
-            "damping": 2.0 * zeta * omega * inertia,
-            "inertia": inertia,
-        },
-    }
+    """Gains of every registered law with the same (ω, ζ) around ``q0``: each law's preset."""
+    B_q0 = model.B(q0)
+    return {name: cls.preset(B_q0, omega, zeta, inertia) for name, cls in LAWS.items()}
 
 
-def omega_zeta(gains: dict[str, dict[str, Any]]) -> tuple[float, float]:
-    """(ω, ζ) of the inverse dynamics entry (scalars expected)."""
-    g = gains["inverse_dynamics"]
-    return float(np.mean(g["omega"])), float(np.mean(g["zeta"]))
+def omega_zeta(
+    model: RobotModel, q0: np.ndarray, law: str, gains: dict[str, Any]
+) -> tuple[float, float]:
+    """(ω, ζ) that ``gains`` give the error of ``law`` around ``q0``, from the law's own
+    error rates k = ω², d = 2ζω (means over the joints)."""
+    k, d = make_law(law, model, gains).error_rates(np.diag(model.B(q0)))
+    omega = np.sqrt(k)
+    return float(np.mean(omega)), float(np.mean(d / (2.0 * omega)))
+
+
+def following(
+    ctx: ExperimentContext, q0: np.ndarray
+) -> tuple[dict[str, dict[str, Any]], float, float]:
+    """Comparable gains with the user's ``--set`` overrides; the laws whose gains were
+    not set follow the (ω, ζ) of the first law, in ``LAWS`` order, whose gains were.
+    Returns (gains by law, ω, ζ)."""
+    gains = {law: ctx.gains(law, g) for law, g in comparable(ctx.model, q0).items()}
+    chosen = [law for law in LAWS if any(k.startswith(f"{law}.") for k in ctx.overrides)]
+    if not chosen:
+        return gains, OMEGA, ZETA
+    omega, zeta = omega_zeta(ctx.model, q0, chosen[0], gains[chosen[0]])
+    for law, g in comparable(ctx.model, q0, omega, zeta).items():
+        if law not in chosen:
+            gains[law] = g
+    return gains, omega, zeta
+
+
+def note(omega: float, zeta: float | None, inertia: float = INERTIA) -> str:
+    """How :func:`comparable` chose every law's gains, for a table's note (``zeta``
+    None: "as listed")."""
+    z = "as listed" if zeta is None else f"= {zeta:g}"
+    rules = "; ".join(
+        f"{cls.label}: {cls.preset_rule.format(inertia=inertia)}" for cls in LAWS.values()
+    )
+    return f"Gains of comparable stiffness, ω = {omega:g} rad/s, ζ {z}: {rules}."

@@ -69,8 +69,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
             "final max |e_i| [rad]",
             "worst joint",
         ],
-        note=f"Gains of comparable stiffness, ω = {gain_sets.OMEGA:g} rad/s, ζ as listed (PD "
-        "inertia-scaled, impedance M_d = 1 kg m²). Payload: "
+        note=f"{gain_sets.note(gain_sets.OMEGA, None)} Payload: "
         f"{PAYLOAD['payload_mass']} kg at {PAYLOAD['payload_offset']} m in the last link; "
         f"friction: {FRICTION['joint_friction']} Nm. Final error: mean over the last 0.3 s "
         f"of a {hold:g} s hold after the trajectory.",

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.laws import LAWS, Impedance, PDGravity
 from jointctl_ros.core.laws.pd_gravity import lyapunov
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.experiments import metrics, plots, render
@@ -55,7 +55,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
     offsets = OFFSETS[:1] if ctx.fast else OFFSETS
     duration = 1.5 if ctx.fast else 3.0  # fast: PD+g settles (2%) at ~0.94 s
     gains = gain_sets.comparable(ctx.model, q_d)
-    gains["impedance"] = dict(gain_sets.SEED_IMPEDANCE)
+    gains[Impedance.name] = dict(gain_sets.SEED_IMPEDANCE)
     laws = [law for law in LAWS if ctx.wants(law)]
     table = common.law_table(
         NAME,
@@ -97,7 +97,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
                 )
                 result.values[f"final_error/{law}/{i}"] = float(np.max(final))
                 result.values[f"settling/{law}/{i}"] = float(np.nanmax(settle))
-                if law == "pd_gravity":
+                if law == PDGravity.name:
                     kp = np.asarray(law_gains["kp"], dtype=float)
                     v_model = lyapunov_series(ctx.model, resp, kp)
                     v_topic, agree = topic_lyapunov(rec, t0, v_model)
@@ -130,11 +130,11 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
                 ctx.output / f"regulation_{law}.png",
                 rec,
                 t0,
-                f"Regulation, {law}: step from q0 #1 to q_d",
+                f"Regulation, {LAWS[law].label}: step from q0 #1 to q_d",
             )
         )
-    if not ctx.fast and "pd_gravity" in laws:
-        rec, t0 = runs[(0, "pd_gravity")]
+    if not ctx.fast and PDGravity.name in laws:
+        rec, t0 = runs[(0, PDGravity.name)]
         try:
             result.figures.append(
                 render.strip(

@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.laws import LAWS, InverseDynamics, PDGravity
 from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments import metrics, motions, plots
 from jointctl_ros.experiments.context import ExperimentContext
@@ -57,23 +57,15 @@ def trajectories(ctx: ExperimentContext, q0: np.ndarray) -> dict[str, Builder]:
 def run(ctx: ExperimentContext) -> ScenarioResult:
     result = ScenarioResult(NAME)
     q0 = common.home(ctx.robot)
-    gains = gain_sets.comparable(ctx.model, q0)
-    gains = {law: ctx.gains(law, g) for law, g in gains.items()}
-    omega, zeta = gain_sets.omega_zeta(gains)
-    if "pd_gravity" not in ctx.overrides and not any(
-        k.startswith("pd_gravity.") for k in ctx.overrides
-    ):
-        # Keep PD comparable to the (possibly overridden) inverse dynamics gains.
-        gains["pd_gravity"] = gain_sets.comparable(ctx.model, q0, omega, zeta)["pd_gravity"]
+    # Overridden gains set (ω, ζ) for the others: the laws stay comparable.
+    gains, omega, zeta = gain_sets.following(ctx, q0)
     laws = [law for law in LAWS if ctx.wants(law)]
     table = common.law_table(
         NAME,
         "Tracking: RMS and max error per law",
         "trajectory",
         ["RMS ‖e‖ (all joints) [rad]", "max |e_i| [rad]", "worst joint RMS [rad]"],
-        note=f"Gains of comparable stiffness: inverse dynamics ω = {omega:g} rad/s, ζ = {zeta:g}; "
-        "PD + gravity kp_i = B_ii(q0)ω², kd_i = 2ζωB_ii(q0) (inertia-scaled at the home pose); "
-        "impedance K_d = M_dω², D_d = 2ζωM_d with M_d = 1 kg m².",
+        note=gain_sets.note(omega, zeta) + " q0: the home pose.",
     )
     builders = trajectories(ctx, q0)
     rms: dict[tuple[str, str], float] = {}
@@ -100,9 +92,10 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
                     float(np.max(metrics.max_abs(motion.tau_cmd))),
                 )
                 figures_data[traj_name][law] = (motion, t0)
-    if "pd_gravity" in laws and "inverse_dynamics" in laws:
+    pd, inverse = PDGravity.name, InverseDynamics.name
+    if pd in laws and inverse in laws:
         for traj_name in builders:
-            ratio = rms[(traj_name, "inverse_dynamics")] / rms[(traj_name, "pd_gravity")]
+            ratio = rms[(traj_name, inverse)] / rms[(traj_name, pd)]
             result.values[f"ratio/{traj_name}"] = ratio
             result.check(
                 f"{traj_name}: RMS error inverse dynamics / PD+g (comparable stiffness)", ratio, 0.1

@@ -1,0 +1,180 @@
+"""A throwaway fourth law, registered in process only: the experiments' gain selection,
+the core demo and the dashboard's gain panel take it from ``LAWS`` with no other change."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import pytest
+from numpy import add
+
+from jointctl_ros.core import config
+from jointctl_ros.core.exceptions import ConfigError
+from jointctl_ros.core.gains import joint_vector
+from jointctl_ros.core.laws import LAWS, ControlLaw, make_law, registered
+from jointctl_ros.core.reference import Reference
+from jointctl_ros.dashboard.commands import CommandLimits
+from jointctl_ros.dashboard.gain_panel import gain_panel, read_gains
+from jointctl_ros.experiments import plots
+from jointctl_ros.experiments.context import ExperimentContext
+from jointctl_ros.experiments.params import parse_overrides
+from jointctl_ros.experiments.scenarios import gain_sets
+from jointctl_ros.tools import core_demo
+from test.support.models import iiwa
+
+NAME = "pd_feedforward"
+
+
+class PDFeedforward(ControlLaw):
+    """τ = B(q) q̈_d + C(q, q̇) q̇ + g(q) + K e + D ė: PD on top of the full dynamics
+    feedforward; on an exact model B ë + D ė + K e = 0."""
+
+    name: ClassVar[str] = NAME
+    label: ClassVar[str] = "PD + feedforward"
+    color: ClassVar[str] = "#9467bd"
+    parameters: ClassVar[Mapping[str, tuple[float, str]]] = {
+        "k": (100.0, "stiffness K per joint [Nm/rad], > 0"),
+        "d": (10.0, "damping D per joint [Nm·s/rad], > 0"),
+    }
+    stiffness_gain: ClassVar[str] = "k"
+    damping_gain: ClassVar[str] = "d"
+    preset_rule: ClassVar[str] = "k_i = B_ii(q0)ω², d_i = 2ζωB_ii(q0)"
+
+    @classmethod
+    def preset(
+        cls, B_q0: np.ndarray, omega: float, zeta: float, inertia: float = 1.0
+    ) -> dict[str, Any]:
+        b = np.diag(B_q0)
+        return {"k": (b * omega * omega).tolist(), "d": (2.0 * zeta * omega * b).tolist()}
+
+    def _set_gains(self, gains: Mapping[str, Any]) -> None:
+        self.k = joint_vector(self._param("k"), gains["k"], self.n)
+        self.d = joint_vector(self._param("d"), gains["d"], self.n)
+        self._gain_rows = np.concatenate([self.k, self.d])
+
+    def gains(self) -> dict[str, np.ndarray]:
+        return {"k": self.k, "d": self.d}
+
+    def _torque(self, q: np.ndarray, dq: np.ndarray, ref: Reference, out: np.ndarray) -> np.ndarray:
+        self._rnea(q, dq, ref.ddq, out)
+        add(out, self._e, out)
+        add(out, self._de, out)
+        return out
+
+
+@pytest.fixture
+def fourth() -> Iterator[type[ControlLaw]]:
+    with registered(PDFeedforward):
+        yield PDFeedforward
+    assert NAME not in LAWS
+
+
+def test_the_law_is_registered_for_the_block_only() -> None:
+    before = dict(LAWS)
+    with registered(PDFeedforward):
+        assert list(LAWS)[-1] == NAME
+        law = make_law(NAME, iiwa())
+        assert law.gains()["k"].tolist() == [100.0] * 7
+        with pytest.raises(ValueError, match="registered already"), registered(PDFeedforward):
+            pass
+    assert before == LAWS
+    with pytest.raises(ConfigError, match=r"law: must be one of .*got 'pd_feedforward'"):
+        make_law(NAME, iiwa())
+
+
+def test_the_experiments_choose_its_gains_from_its_preset(
+    fourth: type[ControlLaw], tmp_path: Path
+) -> None:
+    model, q0 = iiwa(), core_demo.Q0
+    gains = gain_sets.comparable(model, q0)
+    assert list(gains) == list(LAWS)
+    b = np.diag(model.B(q0))
+    np.testing.assert_allclose(gains[NAME]["k"], b * gain_sets.OMEGA**2)
+    # The (ω, ζ) its gains give, read back through the law's own error rates.
+    omega, zeta = gain_sets.omega_zeta(model, q0, NAME, gains[NAME])
+    assert omega == pytest.approx(gain_sets.OMEGA) and zeta == pytest.approx(gain_sets.ZETA)
+    assert "PD + feedforward: k_i = B_ii(q0)ω²" in gain_sets.note(gain_sets.OMEGA, None)
+
+    # Overriding another law's gains: the fourth follows its (ω, ζ), as every law does.
+    ctx = ExperimentContext(
+        tmp_path,
+        overrides=parse_overrides(["inverse_dynamics.omega=15"]),
+        laws=tuple(LAWS),
+        domain_id=0,
+        stream=None,
+    )
+    chosen, omega, zeta = gain_sets.following(ctx, q0)
+    assert (omega, zeta) == pytest.approx((15.0, gain_sets.ZETA))
+    for law in LAWS:
+        assert gain_sets.omega_zeta(ctx.model, q0, law, chosen[law]) == pytest.approx((15.0, 1.0))
+    # Its own gains overridden: they are kept, and set (ω, ζ) for the others.
+    ctx.overrides = parse_overrides([f"{NAME}.d=[{', '.join(str(4 * x) for x in b)}]"])
+    chosen, omega, zeta = gain_sets.following(ctx, q0)
+    np.testing.assert_allclose(chosen[NAME]["d"], 4 * b)
+    assert (omega, zeta) == pytest.approx((gain_sets.OMEGA, 0.2))
+    assert chosen["inverse_dynamics"] == {"omega": pytest.approx(10.0), "zeta": pytest.approx(0.2)}
+    assert plots.law_style(NAME) == ("PD + feedforward", "#9467bd")
+
+
+def test_the_core_demo_runs_it_on_its_preset(
+    fourth: type[ControlLaw], capsys: pytest.CaptureFixture[str]
+) -> None:
+    model = iiwa()
+    gains = core_demo.demo_gains(model, NAME)
+    np.testing.assert_allclose(gains["k"], np.diag(model.B(core_demo.Q0)) * 20.0**2)
+    # The full feedforward tracks the sinusoid as inverse dynamics does, PD + g lags.
+    ours = core_demo.run_case(model, NAME, "tracking", 0.5, 1e-3)
+    pd = core_demo.run_case(model, "pd_gravity", "tracking", 0.5, 1e-3)
+    assert ours["max"] < 1e-6 < pd["max"]
+    assert core_demo.main(["--duration", "0.02"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[:2] for line in lines if NAME in line] == [
+        ["regulation", NAME],
+        ["tracking", NAME],
+    ]
+    assert f"{2 * len(LAWS)} cases" in lines[-1]
+
+
+def test_the_dashboard_builds_its_gain_folder(fourth: type[ControlLaw]) -> None:
+    folders = {folder.law: folder for folder in gain_panel(["1", "2", "3"])}
+    assert list(folders) == list(LAWS)
+    folder = folders[NAME]
+    assert (folder.title, folder.color, folder.button) == (
+        "PD + feedforward gains",
+        (0x94, 0x67, 0xBD),
+        f"apply {NAME} gains",
+    )
+    assert [row.parameter for row in folder.rows] == [f"{NAME}.k", f"{NAME}.d"]
+    assert folder.rows[0].fields == ("k 1", "k 2", "k 3")
+    assert folder.rows[0].text == "`k`: stiffness K per joint [Nm/rad], > 0"
+    joints = ("j1", "j2", "j3")
+    texts = {f"{NAME}.k": ["1", "2", "3"], f"{NAME}.d": ["0.5", " 1 ", "2e1"]}
+    gains = read_gains(folder, texts, joints)
+    assert gains == {f"{NAME}.k": [1.0, 2.0, 3.0], f"{NAME}.d": [0.5, 1.0, 20.0]}
+    with pytest.raises(ValueError, match=r"pd_feedforward\.d of joint 'j2': 'x' is not a number"):
+        read_gains(folder, {**texts, f"{NAME}.d": ["1", "x", "1"]}, joints)
+    # The node's own check of what the page sends knows the law's gains too.
+    limits = CommandLimits(joints, (0.0,) * 3, (1.0,) * 3, ("link",), 1.0, 10.0, 100.0, 1.0)
+    assert limits.gains(gains) == gains
+
+
+def test_the_controller_declares_and_checks_its_gains(
+    fourth: type[ControlLaw], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The node declares config.PARAMETERS, whose `<law>.<gain>` entries _gain_specs builds
+    # from LAWS when config is imported: a shipped law is in it with no change to
+    # config.py. This law came later, so the table is rebuilt here the same way.
+    specs = config._gain_specs()
+    assert specs[f"{NAME}.k"].default == 100.0
+    assert specs[f"{NAME}.k"].description.startswith("stiffness K per joint [Nm/rad], > 0;")
+    monkeypatch.setattr(config, "PARAMETERS", {**config.PARAMETERS, **specs})
+    # Its defaults are uniform, like PD's: the stability check refuses them on the wrist.
+    with pytest.raises(ConfigError, match=r"pd_feedforward\.d: makes the error of joint"):
+        config.load({"law": NAME})
+    preset = PDFeedforward.preset(iiwa().B(core_demo.Q0), 20.0, 1.0)
+    cfg, _model = config.load({"law": NAME, **{f"{NAME}.{g}": v for g, v in preset.items()}})
+    assert cfg.law == NAME
+    np.testing.assert_allclose(cfg.gains[NAME]["k"], preset["k"])
