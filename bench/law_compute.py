@@ -48,8 +48,9 @@ def _states(model: RobotModel, count: int, seed: int = 0) -> list[State]:
     return states
 
 
-def _seed_form(name: str, model: RobotModel, gains: dict[str, np.ndarray]) -> Callable:
-    """The seed's composition for law ``name`` (fresh arrays every call, as written there)."""
+def _seed_form(name: str, model: RobotModel, gains: dict[str, np.ndarray]) -> Callable | None:
+    """The seed's composition for law ``name`` (fresh arrays every call, as written there);
+    None for a law the seed does not write out (it is timed against RNEA only)."""
     B, C, g = model.B, model.C, model.g
     if name == "pd_gravity":
         KP, KD = np.diag(gains["kp"]), np.diag(gains["kd"])
@@ -77,7 +78,7 @@ def _seed_form(name: str, model: RobotModel, gains: dict[str, np.ndarray]) -> Ca
             return B(q) @ y + C(q, dq) @ dq + g(q)
 
         return impedance
-    raise ValueError(f"no seed form for law {name!r}")
+    return None
 
 
 def _timed_batch(call: Callable[[], Any], calls: int) -> Callable[[], float]:
@@ -121,7 +122,10 @@ def candidates(
             for q, dq, ref in batch:
                 compute_into(q, dq, ref, out)
 
+        found[name] = _timed_batch(run_law, calls)
         seed = _seed_form(name, model, law.gains())
+        if seed is None:
+            continue
 
         # The seed form is ~10x slower: one pass over the states per sample.
         def run_seed(seed: Callable = seed) -> None:
@@ -131,7 +135,6 @@ def candidates(
         # The two forms must agree before their times mean anything.
         for q, dq, ref in states:
             np.testing.assert_allclose(law.compute(q, dq, ref), seed(q, dq, ref), atol=1e-8)
-        found[name] = _timed_batch(run_law, calls)
         found[f"seed:{name}"] = _timed_batch(run_seed, len(states))
     return found
 
@@ -161,7 +164,8 @@ def measure_subject(
         "ratio_vs_rnea": {},
     }
     for name in laws:
-        result["speedup_vs_seed"][name] = per_round_ratio(samples, f"seed:{name}", name)
+        if f"seed:{name}" in samples:
+            result["speedup_vs_seed"][name] = per_round_ratio(samples, f"seed:{name}", name)
         result["ratio_vs_rnea"][name] = per_round_ratio(samples, name, "rnea")
     return result
 

@@ -42,7 +42,7 @@ def parser() -> argparse.ArgumentParser:
         "--law",
         action="append",
         choices=list(LAWS),
-        help="restrict to this law (repeatable; default: all three)",
+        help="restrict to this law (repeatable; default: every law)",
     )
     p.add_argument("--robot", choices=list(robots.robot_names()), default="iiwa")
     p.add_argument(

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from numpy import add
 
+from bench import law_compute
 from jointctl_ros.core import config
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.gains import joint_vector
@@ -178,3 +179,9 @@ def test_the_controller_declares_and_checks_its_gains(
     cfg, _model = config.load({"law": NAME, **{f"{NAME}.{g}": v for g, v in preset.items()}})
     assert cfg.law == NAME
     np.testing.assert_allclose(cfg.gains[NAME]["k"], preset["k"])
+
+
+def test_the_law_cost_benchmark_times_it_without_a_seed_form(fourth: type[ControlLaw]) -> None:
+    result = law_compute.measure_subject("iiwa", rounds=2, laws=tuple(LAWS), repeat=1)
+    assert set(result["ratio_vs_rnea"]) == set(LAWS)
+    assert set(result["speedup_vs_seed"]) == set(LAWS) - {NAME}
