@@ -44,6 +44,7 @@ from jointctl_ros.core.config import (
 )
 from jointctl_ros.core.controller import FAULT, RUNNING, STALE, Controller
 from jointctl_ros.core.exceptions import JointCtlError, StateError, TrajectoryError, bounded
+from jointctl_ros.core.laws import LAWS
 from jointctl_ros.core.lockstep import answer_label
 from jointctl_ros.core.nanoseconds import seconds_from
 from jointctl_ros.ros import wait_loop
@@ -438,9 +439,10 @@ class RejectionLog:
 def _print_help() -> None:
     print(
         "usage: controller [--ros-args -p NAME:=VALUE ... | --params-file FILE]\n\n"
-        f"ROS 2 node '{NODE_NAME}': joint-space torque control (PD + gravity, inverse\n"
-        "dynamics, impedance). Subscribes joint_states and ~/joint_trajectory; publishes\n"
-        "effort_controller/commands, ~/controller_state, ~/lyapunov, ~/status.\n\n"
+        f"ROS 2 node '{NODE_NAME}': joint-space torque control\n"
+        f"({', '.join(cls.label for cls in LAWS.values())}). Subscribes joint_states and\n"
+        "~/joint_trajectory; publishes effort_controller/commands, ~/controller_state,\n"
+        "~/lyapunov, ~/status.\n\n"
         "parameters:\n" + usage()
     )
 
