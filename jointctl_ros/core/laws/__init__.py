@@ -64,8 +64,14 @@ def check_law_class(cls: type) -> None:
             raise TypeError(f"{where}.{attribute} = {gain!r}: must name one of its parameters")
 
 
-for _cls in LAWS.values():
-    check_law_class(_cls)
+def _check_registry() -> None:
+    for key, cls in LAWS.items():
+        check_law_class(cls)
+        if cls.name != key:
+            raise TypeError(f"LAWS[{key!r}] is {cls.__name__}, whose name is {cls.name!r}")
+
+
+_check_registry()
 
 
 @contextmanager
