@@ -19,11 +19,11 @@ from jointctl_ros.core.laws import LAWS, ControlLaw, make_law, registered
 from jointctl_ros.core.reference import Reference
 from jointctl_ros.dashboard.commands import CommandLimits
 from jointctl_ros.dashboard.gain_panel import gain_panel, read_gains
-from jointctl_ros.experiments import plots
+from jointctl_ros.experiments import cli, plots
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.params import parse_overrides
 from jointctl_ros.experiments.scenarios import gain_sets
-from jointctl_ros.tools import core_demo
+from jointctl_ros.tools import bringup, core_demo
 from test.support.models import iiwa
 
 NAME = "pd_feedforward"
@@ -185,3 +185,8 @@ def test_the_law_cost_benchmark_times_it_without_a_seed_form(fourth: type[Contro
     result = law_compute.measure_subject("iiwa", rounds=2, laws=tuple(LAWS), repeat=1)
     assert set(result["ratio_vs_rnea"]) == set(LAWS)
     assert set(result["speedup_vs_seed"]) == set(LAWS) - {NAME}
+
+
+def test_the_command_lines_offer_it(fourth: type[ControlLaw]) -> None:
+    assert bringup.parse_args(["--law", NAME]).law == NAME
+    assert cli.parser().parse_args(["tracking", "--law", NAME]).law == [NAME]
