@@ -17,7 +17,8 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 PYTEST_WORKERS ?= 2
 DURATION ?= 12
 
-.PHONY: run test lint unit bench bench-smoke experiments soak network venv lock clean hooks
+.PHONY: run test lint unit bench bench-smoke experiments soak network venv lock clean hooks \
+	params-docs
 
 venv: $(STAMP)
 
@@ -50,6 +51,11 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
+
+# The parameter tables of docs/controller.md, bridge.md and dashboard.md, written from the
+# PARAMETERS declarations; test/unit/test_param_docs.py fails when they differ.
+params-docs: $(STAMP)
+	$(BIN)/python -m jointctl_ros.param_docs
 
 # Git runs the checks of `lint` before each commit (.pre-commit-config.yaml).
 hooks: $(STAMP)

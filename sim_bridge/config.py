@@ -40,17 +40,29 @@ PARAMETERS: dict[str, ParamSpec] = {
         "",
         "str",
         "URDF file to simulate, or a known robot name ('iiwa', 'panda') from pybullet_data. "
-        "Empty: iiwa. Ignored when robot_description is not empty.",
+        "Empty: iiwa. Ignored when robot_description is not empty. Must be a parseable "
+        "URDF.",
     ),
-    "robot_description": ParamSpec("", "str", "URDF XML text; wins over urdf_path when not empty."),
+    "robot_description": ParamSpec(
+        "",
+        "str",
+        "URDF XML text; wins over urdf_path when not empty. Must be a parseable URDF; "
+        "relative or package:// mesh names are looked up next to urdf_path (when a file) "
+        "and in pybullet_data, and a visual or collision whose mesh is not found is "
+        "dropped (dynamics unaffected).",
+    ),
     "joints": ParamSpec(
         [],
         "str_list",
-        "Controlled joints, in command/state order. Empty: the robot's default joints for "
-        "a named robot, else every movable joint in URDF order.",
+        "Controlled joints, in command/state order: each a movable joint of the URDF, "
+        "none twice. Empty: the robot's default joints for a named robot, else every "
+        "movable joint in URDF order (the URDF must have one).",
     ),
     "initial_positions": ParamSpec(
-        [], "float_list", "Initial/reset position per joint [rad or m]. Empty: zeros."
+        [],
+        "float_list",
+        "Initial/reset position [rad or m]: one per joint, each within its URDF limits. "
+        "Empty: zeros.",
     ),
     "locked_joints": ParamSpec(
         [],
@@ -61,39 +73,42 @@ PARAMETERS: dict[str, ParamSpec] = {
     "locked_positions": ParamSpec(
         [], "float_list", "Locked position per entry of locked_joints [rad or m]."
     ),
-    "time_step": ParamSpec(0.001, "float", "Physics step [s], > 0 and <= 0.1."),
+    "time_step": ParamSpec(0.001, "float", "Physics step [s], in (0, 0.1]."),
     "mode": ParamSpec(
         "lockstep",
         "str",
-        "lockstep: one step per controller answer; realtime: steps paced to the wall clock.",
+        "One of: lockstep (one step per controller answer), realtime (steps paced to "
+        "the wall clock).",
     ),
     "real_time_factor": ParamSpec(
-        1.0, "float", "Realtime mode: simulated seconds per wall second, > 0."
+        1.0, "float", "Realtime mode: simulated seconds per wall second, in (0, 100]."
     ),
     "max_real_time_factor": ParamSpec(
         0.0,
         "float",
         "Lockstep mode: at most this many simulated seconds per wall second (the bridge "
-        "waits before a step that would run ahead), >= 0; 0: as fast as the answers come.",
+        "waits before a step that would run ahead), in [0, 100]; 0: as fast as the "
+        "answers come.",
     ),
     "lockstep_timeout": ParamSpec(
         0.1,
         "float",
         "Lockstep mode: wall time [s] to wait for the answer to a state before stepping "
-        "with the previous command (a miss), > 0.",
+        "with the previous command (a miss), in (0, 60].",
     ),
     "command_timeout": ParamSpec(
         0.5,
         "float",
-        "Watchdog: wall time [s] without a valid command before timeout_policy applies, > 0.",
+        "Watchdog: wall time [s] without a valid command before timeout_policy applies, "
+        "in (0, 3600].",
     ),
     "timeout_policy": ParamSpec(
         "brake",
         "str",
-        "On command timeout: brake (hold the joints), zero (zero torque), damp (-d*dq).",
+        "On command timeout, one of: brake (hold the joints), zero (zero torque), damp (-d*dq).",
     ),
     "timeout_damping": ParamSpec(
-        5.0, "float", "Damping d of the damp timeout policy [Nm*s/rad], >= 0."
+        5.0, "float", "Damping d of the damp timeout policy [Nm*s/rad], finite, >= 0."
     ),
     "gui": ParamSpec(False, "bool", "Open the pybullet GUI (needs a display); else DIRECT."),
     "gui_panels": ParamSpec(
@@ -107,44 +122,51 @@ PARAMETERS: dict[str, ParamSpec] = {
     "camera_yaw": ParamSpec(_WINDOW.yaw, "float", "GUI camera yaw [deg], finite."),
     "camera_pitch": ParamSpec(_WINDOW.pitch, "float", "GUI camera pitch [deg], in [-89, 89]."),
     "camera_distance": ParamSpec(
-        0.0, "float", "GUI camera distance [m], >= 0. 0: framed on the robot's size."
+        0.0, "float", "GUI camera distance [m], finite, >= 0. 0: framed on the robot's size."
     ),
     "camera_target": ParamSpec(
         [],
         "float_list",
-        "GUI camera target [m] (3). Empty: framed on the robot (with camera_distance 0) "
-        "or the centre of its box.",
+        "GUI camera target [m]: 3 finite values, kept as given. Empty: framed on the "
+        "robot (with camera_distance 0) or the centre of its box.",
     ),
-    "gravity": ParamSpec(-9.81, "float", "Gravity along world z [m/s^2]."),
+    "gravity": ParamSpec(-9.81, "float", "Gravity along world z [m/s^2], finite."),
     "default_effort_limit": ParamSpec(
         DEFAULT_EFFORT_LIMIT,
         "float",
         "|τ| bound [Nm or N] applied to a joint whose URDF gives no effort limit (effort 0 "
-        "or missing), and the brake's force there; finite, > 0.",
+        "or missing), and the brake's force there, in (0, 1e6].",
     ),
     "joint_friction": ParamSpec(
         0.0,
         "float_or_list",
-        "Unmodelled Coulomb friction [Nm]: one value for all joints or one per joint, >= 0.",
+        "Unmodelled Coulomb friction [Nm]: one value for all joints or one per joint, "
+        "finite, >= 0.",
     ),
     "joint_damping": ParamSpec(
         0.0,
         "float_or_list",
-        "Unmodelled viscous damping [Nm*s/rad]: one value or one per joint, >= 0.",
+        "Unmodelled viscous damping [Nm*s/rad]: one value or one per joint, finite, >= 0.",
     ),
     "payload_mass": ParamSpec(
-        0.0, "float", "Unmodelled point mass [kg] on the last link of the chain, >= 0."
+        0.0,
+        "float",
+        "Unmodelled point mass [kg] on the last link of the controlled chain, finite, >= 0.",
     ),
     "payload_offset": ParamSpec(
-        [0.0, 0.0, 0.0], "float_list", "Payload position in the last link's frame [m] (3)."
+        [0.0, 0.0, 0.0],
+        "float_list",
+        "Payload position in the last link's frame [m]: 3 finite values.",
     ),
     "qos_best_effort": ParamSpec(
         False,
         "bool",
         "joint_states and commands best-effort, keep-last 1 (default: reliable, depth 10).",
     ),
-    "diagnostics_period": ParamSpec(1.0, "float", "Wall period [s] of /diagnostics messages, > 0."),
-    "log_period": ParamSpec(5.0, "float", "Wall period [s] of the status log line, > 0."),
+    "diagnostics_period": ParamSpec(
+        1.0, "float", "Wall period [s] of /diagnostics messages, in (0, 3600]."
+    ),
+    "log_period": ParamSpec(5.0, "float", "Wall period [s] of the status log line, in (0, 3600]."),
 }
 
 

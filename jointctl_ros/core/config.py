@@ -49,8 +49,8 @@ def _gain_specs() -> dict[str, ParamSpec]:
             specs[f"{law_name}.{gain}"] = ParamSpec(
                 float(default),
                 "float_or_list",
-                f"{doc}; scalar or one per joint, > 0; the active law's gains must keep "
-                "its error stable at control_period (docs/controller.md)",
+                f"{doc}; finite, > 0; the active law's gains must keep its error stable at "
+                "control_period (docs/controller.md)",
                 True,
             )
     return specs
@@ -61,14 +61,17 @@ PARAMETERS: dict[str, ParamSpec] = {
         "",
         "str",
         "URDF file, or a known robot name ('iiwa', 'panda'). Empty: iiwa. "
-        "Ignored when robot_description is not empty.",
+        "Ignored when robot_description is not empty. Must give a usable robot model.",
     ),
-    "robot_description": ParamSpec("", "str", "URDF XML text; wins over urdf_path."),
+    "robot_description": ParamSpec(
+        "", "str", "URDF XML text; wins over urdf_path. Must give a usable robot model."
+    ),
     "joints": ParamSpec(
         [],
         "str_list",
-        "Controlled joints, in command order. Empty: the named robot's default joints, "
-        "else every movable joint in URDF order.",
+        "Controlled joints, in command order: each a 1-DoF revolute or prismatic joint "
+        "of the URDF, none twice. Empty: the named robot's default joints, else every "
+        "movable joint in URDF order.",
     ),
     "locked_joint_names": ParamSpec(
         [], "str_list", "Uncontrolled joints locked at locked_joint_positions (e.g. fingers)."
@@ -76,12 +79,12 @@ PARAMETERS: dict[str, ParamSpec] = {
     "locked_joint_positions": ParamSpec(
         [], "float_list", "Position of each locked joint [rad or m], one per locked_joint_names."
     ),
-    "law": ParamSpec(DEFAULT_LAW, "str", f"Control law: {' | '.join(LAWS)}.", runtime=True),
+    "law": ParamSpec(DEFAULT_LAW, "str", f"Control law, one of: {', '.join(LAWS)}.", runtime=True),
     **_gain_specs(),
     "torque_limits": ParamSpec(
         [],
         "float_or_list",
-        "|τ_i| limit [Nm]; empty: the URDF effort limits; may only lower them, > 0. "
+        "|τ_i| limit [Nm], finite, > 0; empty: the URDF effort limits; may only lower them. "
         "Runtime: may only be lowered.",
         True,
     ),
@@ -101,7 +104,7 @@ PARAMETERS: dict[str, ParamSpec] = {
     "fault_damping": ParamSpec(
         0.5,
         "float_or_list",
-        "Damping d [Nm·s/rad] of the fault torque g(q) − d·q̇, ≥ 0, d·Δt/B_ii < 2 with "
+        "Damping d [Nm·s/rad] of the fault torque g(q) − d·q̇, finite, ≥ 0, d·Δt/B_ii < 2 with "
         "Δt = control_period and B_ii its smallest over the joint ranges (< 1: no sign "
         "flips). Runtime: may only be raised.",
         True,
@@ -116,9 +119,9 @@ PARAMETERS: dict[str, ParamSpec] = {
     "max_state_future": ParamSpec(
         0.1,
         "float",
-        "A joint state whose stamp − arrival time exceeds that of the recent accepted "
-        "states by more than this [s] is refused, in (0, 3600]. Runtime: may only be "
-        "lowered.",
+        "A joint state whose stamp − arrival time exceeds the largest of the states "
+        "accepted in the last 0.5–1 s by more than this [s] is refused, in (0, 3600]. "
+        "Runtime: may only be lowered.",
         True,
     ),
     "control_period": ParamSpec(
@@ -131,29 +134,32 @@ PARAMETERS: dict[str, ParamSpec] = {
         False, "bool", "The driver adds g(q) itself (Franka, KUKA FRI): leave g(q) out of τ."
     ),
     "state_decimation": ParamSpec(
-        1, "int", "Publish ~/controller_state every N-th command; 0: never, ≥ 0.", True
+        1, "int", "Publish ~/controller_state every N-th command, ≥ 0; 0: never.", True
     ),
     "qos_best_effort": ParamSpec(
         False,
         "bool",
-        "joint_states and commands best-effort, keep-last 1 (default: reliable, depth 10).",
+        "joint_states and commands best-effort, keep-last 1 (default: reliable, depth "
+        "10); match the driver.",
     ),
     "action_monitor_rate": ParamSpec(
         20.0,
         "float",
-        "Rate [Hz] of ~/follow_joint_trajectory feedback and goal-end checks, in (0, 1000].",
+        "Rate [Hz] of ~/follow_joint_trajectory feedback and of turning a goal's end into "
+        "its result, in (0, 1000].",
     ),
     # joint_trajectory_controller's names and meanings; a goal's own tolerances override them.
     "constraints.stopped_velocity_tolerance": ParamSpec(
         0.01,
         "float",
-        "|q̇| [rad/s] every joint must be below for a goal to succeed, ≥ 0 (0: not checked).",
+        "|q̇| [rad/s] every joint must be below for a goal to succeed, finite, ≥ 0 (0: not "
+        "checked).",
         True,
     ),
     "constraints.goal_time": ParamSpec(
         0.0,
         "float",
-        "Time [s] after a goal's last point to meet its goal tolerance, ≥ 0 (0: no limit).",
+        "Time [s] after a goal's last point to meet its goal tolerance, finite, ≥ 0 (0: no limit).",
         True,
     ),
     # What one trajectory or goal may ask for; set at start (a config file), never loosened
@@ -162,13 +168,14 @@ PARAMETERS: dict[str, ParamSpec] = {
     "trajectory.max_points": ParamSpec(
         10_000,
         "int",
-        "Most points a trajectory or goal may have, 1..1000000; more: refused unread.",
+        "Most points a trajectory or goal may have, in 1..1000000; more: refused before "
+        "any point is read.",
     ),
     "trajectory.max_joint_names": ParamSpec(
         64,
         "int",
         "Most joint names a trajectory or goal may list, >= the number of controlled "
-        "joints, <= 100000; more: refused unread.",
+        "joints, <= 100000; more: refused before any name is compared.",
     ),
     "trajectory.max_start_delay": ParamSpec(
         10.0,
@@ -184,8 +191,9 @@ PARAMETERS: dict[str, ParamSpec] = {
     "loop_priority": ParamSpec(
         0,
         "int",
-        "SCHED_FIFO priority 1..99 of the joint-state loop thread (needs CAP_SYS_NICE or "
-        "an rtprio limit; a warning where refused); 0: normal scheduling.",
+        "In 0..99: 0 normal scheduling, else the SCHED_FIFO priority of the thread that "
+        "serves joint_states (needs CAP_SYS_NICE or an rtprio limit; where refused: a "
+        "warning and normal scheduling).",
     ),
 }
 
@@ -208,7 +216,7 @@ def joint_constraint_parameters(joints: Sequence[str]) -> dict[str, ParamSpec]:
     """The per-joint constraint parameters of ``joints``, all runtime, default 0."""
     return {
         f"constraints.{joint}.{kind}": ParamSpec(
-            0.0, "float", f"{doc}, ≥ 0 (0: not checked).", True
+            0.0, "float", f"{doc}, finite, ≥ 0 (0: not checked).", True
         )
         for joint in joints
         for kind, doc in JOINT_CONSTRAINTS.items()
@@ -349,10 +357,8 @@ def usage() -> str:
         text = str(default).lower() if isinstance(default, bool) else repr(default)
         flag = "" if spec.runtime else " (restart to change)"
         lines.append(f"  {name} [{spec.kind}] = {text}{flag}\n      {spec.description}")
-    for kind, doc in JOINT_CONSTRAINTS.items():
-        lines.append(
-            f"  constraints.<joint>.{kind} [float] = 0.0\n      {doc}, ≥ 0 (0: not checked)."
-        )
+    for name, spec in joint_constraint_parameters(["<joint>"]).items():
+        lines.append(f"  {name} [{spec.kind}] = {spec.default!r}\n      {spec.description}")
     return "\n".join(lines)
 
 

@@ -15,10 +15,15 @@ PARAMETERS: dict[str, ParamSpec] = {
     "host": ParamSpec(
         "127.0.0.1",
         "str",
-        "Address the page is served on. Anything but loopback opens it to other "
-        "machines: whoever reaches the page can move the arm.",
+        "Address the page is served on, not empty. Anything but loopback opens it to "
+        "other machines: whoever reaches the page can move the arm.",
     ),
-    "port": ParamSpec(8080, "int", "TCP port of the page (0: any free port); 0-65535."),
+    "port": ParamSpec(
+        8080,
+        "int",
+        "TCP port of the page, in 0..65535 (0: any free port); a port in use on host is "
+        "refused at start rather than silently moved.",
+    ),
     "allowed_hosts": ParamSpec(
         [],
         "str_list",
@@ -32,23 +37,35 @@ PARAMETERS: dict[str, ParamSpec] = {
         "request to the robot is made, and every control is refused.",
     ),
     "min_goal_duration": ParamSpec(
-        0.1, "float", "Shortest duration of a goal sent from the page [s], > 0."
+        0.1, "float", "Shortest duration of a goal sent from the page [s], finite, > 0."
     ),
     "max_goal_duration": ParamSpec(
-        60.0, "float", "Longest duration of a goal sent from the page [s], >= min_goal_duration."
+        60.0,
+        "float",
+        "Longest duration of a goal sent from the page [s], finite, >= min_goal_duration.",
     ),
-    "max_push_force": ParamSpec(100.0, "float", "Largest |force| of a push [N], > 0."),
-    "max_push_duration": ParamSpec(10.0, "float", "Longest push [s of simulated time], > 0."),
-    "controller": ParamSpec("/joint_space_controller", "str", "The controller node's name."),
-    "bridge": ParamSpec("/sim_bridge", "str", "The bridge (or driver) node's name."),
+    "max_push_force": ParamSpec(100.0, "float", "Largest |force| of a push [N], finite, > 0."),
+    "max_push_duration": ParamSpec(
+        10.0, "float", "Longest push [s of simulated time], finite, > 0."
+    ),
+    "controller": ParamSpec(
+        "/joint_space_controller", "str", "The controller node's name ('/' added in front)."
+    ),
+    "bridge": ParamSpec(
+        "/sim_bridge", "str", "The bridge (or driver) node's name ('/' added in front)."
+    ),
     "urdf_path": ParamSpec(
         "",
         "str",
         "URDF file or robot name, for the meshes when robot_description is not published; "
         "its folder is also searched for relative mesh names.",
     ),
-    "update_rate": ParamSpec(30.0, "float", "Page updates per second [Hz], in (0, 30]."),
-    "plot_window": ParamSpec(10.0, "float", "Plotted history [s of the robot's time], > 0."),
+    "update_rate": ParamSpec(
+        30.0, "float", f"Page updates per second [Hz], in (0, {MAX_UPDATE_RATE:g}]."
+    ),
+    "plot_window": ParamSpec(
+        10.0, "float", "Plotted history [s of the robot's time], finite, > 0."
+    ),
     "plot_points": ParamSpec(400, "int", "Points per plotted history after decimation, >= 10."),
 }
 
