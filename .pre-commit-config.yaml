@@ -1,6 +1,10 @@
 # The checks of `make lint`, run by git before each commit; install with `make hooks`.
 # Local hooks call the tools pinned in requirements-dev.txt from .venv, so the hooks and
 # `make lint` cannot disagree and pre-commit downloads nothing.
+# `make hooks` installs both: the checks below before each commit, and the subject rule
+# of CONTRIBUTING.md on each commit message.
+default_install_hook_types: [pre-commit, commit-msg]
+default_stages: [pre-commit]
 repos:
   - repo: local
     hooks:
@@ -22,3 +26,8 @@ repos:
         language: system
         types_or: [python, pyi]
         pass_filenames: false
+      - id: commit-subject
+        name: commit subject <= 72 characters, then a blank line
+        entry: .venv/bin/python -m test.support.commits
+        language: system
+        stages: [commit-msg]
