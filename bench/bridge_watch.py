@@ -1,10 +1,4 @@
-"""Reading the bridge's own counters from /diagnostics, and pausing/resuming a bridge.
-
-The bridge publishes on /diagnostics (every ``diagnostics_period``) a status named
-``<node FQN>: simulation`` whose values include ``steps``, ``lockstep_misses``,
-``late_commands``, ``overruns`` and ``commands_received``. :class:`BridgeWatch` keeps the
-latest of them per bridge, with the probe's arrival time.
-"""
+"""Reading the bridge's own counters from /diagnostics, and pausing/resuming a bridge."""
 
 from __future__ import annotations
 
@@ -43,7 +37,13 @@ class BridgeLog:
 
 
 class BridgeWatch:
-    """Collects /diagnostics readings of the bridges named by their namespace."""
+    """Collects /diagnostics readings of the bridges named by their namespace.
+
+    The bridge publishes on /diagnostics (every ``diagnostics_period``) a status named
+    ``<node FQN>: simulation`` whose values include ``steps``, ``lockstep_misses``,
+    ``late_commands``, ``overruns`` and ``commands_received``. :class:`BridgeWatch` keeps
+    the latest of them per bridge, with the probe's arrival time.
+    """
 
     def __init__(self, pr: Probe, namespaces: list[str]) -> None:
         self.pr = pr

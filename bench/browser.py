@@ -1,10 +1,4 @@
-"""The one headless Chromium the dashboard's test and its cost benchmark drive.
-
-Debian's ``chromium`` and ``chromium-driver`` (paths overridable by environment), WebGL in
-software (SwiftShader, which headless Chromium only enables when told it is acceptable),
-and no host but this machine: every other name fails to resolve, and the background
-services that would phone out are off.
-"""
+"""The one headless Chromium the dashboard's test and its cost benchmark drive."""
 
 from __future__ import annotations
 
@@ -22,7 +16,13 @@ CHROMEDRIVER = os.environ.get("JOINTCTL_CHROMEDRIVER", "/usr/bin/chromedriver")
 
 def headless_chromium(window: tuple[int, int], logs: bool = False) -> Any:
     """A selenium Chrome driver on a headless Chromium of ``window`` pixels; ``logs``
-    keeps the browser console and the network log for the caller to read."""
+    keeps the browser console and the network log for the caller to read.
+
+    Debian's ``chromium`` and ``chromium-driver`` (paths overridable by environment), WebGL
+    in software (SwiftShader, which headless Chromium only enables when told it is
+    acceptable), and no host but this machine: every other name fails to resolve, and the
+    background services that would phone out are off.
+    """
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 

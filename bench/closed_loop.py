@@ -1,16 +1,4 @@
-"""Closed loop, bridge + controller: lockstep rate, real-time lateness, robot pairs.
-
-* lockstep: steps per second of bridge + controller vs. bridge + echo node. Both pairs
-  (and a controller variant without ~/controller_state) run in their own namespaces of one
-  domain; all but one are paused (the bridge's ``~/pause``) and the running one changes
-  every segment, the order rotating per round.
-* real time: the bridge steps on its own clock; the fraction of periods with no fresh
-  command is the bridge's ``late_commands`` / ``steps``. Then the probe listens to
-  joint_states and commands with their DDS source timestamps and publication sequence
-  numbers (bench.command_age) for the state->command age and an outside late fraction.
-* pairs: 1, 2, 4 bridge + controller pairs at once (namespaces /robot1 ...), lockstep;
-  the steps per second of each.
-"""
+"""Closed loop, bridge + controller: lockstep rate, real-time lateness, robot pairs."""
 
 from __future__ import annotations
 
@@ -29,6 +17,17 @@ from bench.ros_io import (
     probe,
 )
 from bench.stats import summary
+
+# * lockstep: steps per second of bridge + controller vs. bridge + echo node. Both pairs
+#   (and a controller variant without ~/controller_state) run in their own namespaces of one
+#   domain; all but one are paused (the bridge's ``~/pause``) and the running one changes
+#   every segment, the order rotating per round.
+# * real time: the bridge steps on its own clock; the fraction of periods with no fresh
+#   command is the bridge's ``late_commands`` / ``steps``. Then the probe listens to
+#   joint_states and commands with their DDS source timestamps and publication sequence
+#   numbers (bench.command_age) for the state->command age and an outside late fraction.
+# * pairs: 1, 2, 4 bridge + controller pairs at once (namespaces /robot1 ...), lockstep; the
+#   steps per second of each.
 
 ROBOT = "iiwa"
 DIAG_PERIOD = 0.2  # [s] the bridges' diagnostics period during benchmarks

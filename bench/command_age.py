@@ -1,25 +1,4 @@
-"""State -> command age measured from outside, by DDS timestamps.
-
-The probe subscribes to a pair's ``joint_states``, ``effort_controller/commands`` and the
-controller's ``~/controller_state`` in raw (serialised) form, so it costs the machine
-little, and keeps per message the *source* timestamp (set by the publisher's DDS layer,
-system clock) and the publication sequence number. All publishers run on this machine,
-so the times compare directly and the probe's own scheduling delays do not enter.
-
-Which state a command answers: the controller labels each command's layout dimension
-with the answered state's stamp (jointctl_ros.core.lockstep.answer_tag). For a node that does
-not, with ``state_decimation: 1`` the controller publishes per cycle the command and then
-controller_state whose header.stamp is the answered state's stamp; both publishers start
-together, so command number i and controller_state number i belong to the same cycle.
-Stamps and labels are read from the CDR bytes, no deserialisation.
-
-Age of a command = its publish time − the publish time of the state it answers.
-A bridge period k -> k+1 is *late* when the newest command published before state k+1
-answers a state older than k (the bridge then applied a command computed from a state
-more than one period old). Publish-side times are optimistic by the transport delay
-(~0.1 ms); the bridge's own ``late_commands`` counter is the ground truth for "no fresh
-command".
-"""
+"""State -> command age measured from outside, by DDS timestamps."""
 
 from __future__ import annotations
 
@@ -70,6 +49,27 @@ def _answer_tag_ns(raw: bytes) -> int | None:
 
 
 class AgeRecorder:
+    """The probe subscribes to a pair's ``joint_states``, ``effort_controller/commands`` and
+    the controller's ``~/controller_state`` in raw (serialised) form, so it costs the
+    machine little, and keeps per message the *source* timestamp (set by the publisher's DDS
+    layer, system clock) and the publication sequence number. All publishers run on this
+    machine, so the times compare directly and the probe's own scheduling delays do not
+    enter.
+
+    Which state a command answers: the controller labels each command's layout dimension
+    with the answered state's stamp (jointctl_ros.core.lockstep.answer_tag). For a node that
+    does not, with ``state_decimation: 1`` the controller publishes per cycle the command
+    and then controller_state whose header.stamp is the answered state's stamp; both
+    publishers start together, so command number i and controller_state number i belong to
+    the same cycle. Stamps and labels are read from the CDR bytes, no deserialisation.
+
+    Age of a command = its publish time − the publish time of the state it answers. A bridge
+    period k -> k+1 is *late* when the newest command published before state k+1 answers a
+    state older than k (the bridge then applied a command computed from a state more than
+    one period old). Publish-side times are optimistic by the transport delay (~0.1 ms); the
+    bridge's own ``late_commands`` counter is the ground truth for "no fresh command".
+    """
+
     def __init__(self, pr: Probe, ns: str, period: float, best_effort: bool = False) -> None:
         self.pr = pr
         self.period = period

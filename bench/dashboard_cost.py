@@ -1,19 +1,4 @@
-"""What an observer costs the lockstep loop: steps/s with and without it attached.
-
-    python -m bench.dashboard_cost --json out.json [--rounds 4] [--segment 5]
-        [--observer dashboard|browser|demo]
-
-One bridge + controller pair (iiwa, lockstep, the shipped config) runs throughout. Each
-round measures a segment without the observer and a segment with it attached (started
-for the segment), the order alternating per round so a drift of the machine's load hits
-both alike. Observers: ``dashboard``, the web dashboard node with its page built;
-``browser``, the same with a headless Chromium showing the page; ``demo``, the bringup
-demo's monitor (bench/demo_monitor.py: every controller_state read, a summary line a
-second; its goals are not sent, so the arm holds in both segments: a moving arm costs
-both nodes more per step, whoever watches). The rate is the bridge's ``steps`` counter from
-``/diagnostics`` over the wall time between two of its reports; the figure of merit is
-the median over rounds of with / without.
-"""
+"""What an observer costs the lockstep loop: steps/s with and without it attached."""
 
 from __future__ import annotations
 
@@ -177,6 +162,22 @@ def measure(
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark from the command line:
+
+        python -m bench.dashboard_cost --json out.json [--rounds 4] [--segment 5]
+            [--observer dashboard|browser|demo]
+
+    One bridge + controller pair (iiwa, lockstep, the shipped config) runs throughout. Each
+    round measures a segment without the observer and a segment with it attached (started
+    for the segment), the order alternating per round so a drift of the machine's load hits
+    both alike. Observers: ``dashboard``, the web dashboard node with its page built;
+    ``browser``, the same with a headless Chromium showing the page; ``demo``, the bringup
+    demo's monitor (bench/demo_monitor.py: every controller_state read, a summary line a
+    second; its goals are not sent, so the arm holds in both segments: a moving arm costs
+    both nodes more per step, whoever watches). The rate is the bridge's ``steps`` counter
+    from ``/diagnostics`` over the wall time between two of its reports; the figure of merit
+    is the median over rounds of with / without.
+    """
     parser = argparse.ArgumentParser(prog="python -m bench.dashboard_cost", description=__doc__)
     parser.add_argument("--json", type=Path, help="write the result here")
     parser.add_argument("--rounds", type=int, default=4)

@@ -1,12 +1,4 @@
-"""The bringup demo's monitor as a process of its own, for bench/dashboard_cost.py.
-
-    python -m bench.demo_monitor [--time-step 0.001] [--goals]
-
-Runs :class:`jointctl_ros.tools.bringup.Demo` (it reads every ``~/controller_state``
-with the lean reader and prints a summary line a second; with ``--goals`` it also sends
-the demo's motion) in the domain of ``ROS_DOMAIN_ID`` until SIGINT or SIGTERM, as
-``bringup --demo`` runs it.
-"""
+"""The bringup demo's monitor as a process of its own, for bench/dashboard_cost.py."""
 
 from __future__ import annotations
 
@@ -22,6 +14,15 @@ READY = "demo monitor running"
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the monitor from the command line:
+
+        python -m bench.demo_monitor [--time-step 0.001] [--goals]
+
+    Runs :class:`jointctl_ros.tools.bringup.Demo` (it reads every ``~/controller_state``
+    with the lean reader and prints a summary line a second; with ``--goals`` it also sends
+    the demo's motion) in the domain of ``ROS_DOMAIN_ID`` until SIGINT or SIGTERM, as
+    ``bringup --demo`` runs it.
+    """
     parser = argparse.ArgumentParser(prog="python -m bench.demo_monitor", description=__doc__)
     parser.add_argument("--time-step", type=float, default=0.001, help="the bridge's [s]")
     parser.add_argument("--goals", action="store_true", help="send the demo's motion too")

@@ -1,20 +1,4 @@
-"""The baseline node: joint_states in, a Float64MultiArray on effort_controller/commands out.
-
-It does what the controller's transport does and nothing else: same topics, same QoS
-(reliable depth 10, or best-effort depth 1 with ``qos_best_effort``), same
-SingleThreadedExecutor, a prebuilt outgoing message. Its command is zero torque, one value
-per position in the incoming state. The controller's extra cost over this node is the
-cost of control.
-
-``--executor lean`` serves joint_states the way both product nodes do (one rcl wait set
-in a thread of its own, CDR bytes in and out, jointctl_ros.ros.wait_loop): it reads the
-stamp and the size of the state and answers zeros labelled with the answer tag, so it is
-the floor of the product's transport, without the control.
-
-Run: ``python -m bench.echo_node [--executor events|lean] --ros-args [-r __ns:=/echo]
-[-p qos_best_effort:=true]``. ``--executor events`` spins rclpy's experimental
-EventsExecutor instead, to check whether it works in this build (docs/performance.md).
-"""
+"""The baseline node: joint_states in, a Float64MultiArray on effort_controller/commands out."""
 
 from __future__ import annotations
 
@@ -34,6 +18,21 @@ from jointctl_ros.ros.codec import CommandEncoder, decode_joint_state
 from jointctl_ros.ros.discovery import keep_dds_local
 from jointctl_ros.ros.qos import io_qos
 from jointctl_ros.ros.wait_loop import LoopThread, WaitLoop, raw_publisher
+
+# It does what the controller's transport does and nothing else: same topics, same QoS
+# (reliable depth 10, or best-effort depth 1 with ``qos_best_effort``), same
+# SingleThreadedExecutor, a prebuilt outgoing message. Its command is zero torque, one value
+# per position in the incoming state. The controller's extra cost over this node is the cost
+# of control.
+#
+# ``--executor lean`` serves joint_states the way both product nodes do (one rcl wait set in
+# a thread of its own, CDR bytes in and out, jointctl_ros.ros.wait_loop): it reads the stamp
+# and the size of the state and answers zeros labelled with the answer tag, so it is the
+# floor of the product's transport, without the control.
+#
+# Run: ``python -m bench.echo_node [--executor events|lean] --ros-args [-r __ns:=/echo] [-p
+# qos_best_effort:=true]``. ``--executor events`` spins rclpy's experimental EventsExecutor
+# instead, to check whether it works in this build (docs/performance.md).
 
 
 class EchoNode(Node):

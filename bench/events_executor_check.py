@@ -1,9 +1,4 @@
-"""Does rclpy's experimental EventsExecutor work in this build?
-
-The echo node is started twice, once spinning the SingleThreadedExecutor and once the
-EventsExecutor; each is pinged, and the CPU time each burns while idle is read from
-/proc/<pid>/stat. (Seen before: the EventsExecutor busy-loops and delivers nothing.)
-"""
+"""Does rclpy's experimental EventsExecutor work in this build?"""
 
 from __future__ import annotations
 
@@ -24,6 +19,11 @@ def _cpu_seconds(pid: int) -> float:
 
 
 def check(domain: int, answer_timeout: float, idle: float, pings: int) -> dict[str, Any]:
+    """The echo node is started twice, once spinning the SingleThreadedExecutor and once the
+    EventsExecutor; each is pinged, and the CPU time each burns while idle is read from
+    /proc/<pid>/stat: an EventsExecutor that busy-loops and delivers nothing shows as no
+    answer and a full core.
+    """
     out: dict[str, Any] = {}
     with Fleet(domain) as fleet, probe(domain, "executor_probe") as pr:
         procs = {

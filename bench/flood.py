@@ -1,14 +1,4 @@
-"""Flood the controller with joint states and trajectories; report what it did.
-
-``python -m bench.flood [--duration 10] [--rate 10000] [--json out.json]`` starts a
-controller process (KUKA iiwa) in a private ROS domain, publishes valid joint states at
-``--rate`` Hz with strictly increasing stamps plus a trajectory every 10 ms for
-``--duration`` s, and reports: how many states went out, how many commands came back
-(the rest were dropped by the keep-last queues, which is allowed), whether the 1 Hz
-status kept coming (the executor was not starved), the controller's resident memory
-(VmRSS) after warm-up, a third of the way and at the end, and the time it then takes to
-answer one more state. test/test_load.py runs it for a few seconds in CI.
-"""
+"""Flood the controller with joint states and trajectories; report what it did."""
 
 from __future__ import annotations
 
@@ -130,7 +120,17 @@ def run(
     trajectory_rate: float = 100.0,
     domain: int | None = None,
 ) -> dict[str, Any]:
-    """Flood one controller process; returns the figures (see the module docstring)."""
+    """Flood one controller process; returns the figures.
+
+    ``python -m bench.flood [--duration 10] [--rate 10000] [--json out.json]`` starts a
+    controller process (KUKA iiwa) in a private ROS domain, publishes valid joint states at
+    ``--rate`` Hz with strictly increasing stamps plus a trajectory every 10 ms for
+    ``--duration`` s, and reports: how many states went out, how many commands came back
+    (the rest were dropped by the keep-last queues, which is allowed), whether the 1 Hz
+    status kept coming (the executor was not starved), the controller's resident memory
+    (VmRSS) after warm-up, a third of the way and at the end, and the time it then takes to
+    answer one more state. test/test_load.py runs it for a few seconds in CI.
+    """
     domain = domain if domain is not None else 150 + os.getpid() % 50
     params = {"urdf_path": "iiwa", "joints": list(JOINTS), "state_timeout": 3600.0}
     # The controller's log lives as long as the run (its tail is in the errors raised here).

@@ -1,18 +1,4 @@
-"""Control-law cost in process: each law against the seed's explicit composition and bare RNEA.
-
-Candidates, measured in the same rounds (bench.stats.interleaved):
-
-* ``<law>``: ``law.compute_into(q, q̇, ref, out)``, the law computing its own errors as the
-  seed's form does (the controller passes the errors it already has, two numpy calls less);
-* ``seed:<law>``: the seed's explicit form, B(q), C(q, q̇), g(q) computed separately by
-  ``model.B``, ``model.C``, ``model.g`` and composed with diagonal gain matrices as in the
-  seed's snippet (impedance with ``np.linalg.solve(M_d, ...)``);
-* ``rnea``: one bare ``pin.rnea`` on preallocated arrays, the floor of any law that
-  needs the full dynamics.
-
-A sample is the mean time per call over one batch (all test states once, several times);
-the batch keeps the timer's own cost (~0.1 µs) out of a ~5 µs call.
-"""
+"""Control-law cost in process: each law against the seed's explicit composition and RNEA."""
 
 from __future__ import annotations
 
@@ -95,7 +81,22 @@ def _timed_batch(call: Callable[[], Any], calls: int) -> Callable[[], float]:
 def candidates(
     model: RobotModel, laws: tuple[str, ...], states: list[State], repeat: int
 ) -> dict[str, Callable[[], float]]:
-    """Timed batch functions by candidate name (see the module docstring)."""
+    """Timed batch functions by candidate name.
+
+    Candidates, measured in the same rounds (bench.stats.interleaved):
+
+    * ``<law>``: ``law.compute_into(q, q̇, ref, out)``, the law computing its own errors as
+      the seed's form does (the controller passes the errors it already has, two numpy calls
+      less);
+    * ``seed:<law>``: the seed's explicit form, B(q), C(q, q̇), g(q) computed separately by
+      ``model.B``, ``model.C``, ``model.g`` and composed with diagonal gain matrices as in
+      the seed's snippet (impedance with ``np.linalg.solve(M_d, ...)``);
+    * ``rnea``: one bare ``pin.rnea`` on preallocated arrays, the floor of any law that
+      needs the full dynamics.
+
+    A sample is the mean time per call over one batch (all test states once, several times);
+    the batch keeps the timer's own cost (~0.1 µs) out of a ~5 µs call.
+    """
     out = np.empty(model.n)
     calls = len(states) * repeat
     batch = states * repeat

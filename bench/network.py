@@ -1,19 +1,4 @@
-"""Controller and robot on two hosts: the loop over a network link, measured.
-
-``python -m bench.network --output bench/network.json`` (``make network``; root needed)
-runs the bridge (real time) in one network namespace and the controller in another,
-joined by the link of :mod:`jointctl_ros.tools.netlab`, and drives the same
-inverse-dynamics motion under each condition of the table: no impairment (the delay
-line at zero delay), one-way delay, delay with jitter, loss with reliable and with
-best-effort QoS, a 1 s partition. Each session (one rate, one QoS) starts its three
-processes once; its phases change the link in turn (bench/network_probe.py, which runs
-next to the controller and reads the bridge's ``/diagnostics`` through the link).
-
-Per phase: tracking RMS and maximum of e = q_d − q from ``~/controller_state``; the
-bridge's late fraction (``late_commands`` / ``steps`` over the phase, from
-``/diagnostics``), ``stale_commands`` and ``timeouts``; the controller's states. The
-partition phase also yields the checks of :func:`partition_report`.
-"""
+"""Controller and robot on two hosts: the loop over a network link, measured."""
 
 from __future__ import annotations
 
@@ -39,6 +24,20 @@ from jointctl_ros.core.model import RobotModel
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from jointctl_ros.tools import netlab
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+
+# ``python -m bench.network --output bench/network.json`` (``make network``; root needed)
+# runs the bridge (real time) in one network namespace and the controller in another, joined
+# by the link of :mod:`jointctl_ros.tools.netlab`, and drives the same inverse-dynamics
+# motion under each condition of the table: no impairment (the delay line at zero delay),
+# one-way delay, delay with jitter, loss with reliable and with best-effort QoS, a 1 s
+# partition. Each session (one rate, one QoS) starts its three processes once; its phases
+# change the link in turn (bench/network_probe.py, which runs next to the controller and
+# reads the bridge's ``/diagnostics`` through the link).
+#
+# Per phase: tracking RMS and maximum of e = q_d − q from ``~/controller_state``; the
+# bridge's late fraction (``late_commands`` / ``steps`` over the phase, from
+# ``/diagnostics``), ``stale_commands`` and ``timeouts``; the controller's states. The
+# partition phase also yields the checks of :func:`partition_report`.
 
 JOINTS = robots.default_joints("iiwa")
 Q0 = (0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0)  # config/iiwa.yaml's initial pose [rad]
@@ -289,7 +288,7 @@ def _bracket(diags: list[tuple[float, dict[str, str]]], t0: float, t1: float) ->
 
 
 def phase_rows(result: SessionResult) -> list[dict[str, Any]]:
-    """One row per phase: the condition and what it did (see the module docstring)."""
+    """One row per phase: the condition and what it did (the comment at the top of this module)."""
     rows = []
     a = result.arrays
     diags = result.events["diagnostics"]

@@ -1,17 +1,4 @@
-"""The operator's tool on the controller's host of a two-host run (bench/network.py).
-
-Runs inside the controller's network namespace, so everything it reads from the robot's
-host (the bridge's ``/diagnostics``) comes through the link, like the controller's
-``joint_states``, while ``~/controller_state`` and ``~/status`` are local. For each phase
-of the plan it sets the link's condition (delay line, nftables loss or partition), sends
-the same motion (out and back, two rest-to-rest quintics), records until the motion is
-over, and at the end writes what it saw (``<output>.npz`` arrays and ``<output>.json``
-events) and exits.
-
-A partition phase cuts the link ``partition_at`` s of simulated time into the motion,
-heals it ``partition`` s of wall time later (the controller's clock stops with the link),
-and records ``after_heal`` s of the loop holding the pose it resumed at.
-"""
+"""The operator's tool on the controller's host of a two-host run (bench/network.py)."""
 
 from __future__ import annotations
 
@@ -74,6 +61,18 @@ def apply_condition(lab: dict[str, Any], phase: dict[str, Any], stretch: float =
 
 
 def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
+    """Runs inside the controller's network namespace, so everything it reads from the
+    robot's host (the bridge's ``/diagnostics``) comes through the link, like the
+    controller's ``joint_states``, while ``~/controller_state`` and ``~/status`` are local.
+    For each phase of the plan it sets the link's condition (delay line, nftables loss or
+    partition), sends the same motion (out and back, two rest-to-rest quintics), records
+    until the motion is over, and at the end writes what it saw (``<output>.npz`` arrays and
+    ``<output>.json`` events) and exits.
+
+    A partition phase cuts the link ``partition_at`` s of simulated time into the motion,
+    heals it ``partition`` s of wall time later (the controller's clock stops with the
+    link), and records ``after_heal`` s of the loop holding the pose it resumed at.
+    """
     lab = plan["netlab"]
     motion = plan["motion"]
     probe = Probe(int(plan["domain"]), list(plan["joints"]))

@@ -1,16 +1,4 @@
-"""Node latency: joint state in -> command out, controller vs. the echo nodes.
-
-One measuring process publishes a JointState and waits for the answer on
-``effort_controller/commands``: the round trip [µs] is one sample. The probe itself is
-lean (jointctl_ros.ros.wait_loop: one wait set per answer topic, CDR bytes both ways), so
-that its own executor does not hide the nodes' differences. Every node runs in its own
-process and namespace (``/ctl_<subject>``, ``/echo``, ``/lean_echo``) in one private
-domain; candidates alternate in rounds (a burst of pings each, the order rotating), so
-every candidate sees the same machine load. The echo nodes answer every subject's state
-with the subject's number of zeros, so each subject has its own echo baselines: the
-executor echo (rclpy's SingleThreadedExecutor) and the lean echo (the product's loop
-without the control), the floor.
-"""
+"""Node latency: joint state in -> command out, controller vs. the echo nodes."""
 
 from __future__ import annotations
 
@@ -111,6 +99,17 @@ def measure(
     variants: bool = False,
 ) -> dict[str, Any]:
     """Round-trip summaries [µs] per candidate and the controller/echo ratios per subject.
+
+    One measuring process publishes a JointState and waits for the answer on
+    ``effort_controller/commands``: the round trip [µs] is one sample. The probe itself is
+    lean (jointctl_ros.ros.wait_loop: one wait set per answer topic, CDR bytes both ways),
+    so that its own executor does not hide the nodes' differences. Every node runs in its
+    own process and namespace (``/ctl_<subject>``, ``/echo``, ``/lean_echo``) in one private
+    domain; candidates alternate in rounds (a burst of pings each, the order rotating), so
+    every candidate sees the same machine load. The echo nodes answer every subject's state
+    with the subject's number of zeros, so each subject has its own echo baselines: the
+    executor echo (rclpy's SingleThreadedExecutor) and the lean echo (the product's loop
+    without the control), the floor.
 
     Every controller runs the inverse-dynamics law with the shipped configs'
     ``state_decimation``. With ``variants`` the first subject is also measured as the extra

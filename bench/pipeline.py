@@ -1,11 +1,4 @@
-"""Where the controller's cycle spends its time, stage by stage, in process.
-
-The stages of ``JointSpaceController.handle_state`` are timed on the real objects (the
-codec, Controller and its parts, the controller-state message), interleaved in rounds
-like every benchmark here; beside them, what the typed rclpy path costs for the same
-messages (deserialize + convert, assign + serialize). What it cannot see is the wait and
-the DDS write; the node-latency benchmark measures those against the echo nodes.
-"""
+"""Where the controller's cycle spends its time, stage by stage, in process."""
 
 from __future__ import annotations
 
@@ -41,7 +34,14 @@ def _batch(fn: Callable[[], Any], calls: int) -> Callable[[], float]:
 
 
 def measure(robot: str, rounds: int, calls: int = 50) -> dict[str, Any]:
-    """Per-call cost [µs] of each stage for the shipped config of ``robot``."""
+    """Per-call cost [µs] of each stage for the shipped config of ``robot``.
+
+    The stages of ``JointSpaceController.handle_state`` are timed on the real objects (the
+    codec, Controller and its parts, the controller-state message), interleaved in rounds
+    like every benchmark here; beside them, what the typed rclpy path costs for the same
+    messages (deserialize + convert, assign + serialize). What it cannot see is the wait and
+    the DDS write; the node-latency benchmark measures those against the echo nodes.
+    """
     from bench.ros_io import config_params
 
     config, model = load(config_params(robot, "joint_space_controller"))

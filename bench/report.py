@@ -1,8 +1,4 @@
-"""The targets of the brief checked against a run, and docs/performance.md written from it.
-
-The generated part of the Markdown ends at :data:`NOTES_MARKER`; everything after that
-line in an existing file (what was tried, by hand) is kept when the file is rewritten.
-"""
+"""The targets of the brief checked against a run, and docs/performance.md written from it."""
 
 from __future__ import annotations
 
@@ -504,6 +500,10 @@ def render(r: dict[str, Any]) -> str:
 
 
 def write(r: dict[str, Any], path: Path) -> None:
+    """The generated part of the Markdown ends at :data:`NOTES_MARKER`; everything after
+    that line in an existing file (what was tried, by hand) is kept when the file is
+    rewritten.
+    """
     notes = ""
     if path.exists():
         text = path.read_text()

@@ -1,10 +1,4 @@
-"""ROS plumbing shared by the node benchmarks: child processes and the measuring node.
-
-Every child runs in its own process group (jointctl_ros.tools.processes.NodeProcess) and is
-stopped when the ``with Fleet(...)`` block ends, also on an error. The measuring node
-lives in its own rclpy Context and is spun by the measuring loop itself (no background
-thread): a sample's clock starts and stops in the same thread that spins.
-"""
+"""ROS plumbing shared by the node benchmarks: child processes and the measuring node."""
 
 from __future__ import annotations
 
@@ -24,6 +18,11 @@ from rclpy.node import Node
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from jointctl_ros.ros.discovery import keep_dds_local
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+
+# Every child runs in its own process group (jointctl_ros.tools.processes.NodeProcess) and
+# is stopped when the ``with Fleet(...)`` block ends, also on an error. The measuring node
+# lives in its own rclpy Context and is spun by the measuring loop itself (no background
+# thread): a sample's clock starts and stops in the same thread that spins.
 
 # DDS stays on this machine, in the probe (this process) as in every child.
 keep_dds_local()

@@ -1,11 +1,4 @@
-"""Run every benchmark, write bench/results.json and docs/performance.md.
-
-    python -m bench.run_all                      # full run (~5 min), `make bench`
-    python -m bench.run_all --smoke --output x.json   # seconds; no docs written
-
-All children run in one private ROS domain (``--domain``, default $ROS_DOMAIN_ID or 97),
-each benchmark in its own namespaces, loopback-only discovery.
-"""
+"""Run every benchmark, write bench/results.json and docs/performance.md."""
 
 from __future__ import annotations
 
@@ -205,6 +198,14 @@ def run(plan: Plan, domain: int) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the benchmarks from the command line:
+
+        python -m bench.run_all                      # full run (~5 min), `make bench`
+        python -m bench.run_all --smoke --output x.json   # seconds; no docs written
+
+    All children run in one private ROS domain (``--domain``, default $ROS_DOMAIN_ID or 97),
+    each benchmark in its own namespaces, loopback-only discovery.
+    """
     parser = argparse.ArgumentParser(description="Run the benchmarks (docs/performance.md).")
     parser.add_argument("--smoke", action="store_true", help="seconds-long version, for CI")
     parser.add_argument("--output", help="results JSON (default: bench/results.json)")

@@ -1,14 +1,4 @@
-"""Soak: bridge + controller at 1 kHz for minutes; memory growth and missed steps.
-
-``--mode lockstep`` (the default, as in the reliability requirement) or ``realtime``.
-Resident memory (VmRSS from /proc/<pid>/status) of each node is sampled after a warm-up
-and then every ``--every`` seconds; the bridge's counters (/diagnostics) give the
-lockstep misses (lockstep) or the steps without a fresh command (realtime), the
-stepping overruns and the watchdog steps. Target: growth < 5 MB per node over 10 min.
-
-    make soak                      # 10 minutes, lockstep
-    python -m bench.soak --minutes 2 --mode realtime --output soak.json
-"""
+"""Soak: bridge + controller at 1 kHz for minutes; memory growth and missed steps."""
 
 from __future__ import annotations
 
@@ -38,6 +28,15 @@ def rss_mb(pid: int) -> float:
 def soak(
     domain: int, minutes: float, every: float, mode: str = "lockstep", warmup: float = 5.0
 ) -> dict[str, Any]:
+    """``--mode lockstep`` (the default, as in the reliability requirement) or ``realtime``.
+    Resident memory (VmRSS from /proc/<pid>/status) of each node is sampled after a warm-up
+    and then every ``--every`` seconds; the bridge's counters (/diagnostics) give the
+    lockstep misses (lockstep) or the steps without a fresh command (realtime), the stepping
+    overruns and the watchdog steps. Target: growth < 5 MB per node over 10 min.
+
+        make soak                      # 10 minutes, lockstep
+        python -m bench.soak --minutes 2 --mode realtime --output soak.json
+    """
     ns = "/soak"
     with Fleet(domain) as fleet, probe(domain, "soak_probe") as pr:
         watch = BridgeWatch(pr, [ns])

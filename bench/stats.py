@@ -1,9 +1,4 @@
-"""Summaries of timing samples and the A/B rounds every benchmark here uses.
-
-The machine is shared and noisy, so a candidate is never compared with a baseline measured
-at another time: each round measures every candidate once, in an order that rotates from
-round to round, and ratios are taken round by round.
-"""
+"""Summaries of timing samples and the A/B rounds every benchmark here uses."""
 
 from __future__ import annotations
 
@@ -41,6 +36,10 @@ def ratio(candidate: Mapping[str, float], baseline: Mapping[str, float]) -> dict
 
 def interleaved(candidates: Mapping[str, Callable[[], T]], rounds: int) -> dict[str, list[T]]:
     """Call each candidate once per round, rotating the order; collect what each returns.
+
+    The machine is shared and noisy, so a candidate is never compared with a baseline
+    measured at another time: each round measures every candidate once, in an order that
+    rotates from round to round, and ratios are taken round by round.
 
     Each callable runs one measurement (e.g. a timed batch) and returns its value.
     """

@@ -1,8 +1,4 @@
-"""The robots the benchmarks run on, from 6 to 30 degrees of freedom.
-
-A subject names a URDF (file or generated text), the controlled joints and the locked
-ones; it builds the in-process :class:`RobotModel` and the controller's parameters.
-"""
+"""The robots the benchmarks run on, from 6 to 30 degrees of freedom."""
 
 from __future__ import annotations
 
@@ -24,7 +20,11 @@ _PANDA = robots.default_joints("panda")
 
 @dataclass(frozen=True)
 class Subject:
-    """One robot configuration under test."""
+    """One robot configuration under test.
+
+    A subject names a URDF (file or generated text), the controlled joints and the locked
+    ones; it builds the in-process :class:`RobotModel` and the controller's parameters.
+    """
 
     name: str
     joints: tuple[str, ...]

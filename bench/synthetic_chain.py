@@ -1,9 +1,4 @@
-"""URDF text of an n-link serial chain of revolute joints, for cost-vs-DoF scaling.
-
-Axes cycle z, y, x so that the dynamics are fully coupled (no joint is trivially
-decoupled); every link is a 0.1 m, 1 kg rod with a diagonal inertia. Joint names are
-``joint_1`` ... ``joint_n``.
-"""
+"""URDF text of an n-link serial chain of revolute joints, for cost-vs-DoF scaling."""
 
 from __future__ import annotations
 
@@ -15,7 +10,12 @@ def joint_names(n: int) -> list[str]:
 
 
 def chain_urdf(n: int, name: str = "chain") -> str:
-    """URDF of an ``n``-joint revolute chain (n ≥ 1) as a string."""
+    """URDF of an ``n``-joint revolute chain (n ≥ 1) as a string.
+
+    Axes cycle z, y, x so that the dynamics are fully coupled (no joint is trivially
+    decoupled); every link is a 0.1 m, 1 kg rod with a diagonal inertia. Joint names are
+    ``joint_1`` ... ``joint_n``.
+    """
     if n < 1:
         raise ValueError(f"a chain needs at least one joint, got n={n}")
     length, mass = 0.1, 1.0

@@ -1,14 +1,4 @@
-"""What a sleep costs the next cycle: the controller's stages timed right after a wake-up.
-
-A node's loop thread sleeps in ``rcl_wait`` between two states. On a virtual machine an
-idle vCPU is handed back to the host, and the code that runs after the wake-up finds its
-caches cold: the same Python costs several times what it costs in a back-to-back loop.
-Here the stages of a cycle (decode the state, ``Controller.update``, encode the command)
-and the lean echo's own work (the general decoder, the command encoder) are timed once
-per wake-up after sleeping a given time, the gaps interleaved in rounds. What it shows:
-how much of a node's answer time is the machine's wake-up cost, proportional to the
-Python a cycle runs, rather than the arithmetic.
-"""
+"""What a sleep costs the next cycle: the controller's stages timed right after a wake-up."""
 
 from __future__ import annotations
 
@@ -94,7 +84,17 @@ def _after_sleep(fn: Callable[[], Any], gap_s: float, calls: int) -> Callable[[]
 def measure(
     robot: str, rounds: int, calls: int = 50, gaps_us: Sequence[int] = GAPS_US
 ) -> dict[str, Any]:
-    """Per-call cost [µs] of each stage after each sleep, and its ratio to back to back."""
+    """Per-call cost [µs] of each stage after each sleep, and its ratio to back to back.
+
+    A node's loop thread sleeps in ``rcl_wait`` between two states. On a virtual machine an
+    idle vCPU is handed back to the host, and the code that runs after the wake-up finds its
+    caches cold: the same Python costs several times what it costs in a back-to-back loop.
+    Here the stages of a cycle (decode the state, ``Controller.update``, encode the command)
+    and the lean echo's own work (the general decoder, the command encoder) are timed once
+    per wake-up after sleeping a given time, the gaps interleaved in rounds. What it shows:
+    how much of a node's answer time is the machine's wake-up cost, proportional to the
+    Python a cycle runs, rather than the arithmetic.
+    """
     stages = _stages(robot)
     candidates = {
         f"{name}|{gap}": _after_sleep(fn, gap * 1e-6, calls)

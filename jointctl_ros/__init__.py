@@ -1,8 +1,4 @@
-"""jointctl_ros: model-based joint-space torque control for ROS 2 arms.
-
-The core (``model``, ``laws``, ``gains``, ``trajectory``, ``safety``) imports neither rclpy
-nor pybullet; the nodes are thin shells on top of it.
-"""
+"""jointctl_ros: model-based joint-space torque control for ROS 2 arms."""
 
 # The one place the version is written: setup.py reads it from here, package.xml and
 # CHANGELOG.rst's top entry repeat it (test/unit/test_release_metadata.py checks that).

@@ -1,12 +1,11 @@
-"""PyBullet bridge for jointctl_ros: a simulated arm behind a ros2_control-like contract.
-
-``sim_bridge.simulator`` is plain Python (no ROS); ``sim_bridge.node`` is the rclpy node.
-``Simulator`` is imported lazily so that ``sim_bridge.config`` works without pybullet.
-"""
+"""PyBullet bridge for jointctl_ros: a simulated arm behind a ros2_control-like contract."""
 
 from __future__ import annotations
 
 from typing import Any
+
+# ``sim_bridge.simulator`` is plain Python (no ROS); ``sim_bridge.node`` is the rclpy node.
+# ``Simulator`` is imported lazily so that ``sim_bridge.config`` works without pybullet.
 
 __all__ = ["Simulator", "SimulatorError"]
 

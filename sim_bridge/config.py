@@ -1,11 +1,4 @@
-"""The bridge's parameters: one table of names/defaults/descriptions, one frozen config.
-
-:data:`PARAMETERS` is what the node declares; :meth:`BridgeConfig.from_params` turns a dict
-of parameter values (from ROS or from plain Python) into a validated, frozen
-:class:`BridgeConfig`. Every refusal is a :class:`~jointctl_ros.core.exceptions.ConfigError`
-naming the parameter, the value and the rule. No ROS and no pybullet in here: the URDF
-is read and its joints checked with the standard library.
-"""
+"""The bridge's parameters: the declaration table and the frozen, validated config."""
 
 from __future__ import annotations
 
@@ -172,7 +165,12 @@ PARAMETERS: dict[str, ParamSpec] = {
 
 @dataclass(frozen=True)
 class BridgeConfig:
-    """Validated bridge configuration (build it with :meth:`from_params`)."""
+    """Validated bridge configuration (build it with :meth:`from_params`).
+
+    Every refusal is a :class:`~jointctl_ros.core.exceptions.ConfigError` naming the
+    parameter, the value and the rule. No ROS and no pybullet in here: the URDF is read and
+    its joints checked with the standard library.
+    """
 
     urdf_text: str
     urdf_source: str  # file path, or "robot_description"

@@ -1,19 +1,4 @@
-"""ROS 2 node ``sim_bridge``: the simulated arm behind a ros2_control-like topic contract.
-
-Thin by design: it declares the parameters, validates them into a
-:class:`~sim_bridge.config.BridgeConfig`, converts messages and calls
-:class:`~sim_bridge.simulator.Simulator`; when to step, and with what, is
-:class:`~sim_bridge.stepping.Stepping`. See docs/bridge.md for the contract.
-
-Threads: the per-step traffic runs in a stepping thread of its own that waits on one
-rcl wait set holding only the command subscription
-(:class:`~jointctl_ros.ros.wait_loop.WaitLoop`) and publishes states and ``/clock`` as CDR
-bytes. Lockstep: publish the state, wait for its answer (or the lockstep timeout), step.
-Real time: absolute deadlines on the monotonic clock; commands are taken as they arrive,
-the newest one is applied at each deadline. The executor thread serves ``~/reset``,
-``~/pause``, ``~/apply_wrench`` and diagnostics; it shares the simulator and the stepping
-state with the stepping thread under one lock, so its changes land between two steps.
-"""
+"""ROS 2 node ``sim_bridge``: the simulated arm behind a ros2_control-like topic contract."""
 
 from __future__ import annotations
 
@@ -53,7 +38,23 @@ RESYNC = 0.05  # [s] real time: this far behind (machine stalled), resync instea
 
 
 class SimBridge(Node):
-    """The bridge node. Raises ConfigError / SimulatorError from the constructor."""
+    """The bridge node. Raises ConfigError / SimulatorError from the constructor.
+
+    Thin by design: it declares the parameters, validates them into a
+    :class:`~sim_bridge.config.BridgeConfig`, converts messages and calls
+    :class:`~sim_bridge.simulator.Simulator`; when to step, and with what, is
+    :class:`~sim_bridge.stepping.Stepping`. See docs/bridge.md for the contract.
+
+    Threads: the per-step traffic runs in a stepping thread of its own that waits on one rcl
+    wait set holding only the command subscription
+    (:class:`~jointctl_ros.ros.wait_loop.WaitLoop`) and publishes states and ``/clock`` as
+    CDR bytes. Lockstep: publish the state, wait for its answer (or the lockstep timeout),
+    step. Real time: absolute deadlines on the monotonic clock; commands are taken as they
+    arrive, the newest one is applied at each deadline. The executor thread serves
+    ``~/reset``, ``~/pause``, ``~/apply_wrench`` and diagnostics; it shares the simulator
+    and the stepping state with the stepping thread under one lock, so its changes land
+    between two steps.
+    """
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)

@@ -1,40 +1,4 @@
-"""PyBullet wrapper: a fixed-base arm driven by joint torques. No ROS in here.
-
-One private physics client per :class:`Simulator` (``DIRECT`` by default, ``GUI`` on
-request); every pybullet call names that client. Joints are addressed by NAME: pybullet's
-joint indices also count fixed joints.
-
-What the wrapper does about pybullet's defaults (each would otherwise make the simulated
-arm differ from the URDF the controller models):
-
-* loads with ``URDF_USE_INERTIA_FROM_FILE`` and a fixed base;
-* movable joints that are not controlled are rewritten into ``fixed`` joints at their
-  locked position before loading (an exact weld, like pinocchio's reduced model);
-* removes the hidden link/joint damping (``changeDynamics``) and the default velocity
-  motors (which would otherwise hold every joint);
-* applies the torque with ``TORQUE_CONTROL`` before every ``stepSimulation`` (it does not
-  persist) and remembers it, because pybullet reports 0 applied torque in torque mode.
-
-Deliberate model mismatches (the controller does not know them):
-
-* ``joint_friction`` f [Nm]: Coulomb friction by pybullet's velocity-motor trick, a
-  velocity motor with target 0 and maximum force f. It is solved implicitly by the
-  constraint solver, so it is stable for every link inertia and gives true stiction
-  (an explicit −f·tanh(q̇/ε) at 1 kHz chatters on light wrist links).
-* ``joint_damping`` d [Nm·s/rad]: viscous −d·q̇ added to the motor torque, evaluated
-  with the velocity at the start of the step and divided by (1 + d·Δt/B_ii(q)) so that a
-  large d on a light link cannot make the explicit step unstable (see damping_torque).
-* ``payload_mass`` / ``payload_offset``: an extra link with that mass (tiny inertia) on a
-  fixed joint at ``payload_offset`` in the frame of the last link of the controlled chain
-  (the child link of the deepest controlled joint), written into the URDF before loading.
-
-The published/returned "applied torque" is the motor torque (the clamped command), not
-including friction or damping.
-
-With ``gui=True`` the window opens as :class:`~sim_bridge.window.WindowOptions` asks: by
-default the camera framed on the robot as drawn, pybullet's side panels and camera
-previews hidden, and the title set through X11 (pybullet has no option for it).
-"""
+"""PyBullet wrapper: a fixed-base arm driven by joint torques. No ROS in here."""
 
 from __future__ import annotations
 
@@ -101,6 +65,43 @@ def _per_joint(name: str, value: Any, n: int, default: float = 0.0) -> np.ndarra
 
 class Simulator:
     """A torque-controlled fixed-base arm in its own pybullet physics client.
+
+    One private physics client per :class:`Simulator` (``DIRECT`` by default, ``GUI`` on
+    request); every pybullet call names that client. Joints are addressed by NAME:
+    pybullet's joint indices also count fixed joints.
+
+    What the wrapper does about pybullet's defaults (each would otherwise make the simulated
+    arm differ from the URDF the controller models):
+
+    * loads with ``URDF_USE_INERTIA_FROM_FILE`` and a fixed base;
+    * movable joints that are not controlled are rewritten into ``fixed`` joints at their
+      locked position before loading (an exact weld, like pinocchio's reduced model);
+    * removes the hidden link/joint damping (``changeDynamics``) and the default velocity
+      motors (which would otherwise hold every joint);
+    * applies the torque with ``TORQUE_CONTROL`` before every ``stepSimulation`` (it does
+      not persist) and remembers it, because pybullet reports 0 applied torque in torque
+      mode.
+
+    Deliberate model mismatches (the controller does not know them):
+
+    * ``joint_friction`` f [Nm]: Coulomb friction by pybullet's velocity-motor trick, a
+      velocity motor with target 0 and maximum force f. It is solved implicitly by the
+      constraint solver, so it is stable for every link inertia and gives true stiction (an
+      explicit −f·tanh(q̇/ε) at 1 kHz chatters on light wrist links).
+    * ``joint_damping`` d [Nm·s/rad]: viscous −d·q̇ added to the motor torque, evaluated
+      with the velocity at the start of the step and divided by (1 + d·Δt/B_ii(q)) so that a
+      large d on a light link cannot make the explicit step unstable (see damping_torque).
+    * ``payload_mass`` / ``payload_offset``: an extra link with that mass (tiny inertia) on
+      a fixed joint at ``payload_offset`` in the frame of the last link of the controlled
+      chain (the child link of the deepest controlled joint), written into the URDF before
+      loading.
+
+    The published/returned "applied torque" is the motor torque (the clamped command), not
+    including friction or damping.
+
+    With ``gui=True`` the window opens as :class:`~sim_bridge.window.WindowOptions` asks: by
+    default the camera framed on the robot as drawn, pybullet's side panels and camera
+    previews hidden, and the title set through X11 (pybullet has no option for it).
 
     Args:
         urdf: path to a ``.urdf`` file or the URDF XML text.

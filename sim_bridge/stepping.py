@@ -1,14 +1,4 @@
-"""When the bridge steps, and with what: the lockstep and watchdog state machine, ROS-free.
-
-:class:`Stepping` holds the command the arm is under, whether it is fresh, the tag of the
-state a lockstep answer must name, a paused lockstep answer waiting to be used, and the
-watchdog. The node feeds it commands and clock ticks and does what it returns (step,
-publish, log); it never steps or publishes itself, so it is tested in process
-(test/unit/test_stepping.py) like :class:`jointctl_ros.core.controller.Controller`.
-
-Times: ``now`` is the monotonic wall clock [s] (the watchdog); ``sim_time`` is the
-simulated time [s] of the last published state.
-"""
+"""When the bridge steps, and with what: the lockstep and watchdog state machine, ROS-free."""
 
 from __future__ import annotations
 
@@ -51,6 +41,15 @@ class Counters:
 @dataclass
 class Stepping:
     """The bridge's stepping state.
+
+    :class:`Stepping` holds the command the arm is under, whether it is fresh, the tag of
+    the state a lockstep answer must name, a paused lockstep answer waiting to be used, and
+    the watchdog. The node feeds it commands and clock ticks and does what it returns (step,
+    publish, log); it never steps or publishes itself, so it is tested in process
+    (test/unit/test_stepping.py) like :class:`jointctl_ros.core.controller.Controller`.
+
+    Times: ``now`` is the monotonic wall clock [s] (the watchdog); ``sim_time`` is the
+    simulated time [s] of the last published state.
 
     Args:
         n: joints per command.

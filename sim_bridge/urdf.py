@@ -1,15 +1,4 @@
-"""URDF text handling for the simulator, with the standard library only (no pybullet).
-
-The simulator never loads the user's URDF unchanged. It loads a rewritten copy in which
-
-* every movable joint that is not controlled becomes a ``fixed`` joint at its locked
-  position (exactly what pinocchio's reduced model does: the link is rigidly welded, so
-  no stiffness or drift is involved);
-* an optional point-ish payload is an extra link on a fixed joint (a deliberate model
-  mismatch the controller does not know about);
-* relative and ``package://`` mesh file names are made absolute, so the copy can live in a
-  temporary folder.
-"""
+"""URDF text handling for the simulator, with the standard library only (no pybullet)."""
 
 from __future__ import annotations
 
@@ -22,6 +11,16 @@ from pathlib import Path
 import numpy as np
 
 from jointctl_ros.core.meshes import resolve_mesh
+
+# The simulator never loads the user's URDF unchanged. It loads a rewritten copy in which
+#
+# * every movable joint that is not controlled becomes a ``fixed`` joint at its locked
+#   position (exactly what pinocchio's reduced model does: the link is rigidly welded, so no
+#   stiffness or drift is involved);
+# * an optional point-ish payload is an extra link on a fixed joint (a deliberate model
+#   mismatch the controller does not know about);
+# * relative and ``package://`` mesh file names are made absolute, so the copy can live in a
+#   temporary folder.
 
 MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
 PAYLOAD_LINK = "sim_bridge_payload"

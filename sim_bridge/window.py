@@ -1,9 +1,4 @@
-"""The PyBullet window as a user sees it: camera framing and the window title.
-
-No pybullet in here: :func:`frame_distance` is plain geometry on what the simulator reads
-from its debug-visualizer camera, and :func:`set_window_title` talks to the X server
-through libX11 (pybullet 3.2.7 has no option for the title of its window).
-"""
+"""The PyBullet window as a user sees it: camera framing and the window title."""
 
 from __future__ import annotations
 
@@ -15,6 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
+# No pybullet in here: :func:`frame_distance` is plain geometry on what the simulator reads
+# from its debug-visualizer camera, and :func:`set_window_title` talks to the X server
+# through libX11 (pybullet 3.2.7 has no option for the title of its window).
 
 #: the start of the title pybullet gives its window ("Bullet Physics ExampleBrowser ...")
 PYBULLET_TITLE = b"Bullet Physics"

@@ -1,15 +1,5 @@
 """Shared test fixtures: an isolated ROS domain per test, loopback-only DDS, and one
-temporary folder per run for every node log.
-
-The run folder is made by the xdist controller (or the only process) before any worker
-starts, so workers inherit it through ``JOINTCTL_LOG_DIR``; pytest's ``tmp_path`` folders
-go under it too. Each test's nodes log into a folder of that test, removed as soon as
-the test has passed; a failing test's folder stays. At the end the run folder is removed
-when nothing of it is left to read (every test passed, or only passing tests wrote
-there), else kept with its path printed: the logs of the failing nodes are what to read
-then. Processes started by module- or session-scoped fixtures log at the top of the
-run folder and go with it.
-"""
+temporary folder per run for every node log."""
 
 from __future__ import annotations
 
@@ -23,6 +13,15 @@ import pytest
 
 from jointctl_ros.tools.processes import LOG_DIR_ENV
 from test.support.domains import claim_domain
+
+# The run folder is made by the xdist controller (or the only process) before any worker
+# starts, so workers inherit it through ``JOINTCTL_LOG_DIR``; pytest's ``tmp_path`` folders
+# go under it too. Each test's nodes log into a folder of that test, removed as soon as the
+# test has passed; a failing test's folder stays. At the end the run folder is removed when
+# nothing of it is left to read (every test passed, or only passing tests wrote there), else
+# kept with its path printed: the logs of the failing nodes are what to read then. Processes
+# started by module- or session-scoped fixtures log at the top of the run folder and go with
+# it.
 
 # DDS must never leave this machine, in any process the tests start.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

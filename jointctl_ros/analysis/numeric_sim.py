@@ -1,10 +1,4 @@
-"""Integrate the rigid-body model in closed loop with a law (no physics engine).
-
-Fourth-order Runge-Kutta with the law evaluated at every stage, so the continuous-time
-closed loop the seed's proofs speak of is reproduced up to the integration error. Used by
-the tests and the core demo; the PyBullet bridge is the discrete-time, engine-based
-counterpart.
-"""
+"""Integrate the rigid-body model in closed loop with a law (no physics engine)."""
 
 from __future__ import annotations
 
@@ -41,7 +35,13 @@ def simulate(
     dt: float = 1e-3,
     tau_ext: Callable[[float, np.ndarray], np.ndarray] | None = None,
 ) -> Trace:
-    """Integrate B q̈ + C q̇ + g = τ_law + τ_ext from (q0, dq0) for ``t_end`` seconds."""
+    """Integrate B q̈ + C q̇ + g = τ_law + τ_ext from (q0, dq0) for ``t_end`` seconds.
+
+    Fourth-order Runge-Kutta with the law evaluated at every stage, so the continuous-time
+    closed loop the seed's proofs speak of is reproduced up to the integration error. Used
+    by the tests and the core demo; the PyBullet bridge is the discrete-time, engine-based
+    counterpart.
+    """
     n = model.n
     steps = round(t_end / dt)
     q = np.array(q0, dtype=float)

@@ -1,11 +1,4 @@
-"""The controller's parameters: one declaration table, one frozen validated config.
-
-:data:`PARAMETERS` is what the node declares (name, kind, default, description) and what
-``controller --help`` prints; :func:`load` turns a plain dict of parameter values into a
-:class:`ControllerConfig` and the :class:`~jointctl_ros.core.model.RobotModel` it refers to.
-Every refusal is a :class:`~jointctl_ros.core.exceptions.ConfigError` naming the parameter,
-the value and the rule. No ROS in here.
-"""
+"""The controller's parameters: the declaration table and the frozen, validated config."""
 
 from __future__ import annotations
 
@@ -322,6 +315,9 @@ def _check_tightened(
 
 def load(params: Mapping[str, Any] | None = None) -> tuple[ControllerConfig, RobotModel]:
     """Validate parameter values (missing ones take their defaults); build the model too.
+
+    Every refusal is a :class:`~jointctl_ros.core.exceptions.ConfigError` naming the
+    parameter, the value and the rule.
 
     Raises:
         ConfigError: a value breaks its rule, the URDF is unusable or a joint is unknown.

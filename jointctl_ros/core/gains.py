@@ -1,8 +1,4 @@
-"""Gain vectors: validation, (ω, ζ) helpers and inertia-scaled PD gains.
-
-Gains are diagonal: one value per joint. A scalar is broadcast to every joint. Validated
-vectors are read-only so a running law cannot be changed behind its back.
-"""
+"""Gain vectors: validation, (ω, ζ) helpers and inertia-scaled PD gains."""
 
 from __future__ import annotations
 
@@ -25,6 +21,9 @@ def joint_vector(
     allow_inf: bool = False,
 ) -> np.ndarray:
     """Validate a per-joint gain and return it as a read-only array of shape (n,).
+
+    Gains are diagonal: one value per joint. A scalar is broadcast to every joint. Validated
+    vectors are read-only so a running law cannot be changed behind its back.
 
     Args:
         parameter: dotted name used in the error message, e.g. ``pd_gravity.kp``.

@@ -1,12 +1,5 @@
 """URDF mesh file names to files on disk (ROS-free: a caller in a ROS workspace passes
-the lookup of a package's share folder).
-
-A mesh is named ``/abs/path``, ``file:///abs/path``, ``package://<pkg>/<rest>`` or a path
-relative to the URDF; :func:`resolve_mesh` tries an installed package's share folder for
-``package://`` names (``package_share``, when given), then each search folder with the
-name as given and, for ``package://<pkg>/<rest>``, with ``<rest>`` alone (meshes shipped
-next to the URDF).
-"""
+the lookup of a package's share folder)."""
 
 from __future__ import annotations
 
@@ -19,7 +12,14 @@ def resolve_mesh(
     dirs: Sequence[Path],
     package_share: Callable[[str], Path | None] | None = None,
 ) -> str | None:
-    """An absolute path for a URDF mesh file name, or None when it is nowhere."""
+    """An absolute path for a URDF mesh file name, or None when it is nowhere.
+
+    A mesh is named ``/abs/path``, ``file:///abs/path``, ``package://<pkg>/<rest>`` or a
+    path relative to the URDF; :func:`resolve_mesh` tries an installed package's share
+    folder for ``package://`` names (``package_share``, when given), then each search folder
+    with the name as given and, for ``package://<pkg>/<rest>``, with ``<rest>`` alone
+    (meshes shipped next to the URDF).
+    """
     if name.startswith("file://"):
         name = name[len("file://") :]
     if name.startswith("/"):

@@ -1,9 +1,4 @@
-"""The robot model: B(q), C(q, q̇), g(q) and RNEA from a URDF, via pinocchio.
-
-Only the *controlled* joints are degrees of freedom; every other movable joint is locked
-at a given position (pinocchio's reduced model), the way a gripper is frozen while the
-arm is torque-controlled.
-"""
+"""The robot model: B(q), C(q, q̇), g(q) and RNEA from a URDF, via pinocchio."""
 
 from __future__ import annotations
 
@@ -61,6 +56,10 @@ def _load_full_model(urdf: str | Path) -> pin.Model:
 
 class RobotModel:
     """Rigid-body model of the controlled joints.
+
+    Only the *controlled* joints are degrees of freedom; every other movable joint is locked
+    at a given position (pinocchio's reduced model), the way a gripper is frozen while the
+    arm is torque-controlled.
 
     Build it with :meth:`from_urdf`. All dynamics methods take arrays of shape (n,) in the
     order of :attr:`joint_names` ([rad] or [m], [rad/s], [rad/s²]) and return fresh arrays

@@ -1,10 +1,9 @@
-"""Integer-nanosecond time, split into and joined from a stamp's ``sec`` / ``nanosec``.
-
-ROS-free, so the bridge's stepping state machine and the lockstep tag use it as the
-message glue does (jointctl_ros.ros.stamps builds Time/Duration messages on top).
-"""
+"""Integer-nanosecond time, split into and joined from a stamp's ``sec`` / ``nanosec``."""
 
 from __future__ import annotations
+
+# ROS-free, so the bridge's stepping state machine and the lockstep tag use it as the
+# message glue does (jointctl_ros.ros.stamps builds Time/Duration messages on top).
 
 NS_PER_S = 1_000_000_000
 

@@ -1,10 +1,4 @@
-"""Parameter tables and the coercion of parameter values to their kinds, for both nodes.
-
-A node's parameters are one table of :class:`ParamSpec`; :func:`typed` turns a value as
-rclpy or a YAML/Python caller gives it into the plain Python value of the parameter's
-kind, or raises :class:`~jointctl_ros.core.exceptions.ConfigError`. The rules of what a value
-*means* (ranges, lengths, finiteness) stay with each config. No ROS in here.
-"""
+"""Parameter tables and the coercion of parameter values to their kinds, for every node."""
 
 from __future__ import annotations
 
@@ -38,6 +32,11 @@ class ParamSpec:
 
 def typed(name: str, value: Any, kind: str) -> Any:
     """Coerce a ROS/Python parameter value to ``kind`` (ints count as floats).
+
+    A node's parameters are one table of :class:`ParamSpec`; :func:`typed` turns a value as
+    rclpy or a YAML/Python caller gives it into the plain Python value of the parameter's
+    kind, or raises :class:`~jointctl_ros.core.exceptions.ConfigError`. The rules of what a
+    value *means* (ranges, lengths, finiteness) stay with each config. No ROS in here.
 
     Returns a str, bool, int, float, or a new list of str / float.
     """

@@ -1,10 +1,4 @@
-"""The safety layer between a control law and the actuators.
-
-Every torque that leaves the controller goes through :class:`TorqueFilter`: non-finite
-entries are replaced by the last safe value, then the torque is clamped to the effort
-limits and its rate of change is limited. Nothing it returns is ever NaN or Inf.
-:class:`TrackingMonitor` latches a fault when the tracking error grows too large.
-"""
+"""The safety layer between a control law and the actuators: torque filter, fault monitor."""
 
 from __future__ import annotations
 
@@ -48,6 +42,10 @@ def check_finite(field: str, values: np.ndarray, joint_names: Sequence[str]) -> 
 
 class TorqueFilter:
     """Clamp, rate-limit and sanitise torque commands.
+
+    Every torque that leaves the controller goes through :class:`TorqueFilter`: non-finite
+    entries are replaced by the last safe value, then the torque is clamped to the effort
+    limits and its rate of change is limited. Nothing it returns is ever NaN or Inf.
 
     Args:
         effort_limit: |τ_i| ≤ effort_limit_i [Nm], shape (n,), finite and > 0.

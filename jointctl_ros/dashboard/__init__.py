@@ -1,4 +1,2 @@
 """The live web dashboard (executable ``dashboard``): the arm, its reference and errors in
-a browser, and controls that reach the nodes only through their topics, services and
-parameters. See docs/dashboard.md.
-"""
+a browser, driven only through the nodes' topics, services and parameters."""

@@ -1,20 +1,4 @@
-"""Who may use the dashboard's server: the Host, the Origin and the per-run token.
-
-viser serves the page and its WebSocket from one ``websockets`` server and checks no
-header. The check here runs in that server's ``process_request`` hook, before viser's
-own handler sees any request (HTTP or WebSocket upgrade):
-
-* ``Host`` must be one of the names the page is served under (loopback names with the
-  port, the configured ``host`` and ``allowed_hosts``): a foreign name is a DNS-rebinding
-  page that resolved its own name to this address.
-* ``Origin``, when the browser sends one, must be the page's own (``http://<Host>``): a
-  page of another site may open a WebSocket to 127.0.0.1, only the server can refuse it.
-* The path must start with ``/<token>``, a secret made per run: viser's client opens its
-  WebSocket at the page's URL without the query, so the token lives in the path, where
-  the page's own WebSocket carries it by itself.
-
-Refusals are plain-text 403 answers; the WebSocket is never opened. See docs/dashboard.md.
-"""
+"""Who may use the dashboard's server: the Host, the Origin and the per-run token."""
 
 from __future__ import annotations
 
@@ -106,7 +90,24 @@ def guard(
     current: Callable[[], Access | None], inner: Callable[..., Any] | None
 ) -> Callable[..., Any]:
     """A ``process_request`` hook: refuse, or hand viser the request without the token.
-    ``current()`` is the policy in force; None (the port not known yet) refuses all."""
+    ``current()`` is the policy in force; None (the port not known yet) refuses all.
+
+    viser serves the page and its WebSocket from one ``websockets`` server and checks no
+    header. The check here runs in that server's ``process_request`` hook, before viser's
+    own handler sees any request (HTTP or WebSocket upgrade):
+
+    * ``Host`` must be one of the names the page is served under (loopback names with the
+      port, the configured ``host`` and ``allowed_hosts``): a foreign name is a
+      DNS-rebinding page that resolved its own name to this address.
+    * ``Origin``, when the browser sends one, must be the page's own (``http://<Host>``): a
+      page of another site may open a WebSocket to 127.0.0.1, only the server can refuse it.
+    * The path must start with ``/<token>``, a secret made per run: viser's client opens its
+      WebSocket at the page's URL without the query, so the token lives in the path, where
+      the page's own WebSocket carries it by itself.
+
+    Refusals are plain-text 403 answers; the WebSocket is never opened. See
+    docs/dashboard.md.
+    """
 
     def process_request(connection: Any, request: Any) -> Any:
         access = current()

@@ -1,10 +1,4 @@
-"""Plot buffers, decimation, update throttling and gain-field parsing (no ROS, no viser).
-
-A browser chart needs a few hundred points, while ``~/controller_state`` brings up to
-1000 samples per simulated second: :class:`PlotBuffer` keeps the last ``window`` seconds
-in a preallocated ring and hands out a min/max-decimated copy, so a short spike (a push)
-survives the decimation instead of falling between two kept samples.
-"""
+"""Plot buffers, decimation, update throttling and gain-field parsing (no ROS, no viser)."""
 
 from __future__ import annotations
 
@@ -19,6 +13,11 @@ from jointctl_ros.core.safety import all_finite
 
 class PlotBuffer:
     """The last ``window`` seconds of ``n_series`` signals sampled at common times.
+
+    A browser chart needs a few hundred points, while ``~/controller_state`` brings up to
+    1000 samples per simulated second: :class:`PlotBuffer` keeps the last ``window`` seconds
+    in a preallocated ring and hands out a min/max-decimated copy, so a short spike (a push)
+    survives the decimation instead of falling between two kept samples.
 
     Args:
         n_series: number of signals (e.g. one per joint).

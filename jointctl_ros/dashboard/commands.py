@@ -1,10 +1,4 @@
-"""Bounds on everything the page asks of the robot, checked on the server (no ROS).
-
-The browser's widgets have ranges too, but a page can send any value for any widget
-(viser casts what arrives to the widget's type and nothing more), so the node checks
-each request here before it publishes or calls anything. A refusal is a
-:class:`CommandError` naming the field, the value and the rule; the page shows it.
-"""
+"""Bounds on everything the page asks of the robot, checked on the server (no ROS)."""
 
 from __future__ import annotations
 
@@ -26,7 +20,13 @@ class CommandError(ValueError):
 @dataclass(frozen=True)
 class CommandLimits:
     """What the page may ask for: the robot's joints, links and position limits [rad]
-    (±inf where the URDF gives none), and the node's duration and force bounds."""
+    (±inf where the URDF gives none), and the node's duration and force bounds.
+
+    The browser's widgets have ranges too, but a page can send any value for any widget
+    (viser casts what arrives to the widget's type and nothing more), so the node checks
+    each request here before it publishes or calls anything. A refusal is a
+    :class:`CommandError` naming the field, the value and the rule; the page shows it.
+    """
 
     joints: tuple[str, ...]
     lower: tuple[float, ...]

@@ -1,12 +1,4 @@
-"""Everything the dashboard reads from the robot side, checked in one place (no ROS).
-
-Each topic the node reads has one parse function here that turns a message into a
-typed, bounded value or raises :class:`InputError` naming the field and the rule; the
-node hands every message through :meth:`Intake.take`, which logs the first bad message
-of each topic (later ones are counted) and skips it, so nothing malformed, oversized or
-unexpected reaches the model or the page. Strings are clipped here
-(:func:`~jointctl_ros.dashboard.markup.clip`) and escaped where the page shows them.
-"""
+"""Everything the dashboard reads from the robot side, checked in one place (no ROS)."""
 
 from __future__ import annotations
 
@@ -180,6 +172,13 @@ def _kind(value: Any) -> str:
 
 class Intake:
     """The one way a message gets in: parsed, or logged (the first per topic) and skipped.
+
+    Each topic the node reads has one parse function here that turns a message into a typed,
+    bounded value or raises :class:`InputError` naming the field and the rule; the node
+    hands every message through :meth:`Intake.take`, which logs the first bad message of
+    each topic (later ones are counted) and skips it, so nothing malformed, oversized or
+    unexpected reaches the model or the page. Strings are clipped here
+    (:func:`~jointctl_ros.dashboard.markup.clip`) and escaped where the page shows them.
 
     Args:
         warn: where the first rejection of each topic is logged.

@@ -1,12 +1,4 @@
-"""Markdown for viser's markdown elements, with every value shown as plain text.
-
-viser renders markdown with raw HTML enabled, so a value such as ``<img onerror=...>``
-or ``**x**`` from a topic would be evaluated in every browser. The page builds its
-markdown only through :func:`md`: the template is the page's own text, each value is
-clipped and has every ASCII punctuation character backslash-escaped (CommonMark and MDX
-both read an escaped punctuation character as that character, never as syntax) and its
-line breaks and control characters turned into spaces.
-"""
+"""Markdown for viser's markdown elements, with every value shown as plain text."""
 
 from __future__ import annotations
 
@@ -35,7 +27,15 @@ def escape(value: object, limit: int = MAX_TEXT) -> str:
 
 def md(template: LiteralString, *values: object) -> str:
     """``template.format(*values)``, the template trusted, every value that is not a
-    number escaped (numbers keep their format specs: digits, signs and dots are text)."""
+    number escaped (numbers keep their format specs: digits, signs and dots are text).
+
+    viser renders markdown with raw HTML enabled, so a value such as ``<img onerror=...>``
+    or ``**x**`` from a topic would be evaluated in every browser. The page builds its
+    markdown only through :func:`md`: the template is the page's own text, each value is
+    clipped and has every ASCII punctuation character backslash-escaped (CommonMark and MDX
+    both read an escaped punctuation character as that character, never as syntax) and its
+    line breaks and control characters turned into spaces.
+    """
     return template.format(*(v if _number(v) else escape(v) for v in values))
 
 

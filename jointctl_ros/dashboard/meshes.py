@@ -1,11 +1,4 @@
-"""The URDF as a drawable robot: yourdfpy/trimesh with mesh paths resolved (no ROS calls).
-
-``robot_description`` carries only text, so a mesh named ``meshes/link_0.obj`` or
-``package://meshes/visual/link1.obj`` has to be found on disk: next to ``urdf_path`` if
-that is a file, in an installed ROS package's share folder for ``package://<pkg>/...``,
-then in the folders of the default robots and in pybullet_data (where the iiwa and Panda
-files live).
-"""
+"""The URDF as a drawable robot: yourdfpy/trimesh with mesh paths resolved (no ROS calls)."""
 
 from __future__ import annotations
 
@@ -19,7 +12,14 @@ from jointctl_ros.core.meshes import resolve_mesh
 
 
 def search_dirs(urdf_path: str = "") -> list[Path]:
-    """Folders to resolve relative mesh names in: ``urdf_path``'s, then the defaults'."""
+    """Folders to resolve relative mesh names in: ``urdf_path``'s, then the defaults'.
+
+    ``robot_description`` carries only text, so a mesh named ``meshes/link_0.obj`` or
+    ``package://meshes/visual/link1.obj`` has to be found on disk: next to ``urdf_path`` if
+    that is a file, in an installed ROS package's share folder for ``package://<pkg>/...``,
+    then in the folders of the default robots and in pybullet_data (where the iiwa and Panda
+    files live).
+    """
     dirs: list[Path] = []
     if urdf_path:
         try:

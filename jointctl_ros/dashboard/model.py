@@ -1,9 +1,4 @@
-"""What the page shows, gathered from the topics: a lock-protected model (no ROS).
-
-The node's callbacks write into it from the executor thread; the page reads a
-:class:`Snapshot` from its own update timer, so neither waits for the other for longer
-than one copy of a few small arrays.
-"""
+"""What the page shows, gathered from the topics: a lock-protected model (no ROS)."""
 
 from __future__ import annotations
 
@@ -39,6 +34,10 @@ class Snapshot:
 
 class DashboardModel:
     """Latest values and plot histories, shared between the ROS side and the page.
+
+    The node's callbacks write into it from the executor thread; the page reads a
+    :class:`Snapshot` from its own update timer, so neither waits for the other for longer
+    than one copy of a few small arrays.
 
     Args:
         window: plot history [s of the joint states' time].

@@ -1,13 +1,4 @@
-"""ROS 2 node ``dashboard``: the topics and services behind the web page.
-
-It reads ``~/controller_state``, ``~/status``, ``~/lyapunov``, ``/diagnostics`` and
-``robot_description`` into a :class:`~jointctl_ros.dashboard.model.DashboardModel` and
-turns the page's controls into trajectories, service calls and parameter changes, so it
-works the same against a real driver. The page itself is served by viser
-(:mod:`jointctl_ros.dashboard.page`). See docs/dashboard.md.
-
-    dashboard --ros-args -p port:=8080          # or: python -m jointctl_ros.dashboard.node
-"""
+"""ROS 2 node ``dashboard``: the topics and services behind the web page."""
 
 from __future__ import annotations
 
@@ -89,7 +80,16 @@ class Push:
 
 
 class Dashboard(Node):
-    """The dashboard node; serves the page from its constructor until destroyed."""
+    """The dashboard node; serves the page from its constructor until destroyed.
+
+    It reads ``~/controller_state``, ``~/status``, ``~/lyapunov``, ``/diagnostics`` and
+    ``robot_description`` into a :class:`~jointctl_ros.dashboard.model.DashboardModel` and
+    turns the page's controls into trajectories, service calls and parameter changes, so it
+    works the same against a real driver. The page itself is served by viser
+    (:mod:`jointctl_ros.dashboard.page`). See docs/dashboard.md.
+
+        dashboard --ros-args -p port:=8080          # or: python -m jointctl_ros.dashboard.node
+    """
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)

@@ -1,17 +1,4 @@
-"""The dashboard's page on a viser server: the 3D arm, the plots and the controls.
-
-No ROS in here: the page reads :class:`~jointctl_ros.dashboard.model.Snapshot` s and
-calls an :class:`Actions` object (the node) for everything that reaches the robot, and
-the node reports back through :meth:`DashboardPage.report` /
-:meth:`DashboardPage.report_gains`. Every browser connected to the server sees the same
-page; viser sends each newcomer the current state, so a browser that comes or goes
-changes nothing here.
-
-Every value from the robot side reaches the page's markdown through
-:func:`~jointctl_ros.dashboard.markup.md` (escaped, clipped); every request the page
-makes is checked by the node (:mod:`~jointctl_ros.dashboard.commands`), whatever the
-browser sends.
-"""
+"""The dashboard's page on a viser server: the 3D arm, the plots and the controls."""
 
 from __future__ import annotations
 
@@ -147,6 +134,18 @@ def _uplot_series(joints: Sequence[str]) -> tuple[dict[str, Any], ...]:
 
 class DashboardPage:
     """Builds the page on ``server`` and keeps it up to date.
+
+    No ROS in here: the page reads :class:`~jointctl_ros.dashboard.model.Snapshot` s and
+    calls an :class:`Actions` object (the node) for everything that reaches the robot, and
+    the node reports back through :meth:`DashboardPage.report` /
+    :meth:`DashboardPage.report_gains`. Every browser connected to the server sees the same
+    page; viser sends each newcomer the current state, so a browser that comes or goes
+    changes nothing here.
+
+    Every value from the robot side reaches the page's markdown through
+    :func:`~jointctl_ros.dashboard.markup.md` (escaped, clipped); every request the page
+    makes is checked by the node (:mod:`~jointctl_ros.dashboard.commands`), whatever the
+    browser sends.
 
     Args:
         server: a running ``viser.ViserServer``.

@@ -1,11 +1,4 @@
-"""``jointctl-experiment SCENARIO [options]``: run experiments through the real topics.
-
-Each scenario starts the PyBullet bridge and the controller in lockstep mode in a private
-ROS domain (loopback discovery), drives them through their topics and services, and
-writes a metrics table (Markdown + CSV) and PNG plots into ``--output``.
-
-Exit codes: 0 all claims reproduced, 1 a run failed, 2 bad options, 3 a claim failed.
-"""
+"""``jointctl-experiment SCENARIO [options]``: run experiments through the real topics."""
 
 from __future__ import annotations
 
@@ -77,6 +70,12 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Each scenario starts the PyBullet bridge and the controller in lockstep mode in a
+    private ROS domain (loopback discovery), drives them through their topics and services,
+    and writes a metrics table (Markdown + CSV) and PNG plots into ``--output``.
+
+    Exit codes: 0 all claims reproduced, 1 a run failed, 2 bad options, 3 a claim failed.
+    """
     from jointctl_ros.experiments import report
     from jointctl_ros.experiments.scenarios import SCENARIOS
     from jointctl_ros.experiments.session import ExperimentError

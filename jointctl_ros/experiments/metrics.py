@@ -1,9 +1,4 @@
-"""Response metrics computed from recorded arrays: pure functions, no ROS.
-
-Conventions: ``t`` has shape (m,) [s]; an error signal ``e`` has shape (m,) for one joint
-or (m, n) for n joints (one column per joint). Multi-joint functions return one value per
-joint, shape (n,). Errors are e = q_d − q [rad].
-"""
+"""Response metrics computed from recorded arrays: pure functions, no ROS."""
 
 from __future__ import annotations
 
@@ -11,6 +6,10 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+
+# Conventions: ``t`` has shape (m,) [s]; an error signal ``e`` has shape (m,) for one joint
+# or (m, n) for n joints (one column per joint). Multi-joint functions return one value per
+# joint, shape (n,). Errors are e = q_d − q [rad].
 
 
 def _columns(e: npt.ArrayLike) -> np.ndarray:

@@ -1,9 +1,4 @@
-"""Trajectories the scenarios send, as the core's plain JointTrajectory (no ROS here).
-
-Times are absolute simulated seconds on the bridge's clock: every trajectory starts at a
-chosen future instant rather than "now", so the arrival time of the message does not
-matter and a run is repeatable to the sample.
-"""
+"""Trajectories the scenarios send, as the core's plain JointTrajectory (no ROS here)."""
 
 from __future__ import annotations
 
@@ -14,6 +9,10 @@ import numpy as np
 import numpy.typing as npt
 
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
+
+# Times are absolute simulated seconds on the bridge's clock: every trajectory starts at a
+# chosen future instant rather than "now", so the arrival time of the message does not
+# matter and a run is repeatable to the sample.
 
 
 def on_grid(t: float, dt: float) -> float:

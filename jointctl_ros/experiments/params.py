@@ -1,11 +1,4 @@
-"""Parameters of the two nodes an experiment starts, from a config file plus overrides.
-
-The robot's YAML (``config/iiwa.yaml``, ``config/panda.yaml`` or ``--config PATH``) holds
-a ``sim_bridge:`` and a ``joint_space_controller:`` section; an experiment takes both,
-forces what determinism and clean measurements need (lockstep, no rate limit, no
-tracking-fault trip, one controller_state per command) and writes one merged params
-file per session.
-"""
+"""Parameters of the two nodes an experiment starts, from a config file plus overrides."""
 
 from __future__ import annotations
 
@@ -59,7 +52,14 @@ def config_candidates(robot: str) -> list[Path]:
 
 @dataclass(frozen=True)
 class NodeParams:
-    """Parameters of the bridge and of the controller, as plain dicts."""
+    """Parameters of the bridge and of the controller, as plain dicts.
+
+    The robot's YAML (``config/iiwa.yaml``, ``config/panda.yaml`` or ``--config PATH``)
+    holds a ``sim_bridge:`` and a ``joint_space_controller:`` section; an experiment takes
+    both, forces what determinism and clean measurements need (lockstep, no rate limit, no
+    tracking-fault trip, one controller_state per command) and writes one merged params file
+    per session.
+    """
 
     bridge: dict[str, Any] = field(default_factory=dict)
     controller: dict[str, Any] = field(default_factory=dict)

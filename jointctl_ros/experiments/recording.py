@@ -1,13 +1,4 @@
-"""What one experiment run recorded from the topics, as numpy arrays (no ROS here).
-
-Two streams share the simulated time base (the bridge's ``joint_states`` stamps):
-
-* ``joint_states``: q, q̇ and the torque the bridge applied (after its effort clamp);
-* ``~/controller_state``: the reference (q_d, q̇_d, q̈_d), the feedback the controller
-  used, the error e = q_d − q, ė, and the commanded torque after the safety layer;
-* ``~/lyapunov`` (PD + gravity only): V, under the stamp of the controller_state of its
-  cycle (jointctl_ros.tools.recorder.pair_lyapunov).
-"""
+"""What one experiment run recorded from the topics, as numpy arrays (no ROS here)."""
 
 from __future__ import annotations
 
@@ -19,7 +10,16 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Recording:
-    """Arrays of shape (m, n) per stream (m samples, n joints) unless noted."""
+    """Arrays of shape (m, n) per stream (m samples, n joints) unless noted.
+
+    Two streams share the simulated time base (the bridge's ``joint_states`` stamps):
+
+    * ``joint_states``: q, q̇ and the torque the bridge applied (after its effort clamp);
+    * ``~/controller_state``: the reference (q_d, q̇_d, q̈_d), the feedback the controller
+      used, the error e = q_d − q, ė, and the commanded torque after the safety layer;
+    * ``~/lyapunov`` (PD + gravity only): V, under the stamp of the controller_state of its
+      cycle (jointctl_ros.tools.recorder.pair_lyapunov).
+    """
 
     joint_names: tuple[str, ...]
     t: np.ndarray  # joint_states stamps [s], (m,)

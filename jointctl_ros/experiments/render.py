@@ -1,8 +1,4 @@
-"""A strip of rendered frames of a recorded motion (PyBullet's headless TinyRenderer).
-
-A private DIRECT client loads the robot's URDF and replays the recorded joint positions;
-nothing is simulated, so no physics settings matter here.
-"""
+"""A strip of rendered frames of a recorded motion (PyBullet's headless TinyRenderer)."""
 
 from __future__ import annotations
 
@@ -57,7 +53,11 @@ def strip(
     title: str,
     size: tuple[int, int] = (320, 280),
 ) -> Path:
-    """Frames of ``rec`` at ``instants`` [s after t0], side by side in one PNG."""
+    """Frames of ``rec`` at ``instants`` [s after t0], side by side in one PNG.
+
+    A private DIRECT client loads the robot's URDF and replays the recorded joint positions;
+    nothing is simulated, so no physics settings matter here.
+    """
     ks = [int(np.argmin(np.abs(rec.t_c - (t0 + t)))) for t in instants]
     frames = _frames(robot, rec.joint_names, [rec.q_fb[k] for k in ks], size)
     labels = [f"t = {rec.t_c[k] - t0:.2f} s, ‖e‖ = {np.linalg.norm(rec.e[k]):.3f} rad" for k in ks]

@@ -1,9 +1,5 @@
 """One experiment session: the bridge and the controller as child processes, driven and
-recorded only through their topics and services by an rclpy node in its own Context.
-
-The recorder reads in background threads; the scenario code waits on conditions (a
-simulated time reached, a status change) with wall-clock timeouts, never on sleeps.
-"""
+recorded only through their topics and services by an rclpy node in its own Context."""
 
 from __future__ import annotations
 
@@ -119,6 +115,9 @@ class Recorder(recorder.Recorder):
 
 class Session(Started):
     """Bridge + controller + recorder for one set of startup parameters.
+
+    The recorder reads in background threads; the scenario code waits on conditions (a
+    simulated time reached, a status change) with wall-clock timeouts, never on sleeps.
 
     Use as a context manager: the processes are stopped (SIGINT, then SIGKILL) and the
     recorder closed on exit, also after an error.

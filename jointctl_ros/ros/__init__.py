@@ -1,5 +1,2 @@
-"""The rclpy glue both nodes share: parameter declaration and the node runner, QoS
-profiles, message conversion, the lockstep answer tag and the background-spun node; the
-hot path's CDR codec (``codec``), its wait-set loop and lean reader (``wait_loop``) and
-the loop's cycle-time, GC and priority helpers (``loop_stats``).
-"""
+"""The rclpy glue both nodes share: parameters, QoS, message conversion and the node
+runner, and the hot path's CDR codec, wait-set loop and loop statistics."""

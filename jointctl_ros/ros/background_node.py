@@ -1,9 +1,4 @@
-"""An rclpy node of a tool's own, spun in a background thread (ROS layer, not core).
-
-The recorder (jointctl_ros.tools.recorder), the flood script and the tests all need the same
-thing: a node in a private context and domain, callbacks served while the caller's code
-runs, and a way to wait for a condition with a timeout instead of sleeping.
-"""
+"""An rclpy node of a tool's own, spun in a background thread (ROS layer, not core)."""
 
 from __future__ import annotations
 
@@ -28,6 +23,10 @@ T = TypeVar("T")
 
 class BackgroundNode:
     """``self.node`` in its own context and ``domain``; spun until :meth:`close`.
+
+    The recorder (jointctl_ros.tools.recorder), the flood script and the tests all need the
+    same thing: a node in a private context and domain, callbacks served while the caller's
+    code runs, and a way to wait for a condition with a timeout instead of sleeping.
 
     Subclasses may create their subscriptions after ``super().__init__``: the executor
     picks new entities up on its next turn. :attr:`timeout_error` is the exception

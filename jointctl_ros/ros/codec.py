@@ -1,18 +1,4 @@
-"""CDR bytes of the hot-path message types, without building rclpy message objects.
-
-ROS 2 serializes with XCDR1, little endian: a 4-byte encapsulation header
-(``00 01 00 00``), then the fields in order, each aligned to its own size counted from
-the end of that header. A string is a uint32 length (with the NUL), the UTF-8 bytes and
-a NUL; a sequence is a uint32 count and its elements. The types here are
-sensor_msgs/JointState, std_msgs/Float64MultiArray (with the answer tag in its layout
-label), rosgraph_msgs/Clock, std_msgs/Float64 and the controller's
-control_msgs/JointTrajectoryControllerState.
-
-Encoders give exactly the bytes ``rclpy.serialization.serialize_message`` gives;
-decoders read what any writer sends and refuse malformed bytes with a
-:class:`~jointctl_ros.core.exceptions.StateError` naming the problem, never another
-exception. No rclpy import: the codec is tested and used without a ROS context.
-"""
+"""CDR bytes of the hot-path message types, without building rclpy message objects."""
 
 from __future__ import annotations
 
@@ -25,6 +11,18 @@ import numpy as np
 from jointctl_ros.core.exceptions import StateError
 from jointctl_ros.core.nanoseconds import seconds_from
 from jointctl_ros.core.safety import all_finite
+
+# ROS 2 serializes with XCDR1, little endian: a 4-byte encapsulation header
+# (``00 01 00 00``), then the fields in order, each aligned to its own size counted from the
+# end of that header. A string is a uint32 length (with the NUL), the UTF-8 bytes and a NUL;
+# a sequence is a uint32 count and its elements. The types here are sensor_msgs/JointState,
+# std_msgs/Float64MultiArray (with the answer tag in its layout label), rosgraph_msgs/Clock,
+# std_msgs/Float64 and the controller's control_msgs/JointTrajectoryControllerState.
+#
+# Encoders give exactly the bytes ``rclpy.serialization.serialize_message`` gives; decoders
+# read what any writer sends and refuse malformed bytes with a
+# :class:`~jointctl_ros.core.exceptions.StateError` naming the problem, never another
+# exception. No rclpy import: the codec is tested and used without a ROS context.
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian, no options
 _LE_ENCAPSULATIONS = (b"\x00\x01", b"\x00\x03")  # CDR_LE, PL_CDR_LE (same body layout)

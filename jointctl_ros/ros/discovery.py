@@ -1,13 +1,4 @@
-"""Where DDS discovery may reach: loopback unless the user chose otherwise.
-
-The middleware's own default (``SUBNET``) announces every participant by multicast to
-the local network, so a node started by hand would be reachable from, and send to,
-every host on it. Every process of this package therefore confines discovery to this
-machine unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set (non-empty) in its
-environment. ``ROS_STATIC_PEERS`` keeps working alongside ``LOCALHOST``: listing a host
-there is how to reach one other machine without opening the whole subnet. No rclpy
-import, so process starters and the test harness can use it too.
-"""
+"""Where DDS discovery may reach: loopback unless the user chose otherwise."""
 
 from __future__ import annotations
 
@@ -32,5 +23,14 @@ def confine_discovery(env: MutableMapping[str, str]) -> str:
 
 def keep_dds_local() -> str:
     """:func:`confine_discovery` for this process itself, before it initialises rclpy:
-    ``os.environ`` writes through to the C environment rcl reads."""
+    ``os.environ`` writes through to the C environment rcl reads.
+
+    The middleware's own default (``SUBNET``) announces every participant by multicast to
+    the local network, so a node started by hand would be reachable from, and send to, every
+    host on it. Every process of this package therefore confines discovery to this machine
+    unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set (non-empty) in its environment.
+    ``ROS_STATIC_PEERS`` keeps working alongside ``LOCALHOST``: listing a host there is how
+    to reach one other machine without opening the whole subnet. No rclpy import, so process
+    starters and the test harness can use it too.
+    """
     return confine_discovery(os.environ)

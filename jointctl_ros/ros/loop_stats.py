@@ -1,7 +1,4 @@
-"""Real-time hygiene of a per-step loop: cycle-time statistics, GC pauses, SCHED_FIFO.
-
-No rclpy here: the nodes report these figures in ``/diagnostics``.
-"""
+"""Real-time hygiene of a per-step loop: cycle-time statistics, GC pauses, SCHED_FIFO."""
 
 from __future__ import annotations
 
@@ -13,6 +10,8 @@ from array import array
 from typing import Any
 
 import numpy as np
+
+# No rclpy here: the nodes report these figures in ``/diagnostics``.
 
 
 class CycleStats:

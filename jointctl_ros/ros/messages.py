@@ -1,14 +1,4 @@
-"""Conversions between ROS messages and the core's plain types.
-
-Joint states are mapped by name through an index cached per incoming name list, so a
-driver that publishes its joints in another order, or extra joints, costs nothing per
-cycle. Outgoing messages are built once and filled in place.
-
-Trajectories come in as message objects (the action's goals) or as CDR bytes (the
-``~/joint_trajectory`` topic, taken raw): :func:`packed_from_cdr` reads the bytes into
-arrays with a few numpy gathers and no Python object per point, after checking the caps
-from the counts at the front of the message.
-"""
+"""Conversions between ROS messages and the core's plain types."""
 
 from __future__ import annotations
 
@@ -35,6 +25,15 @@ from jointctl_ros.core.trajectory import (
 )
 from jointctl_ros.ros.codec import _open, check_finite_state, joint_index
 from jointctl_ros.ros.stamps import seconds_of, to_duration, to_time
+
+# Joint states are mapped by name through an index cached per incoming name list, so a
+# driver that publishes its joints in another order, or extra joints, costs nothing per
+# cycle. Outgoing messages are built once and filled in place.
+#
+# Trajectories come in as message objects (the action's goals) or as CDR bytes (the
+# ``~/joint_trajectory`` topic, taken raw): :func:`packed_from_cdr` reads the bytes into
+# arrays with a few numpy gathers and no Python object per point, after checking the caps
+# from the counts at the front of the message.
 
 
 def _as_array(values: Sequence[float]) -> np.ndarray:

@@ -1,8 +1,4 @@
-"""The requests a client sends to change a node's parameters (rcl_interfaces messages).
-
-Numbers in a list always go as a double array: the nodes declare their numeric lists as
-doubles, and ``[1, 2.5]`` typed by its first entry would be refused as an integer array.
-"""
+"""The requests a client sends to change a node's parameters (rcl_interfaces messages)."""
 
 from __future__ import annotations
 
@@ -14,7 +10,11 @@ from rcl_interfaces.srv import SetParameters
 
 
 def parameter_msg(name: str, value: Any) -> Parameter:
-    """An rcl_interfaces Parameter for a bool, number, string or list of numbers/strings."""
+    """An rcl_interfaces Parameter for a bool, number, string or list of numbers/strings.
+
+    Numbers in a list always go as a double array: the nodes declare their numeric lists as
+    doubles, and ``[1, 2.5]`` typed by its first entry would be refused as an integer array.
+    """
     v = ParameterValue()
     if isinstance(value, bool):
         v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value

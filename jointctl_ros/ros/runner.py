@@ -1,9 +1,4 @@
-"""Node support shared by the controller and the bridge: declaring, running, stopping.
-
-:func:`declare_from_table` declares a node's :class:`~jointctl_ros.core.param_types.ParamSpec`
-table; :func:`run_node` is the body of a node's ``main()``: build the node, spin it, and
-turn every way of stopping into an exit code.
-"""
+"""Node support shared by the nodes: declaring the parameter table, running, stopping."""
 
 from __future__ import annotations
 

@@ -1,10 +1,5 @@
 """Stamps <-> seconds (builtin_interfaces Time/Duration, or their two fields): the one
-place a stamp is split or joined.
-
-Seconds are rounded to whole nanoseconds once, so ``seconds_of(to_time(t))`` is ``t`` to
-within 0.5 ns and two stamps built from the same float are equal field by field (the
-lockstep answer tag compares them).
-"""
+place a stamp is split or joined."""
 
 from __future__ import annotations
 
@@ -18,7 +13,12 @@ def _split(seconds: float) -> tuple[int, int]:
 
 
 def to_time(seconds: float) -> Time:
-    """A ``builtin_interfaces/Time`` for ``seconds`` [s] (≥ 0)."""
+    """A ``builtin_interfaces/Time`` for ``seconds`` [s] (≥ 0).
+
+    Seconds are rounded to whole nanoseconds once, so ``seconds_of(to_time(t))`` is ``t`` to
+    within 0.5 ns and two stamps built from the same float are equal field by field (the
+    lockstep answer tag compares them).
+    """
     sec, nanosec = _split(seconds)
     return Time(sec=sec, nanosec=nanosec)
 

@@ -1,18 +1,4 @@
-"""``~/follow_joint_trajectory``: control_msgs/action/FollowJointTrajectory on the controller.
-
-Runs on the node's executor, apart from the per-state hot path: a goal goes through the
-:class:`TrajectoryIntake` that the ``~/joint_trajectory`` topic uses too (caps, one check,
-the segments computed outside the loop's lock, then an O(1) swap under it, which
-preempts the running goal), and a wall
-timer at ``action_monitor_rate`` (running only while a goal does) publishes feedback and
-turns the goal's recorded :class:`~jointctl_ros.core.trajectory.tolerances.Outcome` into
-the action's result.
-
-Every goal is accepted at the protocol level and an invalid one ends at once, aborted
-with JTC's error code and the reason in ``error_string`` (a bare rejection carries no
-reason); the running motion is left as it was. The outcome table is in
-docs/controller.md.
-"""
+"""``~/follow_joint_trajectory``: control_msgs/action/FollowJointTrajectory on the controller."""
 
 from __future__ import annotations
 
@@ -214,6 +200,18 @@ def error_code(exc: TrajectoryError) -> int:
 
 class TrajectoryAction:
     """The action server of one controller node.
+
+    Runs on the node's executor, apart from the per-state hot path: a goal goes through the
+    :class:`TrajectoryIntake` that the ``~/joint_trajectory`` topic uses too (caps, one
+    check, the segments computed outside the loop's lock, then an O(1) swap under it, which
+    preempts the running goal), and a wall timer at ``action_monitor_rate`` (running only
+    while a goal does) publishes feedback and turns the goal's recorded
+    :class:`~jointctl_ros.core.trajectory.tolerances.Outcome` into the action's result.
+
+    Every goal is accepted at the protocol level and an invalid one ends at once, aborted
+    with JTC's error code and the reason in ``error_string`` (a bare rejection carries no
+    reason); the running motion is left as it was. The outcome table is in
+    docs/controller.md.
 
     Args:
         node: the controller node (the server and its timer live on its executor).

@@ -1,18 +1,4 @@
-"""The lean per-step path: one subscription in one rcl wait set, served by its own thread.
-
-rclpy's executor rebuilds a wait set over every entity of the node, and converts every
-message to and from Python objects, on each message; that, not the control law, set
-the loop rate (docs/performance.md). A :class:`WaitLoop` holds exactly one raw
-subscription and one guard condition (to stop it); the thread that owns it blocks in
-``rcl_wait`` with the GIL released, takes the serialized bytes and hands them to the
-caller, who decodes them with :mod:`jointctl_ros.ros.codec` and publishes bytes with
-:func:`raw_publisher`. The subscription is made below the node's Python layer, so the
-node's executor never sees it; services, parameters and timers stay on the executor.
-
-:class:`TopicReader` is the same loop for tools that must see every sample of a topic
-at full rate (demo monitor, bench probe, recorders): it appends the received messages in
-its own thread.
-"""
+"""The lean per-step path: one subscription in one rcl wait set, served by its own thread."""
 
 from __future__ import annotations
 
@@ -90,6 +76,19 @@ def _deserializer(msg_type: Any) -> Callable[[bytes], Any]:
 
 class WaitLoop:
     """One raw subscription of ``node`` and a stop guard, waited on by one thread.
+
+    rclpy's executor rebuilds a wait set over every entity of the node, and converts every
+    message to and from Python objects, on each message; that, not the control law, set the
+    loop rate (docs/performance.md). A :class:`WaitLoop` holds exactly one raw subscription
+    and one guard condition (to stop it); the thread that owns it blocks in ``rcl_wait``
+    with the GIL released, takes the serialized bytes and hands them to the caller, who
+    decodes them with :mod:`jointctl_ros.ros.codec` and publishes bytes with
+    :func:`raw_publisher`. The subscription is made below the node's Python layer, so the
+    node's executor never sees it; services, parameters and timers stay on the executor.
+
+    :class:`TopicReader` is the same loop for tools that must see every sample of a topic at
+    full rate (demo monitor, bench probe, recorders): it appends the received messages in
+    its own thread.
 
     Args:
         node: the node the subscription belongs to (name resolution, remapping).

@@ -1,17 +1,16 @@
-"""``bringup``: start the PyBullet bridge and the controller from one params file.
+"""``bringup``: start the PyBullet bridge and the controller from one params file."""
 
-A plain entry script (no ros2 launch): the bridge and the controller run as separate
-child processes (see :mod:`jointctl_ros.tools.processes`), each in its own process group, with
-their output in log files that are also echoed here with a ``[name]`` prefix. With
-``--demo`` an rclpy node in this process (its own Context) sends a multi-point trajectory
-once the controller reports "running", repeats it, and prints one tracking summary line
-per wall second.
-
-Ctrl-C, SIGTERM or the end of ``--duration`` stop everything: the demo node first, then
-the controller and the bridge (SIGINT, SIGKILL after a grace period). Exit code 0 on a
-clean run; 1 with the reason and the tail of its log when a child died on its own or did
-not stop cleanly; 2 for bad arguments.
-"""
+# A plain entry script (no ros2 launch): the bridge and the controller run as separate child
+# processes (see :mod:`jointctl_ros.tools.processes`), each in its own process group, with
+# their output in log files that are also echoed here with a ``[name]`` prefix. With
+# ``--demo`` an rclpy node in this process (its own Context) sends a multi-point trajectory
+# once the controller reports "running", repeats it, and prints one tracking summary line
+# per wall second.
+#
+# Ctrl-C, SIGTERM or the end of ``--duration`` stop everything: the demo node first, then
+# the controller and the bridge (SIGINT, SIGKILL after a grace period). Exit code 0 on a
+# clean run; 1 with the reason and the tail of its log when a child died on its own or did
+# not stop cleanly; 2 for bad arguments.
 
 from __future__ import annotations
 

@@ -1,14 +1,14 @@
-"""ROS-free demo of the core: the three laws on the iiwa, closed loop on the rigid-body model.
+"""ROS-free demo of the core: the three laws on the iiwa, closed loop on the rigid-body model."""
 
-``jointctl-core-demo`` integrates each law with :func:`jointctl_ros.analysis.numeric_sim.simulate`
-(RK4, no physics engine, exact model) on two scenarios and prints a tracking table:
-
-* regulation: start 0.1 rad away from a stationary goal on every joint;
-* tracking: follow q_d(t) = q0 + A sin(2π f t) on every joint, starting on it.
-
-PD + gravity has no feedforward, so it lags a moving reference; inverse dynamics and
-impedance control carry q̈_d and track it closely. That contrast is the point of the demo.
-"""
+# ``jointctl-core-demo`` integrates each law with
+# :func:`jointctl_ros.analysis.numeric_sim.simulate` (RK4, no physics engine, exact model)
+# on two scenarios and prints a tracking table:
+#
+# * regulation: start 0.1 rad away from a stationary goal on every joint;
+# * tracking: follow q_d(t) = q0 + A sin(2π f t) on every joint, starting on it.
+#
+# PD + gravity has no feedforward, so it lags a moving reference; inverse dynamics and
+# impedance control carry q̈_d and track it closely. That contrast is the point of the demo.
 
 from __future__ import annotations
 

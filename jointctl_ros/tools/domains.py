@@ -1,11 +1,10 @@
 """ROS domain ids claimed with lock files, so concurrent runs on one machine never share
-a domain (tests on xdist workers, several pytest sessions, experiment runs).
+a domain (tests on xdist workers, several pytest sessions, experiment runs)."""
 
-A claim is an exclusive ``flock`` on ``<lock dir>/<domain>.lock``; the kernel drops it
-when the holder dies, so a crashed run leaves nothing claimed. The lock folder is shared
-by every run on the machine on purpose (``JOINTCTL_DOMAIN_LOCKS`` moves it).
-No rclpy import: the id is only handed to ``ros_env`` or ``rclpy.init``.
-"""
+# A claim is an exclusive ``flock`` on ``<lock dir>/<domain>.lock``; the kernel drops it
+# when the holder dies, so a crashed run leaves nothing claimed. The lock folder is shared
+# by every run on the machine on purpose (``JOINTCTL_DOMAIN_LOCKS`` moves it). No rclpy
+# import: the id is only handed to ``ros_env`` or ``rclpy.init``.
 
 from __future__ import annotations
 

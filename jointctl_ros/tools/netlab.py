@@ -1,28 +1,27 @@
-"""Two test "hosts" on one machine: network namespaces joined by one private link.
+"""Two test "hosts" on one machine: network namespaces joined by one private link."""
 
-ROS-free; needs root (namespaces, TAP devices, nftables, raw sockets). A :class:`Netlab`
-creates namespaces ``<prefix>a`` and ``<prefix>b`` and joins them by an interface named
-``link0`` on each side, with the addresses ``10.213.0.1/30`` and ``10.213.0.2/30``.
-Nothing else is configured: no default route, no address outside that /30 except a
-multicast route onto ``link0`` (DDS discovery), so a packet can only go to the other
-namespace. The link is either
-
-* ``"tap"`` (default): a TAP device in each namespace and one forwarding process
-  (``python -m jointctl_ros.tools.netlab forward``) that copies Ethernet frames between
-  them after a configurable one-way delay and jitter. The kernel here has no ``sch_netem``,
-  so this is the delay line; its zero-delay setting is the baseline of the delay rows,
-  which makes its own cost part of the measurement. Frames keep their order: with
-  jitter each frame gets delay + U(−jitter, +jitter), but never leaves before the frame
-  ahead of it (a FIFO, like one switched cable; ``tc netem`` would reorder instead).
-* ``"veth"``: a kernel veth pair, for comparison (no delay line, so no delay).
-
-Loss and partition are nftables rules on the ingress of ``link0`` in both namespaces, so
-each direction loses independently (``numgen random mod 10000 < N drop``; a partition
-drops every IP packet). Dropping on ingress, not egress, keeps the sender unaware, as on a
-wire: an egress drop makes ``sendto`` fail with EPERM. Everything is
-removed on exit and on failure; a run's prefix holds its pid, so a later run removes
-what a crashed run left behind (:func:`remove_leftovers`).
-"""
+# ROS-free; needs root (namespaces, TAP devices, nftables, raw sockets). A :class:`Netlab`
+# creates namespaces ``<prefix>a`` and ``<prefix>b`` and joins them by an interface named
+# ``link0`` on each side, with the addresses ``10.213.0.1/30`` and ``10.213.0.2/30``.
+# Nothing else is configured: no default route, no address outside that /30 except a
+# multicast route onto ``link0`` (DDS discovery), so a packet can only go to the other
+# namespace. The link is either
+#
+# * ``"tap"`` (default): a TAP device in each namespace and one forwarding process (``python
+#   -m jointctl_ros.tools.netlab forward``) that copies Ethernet frames between them after a
+#   configurable one-way delay and jitter. The kernel here has no ``sch_netem``, so this is
+#   the delay line; its zero-delay setting is the baseline of the delay rows, which makes
+#   its own cost part of the measurement. Frames keep their order: with jitter each frame
+#   gets delay + U(−jitter, +jitter), but never leaves before the frame ahead of it (a FIFO,
+#   like one switched cable; ``tc netem`` would reorder instead).
+# * ``"veth"``: a kernel veth pair, for comparison (no delay line, so no delay).
+#
+# Loss and partition are nftables rules on the ingress of ``link0`` in both namespaces, so
+# each direction loses independently (``numgen random mod 10000 < N drop``; a partition
+# drops every IP packet). Dropping on ingress, not egress, keeps the sender unaware, as on a
+# wire: an egress drop makes ``sendto`` fail with EPERM. Everything is removed on exit and
+# on failure; a run's prefix holds its pid, so a later run removes what a crashed run left
+# behind (:func:`remove_leftovers`).
 
 from __future__ import annotations
 

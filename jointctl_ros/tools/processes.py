@@ -1,11 +1,10 @@
 """Start and stop the project's nodes as child processes (used by bringup, experiments,
-benchmarks and tests). No rclpy import: children are plain ``python -m`` processes.
+benchmarks and tests). No rclpy import: children are plain ``python -m`` processes."""
 
-Each child runs in its own process group, so stopping it also stops anything it spawned;
-``stop`` sends SIGINT (the nodes shut down cleanly on it), then SIGKILL after a grace
-period. DDS discovery is kept on this machine unless the caller's environment already
-chose otherwise (:mod:`jointctl_ros.ros.discovery`).
-"""
+# Each child runs in its own process group, so stopping it also stops anything it spawned;
+# ``stop`` sends SIGINT (the nodes shut down cleanly on it), then SIGKILL after a grace
+# period. DDS discovery is kept on this machine unless the caller's environment already
+# chose otherwise (:mod:`jointctl_ros.ros.discovery`).
 
 from __future__ import annotations
 

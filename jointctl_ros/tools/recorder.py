@@ -1,22 +1,22 @@
 """The one recorder of what the nodes publish, for the tests, the experiments and the
-network probe; it also sends what a user asks the controller for (goals, hold,
-parameter changes).
+network probe; it also sends what a user asks the controller for."""
 
-It lives on a :class:`~jointctl_ros.ros.background_node.BackgroundNode` and listens to
-whichever streams its user asks for: the driver's ``joint_states`` (mapped by name into
-the recorder's joint order, so the driver's own report is checked independently of the
-controller's), the controller's commands (with the answer tag of each), its
-``~/controller_state`` (reference, feedback, error and output of every cycle, mapped by
-``joint_names``), ``~/lyapunov``, the latched ``~/status`` JSON and the bridge's
-``/diagnostics``. Every stream is read at full rate by a lean reader thread of its own
-(:class:`~jointctl_ros.ros.wait_loop.TopicReader`) with a deep reliable history, and
-every sample keeps its wall (monotonic) receive time. The reader threads append; other
-threads read, and :meth:`Recorder.clear` empties the lists in place (list appends,
-``len`` and slice deletion are atomic in CPython).
-
-``~/lyapunov`` is a bare Float64: which cycle a value belongs to is found from when the
-controller sent it, not from when it arrived (see :func:`pair_lyapunov`).
-"""
+# It also sends goals, hold and parameter changes.
+#
+# It lives on a :class:`~jointctl_ros.ros.background_node.BackgroundNode` and listens to
+# whichever streams its user asks for: the driver's ``joint_states`` (mapped by name into
+# the recorder's joint order, so the driver's own report is checked independently of the
+# controller's), the controller's commands (with the answer tag of each), its
+# ``~/controller_state`` (reference, feedback, error and output of every cycle, mapped by
+# ``joint_names``), ``~/lyapunov``, the latched ``~/status`` JSON and the bridge's
+# ``/diagnostics``. Every stream is read at full rate by a lean reader thread of its own
+# (:class:`~jointctl_ros.ros.wait_loop.TopicReader`) with a deep reliable history, and every
+# sample keeps its wall (monotonic) receive time. The reader threads append; other threads
+# read, and :meth:`Recorder.clear` empties the lists in place (list appends, ``len`` and
+# slice deletion are atomic in CPython).
+#
+# ``~/lyapunov`` is a bare Float64: which cycle a value belongs to is found from when the
+# controller sent it, not from when it arrived (see :func:`pair_lyapunov`).
 
 from __future__ import annotations
 

@@ -1,10 +1,5 @@
-"""Bad input to the real controller and bridge processes: each is refused with a clear,
-throttled log line naming the problem, the node keeps running and nothing non-finite
-is ever commanded or applied.
-
-The test itself plays the other side: the driver (joint states) for the controller, the
-controller (torque commands) for the bridge.
-"""
+"""Bad input to the real controller and bridge processes: refused with a clear, throttled
+log line naming the problem, the node running on, nothing non-finite commanded."""
 
 from __future__ import annotations
 
@@ -38,6 +33,9 @@ from test.support.processes import (
     wait_output,
 )
 from test.support.recorder import RECORD_QOS, Recorder
+
+# The test itself plays the other side: the driver (joint states) for the controller, the
+# controller (torque commands) for the bridge.
 
 # ====================================================================== joint states
 # (name, how the bad message differs from a good one, what its log line must contain)

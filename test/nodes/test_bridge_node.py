@@ -1,8 +1,4 @@
-"""The sim_bridge node as a real process, seen only through its topics and services.
-
-Every test has its own ROS domain (loopback only) and stops its processes on exit.
-BridgeConfig is tested directly at the end (no process).
-"""
+"""The sim_bridge node as a real process, seen only through its topics and services."""
 
 from __future__ import annotations
 
@@ -42,6 +38,9 @@ from sim_bridge.stepping import CATCH_UP_STEPS
 from test.support.client import RosClient
 from test.support.commands import node_cmd
 from test.support.processes import managed
+
+# Every test has its own ROS domain (loopback only) and stops its processes on exit.
+# BridgeConfig is tested directly at the end (no process).
 
 IIWA = default_joints("iiwa")
 PANDA_YAML = SOURCE_ROOT / "config" / "panda.yaml"

@@ -1,8 +1,4 @@
-"""The controller node as a real process; the test plays the driver.
-
-The test publishes joint_states (reversed joint order plus an extra joint), waits for
-each command and checks the node's topics, services and parameter handling.
-"""
+"""The controller node as a real process; the test plays the driver."""
 
 from __future__ import annotations
 
@@ -42,6 +38,9 @@ from test.support.models import iiwa
 from test.support.names import JOINTS, PD_GAINS, URDF
 from test.support.processes import managed
 from test.support.recorder import RECORD_QOS, ControllerSample, Recorder, Status
+
+# The test publishes joint_states (reversed joint order plus an extra joint), waits for each
+# command and checks the node's topics, services and parameter handling.
 
 # A namespace of its own too: other test sessions on this machine may share the domain id.
 NS = f"/controller_test_{os.getpid()}"

@@ -1,8 +1,5 @@
-"""Who the dashboard's server answers: raw HTTP and WebSocket requests to 127.0.0.1 with
-foreign Host and Origin headers, without and with a wrong or the right token, against a
-real dashboard process (docs/dashboard.md, "Access"). Nothing leaves this machine: the
-foreign names are only written into the headers.
-"""
+"""Who the dashboard's server answers: HTTP and WebSocket requests with foreign Host and
+Origin headers and with and without the token, to a real dashboard process."""
 
 from __future__ import annotations
 
@@ -20,6 +17,9 @@ from test.support.dashboard_client import (
     ws_handshake_status,
 )
 from test.support.processes import managed
+
+# The requests go to 127.0.0.1 only (docs/dashboard.md, "Access"): nothing leaves this
+# machine, the foreign names are only written into the headers.
 
 EXTRA_NAME = "robot-pc.example"
 

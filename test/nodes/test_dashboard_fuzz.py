@@ -1,13 +1,5 @@
 """Malformed, oversized and unexpected messages on every topic a real dashboard process
-reads: ``~/status`` (wrong types, not JSON, huge), ``/diagnostics`` (huge values, many
-entries), ``~/controller_state`` (another joint list, wrong lengths, NaN, garbage bytes),
-``~/lyapunov`` (NaN, garbage) and ``robot_description`` (garbage, oversized), published
-by the test on the real topics (docs/dashboard.md, "Robustness").
-
-The dashboard must stay up, log each topic's first bad message once (and no bug), and
-keep showing valid messages afterwards, robot-side text escaped and clipped, over the
-page's real WebSocket.
-"""
+reads: it stays up, logs each topic's first bad message once and shows valid ones after."""
 
 from __future__ import annotations
 
@@ -28,6 +20,13 @@ from test.support.commands import controller_cmd, node_cmd
 from test.support.dashboard_client import markdown_texts, page_address, page_socket
 from test.support.names import JOINTS, URDF
 from test.support.processes import assert_no_traceback, managed
+
+# The topics: ``~/status`` (wrong types, not JSON, huge), ``/diagnostics`` (huge values,
+# many entries), ``~/controller_state`` (another joint list, wrong lengths, NaN, garbage
+# bytes), ``~/lyapunov`` (NaN, garbage) and ``robot_description`` (garbage, oversized),
+# published by the test on the real topics (docs/dashboard.md, "Robustness"). Valid messages
+# afterwards are shown with robot-side text escaped and clipped, over the page's real
+# WebSocket.
 
 CTL = "/joint_space_controller"
 BRIDGE_STATUS = "/sim_bridge: simulation"

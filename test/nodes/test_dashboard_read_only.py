@@ -1,9 +1,5 @@
-"""A read-only dashboard refuses every control on the server: a page that presses every
-button over the real WebSocket (also after re-enabling them) gets a refusal each time,
-and the node has no publisher, service client or parameter client that reaches the
-robot; ``bringup --web --web-read-only`` starts it so, with the token it prints
-(docs/dashboard.md, "Access").
-"""
+"""A read-only dashboard refuses every control on the server, and ``bringup --web
+--web-read-only`` starts it so, with the token it prints (docs/dashboard.md, "Access")."""
 
 from __future__ import annotations
 
@@ -23,6 +19,10 @@ from test.support.commands import controller_cmd, node_cmd
 from test.support.dashboard_client import http_status, page_address, page_socket
 from test.support.names import URDF
 from test.support.processes import assert_no_traceback, managed, wait_output
+
+# A page that presses every button over the real WebSocket (also after re-enabling them)
+# gets a refusal each time, and the node has no publisher, service client or parameter
+# client that reaches the robot.
 
 CTL = "/joint_space_controller"
 #: what a dashboard that drives would own: topics it publishes, services it calls

@@ -1,12 +1,4 @@
-"""Nodes started by hand keep DDS discovery on this machine; a range the user chose wins.
-
-What each process really used is read from the sockets its DDS participant bound: with
-discovery on the network (``SUBNET``) Fast DDS listens on the domain's multicast
-discovery port, with ``LOCALHOST`` it does not; its unicast discovery port shows the
-participant exists in both. The user's own ``SUBNET`` is tried inside a network
-namespace that has only a loopback interface, so none of its multicast can leave the
-machine (``unshare --net``: root, as the loopback capture test needs).
-"""
+"""Nodes started by hand keep DDS discovery on this machine; a range the user chose wins."""
 
 from __future__ import annotations
 
@@ -21,6 +13,13 @@ from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
 from test.support.commands import bridge_cmd, controller_cmd
 from test.support.processes import wait_output
 from test.support.sockets import discovery_multicast_port, discovery_unicast_ports, udp_ports
+
+# What each process really used is read from the sockets its DDS participant bound: with
+# discovery on the network (``SUBNET``) Fast DDS listens on the domain's multicast discovery
+# port, with ``LOCALHOST`` it does not; its unicast discovery port shows the participant
+# exists in both. The user's own ``SUBNET`` is tried inside a network namespace that has
+# only a loopback interface, so none of its multicast can leave the machine (``unshare
+# --net``: root, as the loopback capture test needs).
 
 #: each node's first log line after its node (and so its DDS participant) exists
 NODES = {

@@ -1,8 +1,5 @@
-"""Fuzzing the nodes' callbacks in process: hypothesis-generated messages go straight into
-the controller's and the bridge's subscription callbacks (node objects built in this
-process, in a private context and domain). No exception may escape, nothing non-finite
-may be published, and memory stays bounded over thousands of messages.
-"""
+"""Fuzzing the nodes' subscription callbacks in process with hypothesis-generated messages:
+no exception escapes, nothing non-finite is published, memory stays bounded."""
 
 from __future__ import annotations
 
@@ -31,6 +28,9 @@ from jointctl_ros.ros.stamps import to_time
 from sim_bridge.node import SimBridge
 from test.support.models import iiwa
 from test.support.names import HOME, JOINTS, URDF, N
+
+# The node objects are built in this process, in a private context and domain, and the
+# messages go straight into their callbacks, thousands of them per test.
 
 LIMIT = np.asarray(iiwa().effort_limit)
 FUZZ = settings(

@@ -1,13 +1,4 @@
-"""The controller's hot path in process: changes land between cycles, whole.
-
-A driver thread feeds serialized joint states to the node's cycle (``handle_state``, the
-code its loop thread runs) back to back, while this thread hammers it with parameter
-changes (gain sets and law switches, several parameters at once) and goals. Every
-operation on the controller is logged in the order it was applied; replaying that log
-offline on a fresh :class:`Controller` must give every published command bit for bit.
-A change applied in the middle of a cycle (half a gain set, a goal half set) would give
-a command that no whole-change order produces.
-"""
+"""The controller's hot path in process: changes land between cycles, whole."""
 
 from __future__ import annotations
 
@@ -77,6 +68,14 @@ def controller(context: Context) -> JointSpaceController:  # noqa: F811
 
 
 def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F811
+    """A driver thread feeds serialized joint states to the node's cycle (``handle_state``,
+    the code its loop thread runs) back to back, while this thread hammers it with parameter
+    changes (gain sets and law switches, several parameters at once) and goals. Every
+    operation on the controller is logged in the order it was applied; replaying that log
+    offline on a fresh :class:`Controller` must give every published command bit for bit. A
+    change applied in the middle of a cycle (half a gain set, a goal half set) would give a
+    command that no whole-change order produces.
+    """
     node = controller(context)
     log: list[tuple[str, Any]] = []  # appended under the node's lock, in applied order
     ctl = node.controller

@@ -1,10 +1,5 @@
 """Load: a flood of joint states (10 kHz) and trajectories (100 Hz) into the real
-controller process. It keeps answering or drops (keep-last queues), its 1 Hz status keeps
-coming, its memory stays bounded and it answers a state right after the flood.
-
-The full 10 s flood is ``python -m bench.flood``; CI runs 3 s. The 10-minute soak at
-1 kHz lockstep is ``make soak`` (bench/soak.py), not part of the tests.
-"""
+controller process, which keeps answering, reporting and bounded in memory."""
 
 from __future__ import annotations
 
@@ -12,6 +7,12 @@ from bench.flood import run
 
 
 def test_flood_of_states_and_trajectories(ros_domain: int) -> None:
+    """It keeps answering or drops (keep-last queues), its 1 Hz status keeps coming, its
+    memory stays bounded and it answers a state right after the flood.
+
+    The full 10 s flood is ``python -m bench.flood``; CI runs 3 s. The 10-minute soak at 1
+    kHz lockstep is ``make soak`` (bench/soak.py), not part of the tests.
+    """
     result = run(duration=3.0, rate=10_000.0, trajectory_rate=100.0, domain=ros_domain)
     print(f"\nflood: {result}")
     assert result["alive"], "the controller died under the flood"

@@ -1,15 +1,5 @@
 """DDS traffic stays on this machine: while a bridge + controller pair runs, no RTPS
-packet leaves or arrives on any non-loopback interface.
-
-Raw ``AF_PACKET`` sockets (pure Python, needs root or CAP_NET_RAW: the test FAILS, it
-does not skip, without them) capture every frame on every interface that is up except
-``lo``. A positive control proves the capture works: the test sends one UDP datagram
-whose payload starts with b"RTPS" out of each such interface (to a multicast group,
-TTL 1, on the discard port 9, so no DDS participant receives it) and requires the
-sniffer to see it, while it must see no other RTPS datagram. An outgoing datagram whose
-socket belongs to a process outside this pytest session (someone else's ROS program on a
-shared machine) is printed but not held against the test.
-"""
+packet leaves or arrives on any non-loopback interface."""
 
 from __future__ import annotations
 
@@ -146,6 +136,15 @@ def command_line(pid: int) -> str:
 
 
 def test_dds_traffic_stays_on_loopback(ros_domain: int) -> None:
+    """Raw ``AF_PACKET`` sockets (pure Python, needs root or CAP_NET_RAW: the test FAILS, it
+    does not skip, without them) capture every frame on every interface that is up except
+    ``lo``. A positive control proves the capture works: the test sends one UDP datagram
+    whose payload starts with b"RTPS" out of each such interface (to a multicast group, TTL
+    1, on the discard port 9, so no DDS participant receives it) and requires the sniffer to
+    see it, while it must see no other RTPS datagram. An outgoing datagram whose socket
+    belongs to a process outside this pytest session (someone else's ROS program on a shared
+    machine) is printed but not held against the test.
+    """
     assert os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"
     names = interfaces_up()
     probe = secrets.token_bytes(12)

@@ -1,10 +1,4 @@
-"""The controller runs unchanged against a driver that is not the PyBullet bridge.
-
-test/support/integrator_driver.py integrates the pinocchio model itself and publishes
-joint_states in a different joint order with an extra joint, as a ros2_control
-joint_state_broadcaster may; the controller must map by name and command in its own
-order. The second test plays a Franka/KUKA-style driver that adds g(q) itself.
-"""
+"""The controller runs unchanged against a driver that is not the PyBullet bridge."""
 
 from __future__ import annotations
 
@@ -18,6 +12,11 @@ from test.support.commands import loop_controller_cmd, python_module_cmd
 from test.support.integrator_driver import EXTRA_JOINT
 from test.support.loop import running_loop, trajectory_msg
 from test.support.names import JOINTS, Q0
+
+# test/support/integrator_driver.py integrates the pinocchio model itself and publishes
+# joint_states in a different joint order with an extra joint, as a ros2_control
+# joint_state_broadcaster may; the controller must map by name and command in its own order.
+# The second test plays a Franka/KUKA-style driver that adds g(q) itself.
 
 HOLD = 1.0  # [s] simulated
 

@@ -1,21 +1,5 @@
-"""Trajectory and goal intake never stalls the loop: a lean 1 kHz driver process
-(test/support/pace_driver.py) keeps publishing joint states while trajectories and
-FollowJointTrajectory goals of every size, valid and malformed, are taken in or refused.
-
-The controller is judged by its answers to the states the driver actually sent: for each
-state, the time from its leaving the driver to the first command that answers it or a
-later state, both taken from the writers' DDS source timestamps. A pause of the driver
-itself (a loaded machine deschedules it) owes the controller nothing and is not counted;
-a stall of the controller delays the answer to every state sent during it.
-
-Both processes run as a real-time deployment would (SCHED_FIFO: the controller's loop
-thread through ``loop_priority``, its other threads and the driver's through ``chrt`` and
-``--priority``): on the loaded 2-core machine the tests run on, a normal-priority
-process waits for a CPU for more than 10 ms now and then with no trajectory in sight, so
-without it the bound would judge the neighbours. What stays is the controller's own
-design: intake work under the loop's lock, or one long call holding the GIL (a message
-converted or collected in one piece), delays the answers whatever the priorities.
-"""
+"""Trajectory and goal intake never stalls the loop: a 1 kHz driver keeps publishing states
+while trajectories and goals of every size, valid and malformed, come in."""
 
 from __future__ import annotations
 
@@ -116,6 +100,23 @@ def driven(ros_domain: int, tmp_path: Path) -> Iterator[tuple[Recorder, Any, Pat
 def test_no_answer_waits_over_20_ms_while_goals_of_any_size_come_in(
     driven: tuple[Recorder, Any, Path],
 ) -> None:
+    """The driver is a lean process (test/support/pace_driver.py); the goals are
+    FollowJointTrajectory goals and ``~/joint_trajectory`` messages, taken in or refused.
+
+    The controller is judged by its answers to the states the driver actually sent: for each
+    state, the time from its leaving the driver to the first command that answers it or a
+    later state, both taken from the writers' DDS source timestamps. A pause of the driver
+    itself (a loaded machine deschedules it) owes the controller nothing and is not counted;
+    a stall of the controller delays the answer to every state sent during it.
+
+    Both processes run as a real-time deployment would (SCHED_FIFO: the controller's loop
+    thread through ``loop_priority``, its other threads and the driver's through ``chrt``
+    and ``--priority``): on a loaded 2-core machine a normal-priority process waits for a
+    CPU for more than 10 ms now and then with no trajectory in sight, so without it the
+    bound would judge the neighbours. What stays is the controller's own design: intake work
+    under the loop's lock, or one long call holding the GIL (a message converted or
+    collected in one piece), delays the answers whatever the priorities.
+    """
     rec, driver, record = driven
     client = rec.client
     action = ActionClient(

@@ -1,11 +1,5 @@
 """The command lines tests start the nodes with, all built by
-:func:`jointctl_ros.tools.processes.node_command` (the one the product tools use).
-
-Two set-ups: the iiwa from explicit parameters (:func:`controller_cmd`, :func:`bridge_cmd`:
-a test that plays one side of the loop states what it relies on), and the whole lockstep
-loop from the shipped ``config/iiwa.yaml`` (:func:`loop_controller_cmd`,
-:func:`loop_bridge_cmd`: the shipped numbers are what gets tested).
-"""
+:func:`jointctl_ros.tools.processes.node_command` (the one the product tools use)."""
 
 from __future__ import annotations
 
@@ -17,6 +11,12 @@ from typing import Any
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.tools.processes import node_command
 from test.support.names import HOME, JOINTS, Q0, URDF
+
+# Two set-ups: the iiwa from explicit parameters (:func:`controller_cmd`,
+# :func:`bridge_cmd`: a test that plays one side of the loop states what it relies on), and
+# the whole lockstep loop from the shipped ``config/iiwa.yaml``
+# (:func:`loop_controller_cmd`, :func:`loop_bridge_cmd`: the shipped numbers are what gets
+# tested).
 
 SHIPPED_PARAMS = SOURCE_ROOT / "config" / "iiwa.yaml"
 

@@ -1,9 +1,4 @@
-"""Talking to a running dashboard over raw HTTP and its WebSocket, as a browser would.
-
-Only 127.0.0.1 is ever connected to; foreign names appear only in the headers sent. The
-viser wire format is read here (zstd-compressed msgpack windows), enough to find a
-widget by its label, press it and read the markdown the page shows.
-"""
+"""Talking to a running dashboard over raw HTTP and its WebSocket, as a browser would."""
 
 from __future__ import annotations
 
@@ -17,6 +12,10 @@ from urllib.parse import urlsplit
 
 from jointctl_ros.tools.processes import NodeProcess
 from test.support.processes import wait_output
+
+# Only 127.0.0.1 is ever connected to; foreign names appear only in the headers sent. The
+# viser wire format is read here (zstd-compressed msgpack windows), enough to find a widget
+# by its label, press it and read the markdown the page shows.
 
 #: the page's URL, its port and its path (the token; a dashboard without one has "/")
 URL = re.compile(r"dashboard at (http://127\.0\.0\.1:(\d+)(/[\w-]*/?))")

@@ -1,17 +1,4 @@
-"""``python -m test.support.gui_window CONFIG [NAME:=VALUE ...]``: the bridge's GUI, no ROS.
-
-Builds the simulator exactly as the ``sim_bridge`` node does (the ``sim_bridge`` section of
-a params file, validated by :class:`~sim_bridge.config.BridgeConfig`, with ``gui`` on) and
-then answers one line per command read on stdin, so that a test can take screenshots
-between them:
-
-* ``hide``: remove the robot (the empty scene, same camera) -> ``hidden``
-* ``quit`` or end of input: disconnect and exit 0.
-
-The first line written is ``ready <json of the camera>`` once pybullet's GUI reports the
-framed camera (its thread applies a camera reset a few frames later) and has gone
-through a few more frames.
-"""
+"""``python -m test.support.gui_window CONFIG [NAME:=VALUE ...]``: the bridge's GUI, no ROS."""
 
 from __future__ import annotations
 
@@ -42,6 +29,18 @@ def let_frames_pass(cid: int) -> None:
 
 
 def main(argv: list[str]) -> int:
+    """Builds the simulator exactly as the ``sim_bridge`` node does (the ``sim_bridge``
+    section of a params file, validated by :class:`~sim_bridge.config.BridgeConfig`, with
+    ``gui`` on) and then answers one line per command read on stdin, so that a test can take
+    screenshots between them:
+
+    * ``hide``: remove the robot (the empty scene, same camera) -> ``hidden``
+    * ``quit`` or end of input: disconnect and exit 0.
+
+    The first line written is ``ready <json of the camera>`` once pybullet's GUI reports the
+    framed camera (its thread applies a camera reset a few frames later) and has gone
+    through a few more frames.
+    """
     with open(argv[0]) as f:
         params = yaml.safe_load(f)["sim_bridge"]["ros__parameters"]
     for item in argv[1:]:

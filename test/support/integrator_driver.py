@@ -1,20 +1,4 @@
-"""A torque-controlled "robot driver" without PyBullet, for the driver-swap test.
-
-``python -m test.support.integrator_driver [options] [--ros-args ...]`` integrates the
-pinocchio model (RK4 on ``RobotModel.forward_dynamics``, torque held over each step as a
-real drive's zero-order hold) and speaks the same topics a ros2_control robot with a
-joint_state_broadcaster and an effort forward controller would:
-
-* publishes ``joint_states`` with the joints in a DIFFERENT order than the command and an
-  EXTRA joint that is not controlled, so a controller that maps by index would fail;
-* subscribes ``effort_controller/commands`` (data[i] = torque of ``--joints`` entry i).
-
-Lockstep like the bridge, so runs are reproducible: state k is published, the first valid
-command after it is applied for step k, then state k+1 is published. Until the first
-command the arm is held still (a brake); after that a missing answer within
-``--lockstep-timeout`` steps with the previous command. ``--add-gravity`` adds g(q) to
-every command, as the Franka and KUKA FRI drivers do in torque mode.
-"""
+"""A torque-controlled "robot driver" without PyBullet, for the driver-swap test."""
 
 from __future__ import annotations
 
@@ -80,7 +64,23 @@ class RK4Arm:
 
 
 class IntegratorDriver(Node):
-    """The driver process: publishes the arm's state, steps it on each answer."""
+    """The driver process: publishes the arm's state, steps it on each answer.
+
+    ``python -m test.support.integrator_driver [options] [--ros-args ...]`` integrates the
+    pinocchio model (RK4 on ``RobotModel.forward_dynamics``, torque held over each step as a
+    real drive's zero-order hold) and speaks the same topics a ros2_control robot with a
+    joint_state_broadcaster and an effort forward controller would:
+
+    * publishes ``joint_states`` with the joints in a DIFFERENT order than the command and
+      an EXTRA joint that is not controlled, so a controller that maps by index would fail;
+    * subscribes ``effort_controller/commands`` (data[i] = torque of ``--joints`` entry i).
+
+    Lockstep like the bridge, so runs are reproducible: state k is published, the first
+    valid command after it is applied for step k, then state k+1 is published. Until the
+    first command the arm is held still (a brake); after that a missing answer within
+    ``--lockstep-timeout`` steps with the previous command. ``--add-gravity`` adds g(q) to
+    every command, as the Franka and KUKA FRI drivers do in torque mode.
+    """
 
     def __init__(self, args: argparse.Namespace) -> None:
         super().__init__("integrator_driver")

@@ -1,19 +1,4 @@
-"""A lean 1 kHz driver process that keeps the record a gap test judges the controller by.
-
-``python -m test.support.pace_driver --out FILE [--rate 1000]`` publishes serialized
-joint states of the iiwa at HOME on absolute deadlines (no message objects, nothing else
-in the process), and reads its own ``joint_states`` and the controller's
-``effort_controller/commands`` with lean readers. On SIGINT it writes FILE (``.npz``):
-
-* ``state_sent_ns``, ``state_stamp_ns``: every state as the middleware saw it leave
-  (the writer's source timestamp, system clock [ns]) and its header stamp;
-* ``command_sent_ns``, ``command_answers_ns``: every command's source timestamp and the
-  stamp of the state it answers (its ``answers:`` tag).
-
-Both timestamps are taken inside the writers' DDS layers of processes on one machine, so
-this process's own scheduling (when it woke to publish, when its readers took the
-samples) enters neither the states' send times nor the commands'.
-"""
+"""A lean 1 kHz driver process that keeps the record a gap test judges the controller by."""
 
 from __future__ import annotations
 
@@ -55,6 +40,20 @@ def _command_record(raw: bytes, info: MessageInfo) -> tuple[int, int]:
 
 
 def run(out: str, rate: float, priority: int) -> None:
+    """``python -m test.support.pace_driver --out FILE [--rate 1000]`` publishes serialized
+    joint states of the iiwa at HOME on absolute deadlines (no message objects, nothing else
+    in the process), and reads its own ``joint_states`` and the controller's
+    ``effort_controller/commands`` with lean readers. On SIGINT it writes FILE (``.npz``):
+
+    * ``state_sent_ns``, ``state_stamp_ns``: every state as the middleware saw it leave (the
+      writer's source timestamp, system clock [ns]) and its header stamp;
+    * ``command_sent_ns``, ``command_answers_ns``: every command's source timestamp and the
+      stamp of the state it answers (its ``answers:`` tag).
+
+    Both timestamps are taken inside the writers' DDS layers of processes on one machine, so
+    this process's own scheduling (when it woke to publish, when its readers took the
+    samples) enters neither the states' send times nor the commands'.
+    """
     if priority:
         # Before any thread starts: the middleware's threads inherit it.
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))

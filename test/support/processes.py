@@ -1,10 +1,4 @@
-"""Child processes of a test: started, watched through their output, always stopped.
-
-Every process is in its own process group and is stopped (SIGINT, then SIGKILL) when the
-``with`` block of :func:`managed` ends, also when the test fails (see
-jointctl_ros.tools.processes). Its log goes where ``JOINTCTL_LOG_DIR`` says (the per-run
-folder test/conftest.py makes).
-"""
+"""Child processes of a test: started, watched through their output, always stopped."""
 
 from __future__ import annotations
 
@@ -52,7 +46,13 @@ def start(cmd: Sequence[str], domain: int, name: str, **env: str) -> NodeProcess
 
 @contextmanager
 def managed(cmd: Sequence[str], domain: int, name: str, **env: str) -> Iterator[NodeProcess]:
-    """Run ``cmd`` for the ``with`` block; its output is printed if the block fails."""
+    """Run ``cmd`` for the ``with`` block; its output is printed if the block fails.
+
+    Every process is in its own process group and is stopped (SIGINT, then SIGKILL) when the
+    ``with`` block of :func:`managed` ends, also when the test fails (see
+    jointctl_ros.tools.processes). Its log goes where ``JOINTCTL_LOG_DIR`` says (the per-run
+    folder test/conftest.py makes).
+    """
     proc = start(cmd, domain, name, **env)
     try:
         yield proc

@@ -1,7 +1,5 @@
 """The topic-level tests' recorder: :class:`jointctl_ros.tools.recorder.Recorder` on the
-test's :class:`~test.support.client.RosClient` (a failed wait or call is an
-AssertionError), with the iiwa's names and the tests' history depth and time allowance.
-"""
+test's :class:`~test.support.client.RosClient`, with the iiwa's names."""
 
 from __future__ import annotations
 
@@ -43,6 +41,9 @@ WALL_PER_SIM = float(os.environ.get("JOINTCTL_TEST_WALL_PER_SIM", "40"))
 
 class Recorder(recorder.Recorder):
     """Keeps what the nodes publish on a test's client; sends goals and calls.
+
+    A failed wait or call is an AssertionError; the history depth and the time allowance are
+    the tests'.
 
     Args:
         client: the test's node the readers live on.

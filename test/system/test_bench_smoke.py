@@ -1,8 +1,4 @@
-"""The benchmarks cannot rot: the smoke run of bench.run_all, plus its small pure parts.
-
-Timings on the shared CI machine are not asserted (they are what `make bench` reports);
-the smoke run must finish, measure every section and produce sane numbers.
-"""
+"""The benchmarks cannot rot: the smoke run of bench.run_all, plus its small pure parts."""
 
 from __future__ import annotations
 
@@ -51,6 +47,9 @@ def test_interleaved_rotates_the_order_and_summary_reports_the_tail() -> None:
 
 
 def test_smoke_run_measures_every_section(ros_domain: int, tmp_path: Path) -> None:
+    """Timings on the shared CI machine are not asserted (they are what `make bench`
+    reports); the smoke run must finish, measure every section and produce sane numbers.
+    """
     out, docs = tmp_path / "smoke.json", tmp_path / "performance.md"
     docs.write_text(f"stale\n{report.NOTES_MARKER}\nhand-written: kept\n")
     proc = subprocess.run(

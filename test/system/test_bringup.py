@@ -1,9 +1,4 @@
-"""``bringup`` as a user runs it: a real process tree, stopped cleanly, nothing left behind.
-
-The bringup's stdout is read line by line in a thread; the tests wait on lines (with
-timeouts), parse the children's pids from "started NAME (pid N)" and check afterwards
-that no process of their process groups is left.
-"""
+"""``bringup`` as a user runs it: a real process tree, stopped cleanly, nothing left behind."""
 
 from __future__ import annotations
 
@@ -24,6 +19,10 @@ import pytest
 
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.tools.processes import ros_env
+
+# The bringup's stdout is read line by line in a thread; the tests wait on lines (with
+# timeouts), parse the children's pids from "started NAME (pid N)" and check afterwards that
+# no process of their process groups is left.
 
 STARTED = re.compile(r"bringup: started (\w+) \(pid (\d+)\)")
 SUMMARY = re.compile(r"\[demo\] t_sim=\s*([\d.]+) s .* max_e=([\d.e+-]+) rad .* state=(\w+)")

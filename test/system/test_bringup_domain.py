@@ -1,7 +1,5 @@
 """``bringup`` picks its ROS domain as a user needs it: the one in ``ROS_DOMAIN_ID``, else
-a free non-zero one of its own (never 0, every ROS program's default), and prints the
-line a second terminal needs to join. What the children really got is read from their
-environment in /proc once they run, and a client in the printed domain reaches them."""
+a free non-zero one of its own, and prints the line a second terminal needs to join."""
 
 from __future__ import annotations
 
@@ -14,6 +12,9 @@ from jointctl_ros.tools.domains import try_lock
 from test.support.client import RosClient
 from test.support.recorder import Recorder
 from test.system.test_bringup import STARTED, Bringup, bringup, wait_both_nodes_up
+
+# Never 0, every ROS program's default. What the children really got is read from their
+# environment in /proc once they run, and a client in the printed domain reaches them.
 
 EXPORT = re.compile(r"^\s*export ROS_DOMAIN_ID=(\d+) ROS_AUTOMATIC_DISCOVERY_RANGE=(\S+)$")
 

@@ -1,13 +1,4 @@
-"""The web dashboard in a real headless Chromium, against a running bridge + controller.
-
-One set of processes (bridge, controller, dashboard) and one browser serve all the cases
-of this file, in file order; they run in a ROS domain of their own and are stopped when
-the module ends, also on failure. The browser resolves no name but 127.0.0.1, so the
-page provably loads from this machine only.
-
-Needs Debian's ``chromium`` and ``chromium-driver`` (``.ci/run`` installs them). Without
-them the module fails in CI (CI=true) and is skipped with the reason elsewhere.
-"""
+"""The web dashboard in a real headless Chromium, against a running bridge + controller."""
 
 from __future__ import annotations
 
@@ -29,6 +20,14 @@ from jointctl_ros.paths import SOURCE_ROOT as REPO
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
 from test.support.client import RosClient
 from test.support.domains import claim_domain
+
+# One set of processes (bridge, controller, dashboard) and one browser serve all the cases
+# of this file, in file order; they run in a ROS domain of their own and are stopped when
+# the module ends, also on failure. The browser resolves no name but 127.0.0.1, so the page
+# provably loads from this machine only.
+#
+# Needs Debian's ``chromium`` and ``chromium-driver`` (``.ci/run`` installs them). Without
+# them the module fails in CI (CI=true) and is skipped with the reason elsewhere.
 
 T = TypeVar("T")
 CONTROLLER = "/joint_space_controller"

@@ -1,6 +1,5 @@
 """The experiments: pure pieces against the core, then each scenario's fast version
-through the real bridge and controller (lockstep, own domain), asserting the seed's
-quantitative claims."""
+through the real bridge and controller, asserting the seed's quantitative claims."""
 
 from __future__ import annotations
 
@@ -37,6 +36,8 @@ from jointctl_ros.experiments.scenarios import (
 )
 from jointctl_ros.experiments.session import ExperimentError
 from test.support.models import iiwa
+
+# The scenarios run in lockstep, in a ROS domain of their own.
 
 NAMES = robots.default_joints("iiwa")
 #: the Recording arrays that belong to the controller_state stream (indexed like t_c)

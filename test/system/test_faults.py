@@ -1,15 +1,4 @@
-"""Faults of the running system, with the real bridge and controller processes.
-
-* the bridge (the driver) dies mid-motion: the controller goes stale, logs it once,
-  commands nothing, and resumes on a new bridge by holding the measured pose, with the
-  first command equal to g(q) within one period of the rate limit;
-* the controller dies: the bridge brakes within command_timeout, the arm drifts less
-  than 0.01 rad over 2 s, and a new controller takes over without a torque jump;
-* an obstacle (a large wrench) drives the tracking error beyond max_tracking_error: the
-  controller latches a fault, holds with g(q) − d·q̇, reports it on ~/status, and
-  recovers only on ~/hold or a new trajectory;
-* a reference jump never makes the torque exceed the rate limit or the torque limits.
-"""
+"""Faults of the running system, with the real bridge and controller processes."""
 
 from __future__ import annotations
 
@@ -36,6 +25,16 @@ from test.support.processes import (
     wait_output,
 )
 from test.support.recorder import RECORD_QOS, ControllerSample, Recorder, StateSample
+
+# * the bridge (the driver) dies mid-motion: the controller goes stale, logs it once,
+#   commands nothing, and resumes on a new bridge by holding the measured pose, with the
+#   first command equal to g(q) within one period of the rate limit;
+# * the controller dies: the bridge brakes within command_timeout, the arm drifts less than
+#   0.01 rad over 2 s, and a new controller takes over without a torque jump;
+# * an obstacle (a large wrench) drives the tracking error beyond max_tracking_error: the
+#   controller latches a fault, holds with g(q) − d·q̇, reports it on ~/status, and recovers
+#   only on ~/hold or a new trajectory;
+# * a reference jump never makes the torque exceed the rate limit or the torque limits.
 
 RATE = 1000.0  # [Nm/s] max_torque_rate used below (the controller's default)
 STEP = 0.001  # [s] bridge time step = control period

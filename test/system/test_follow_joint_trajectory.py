@@ -1,10 +1,5 @@
 """``~/follow_joint_trajectory`` through real processes: the bridge, the controller and a
-typed control_msgs action client.
-
-One lockstep bridge + controller pair serves every test of the module; each test starts
-from what the previous left (a hold near Q0) and sends absolute goals near Q0. Waits are
-on simulated time and on action futures, with wall-clock timeouts.
-"""
+typed control_msgs action client."""
 
 from __future__ import annotations
 
@@ -29,6 +24,10 @@ from test.support.loop import Loop, assert_continuous, running_loop, trajectory_
 from test.support.names import BRIDGE, CONTROLLER, Q0
 from test.support.names import JOINTS as IIWA_JOINTS
 from test.support.recorder import WALL_PER_SIM
+
+# One lockstep bridge + controller pair serves every test of the module; each test starts
+# from what the previous left (a hold near Q0) and sends absolute goals near Q0. Waits are
+# on simulated time and on action futures, with wall-clock timeouts.
 
 pytestmark = pytest.mark.xdist_group("follow_joint_trajectory")
 

@@ -1,14 +1,4 @@
-"""The PyBullet window as a user sees it, checked on a screenshot of a virtual display.
-
-The bridge's simulator opens its GUI on a private Xvfb server (built from a shipped params
-file exactly as the node builds it); the test grabs the X screen (what a user would see,
-not pybullet's own camera image), then has the robot removed and grabs the empty scene.
-Pixels that differ are the robot. It must cover at least a tenth of the screen, sit
-inside it, and the window must carry the title naming robot and mode.
-
-Needs the ``Xvfb`` executable (Debian: ``apt-get install xvfb``); without it the test is
-skipped with that reason, and fails in CI (``CI=true``), where .ci/run installs it.
-"""
+"""The PyBullet window as a user sees it, checked on a screenshot of a virtual display."""
 
 from __future__ import annotations
 
@@ -222,6 +212,15 @@ def window_names(display: str) -> str:
 def test_the_window_shows_the_framed_arm(display: str) -> None:
     # The robot of `make run` and `bringup`; the Panda's meshes take twice as long to
     # load in the GUI, for the same code path.
+    """The bridge's simulator opens its GUI on a private Xvfb server (built from a shipped
+    params file exactly as the node builds it); the test grabs the X screen (what a user
+    would see, not pybullet's own camera image), then has the robot removed and grabs the
+    empty scene. Pixels that differ are the robot. It must cover at least a tenth of the
+    screen, sit inside it, and the window must carry the title naming robot and mode.
+
+    Needs the ``Xvfb`` executable (Debian: ``apt-get install xvfb``); without it the test is
+    skipped with that reason, and fails in CI (``CI=true``), where .ci/run installs it.
+    """
     robot = "iiwa"
     child = GuiChild(display, REPO / "config" / f"{robot}.yaml")
     try:

@@ -1,12 +1,5 @@
 """The test harness itself: a failing run names every failing test and the folder of the
-kept logs, and ends without a traceback of its own.
-
-A small generated test file runs in a pytest subprocess with this suite's
-``test/conftest.py`` as a plugin and the project's pytest settings (pyproject.toml:
-``tmp_path`` folders of failing tests kept), alone and on two xdist workers. Its
-failing tests use ``tmp_path``, one leaving its folder empty: pytest's ``*current``
-links to such folders are what the clean-up once tripped over.
-"""
+kept logs, and ends without a traceback of its own."""
 
 from __future__ import annotations
 
@@ -57,6 +50,12 @@ def run_sample(folder: Path, *options: str) -> subprocess.CompletedProcess[str]:
 def test_a_failing_run_names_its_failures_and_the_kept_logs(
     tmp_path: Path, options: tuple[str, ...]
 ) -> None:
+    """A small generated test file runs in a pytest subprocess with this suite's
+    ``test/conftest.py`` as a plugin and the project's pytest settings (pyproject.toml:
+    ``tmp_path`` folders of failing tests kept), alone and on two xdist workers. Its failing
+    tests use ``tmp_path``, one leaving its folder empty: pytest's ``*current`` links to
+    such folders are what a clean-up must not trip over.
+    """
     done = run_sample(tmp_path, *options)
     out = done.stdout + done.stderr
     kept = KEPT.search(done.stdout)

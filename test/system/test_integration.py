@@ -1,11 +1,4 @@
-"""Whole loop, topic level: the PyBullet bridge and the controller as real processes.
-
-Lockstep mode (one physics step per command), isolated domain, waits on simulated time
-with wall-clock timeouts. One bridge + controller pair per law is shared by the tests of
-that law (module-scoped, parametrized fixture: pytest runs the tests grouped by law, one
-pair alive at a time). Every test starts from whatever the previous one left, calls
-``~/hold`` first and sends absolute goals near Q0, so the order does not matter.
-"""
+"""Whole loop, topic level: the PyBullet bridge and the controller as real processes."""
 
 from __future__ import annotations
 
@@ -30,6 +23,12 @@ from test.support.loop import (
 )
 from test.support.models import iiwa
 from test.support.names import JOINTS, Q0
+
+# Lockstep mode (one physics step per command), isolated domain, waits on simulated time
+# with wall-clock timeouts. One bridge + controller pair per law is shared by the tests of
+# that law (module-scoped, parametrized fixture: pytest runs the tests grouped by law, one
+# pair alive at a time). Every test starts from whatever the previous one left, calls
+# ``~/hold`` first and sends absolute goals near Q0, so the order does not matter.
 
 LAWS = ("pd_gravity", "inverse_dynamics", "impedance")
 RATE_LIMIT = 1000.0  # max_torque_rate given to the controller [Nm/s] (as shipped)

@@ -1,13 +1,4 @@
-"""The control_msgs interface package: built from a clean checkout, stamped, hashes as published.
-
-The expected RIHS01 hashes are the ones a build of ros-controls' control_msgs (5.x, whose
-FollowJointTrajectory, JointTolerance and JointComponentTolerance are the ones Jazzy
-ships) embeds in its generated type-description code; equal hashes mean a Jazzy system's
-action clients and servers interoperate with ours. JointTrajectoryControllerState's is
-that of Jazzy's 12-field layout (control_msgs 5.3+, with speed_scaling_factor and
-without the removed desired/actual fields), as generated type descriptions and the
-``ros2 topic info -v`` output of a Jazzy JTC show it.
-"""
+"""The control_msgs interface package: built from a clean checkout, stamped, hashes as published."""
 
 from __future__ import annotations
 
@@ -24,6 +15,14 @@ import pytest
 
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from test.support.processes import build_priority
+
+# The expected RIHS01 hashes are the ones a build of ros-controls' control_msgs (5.x, whose
+# FollowJointTrajectory, JointTolerance and JointComponentTolerance are the ones Jazzy
+# ships) embeds in its generated type-description code; equal hashes mean a Jazzy system's
+# action clients and servers interoperate with ours. JointTrajectoryControllerState's is
+# that of Jazzy's 12-field layout (control_msgs 5.3+, with speed_scaling_factor and without
+# the removed desired/actual fields), as generated type descriptions and the ``ros2 topic
+# info -v`` output of a Jazzy JTC show it.
 
 #: type name, then its RIHS01 hash, one per line
 PUBLISHED_TABLE = """

@@ -1,26 +1,4 @@
-"""Controller and robot on two hosts: the real-time loop over a network link.
-
-Two network namespaces made by the test (jointctl_ros.tools.netlab) stand for the robot's
-PC (the bridge, real time) and the controller's PC (the controller and
-bench/network_probe.py, which sets the link's condition and records). One session runs
-the inverse-dynamics motion with no impairment, with 1 ms one-way delay and with 5 %
-loss each way, then cuts the link for 1 s in the middle of a fourth motion. Meanwhile
-raw sockets capture every interface of both namespaces and of the machine itself.
-
-Checked: DDS uses the link and nothing else; tracking on the unimpaired link never trips
-the fault; loss never gives a non-finite torque and the bridge applies no stale one; in
-the partition the controller goes ``stale``, the bridge brakes within its watchdog, and
-after healing the same processes resume by holding the measured pose with τ ≈ g(q).
-
-The full table (500 Hz and 1 kHz, all conditions, both QoS) is ``make network``. Here the
-bridge runs at a tenth of real time and the delay line stretches the delay to match
-(1 ms of simulated time = 10 ms of wall; timeouts stay wall time): on this shared
-2-core machine a loaded minute gives each process a fraction of a core, and at full
-speed the loop then starves and brakes whatever the link does (measured: late fraction
-0.9 and tracking faults with no impairment at load 15), and a link test that fails under
-load is a failing test.
-Needs root; outside CI it says why it cannot run, in CI (CI=true) it fails.
-"""
+"""Controller and robot on two hosts: the real-time loop over a network link."""
 
 from __future__ import annotations
 
@@ -61,6 +39,27 @@ def require_root_tools() -> None:
 
 
 def test_loop_over_a_link_with_delay_loss_and_partition(ros_domain: int) -> None:
+    """Two network namespaces made by the test (jointctl_ros.tools.netlab) stand for the
+    robot's PC (the bridge, real time) and the controller's PC (the controller and
+    bench/network_probe.py, which sets the link's condition and records). One session runs
+    the inverse-dynamics motion with no impairment, with 1 ms one-way delay and with 5 %
+    loss each way, then cuts the link for 1 s in the middle of a fourth motion. Meanwhile
+    raw sockets capture every interface of both namespaces and of the machine itself.
+
+    Checked: DDS uses the link and nothing else; tracking on the unimpaired link never trips
+    the fault; loss never gives a non-finite torque and the bridge applies no stale one; in
+    the partition the controller goes ``stale``, the bridge brakes within its watchdog, and
+    after healing the same processes resume by holding the measured pose with τ ≈ g(q).
+
+    The full table (500 Hz and 1 kHz, all conditions, both QoS) is ``make network``. Here
+    the bridge runs at a tenth of real time and the delay line stretches the delay to match
+    (1 ms of simulated time = 10 ms of wall; timeouts stay wall time): on this shared 2-core
+    machine a loaded minute gives each process a fraction of a core, and at full speed the
+    loop then starves and brakes whatever the link does (measured: late fraction 0.9 and
+    tracking faults with no impairment at load 15), and a link test that fails under load is
+    a failing test. Needs root; outside CI it says why it cannot run, in CI (CI=true) it
+    fails.
+    """
     require_root_tools()
     root_interfaces = netlab.interfaces(None)
     result = network.run_session(SESSION, ros_domain, capture=True, probe_timeout=150.0)

@@ -1,10 +1,4 @@
-"""The package as ROS tools see it: a colcon build, the install layout, package.xml.
-
-``ros2 run jointctl_ros controller`` looks for ``<prefix>/lib/jointctl_ros/controller``
-and finds ``<prefix>`` through the ament index; launch files find config files under
-``share/jointctl_ros``. The build runs in a temp folder (nothing is written to the
-repository) with the venv's python first on PATH, as the README's environment has it.
-"""
+"""The package as ROS tools see it: a colcon build, the install layout, package.xml."""
 
 from __future__ import annotations
 
@@ -19,6 +13,11 @@ import pytest
 
 from jointctl_ros.paths import SOURCE_ROOT
 from test.support.processes import build_priority
+
+# ``ros2 run jointctl_ros controller`` looks for ``<prefix>/lib/jointctl_ros/controller``
+# and finds ``<prefix>`` through the ament index; launch files find config files under
+# ``share/jointctl_ros``. The build runs in a temp folder (nothing is written to the
+# repository) with the venv's python first on PATH, as the README's environment has it.
 
 #: one worker for the module, so its build (a module fixture) is made once
 pytestmark = pytest.mark.xdist_group("packaging")

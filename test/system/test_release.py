@@ -1,12 +1,4 @@
-"""Release check: ``python -m build`` makes an sdist and a wheel that a user can install.
-
-The build runs on a copy of the files git would ship (tracked, or new and not ignored),
-so nothing is written into the repository and a file missing from git shows up here.
-Without ``--sdist``/``--wheel`` the wheel is built from the unpacked sdist, so a file the
-sdist lacks also breaks the wheel. The wheel is installed without its dependencies into a
-fresh virtual environment that finds the pinned dependencies in the project's .venv (a
-``.pth`` file), and its ``controller`` runs from there.
-"""
+"""Release check: ``python -m build`` makes an sdist and a wheel that a user can install."""
 
 from __future__ import annotations
 
@@ -24,6 +16,13 @@ import pytest
 import jointctl_ros
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from test.support.processes import build_priority
+
+# The build runs on a copy of the files git would ship (tracked, or new and not ignored), so
+# nothing is written into the repository and a file missing from git shows up here. Without
+# ``--sdist``/``--wheel`` the wheel is built from the unpacked sdist, so a file the sdist
+# lacks also breaks the wheel. The wheel is installed without its dependencies into a fresh
+# virtual environment that finds the pinned dependencies in the project's .venv (a ``.pth``
+# file), and its ``controller`` runs from there.
 
 #: one worker for the module, so its build (a module fixture) is made once
 pytestmark = pytest.mark.xdist_group("release")

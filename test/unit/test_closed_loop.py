@@ -1,8 +1,4 @@
-"""Closed loop, pure numeric: the model integrated with ABA (RK4), no physics engine.
-
-These check the seed's claims in continuous time: PD+g converges and V never grows,
-inverse dynamics imposes ë + 2ζω ė + ω² e = 0, impedance tracks a moving reference.
-"""
+"""Closed loop, pure numeric: the model integrated with ABA (RK4), no physics engine."""
 
 from __future__ import annotations
 
@@ -16,6 +12,9 @@ from jointctl_ros.core.laws import make_law
 from jointctl_ros.core.laws.pd_gravity import PDGravity
 from jointctl_ros.core.reference import Reference
 from test.support.models import iiwa
+
+# These check the seed's claims in continuous time: PD+g converges and V never grows,
+# inverse dynamics imposes ë + 2ζω ė + ω² e = 0, impedance tracks a moving reference.
 
 Q_GOAL = np.array([0.4, 0.6, -0.3, -1.2, 0.2, 0.8, -0.5])
 

@@ -1,12 +1,4 @@
-"""jointctl_ros.ros.codec against rclpy.serialization, both ways.
-
-rclpy's ``serialize_message`` leaves CDR padding bytes uninitialised and returns a few
-bytes past the end of the message; so "byte-identical" is checked as: every byte of the
-codec's encoding equals rclpy's at the same offset, except padding, which the codec
-writes as zero; rclpy decodes the codec's bytes to an equal message, and the codec
-decodes rclpy's bytes to equal fields. Lengths 0..4 of names and labels cover every
-alignment of the fields after them.
-"""
+"""jointctl_ros.ros.codec against rclpy.serialization, both ways."""
 
 from __future__ import annotations
 
@@ -28,6 +20,13 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
 from jointctl_ros.core.exceptions import StateError
 from jointctl_ros.ros import codec
+
+# rclpy's ``serialize_message`` leaves CDR padding bytes uninitialised and returns a few
+# bytes past the end of the message; so "byte-identical" is checked as: every byte of the
+# codec's encoding equals rclpy's at the same offset, except padding, which the codec writes
+# as zero; rclpy decodes the codec's bytes to an equal message, and the codec decodes
+# rclpy's bytes to equal fields. Lengths 0..4 of names and labels cover every alignment of
+# the fields after them.
 
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -1,9 +1,4 @@
-"""The ROS-free controller pipeline (jointctl_ros.core.controller), its config and converters.
-
-References are independent of the pipeline: g(q) from the model, the fault torque
-formula, a second controller that never switched, and a semi-implicit Euler closed loop
-on pinocchio's forward dynamics for the shipped gains.
-"""
+"""The ROS-free controller pipeline (jointctl_ros.core.controller), its config and converters."""
 
 from __future__ import annotations
 
@@ -24,6 +19,10 @@ from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from jointctl_ros.ros.messages import JointStateReader, trajectory_from_msg, trajectory_to_msg
 from test.support.names import PD_GAINS
+
+# References are independent of the pipeline: g(q) from the model, the fault torque formula,
+# a second controller that never switched, and a semi-implicit Euler closed loop on
+# pinocchio's forward dynamics for the shipped gains.
 
 Q0 = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
 DT = 1e-3

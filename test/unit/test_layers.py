@@ -1,10 +1,4 @@
-"""The layers show in the folders, and the folders keep to their layer.
-
-``jointctl_ros/core`` imports neither rclpy (nor any ROS message package) nor pybullet,
-and nothing of the package outside ``core``; ``jointctl_ros/ros`` imports only ``core``
-and itself; the simulator side of ``sim_bridge`` runs without ROS. The README's module
-table names every module, and every path it names exists.
-"""
+"""The layers show in the folders, and the folders keep to their layer."""
 
 from __future__ import annotations
 
@@ -17,6 +11,11 @@ from pathlib import Path
 import pytest
 
 from jointctl_ros.paths import SOURCE_ROOT
+
+# ``jointctl_ros/core`` imports neither rclpy (nor any ROS message package) nor pybullet,
+# and nothing of the package outside ``core``; ``jointctl_ros/ros`` imports only ``core``
+# and itself; the simulator side of ``sim_bridge`` runs without ROS. The README's module
+# table names every module, and every path it names exists.
 
 #: top-level packages that mean "ROS": the client library and the interface packages
 ROS_PACKAGES = {

@@ -1,6 +1,5 @@
-"""requirements.lock covers every requirement: each direct pin of requirements*.txt and
-interfaces/requirements.txt is in it at the same version, every package in it carries
-the hash of at least one of its files, and the venv holds exactly those versions."""
+"""requirements.lock covers every requirement, at the pinned versions, each with a hash,
+and the venv holds exactly those versions."""
 
 from __future__ import annotations
 
@@ -11,6 +10,9 @@ from pathlib import Path
 import pytest
 
 from jointctl_ros.paths import SOURCE_ROOT
+
+# Each direct pin of requirements*.txt and interfaces/requirements.txt is in the lock at the
+# same version, and every package in it carries the hash of at least one of its files.
 
 LOCK = SOURCE_ROOT / "requirements.lock"
 #: ``name[extras]==version`` of a requirements file (extras are resolved into the lock)

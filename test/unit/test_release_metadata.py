@@ -1,8 +1,4 @@
-"""What a release promises: one version everywhere, the changelog, the licence, --version.
-
-The version is written once (``jointctl_ros.__version__``); package.xml, setup.py (as
-setuptools evaluates it) and the top entry of CHANGELOG.rst must agree with it.
-"""
+"""What a release promises: one version everywhere, the changelog, the licence, --version."""
 
 from __future__ import annotations
 
@@ -67,6 +63,9 @@ def changelog_entries() -> list[tuple[str, datetime.date, list[str]]]:
 
 
 def test_one_version_everywhere() -> None:
+    """The version is written once (``jointctl_ros.__version__``); package.xml, setup.py (as
+    setuptools evaluates it) and the top entry of CHANGELOG.rst must agree with it.
+    """
     version = jointctl_ros.__version__
     assert re.fullmatch(r"\d+\.\d+\.\d+", version)
     assert ET.parse(REPO / "package.xml").getroot().findtext("version") == version

@@ -1,10 +1,5 @@
 """Runtime changes may tighten the safety limits, never loosen them; every law's gains keep
-its error stable at the control period (jointctl_ros.core.config, jointctl_ros.core.gains).
-
-References: the closed-form stability regions of the sampled second-order error dynamics
-are checked against a direct simulation, and the inertia floor against a much denser
-random search than the one the config runs.
-"""
+its error stable at the control period (jointctl_ros.core.config, jointctl_ros.core.gains)."""
 
 from __future__ import annotations
 
@@ -24,6 +19,10 @@ from jointctl_ros.core.reference import Reference
 from jointctl_ros.paths import SOURCE_ROOT
 from test.support.models import ROBOTS
 from test.support.names import PD_GAINS
+
+# References: the closed-form stability regions of the sampled second-order error dynamics
+# are checked against a direct simulation, and the inertia floor against a much denser
+# random search than the one the config runs.
 
 DT = 1e-3
 Q0 = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])

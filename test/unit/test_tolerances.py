@@ -1,8 +1,4 @@
-"""Path and goal tolerances (core.trajectory.tolerances) and their use in Controller.update.
-
-Every expected outcome is worked out by hand from joint_trajectory_controller's rules:
-> 0 is a limit, 0 is "not checked"; a goal's 0 keeps the default and -1 removes it.
-"""
+"""Path and goal tolerances (core.trajectory.tolerances) and their use in Controller.update."""
 
 from __future__ import annotations
 
@@ -26,6 +22,9 @@ from jointctl_ros.core.trajectory.tolerances import (
     with_overrides,
 )
 from test.support.names import PD_GAINS
+
+# Every expected outcome is worked out by hand from joint_trajectory_controller's rules: > 0
+# is a limit, 0 is "not checked"; a goal's 0 keeps the default and -1 removes it.
 
 Q0 = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
 DT = 1e-3

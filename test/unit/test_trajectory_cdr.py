@@ -1,6 +1,5 @@
 """The ``~/joint_trajectory`` topic's bytes read without message objects
-(ros.messages.packed_from_cdr): the same arrays as rclpy's own deserialization, the caps
-answered from the counts, and malformed bytes refused with a TrajectoryError only."""
+(ros.messages.packed_from_cdr), against rclpy's own deserialization."""
 
 from __future__ import annotations
 
@@ -18,6 +17,9 @@ from jointctl_ros.core.exceptions import TrajectoryError
 from jointctl_ros.core.trajectory import PackedTrajectory, TrajectoryLimits
 from jointctl_ros.ros import messages as ros_messages
 from jointctl_ros.ros.messages import packed_from_cdr, packed_from_msg
+
+# The same arrays as rclpy's own deserialization, the caps answered from the counts, and
+# malformed bytes refused with a TrajectoryError only.
 
 LIMITS = TrajectoryLimits(max_points=100, max_joint_names=20)
 #: what a C string holds: no NUL, no lone surrogate

@@ -1,6 +1,5 @@
 """What one trajectory may ask for: the caps on points and joint names, the start delay,
-each segment's implied velocity and acceleration; and the intake's split into a
-prepare (everything that grows with the trajectory) and an O(1) start."""
+each segment's implied velocity and acceleration; the intake's prepare and start."""
 
 from __future__ import annotations
 
@@ -18,6 +17,9 @@ from jointctl_ros.core.trajectory import (
     TrajectorySampler,
     pack,
 )
+
+# The intake splits into a prepare (everything that grows with the trajectory) and an O(1)
+# start.
 
 NAMES = tuple(f"j{i}" for i in range(1, 8))
 N = len(NAMES)

@@ -1,9 +1,4 @@
-"""Camera framing of the GUI window and its options, without a window.
-
-The geometry is checked against an independent pinhole projection: at the distance
-:func:`frame_distance` returns, every point projects inside the allowed part of the view
-and at least one touches its edge (so the distance is the smallest one).
-"""
+"""Camera framing of the GUI window and its options, without a window."""
 
 from __future__ import annotations
 
@@ -19,6 +14,10 @@ from sim_bridge.window import (
     recentre,
     silhouette,
 )
+
+# The geometry is checked against an independent pinhole projection: at the distance
+# :func:`frame_distance` returns, every point projects inside the allowed part of the view
+# and at least one touches its edge (so the distance is the smallest one).
 
 
 def rotation(yaw: float, pitch: float) -> np.ndarray:

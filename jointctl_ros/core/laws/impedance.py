@@ -1,16 +1,4 @@
-"""Joint impedance control: the general law (docs/theory.md, item 2).
-
-    τ = B(q) [q̈_d + M_d⁻¹ (K_d (q_d − q) + D_d (q̇_d − q̇))] + C(q, q̇) q̇ + g(q)
-
-computed as one RNEA pass with y = q̈_d + M_d⁻¹(...). For a stationary reference
-(q̇_d = q̈_d = 0) it is exactly the seed's formula. Closed loop on an exact model, with an
-external joint torque τ_ext and e' = q − q_d:
-
-    M_d ë' + D_d ė' + K_d e' = M_d B(q)⁻¹ τ_ext
-
-so the static deflection is K_d⁻¹ M_d B(q)⁻¹ τ_ext: the apparent joint stiffness is K_d
-only when M_d = B(q). :func:`static_deflection` gives that prediction.
-"""
+"""Joint impedance control with the reference's feedforward (docs/theory.md items 2, 3)."""
 
 from __future__ import annotations
 

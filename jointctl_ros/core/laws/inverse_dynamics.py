@@ -1,11 +1,4 @@
-"""Inverse dynamics (computed-torque) control, eqs. (59)-(60) of the seed.
-
-    y = q̈_d + K_P (q_d − q) + K_D (q̇_d − q̇),   K_P = diag(ω²), K_D = diag(2ζω)
-    τ = B(q) y + C(q, q̇) q̇ + g(q) = RNEA(q, q̇, y)     (one recursive Newton-Euler pass)
-
-On an exact model every joint's error e = q_d − q obeys ë + 2ζω ė + ω² e = 0 (the seed's
-eq. (63) has K_P and K_D swapped; this is the correct form).
-"""
+"""Inverse dynamics (computed-torque) control, the seed's eqs. (59)-(60); docs/theory.md item 1."""
 
 from __future__ import annotations
 

@@ -1,12 +1,4 @@
-"""PD control with gravity compensation, eq. (54) of the seed.
-
-    τ = g(q) + K_P (q_d − q) + K_D (q̇_d − q̇)
-
-With a stationary reference (q̇_d = 0) this is exactly the seed's law, and
-V = ½ q̇ᵀ B(q) q̇ + ½ eᵀ K_P e is non-increasing (V̇ = −q̇ᵀ K_D q̇). For a moving reference
-the damping term acts on the velocity error, but the law has no inertia feedforward, so
-it lags: that is the seed's point against it.
-"""
+"""PD control with gravity compensation, eq. (54) of the seed (docs/theory.md item 4)."""
 
 from __future__ import annotations
 

@@ -1,19 +1,4 @@
-"""Joint trajectory sampling with joint_trajectory_controller semantics, as plain data.
-
-A trajectory arrives as :class:`JointTrajectory` (points) or is packed straight into
-arrays (:func:`pack`, :class:`PackedTrajectory`). :meth:`TrajectorySampler.prepare`
-checks it once, vectorised, and computes the coefficients of every segment between its
-points: the work that grows with the trajectory, done in whatever thread the caller
-chooses. :meth:`TrajectorySampler.start` then joins it to the current reference (one
-segment, O(1)) and swaps it in; sampling gives the desired motion (q_d, q̇_d, q̈_d) at
-any instant.
-
-Interpolation follows the fields the points give: positions -> linear, + velocities ->
-cubic Hermite, + accelerations -> quintic. After the last point the reference holds the
-last positions with zero velocity and acceleration; when the last point has a non-zero
-velocity (or the segments are linear) the reference velocity jumps to zero there, as in
-joint_trajectory_controller.
-"""
+"""Joint trajectory sampling with joint_trajectory_controller semantics, as plain data."""
 
 from __future__ import annotations
 
@@ -238,6 +223,20 @@ def _first(bad: np.ndarray) -> tuple[int, int] | None:
 
 class TrajectorySampler:
     """Holds the running trajectory of the controller's n joints and samples it.
+
+    A trajectory arrives as :class:`JointTrajectory` (points) or is packed straight into
+    arrays (:func:`pack`, :class:`PackedTrajectory`). :meth:`TrajectorySampler.prepare`
+    checks it once, vectorised, and computes the coefficients of every segment between its
+    points: the work that grows with the trajectory, done in whatever thread the caller
+    chooses. :meth:`TrajectorySampler.start` then joins it to the current reference (one
+    segment, O(1)) and swaps it in; sampling gives the desired motion (q_d, q̇_d, q̈_d) at
+    any instant.
+
+    Interpolation follows the fields the points give: positions -> linear, + velocities ->
+    cubic Hermite, + accelerations -> quintic. After the last point the reference holds the
+    last positions with zero velocity and acceleration; when the last point has a non-zero
+    velocity (or the segments are linear) the reference velocity jumps to zero there, as in
+    joint_trajectory_controller.
 
     Args:
         joint_names: the controller's joints, in its order.

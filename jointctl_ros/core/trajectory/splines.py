@@ -1,9 +1,4 @@
-"""Polynomial segments between trajectory knots: linear, cubic Hermite, quintic.
-
-Each segment is a polynomial of degree ≤ 5 in the local time τ = t - t_k [s]. The
-coefficients of its first two derivatives are stored next to it, so one Horner pass
-gives q, q̇ and q̈ together.
-"""
+"""Polynomial segments between trajectory knots: linear, cubic Hermite, quintic."""
 
 from __future__ import annotations
 
@@ -26,6 +21,10 @@ def segment_coefficients(
     q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, durations: np.ndarray, kind: SegmentKind
 ) -> np.ndarray:
     """Coefficients of the m segments joining m + 1 knots.
+
+    Each segment is a polynomial of degree ≤ 5 in the local time τ = t - t_k [s]. The
+    coefficients of its first two derivatives are stored next to it, so one Horner pass
+    gives q, q̇ and q̈ together.
 
     Args:
         q, dq, ddq: knot positions [rad], velocities [rad/s], accelerations [rad/s²],

@@ -1,16 +1,4 @@
-"""Path and goal tolerances of a trajectory goal, with joint_trajectory_controller semantics.
-
-While the trajectory runs (now < time of its last point) every cycle checks the *path*
-tolerance: |q_d − q| ≤ position and |q̇_d − q̇| ≤ velocity for every joint whose tolerance
-is > 0 (0: not checked). From the last point's time on, the *goal* tolerance decides:
-within it (position, and velocity ≤ the stopped-velocity tolerance) the goal succeeds;
-outside it the goal fails once ``goal_time`` [s] has passed since the last point, and
-waits for ever when ``goal_time`` is 0. Acceleration tolerances are accepted and ignored:
-there is no measured acceleration, as in JTC without an acceleration state interface.
-
-A goal's own tolerances override the defaults per joint and per quantity: > 0 replaces,
-0 keeps the default, -1 removes the check; any other value makes the goal invalid.
-"""
+"""Path and goal tolerances of a trajectory goal, with joint_trajectory_controller semantics."""
 
 from __future__ import annotations
 
@@ -160,6 +148,18 @@ class Outcome:
 
 class ToleranceMonitor:
     """Checks the running goal's tolerances once per cycle; allocates nothing per cycle.
+
+    While the trajectory runs (now < time of its last point) every cycle checks the *path*
+    tolerance: |q_d − q| ≤ position and |q̇_d − q̇| ≤ velocity for every joint whose
+    tolerance is > 0 (0: not checked). From the last point's time on, the *goal* tolerance
+    decides: within it (position, and velocity ≤ the stopped-velocity tolerance) the goal
+    succeeds; outside it the goal fails once ``goal_time`` [s] has passed since the last
+    point, and waits for ever when ``goal_time`` is 0. Acceleration tolerances are accepted
+    and ignored: there is no measured acceleration, as in JTC without an acceleration state
+    interface.
+
+    A goal's own tolerances override the defaults per joint and per quantity: > 0 replaces,
+    0 keeps the default, -1 removes the check; any other value makes the goal invalid.
 
     :meth:`arm` at the start of a goal, :meth:`check` every cycle until it returns an
     :class:`Outcome`, :meth:`disarm` when the goal ends another way.

@@ -1,11 +1,4 @@
-"""Compliance: impedance control holding a pose while the bridge pushes the end effector.
-
-What it shows: the arm yields like a spring — softer K_d, larger deflection; D_d shapes
-how it gets there. The static deflection is compared with docs/theory.md item 3,
-q − q_d = K_d⁻¹ M_d B(q)⁻¹ Jᵀ F (evaluated at the deflected q, where the equilibrium
-holds exactly), and with the naive reading "the joint stiffness is K_d", K_d⁻¹ Jᵀ F,
-which is right only for M_d = B(q) — never for a diagonal M_d on a real arm.
-"""
+"""Compliance: impedance control holding a pose while the bridge pushes the end effector."""
 
 from __future__ import annotations
 
@@ -90,6 +83,12 @@ def push_onset(rec: Recording, t_sent: float) -> float | None:
 
 
 def run(ctx: ExperimentContext) -> ScenarioResult:
+    """What it shows: the arm yields like a spring — softer K_d, larger deflection; D_d
+    shapes how it gets there. The static deflection is compared with docs/theory.md item 3,
+    q − q_d = K_d⁻¹ M_d B(q)⁻¹ Jᵀ F (evaluated at the deflected q, where the equilibrium
+    holds exactly), and with the naive reading "the joint stiffness is K_d", K_d⁻¹ Jᵀ F,
+    which is right only for M_d = B(q) — never for a diagonal M_d on a real arm.
+    """
     result = ScenarioResult(NAME)
     if not ctx.wants(LAW):
         result.summary.append("skipped: needs the impedance law")

@@ -1,14 +1,4 @@
-"""Damping: inverse dynamics with ζ = 0.5, 1, 2 at a fixed ω, against the closed form.
-
-What it shows: inverse dynamics control turns every joint into the mass-spring-damper
-ë + 2ζω ė + ω² e = 0. The measured step responses are laid over
-second_order.msd_response; the overshoot is compared with exp(−πζ/√(1−ζ²)).
-
-The step: the controller holds q_d with the arm at rest on it, then the bridge's
-``~/reset`` puts the arm back at its initial pose q0 at zero velocity (see
-common.step_response), so the error dynamics start from e(0) = q_d − q0 and ė(0) = 0
-exactly as the analytic solution assumes.
-"""
+"""Damping: inverse dynamics with ζ = 0.5, 1, 2 at a fixed ω, against the closed form."""
 
 from __future__ import annotations
 
@@ -28,6 +18,15 @@ OFFSET = np.array([0.2, -0.2, 0.2, -0.2, 0.2, -0.2, 0.2])
 
 
 def run(ctx: ExperimentContext) -> ScenarioResult:
+    """What it shows: inverse dynamics control turns every joint into the mass-spring-damper
+    ë + 2ζω ė + ω² e = 0. The measured step responses are laid over
+    second_order.msd_response; the overshoot is compared with exp(−πζ/√(1−ζ²)).
+
+    The step: the controller holds q_d with the arm at rest on it, then the bridge's
+    ``~/reset`` puts the arm back at its initial pose q0 at zero velocity (see
+    common.step_response), so the error dynamics start from e(0) = q_d − q0 and ė(0) = 0
+    exactly as the analytic solution assumes.
+    """
     result = ScenarioResult(NAME)
     if not ctx.wants(LAW):
         result.summary.append("skipped: needs the inverse_dynamics law")

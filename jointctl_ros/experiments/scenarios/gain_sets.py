@@ -1,11 +1,4 @@
-"""The gains the scenarios use, chosen so the three laws are comparable.
-
-All three laws get the same error dynamics where the theory allows it: natural frequency
-ω and damping ratio ζ per joint. Inverse dynamics takes (ω, ζ) directly; PD + gravity
-gets inertia-scaled gains kp_i = B_ii(q0) ω², kd_i = 2ζω B_ii(q0) ("comparable
-stiffness", and the only PD gains stable at 1 kHz on the light wrist, docs/theory.md item 7);
-impedance gets K_d = M_d ω², D_d = 2ζω M_d.
-"""
+"""The gains the scenarios use, chosen so the three laws are comparable."""
 
 from __future__ import annotations
 
@@ -15,6 +8,12 @@ import numpy as np
 
 from jointctl_ros.core.gains import inertia_scaled_pd_gains
 from jointctl_ros.core.model import RobotModel
+
+# All three laws get the same error dynamics where the theory allows it: natural frequency ω
+# and damping ratio ζ per joint. Inverse dynamics takes (ω, ζ) directly; PD + gravity gets
+# inertia-scaled gains kp_i = B_ii(q0) ω², kd_i = 2ζω B_ii(q0) ("comparable stiffness", and
+# the only PD gains stable at 1 kHz on the light wrist, docs/theory.md item 7); impedance
+# gets K_d = M_d ω², D_d = 2ζω M_d.
 
 OMEGA = 10.0  # [rad/s]
 ZETA = 1.0  # [-]

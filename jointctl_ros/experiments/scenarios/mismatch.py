@@ -1,10 +1,4 @@
-"""Mismatch: an unmodelled payload and unmodelled joint friction in the bridge.
-
-What it shows: every law relies on the model; when the simulated arm carries a payload
-the controller does not know about, or its joints have friction, the tracking error
-grows. The seed's design note suggests robust terms such as higher damping when the model
-is uncertain: each law is run with its baseline damping ratio and with a higher one.
-"""
+"""Mismatch: an unmodelled payload and unmodelled joint friction in the bridge."""
 
 from __future__ import annotations
 
@@ -46,6 +40,12 @@ CONDITIONS = (
 
 
 def run(ctx: ExperimentContext) -> ScenarioResult:
+    """What it shows: every law relies on the model; when the simulated arm carries a
+    payload the controller does not know about, or its joints have friction, the tracking
+    error grows. The seed's design note suggests robust terms such as higher damping when
+    the model is uncertain: each law is run with its baseline damping ratio and with a
+    higher one.
+    """
     q0 = common.home(ctx.robot)
 
     def via(start: float, via_times: list[float]) -> JointTrajectory:

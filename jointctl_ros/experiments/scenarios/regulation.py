@@ -1,10 +1,4 @@
-"""Regulation: a step to a stationary goal q_d from several starting poses, all laws.
-
-What it shows: every law converges to a stationary goal (the seed's first claim, proven
-for PD + gravity with the Lyapunov function V = ½q̇ᵀBq̇ + ½eᵀK_P e, which must never rise).
-One bridge per start pose q0 (its initial position); each run makes a step from q0 to
-q_d by moving to q_d and resetting the bridge (see common.step_response).
-"""
+"""Regulation: a step to a stationary goal q_d from several starting poses, all laws."""
 
 from __future__ import annotations
 
@@ -50,6 +44,11 @@ def topic_lyapunov(rec: Recording, t0: float, v_model: np.ndarray) -> tuple[np.n
 
 
 def run(ctx: ExperimentContext) -> ScenarioResult:
+    """What it shows: every law converges to a stationary goal (the seed's first claim,
+    proven for PD + gravity with the Lyapunov function V = ½q̇ᵀBq̇ + ½eᵀK_P e, which must
+    never rise). One bridge per start pose q0 (its initial position); each run makes a step
+    from q0 to q_d by moving to q_d and resetting the bridge (see common.step_response).
+    """
     result = ScenarioResult(NAME)
     q_d = common.home(ctx.robot)
     offsets = OFFSETS[:1] if ctx.fast else OFFSETS

@@ -1,10 +1,4 @@
-"""Tracking: a quintic multi-point trajectory and a sinusoid, every law.
-
-What it shows: the seed's case against PD + gravity for a moving goal. With gains of
-comparable stiffness (PD gains inertia-scaled with the same ω, ζ as inverse dynamics) PD
-has no feedforward of B(q)q̈_d + C q̇_d, so it lags; inverse dynamics (and impedance with
-the feedforward of docs/theory.md item 2) carry q̈_d and track it closely.
-"""
+"""Tracking: a quintic multi-point trajectory and a sinusoid, every law."""
 
 from __future__ import annotations
 
@@ -55,6 +49,11 @@ def trajectories(ctx: ExperimentContext, q0: np.ndarray) -> dict[str, Builder]:
 
 
 def run(ctx: ExperimentContext) -> ScenarioResult:
+    """What it shows: the seed's case against PD + gravity for a moving goal. With gains of
+    comparable stiffness (PD gains inertia-scaled with the same ω, ζ as inverse dynamics) PD
+    has no feedforward of B(q)q̈_d + C q̇_d, so it lags; inverse dynamics (and impedance
+    with the feedforward of docs/theory.md item 2) carry q̈_d and track it closely.
+    """
     result = ScenarioResult(NAME)
     q0 = common.home(ctx.robot)
     gains = gain_sets.comparable(ctx.model, q0)
