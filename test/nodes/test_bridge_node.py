@@ -523,8 +523,8 @@ def test_watchdog_policies_and_resume(ros_domain: int, policy: str) -> None:
             assert d < 0.01
         else:
             assert d > 0.1
-        # Logged once per timeout event, not once per step (a loaded machine may have
-        # starved the test's controller into an earlier timeout too).
+        # Logged once per timeout event, not once per step (a loaded machine can starve
+        # the test's controller into an earlier timeout too).
         still = probe.wait_diag(lambda d: True)
         assert still["timeout_active"] == "True"
         client.wait_for(

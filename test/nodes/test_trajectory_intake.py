@@ -23,7 +23,7 @@ from test.support.names import CONTROLLER, HOME, JOINTS
 from test.support.processes import managed
 from test.support.recorder import Recorder
 
-#: the bound the issue states: no answer later than this after the state it is owed to
+#: the bound on the loop: no answer later than this after the state it is owed to
 MAX_ANSWER_DELAY = 0.020  # [s]
 MAX_POINTS = int(PARAMETERS["trajectory.max_points"].default)
 #: a send gap of the driver longer than this marks a state sent late (1 kHz: 1 ms)

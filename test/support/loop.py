@@ -71,9 +71,8 @@ def assert_continuous(trace: LoopTrace, max_speed: float, what: str = "q_d") -> 
     dt = np.diff(trace.t)
     step = np.abs(np.diff(x, axis=0)).max(axis=1)
     near = (dt > 0) & (dt <= 1.5e-3)
-    # A recorder starved on a busy machine loses samples (more than half, at worst, in an
-    # overloaded run: 60 of 126 pairs were left once beside a CPU hog): a third of the
-    # pairs, or 100, keeps the check from passing on next to nothing.
+    # A recorder starved on an overloaded machine can lose more than half its samples: a
+    # third of the pairs, or 100, keeps the check from passing on next to nothing.
     need = min(100, max(len(dt) // 3, 1))
     assert near.sum() >= need, f"too few consecutive samples ({near.sum()}/{len(dt)})"
     rate = step[near] / dt[near]

@@ -17,8 +17,8 @@ from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.tools.processes import NodeProcess, ros_env, scratch_root
 
 #: how long a publish to a subscriber that was just SIGKILLed can block in Fast DDS's
-#: shared-memory transport: 1.00 s in 3 of 21 kills measured here, which the publishing
-#: process spends doing nothing else (docs/reliability.md). Bounds on a reaction to a kill
+#: shared-memory transport: about 1 s, which the publishing process spends doing nothing
+#: else (docs/reliability.md). Bounds on a reaction to a kill
 #: that is timed on the wall clock of the process that kept publishing must allow it.
 SHM_PUBLISH_BLOCK = 1.05
 

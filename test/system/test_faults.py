@@ -55,7 +55,7 @@ RESTART_POSE = np.array([0.0, -0.6, 0.0, 1.2, 0.0, -0.5, 0.0])
 
 def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int) -> None:
     # Not shorter: on a loaded 2-core machine a 0.2 s gap in the controller's own
-    # scheduling already looked like a dead driver before the kill.
+    # scheduling looks like a dead driver before the kill.
     timeout = 0.5
     ctl_cmd = controller_cmd(state_timeout=timeout, max_torque_rate=RATE)
     with (
@@ -85,8 +85,8 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
         assert len(rec.commands) == commands_at_stale, "commands while stale"
         assert rec.status["state"] == "stale"
         # The controller's last commands go to the dead bridge: each publish may block
-        # (SHM_PUBLISH_BLOCK) the whole process, its watchdog with it. Two blocks were
-        # seen once under the full parallel suite (stale 3.0 s after the kill).
+        # (SHM_PUBLISH_BLOCK) the whole process, its watchdog with it, and two such
+        # publishes can follow one another before the watchdog runs.
         bound = timeout + 0.5 + 2 * SHM_PUBLISH_BLOCK
         assert stale_at - killed_at < bound, "stale reported late"
         stale_lines = lines_matching(ctl.output(), r"stale")

@@ -55,10 +55,9 @@ def test_loop_over_a_link_with_delay_loss_and_partition(ros_domain: int) -> None
     the bridge runs at a tenth of real time and the delay line stretches the delay to match
     (1 ms of simulated time = 10 ms of wall; timeouts stay wall time): on this shared 2-core
     machine a loaded minute gives each process a fraction of a core, and at full speed the
-    loop then starves and brakes whatever the link does (measured: late fraction 0.9 and
-    tracking faults with no impairment at load 15), and a link test that fails under load is
-    a failing test. Needs root; outside CI it says why it cannot run, in CI (CI=true) it
-    fails.
+    loop starves and brakes whatever the link does (most periods late, tracking faults with
+    no impairment), and a link test that fails under load is a failing test. Needs root;
+    outside CI it says why it cannot run, in CI (CI=true) it fails.
     """
     require_root_tools()
     root_interfaces = netlab.interfaces(None)
@@ -97,8 +96,8 @@ def test_loop_over_a_link_with_delay_loss_and_partition(ros_domain: int) -> None
     for name, log in (("bridge", result.bridge_log), ("controller", result.controller_log)):
         assert "Traceback" not in log, f"{name}:\n{log[-3000:]}"
 
-    # Unimpaired link: tracks, no fault, no stale (measured: RMS ~0.1-0.3 mrad; 10 mrad
-    # leaves room for a starved machine, and is still 1/30 of the fault limit).
+    # Unimpaired link: tracks, no fault, no stale (the RMS is a fraction of a mrad there;
+    # 10 mrad leaves room for a starved machine, and is still 1/30 of the fault limit).
     none = rows["none"]
     assert none["controller_states"] == ["running"], none
     assert none["rms_e"] < 0.01, none
