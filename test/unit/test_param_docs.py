@@ -114,6 +114,8 @@ NUMBER = r"(-?\d+(?:\.\d+)?(?:e-?\d+)?)"
 INTERVAL = re.compile(rf"\bin ([\[(]){NUMBER}, {NUMBER}([\])])", re.IGNORECASE)
 INT_RANGE = re.compile(rf"\bin {NUMBER}\.\.{NUMBER}", re.IGNORECASE)
 LOWER = re.compile(rf"(?:^|[\s,;(])(>|≥|>=) {NUMBER}(?!\w|\.\d)")
+#: words stating an upper bound that is not a number (checked where it is computed)
+BOUNDED_ABOVE = re.compile(r"<|stable|may only lower")
 UPPER = re.compile(rf"(?:^|[\s,;(])(<=|≤) {NUMBER}(?!\w|\.\d)")
 
 
@@ -141,6 +143,9 @@ def stated_cases(spec: ParamSpec) -> Iterator[tuple[float, bool, str]]:
         else:
             yield bound - 1, True, match[0]
             yield bound, False, match[0]
+        if not (INTERVAL.search(text) or UPPER.search(text) or BOUNDED_ABOVE.search(text)):
+            # no upper bound stated: a large value must not be refused for this parameter
+            yield 1e6, False, f"{match[0]}, no upper bound"
     if match := UPPER.search(text):
         bound = float(match[2])
         yield from ((bound + step * max(1.0, abs(bound)), True, match[0]), (bound, False, match[0]))
