@@ -162,6 +162,10 @@ PARAMETERS: dict[str, ParamSpec] = {
     "log_period": ParamSpec(5.0, "float", "Wall period [s] of the status log line, in (0, 3600]."),
 }
 
+#: every bridge parameter is read once at start: declared read-only, so a change sent while
+#: running is refused instead of seeming adopted
+READ_ONLY = tuple(name for name, spec in PARAMETERS.items() if not spec.runtime)
+
 
 @dataclass(frozen=True)
 class BridgeConfig:

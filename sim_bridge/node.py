@@ -26,7 +26,7 @@ from jointctl_ros.ros.loop_stats import CycleStats, GcWatch
 from jointctl_ros.ros.qos import LATCHED, io_qos
 from jointctl_ros.ros.runner import declare_from_table, run_node
 from jointctl_ros.ros.wait_loop import WaitLoop, raw_publisher
-from sim_bridge.config import PARAMETERS, BridgeConfig
+from sim_bridge.config import PARAMETERS, READ_ONLY, BridgeConfig
 from sim_bridge.stepping import COMMAND, POLICY, STALE, STEP, Pacer, Stepping
 
 if TYPE_CHECKING:
@@ -58,7 +58,8 @@ class SimBridge(Node):
 
     def __init__(self, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        self.config = BridgeConfig.from_params(declare_from_table(self, PARAMETERS, "sim_bridge"))
+        values = declare_from_table(self, PARAMETERS, "sim_bridge", READ_ONLY)
+        self.config = BridgeConfig.from_params(values)
         cfg = self.config
         # pybullet is imported only once the parameters are known to be good.
         from sim_bridge.simulator import Simulator
