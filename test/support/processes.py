@@ -1,10 +1,4 @@
-"""Child processes of a test: started, watched through their output, always stopped.
-
-Every process is in its own process group and is stopped (SIGINT, then SIGKILL) when the
-``with`` block of :func:`managed` ends, also when the test fails (see
-jointctl_ros.tools.processes). Its log goes where ``JOINTCTL_LOG_DIR`` says (the per-run
-folder test/conftest.py makes).
-"""
+"""Child processes of a test: started, watched through their output, always stopped."""
 
 from __future__ import annotations
 
@@ -23,8 +17,8 @@ from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.tools.processes import NodeProcess, ros_env, scratch_root
 
 #: how long a publish to a subscriber that was just SIGKILLed can block in Fast DDS's
-#: shared-memory transport: 1.00 s in 3 of 21 kills measured here, which the publishing
-#: process spends doing nothing else (docs/reliability.md). Bounds on a reaction to a kill
+#: shared-memory transport: about 1 s, which the publishing process spends doing nothing
+#: else (docs/reliability.md). Bounds on a reaction to a kill
 #: that is timed on the wall clock of the process that kept publishing must allow it.
 SHM_PUBLISH_BLOCK = 1.05
 
@@ -52,7 +46,13 @@ def start(cmd: Sequence[str], domain: int, name: str, **env: str) -> NodeProcess
 
 @contextmanager
 def managed(cmd: Sequence[str], domain: int, name: str, **env: str) -> Iterator[NodeProcess]:
-    """Run ``cmd`` for the ``with`` block; its output is printed if the block fails."""
+    """Run ``cmd`` for the ``with`` block; its output is printed if the block fails.
+
+    Every process is in its own process group and is stopped (SIGINT, then SIGKILL) when the
+    ``with`` block of :func:`managed` ends, also when the test fails (see
+    jointctl_ros.tools.processes). Its log goes where ``JOINTCTL_LOG_DIR`` says (the per-run
+    folder test/conftest.py makes).
+    """
     proc = start(cmd, domain, name, **env)
     try:
         yield proc

@@ -1,15 +1,4 @@
-"""Faults of the running system, with the real bridge and controller processes.
-
-* the bridge (the driver) dies mid-motion: the controller goes stale, logs it once,
-  commands nothing, and resumes on a new bridge by holding the measured pose, with the
-  first command equal to g(q) within one period of the rate limit;
-* the controller dies: the bridge brakes within command_timeout, the arm drifts less
-  than 0.01 rad over 2 s, and a new controller takes over without a torque jump;
-* an obstacle (a large wrench) drives the tracking error beyond max_tracking_error: the
-  controller latches a fault, holds with g(q) − d·q̇, reports it on ~/status, and
-  recovers only on ~/hold or a new trajectory;
-* a reference jump never makes the torque exceed the rate limit or the torque limits.
-"""
+"""Faults of the running system, with the real bridge and controller processes."""
 
 from __future__ import annotations
 
@@ -37,6 +26,16 @@ from test.support.processes import (
 )
 from test.support.recorder import RECORD_QOS, ControllerSample, Recorder, StateSample
 
+# * the bridge (the driver) dies mid-motion: the controller goes stale, logs it once,
+#   commands nothing, and resumes on a new bridge by holding the measured pose, with the
+#   first command equal to g(q) within one period of the rate limit;
+# * the controller dies: the bridge brakes within command_timeout, the arm drifts less than
+#   0.01 rad over 2 s, and a new controller takes over without a torque jump;
+# * an obstacle (a large wrench) drives the tracking error beyond max_tracking_error: the
+#   controller latches a fault, holds with g(q) − d·q̇, reports it on ~/status, and recovers
+#   only on ~/hold or a new trajectory;
+# * a reference jump never makes the torque exceed the rate limit or the torque limits.
+
 RATE = 1000.0  # [Nm/s] max_torque_rate used below (the controller's default)
 STEP = 0.001  # [s] bridge time step = control period
 TOL = 1e-6  # [Nm] float formatting / arithmetic slack
@@ -56,7 +55,7 @@ RESTART_POSE = np.array([0.0, -0.6, 0.0, 1.2, 0.0, -0.5, 0.0])
 
 def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int) -> None:
     # Not shorter: on a loaded 2-core machine a 0.2 s gap in the controller's own
-    # scheduling already looked like a dead driver before the kill.
+    # scheduling looks like a dead driver before the kill.
     timeout = 0.5
     ctl_cmd = controller_cmd(state_timeout=timeout, max_torque_rate=RATE)
     with (
@@ -86,8 +85,8 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
         assert len(rec.commands) == commands_at_stale, "commands while stale"
         assert rec.status["state"] == "stale"
         # The controller's last commands go to the dead bridge: each publish may block
-        # (SHM_PUBLISH_BLOCK) the whole process, its watchdog with it. Two blocks were
-        # seen once under the full parallel suite (stale 3.0 s after the kill).
+        # (SHM_PUBLISH_BLOCK) the whole process, its watchdog with it, and two such
+        # publishes can follow one another before the watchdog runs.
         bound = timeout + 0.5 + 2 * SHM_PUBLISH_BLOCK
         assert stale_at - killed_at < bound, "stale reported late"
         stale_lines = lines_matching(ctl.output(), r"stale")
