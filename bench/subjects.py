@@ -17,7 +17,7 @@ from bench.synthetic_chain import chain_urdf, joint_names
 from jointctl_ros.core import robots
 from jointctl_ros.core.model import RobotModel
 
-_FINGERS = (("panda_finger_joint1", 0.02), ("panda_finger_joint2", 0.02))
+_FINGERS = robots.robot("panda").locked
 _IIWA = robots.default_joints("iiwa")
 _PANDA = robots.default_joints("panda")
 
@@ -47,8 +47,8 @@ class Subject:
     def controller_params(self) -> dict[str, Any]:
         params: dict[str, Any] = {"urdf_path": str(self.urdf_path()), "joints": list(self.joints)}
         if self.locked:
-            params["locked_joint_names"] = [name for name, _ in self.locked]
-            params["locked_joint_positions"] = [float(value) for _, value in self.locked]
+            params["locked_joints"] = [name for name, _ in self.locked]
+            params["locked_positions"] = [float(value) for _, value in self.locked]
         return params
 
 

@@ -5,7 +5,7 @@
 # ---- sim_bridge: the PyBullet simulation (contract: docs/bridge.md) ----
 sim_bridge:
   ros__parameters:
-    urdf_path: iiwa              # a file, or a robot name known to jointctl_ros.core.robots
+    urdf_path: iiwa              # a file, or a robot of the registry (config/robots/)
     joints: [lbr_iiwa_joint_1, lbr_iiwa_joint_2, lbr_iiwa_joint_3, lbr_iiwa_joint_4,
              lbr_iiwa_joint_5, lbr_iiwa_joint_6, lbr_iiwa_joint_7]
     initial_positions: [0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0]   # [rad]

@@ -5,14 +5,13 @@
 # ---- sim_bridge: the PyBullet simulation (contract: docs/bridge.md) ----
 sim_bridge:
   ros__parameters:
-    urdf_path: panda             # a file, or a robot name known to jointctl_ros.core.robots
+    urdf_path: panda             # a file, or a robot of the registry (config/robots/)
     joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4,
              panda_joint5, panda_joint6, panda_joint7]
     initial_positions: [0.0, -0.4, 0.0, -2.2, 0.0, 1.9, 0.8]  # [rad]
-    # The fingers are not controlled: welded at 0.02 m each (a fixed joint in the
-    # simulated URDF, like pinocchio's reduced model). Give the controller the same values.
-    locked_joints: [panda_finger_joint1, panda_finger_joint2]
-    locked_positions: [0.02, 0.02]                            # [m]
+    # The fingers are not controlled: welded where the robot's record
+    # (config/robots/panda.yaml) locks them, a fixed joint in the simulated URDF like
+    # pinocchio's reduced model; locked_joints/locked_positions here would override it.
     time_step: 0.001             # [s]
     mode: lockstep               # lockstep | realtime
     real_time_factor: 1.0        # realtime mode only
@@ -37,9 +36,7 @@ joint_space_controller:
     urdf_path: panda             # must describe the same robot as the bridge's
     joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4,
              panda_joint5, panda_joint6, panda_joint7]
-    # The fingers are locked at the bridge's locked_positions, so both models agree.
-    locked_joint_names: [panda_finger_joint1, panda_finger_joint2]
-    locked_joint_positions: [0.02, 0.02]   # [m]
+    # The fingers: locked where the record locks them for the bridge too, so both models agree.
     law: inverse_dynamics        # pd_gravity | inverse_dynamics | impedance (changeable at runtime)
     # PD + gravity: inertia-scaled, kp_i = B_ii(q0) ω², kd_i = 2ζω B_ii(q0) from
     # gains.inertia_scaled_pd_gains(model.B(q0), ω=20 rad/s, ζ=1) at the bridge's

@@ -20,6 +20,7 @@ from jointctl_ros.core.gains import joint_vector
 from jointctl_ros.core.param_types import (
     FLOAT_LIST_KINDS,
     ParamSpec,
+    refuse_renamed,
     require_one_per_joint,
     require_unique_joints,
     typed,
@@ -56,7 +57,8 @@ PARAMETERS: dict[str, ParamSpec] = {
         [],
         "str_list",
         "Movable joints that are not controlled and whose locked position is given in "
-        "locked_positions; other uncontrolled joints are locked at 0 clipped to limits.",
+        "locked_positions. Empty: the named robot's locked joints that are not controlled; "
+        "other uncontrolled joints are locked at 0 clipped to limits.",
     ),
     "locked_positions": ParamSpec(
         [], "float_list", "Locked position per entry of locked_joints [rad or m]."
@@ -183,6 +185,7 @@ class BridgeConfig:
     def from_params(cls, params: Mapping[str, Any] | None = None) -> BridgeConfig:
         """Validate a dict of parameter values; missing ones take their defaults."""
         params = dict(params or {})
+        refuse_renamed(params)
         unknown = sorted(set(params) - set(PARAMETERS))
         if unknown:
             raise ConfigError(unknown[0], params[unknown[0]], "is not a sim_bridge parameter")
@@ -203,9 +206,7 @@ class BridgeConfig:
         window = _window(v, robot or root.get("name") or "robot")
         specs = {j.name: j for j in urdf_tools.movable_joints(root)}
         movable = list(specs)
-        joints = v["joints"]
-        if not joints:
-            joints = list(robots.default_joints(robot)) if robot else movable
+        joints = v["joints"] or urdf.default_joints() or movable
         if not joints:
             raise ConfigError("joints", joints, "the URDF has no movable joint to control")
         for name in joints:
@@ -232,6 +233,9 @@ class BridgeConfig:
 
         locked_names, locked_values = v["locked_joints"], v["locked_positions"]
         require_one_per_joint("locked_positions", locked_values, "locked_joints", locked_names)
+        if not locked_names:
+            defaults = urdf.default_locked(joints)
+            locked_names, locked_values = list(defaults), list(defaults.values())
         for name in locked_names:
             if name not in specs:
                 raise ConfigError(

@@ -31,6 +31,7 @@ from jointctl_ros.core.laws.base import AccelerationLaw
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.param_types import (
     ParamSpec,
+    refuse_renamed,
     require_one_per_joint,
     require_unique_joints,
     typed,
@@ -70,11 +71,15 @@ PARAMETERS: dict[str, ParamSpec] = {
         "Controlled joints, in command order. Empty: the named robot's default joints, "
         "else every movable joint in URDF order.",
     ),
-    "locked_joint_names": ParamSpec(
-        [], "str_list", "Uncontrolled joints locked at locked_joint_positions (e.g. fingers)."
+    "locked_joints": ParamSpec(
+        [],
+        "str_list",
+        "Uncontrolled joints locked at locked_positions (e.g. fingers). Empty: the named "
+        "robot's locked joints that are not controlled; other uncontrolled joints are "
+        "locked at 0 clipped to limits.",
     ),
-    "locked_joint_positions": ParamSpec(
-        [], "float_list", "Position of each locked joint [rad or m], one per locked_joint_names."
+    "locked_positions": ParamSpec(
+        [], "float_list", "Position of each locked joint [rad or m], one per locked_joints."
     ),
     "law": ParamSpec(DEFAULT_LAW, "str", f"Control law: {' | '.join(LAWS)}.", runtime=True),
     **_gain_specs(),
@@ -273,7 +278,7 @@ class ControllerConfig:
         for name, value in changes.items():
             kind = "float" if joint_constraint(name) is not None else PARAMETERS[name].kind
             merged[name] = typed(name, value, kind)
-        config = _build(merged, model, self.inertia_floor)
+        config = _build(merged, model, self.inertia_floor, self.locked_positions)
         _check_tightened(self, config, changes)
         return config
 
@@ -319,6 +324,7 @@ def load(params: Mapping[str, Any] | None = None) -> tuple[ControllerConfig, Rob
         ConfigError: a value breaks its rule, the URDF is unusable or a joint is unknown.
     """
     params = dict(params or {})
+    refuse_renamed(params)
     per_joint = {name: value for name, value in params.items() if joint_constraint(name)}
     unknown = sorted(set(params) - set(PARAMETERS) - set(per_joint))
     if unknown:
@@ -327,13 +333,13 @@ def load(params: Mapping[str, Any] | None = None) -> tuple[ControllerConfig, Rob
         name: typed(name, params.get(name, spec.default), spec.kind)
         for name, spec in PARAMETERS.items()
     }
-    model = _model(values)
+    model, locked = _model(values)
     for name, value in per_joint.items():
         _check_joint_constraint(name, value, model.joint_names)
     for name, spec in joint_constraint_parameters(model.joint_names).items():
         values[name] = typed(name, per_joint.get(name, spec.default), spec.kind)
     floor = inertia_floor(model.B, model.position_lower, model.position_upper)
-    return _build(values, model, floor), model
+    return _build(values, model, floor, locked), model
 
 
 def _check_joint_constraint(name: str, value: Any, joints: Sequence[str]) -> None:
@@ -357,19 +363,18 @@ def usage() -> str:
 
 
 # ---------------------------------------------------------------------- building
-def _model(values: Mapping[str, Any]) -> RobotModel:
+def _model(values: Mapping[str, Any]) -> tuple[RobotModel, dict[str, float]]:
+    """The model and the positions of its locked joints."""
     urdf_src = robots.resolve_urdf(values["urdf_path"], values["robot_description"])
-    urdf, robot = urdf_src.path_or_xml, urdf_src.robot
-    joints = values["joints"] or (list(robots.default_joints(robot)) if robot else None)
-    names, positions = values["locked_joint_names"], values["locked_joint_positions"]
-    require_one_per_joint("locked_joint_positions", positions, "locked_joint_names", names)
-    require_unique_joints("locked_joint_names", names)
+    urdf = urdf_src.path_or_xml
+    joints = values["joints"] or urdf_src.default_joints()
     try:
-        return RobotModel.from_urdf(urdf, joints, dict(zip(names, positions, strict=True)))
+        locked = _locked(values, urdf_src, joints)
+        return RobotModel.from_urdf(urdf, joints, locked), locked
     except ModelError as exc:
         text = str(exc)
         if "locked" in text:
-            parameter = "locked_joint_names"
+            parameter = "locked_joints"
         elif "joint" in text and "URDF does not parse" not in text:
             parameter = "joints"
         else:
@@ -378,7 +383,22 @@ def _model(values: Mapping[str, Any]) -> RobotModel:
         raise ConfigError(parameter, source, f"must give a usable robot model ({text})") from None
 
 
-def _build(values: Mapping[str, Any], model: RobotModel, floor: np.ndarray) -> ControllerConfig:
+def _locked(
+    values: Mapping[str, Any], urdf_src: robots.UrdfSource, joints: Sequence[str] | None
+) -> dict[str, float]:
+    """``locked_joints`` with ``locked_positions``; empty: the named robot's (the joints
+    of that robot not controlled here)."""
+    names, positions = values["locked_joints"], values["locked_positions"]
+    require_one_per_joint("locked_positions", positions, "locked_joints", names)
+    require_unique_joints("locked_joints", names)
+    if names:
+        return dict(zip(names, positions, strict=True))
+    return urdf_src.default_locked(joints or ())
+
+
+def _build(
+    values: Mapping[str, Any], model: RobotModel, floor: np.ndarray, locked: Mapping[str, float]
+) -> ControllerConfig:
     n = model.n
     law = values["law"]
     law_class(law)  # ConfigError listing the known laws
@@ -450,9 +470,7 @@ def _build(values: Mapping[str, Any], model: RobotModel, floor: np.ndarray) -> C
             "robot_description" if values["robot_description"] else values["urdf_path"] or "iiwa"
         ),
         joints=model.joint_names,
-        locked_positions=MappingProxyType(
-            dict(zip(values["locked_joint_names"], values["locked_joint_positions"], strict=True))
-        ),
+        locked_positions=MappingProxyType(dict(locked)),
         law=law,
         gains=MappingProxyType(gains),
         torque_limits=limits,

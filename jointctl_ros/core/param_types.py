@@ -8,7 +8,7 @@ kind, or raises :class:`~jointctl_ros.core.exceptions.ConfigError`. The rules of
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -89,3 +89,18 @@ def require_one_per_joint(
         raise ConfigError(
             name, values, f"needs one value per entry of {joints_name} ({len(joints)})"
         )
+
+
+#: parameter names neither node takes any more -> the names that replaced them
+RENAMED: dict[str, str] = {
+    "locked_joint_names": "locked_joints",
+    "locked_joint_positions": "locked_positions",
+}
+
+
+def refuse_renamed(params: Mapping[str, Any]) -> None:
+    """ConfigError naming the new parameter if ``params`` uses a name of :data:`RENAMED`."""
+    for old, new in RENAMED.items():
+        if old in params:
+            pair = " and ".join(n for n in dict.fromkeys(RENAMED.values()))
+            raise ConfigError(old, params[old], f"was renamed {new} (both nodes take {pair})")

@@ -50,7 +50,7 @@ def parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         help="params YAML with sim_bridge and joint_space_controller sections "
-        "(default: config/<robot>.yaml)",
+        "(default: the params file of the robot's record)",
     )
     p.add_argument(
         "--set",

@@ -11,7 +11,10 @@ from functools import cached_property
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
+
 from jointctl_ros.core import robots
+from jointctl_ros.core.config import load as load_controller_config
 from jointctl_ros.core.laws import LAWS
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.experiments.params import NodeParams, law_gains, load_params
@@ -40,6 +43,7 @@ class ExperimentContext:
     _opened: list[Session] = field(default_factory=list)
 
     def __post_init__(self) -> None:
+        _ = self.record  # an unknown robot fails here, naming the known ones
         self.output = Path(self.output)
         self.output.mkdir(parents=True, exist_ok=True)
 
@@ -50,20 +54,17 @@ class ExperimentContext:
         return Path(tempfile.mkdtemp(prefix="jointctl-experiment-logs-", dir=scratch_root()))
 
     @cached_property
+    def record(self) -> robots.RobotRecord:
+        return robots.robot(self.robot)
+
+    @cached_property
     def base_params(self) -> NodeParams:
         return load_params(self.robot, self.config)
 
     @cached_property
     def model(self) -> RobotModel:
-        """The controller's model of the robot (joints and locked joints as configured)."""
-        c = self.base_params.controller
-        locked = dict(
-            zip(c.get("locked_joint_names", []), c.get("locked_joint_positions", []), strict=True)
-        )
-        urdf = c["urdf_path"]
-        if urdf in robots.robot_names():
-            urdf = str(robots.urdf_path(urdf))
-        return RobotModel.from_urdf(urdf, c["joints"], locked_positions=locked)
+        """The controller's model of the robot, built as the controller builds it."""
+        return load_controller_config(self.base_params.controller)[1]
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -72,7 +73,12 @@ class ExperimentContext:
     @property
     def end_effector(self) -> str:
         """The last link of the controlled chain (where pushes are applied)."""
-        return {"iiwa": "lbr_iiwa_link_7", "panda": "panda_link8"}.get(self.robot, "")
+        return self.record.end_effector
+
+    @property
+    def home(self) -> np.ndarray:
+        """The robot's home pose [rad]: the goal of the regulation and damping runs."""
+        return np.array(self.record.home)
 
     def gains(self, law: str, chosen: Mapping[str, Any]) -> dict[str, Any]:
         """The scenario's gains for ``law`` with the user's ``--set`` overrides on top."""

@@ -10,7 +10,6 @@ file per session.
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,8 +17,8 @@ from typing import Any
 
 import yaml
 
-from jointctl_ros.core import robots
-from jointctl_ros.core.exceptions import ConfigError
+from jointctl_ros.core import robot_params, robots
+from jointctl_ros.core.exceptions import ConfigError, ModelError
 from jointctl_ros.core.laws import LAWS
 
 BRIDGE = "sim_bridge"
@@ -48,13 +47,6 @@ MEASUREMENT_BRIDGE_PARAMS: dict[str, Any] = {
     # unlimited loop (~1.5x real time) outruns it and samples are lost.
     "max_real_time_factor": 0.5,
 }
-
-
-def config_candidates(robot: str) -> list[Path]:
-    """Where the robot's YAML is looked for: the source tree, then the install share."""
-    here = Path(__file__).resolve().parents[2] / "config" / f"{robot}.yaml"
-    share = Path(sys.prefix) / "share" / "jointctl_ros" / "config" / f"{robot}.yaml"
-    return [here, share]
 
 
 @dataclass(frozen=True)
@@ -101,18 +93,18 @@ def _plain(values: Mapping[str, Any]) -> dict[str, Any]:
 def load_params(robot: str, config: str | Path | None = None) -> NodeParams:
     """Both nodes' parameters for ``robot``, measurement settings applied.
 
-    Without a config file (none given and none found) the nodes' own defaults are used,
-    with the robot's URDF and default joints.
+    Without a config file the robot record's params file is read; a record that names
+    none gives the parameters derived from it (:func:`robot_params.node_params`).
     """
-    path: Path | None = None
+    try:
+        record = robots.robot(robot)
+    except ModelError as exc:
+        raise ConfigError("--robot", robot, str(exc)) from None
+    path: Path | None = record.params
     if config is not None:
         path = Path(config)
         if not path.is_file():
             raise ConfigError("--config", str(config), "must be an existing params YAML file")
-    else:
-        path = next((p for p in config_candidates(robot) if p.is_file()), None)
-    bridge: dict[str, Any] = {}
-    controller: dict[str, Any] = {}
     if path is not None:
         try:
             doc = yaml.safe_load(path.read_text()) or {}
@@ -122,16 +114,12 @@ def load_params(robot: str, config: str | Path | None = None) -> NodeParams:
             raise ConfigError("--config", str(path), "must map node names to sections")
         bridge = dict((doc.get(BRIDGE) or {}).get("ros__parameters") or {})
         controller = dict((doc.get(CONTROLLER) or {}).get("ros__parameters") or {})
-    urdf = str(robots.urdf_path(robot))
-    joints = list(robots.default_joints(robot))
-    bridge.setdefault("urdf_path", urdf)
-    bridge.setdefault("joints", joints)
-    controller.setdefault("urdf_path", urdf)
+    else:
+        bridge, controller = robot_params.node_params(record)
+    bridge.setdefault("urdf_path", record.name)
+    bridge.setdefault("joints", list(record.joints))
+    controller.setdefault("urdf_path", record.name)
     controller.setdefault("joints", list(bridge["joints"]))
-    if robot == "panda" and not controller.get("locked_joint_names"):
-        # The bridge locks the fingers at 0 clipped to their limits unless told otherwise.
-        controller["locked_joint_names"] = ["panda_finger_joint1", "panda_finger_joint2"]
-        controller["locked_joint_positions"] = [0.0, 0.0]
     bridge.update(MEASUREMENT_BRIDGE_PARAMS)
     controller.update(MEASUREMENT_CONTROLLER_PARAMS)
     return NodeParams(bridge, controller)

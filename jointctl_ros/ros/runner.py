@@ -21,7 +21,7 @@ from rclpy.node import Node
 
 from jointctl_ros import version_text
 from jointctl_ros.core.exceptions import ConfigError
-from jointctl_ros.core.param_types import ParamSpec
+from jointctl_ros.core.param_types import ParamSpec, refuse_renamed
 from jointctl_ros.ros.discovery import keep_dds_local
 
 _TYPES = {
@@ -46,7 +46,7 @@ def declare_from_table(
     Strings, booleans and ints are strictly typed; numbers and lists are dynamically
     typed, so that ints are accepted where floats are meant and a scalar where a list
     may be. Overrides that are not in the table, nor ``declared_later(name)``, are logged
-    as "not a <owner> parameter".
+    as "not a <owner> parameter"; a renamed one raises ConfigError naming its new name.
     """
     values: dict[str, Any] = {}
     for name, spec in table.items():
@@ -59,6 +59,7 @@ def declare_from_table(
             descriptor.dynamic_typing = True
         values[name] = node.declare_parameter(name, spec.default, descriptor).value
     overrides = getattr(node, "_parameter_overrides", {}) or {}
+    refuse_renamed({name: p.value for name, p in overrides.items()})
     for name in sorted(set(overrides) - set(table) - {"use_sim_time"}):
         if declared_later is not None and declared_later(name):
             continue

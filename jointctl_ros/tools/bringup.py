@@ -16,6 +16,7 @@ not stop cleanly; 2 for bad arguments.
 from __future__ import annotations
 
 import argparse
+import atexit
 import io
 import json
 import math
@@ -35,15 +36,17 @@ from typing import IO, Any
 import yaml
 
 from jointctl_ros import version_text
+from jointctl_ros.core import robots
+from jointctl_ros.core.exceptions import ConfigError, ModelError
 from jointctl_ros.core.laws import LAWS
 from jointctl_ros.core.nanoseconds import seconds_from
-from jointctl_ros.paths import PACKAGE, SOURCE_ROOT, is_source_checkout
+from jointctl_ros.core.robot_params import node_params
+from jointctl_ros.paths import PACKAGE
 from jointctl_ros.ros.codec import ControllerStateDecoder, ControllerStateFields
 from jointctl_ros.ros.discovery import RANGE_ENV, keep_dds_local
 from jointctl_ros.tools.domains import MAX_DOMAIN, RUN_DOMAINS, process_domain
 from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
 
-ROBOT_CONFIGS = ("iiwa", "panda")
 CONTROLLER = "/joint_space_controller"
 #: grace period between SIGINT and SIGKILL for each child [s]
 STOP_TIMEOUT = 10.0
@@ -58,30 +61,38 @@ class BringupError(Exception):
 # ---------------------------------------------------------------------- config files
 def config_dir() -> Path:
     """The package's config folder: the source checkout's, else the installed share."""
-    if is_source_checkout():
-        return SOURCE_ROOT / "config"
+    found = robots.config_dir()
+    if found is not None:
+        return found
     try:
         from ament_index_python.packages import get_package_share_directory
 
         return Path(get_package_share_directory(PACKAGE)) / "config"
     except Exception:  # not importable, or the workspace is not sourced
         pass
-    # An installed workspace that was not sourced: <prefix>/lib/python3.x/site-packages/...
-    for parent in SOURCE_ROOT.parents:
-        candidate = parent / "share" / PACKAGE / "config"
-        if candidate.is_dir():
-            return candidate
     raise BringupError(
         f"cannot find the {PACKAGE} config folder (looked next to the sources, in the "
-        "ament index and in the install prefix); pass --config PATH"
+        "install prefix and in the ament index); pass --config PATH"
     )
 
 
 def resolve_config(value: str) -> Path:
-    """``iiwa``/``panda`` or a path -> an existing, well-formed params file."""
-    path = config_dir() / f"{value}.yaml" if value in ROBOT_CONFIGS else Path(value).expanduser()
+    """A robot of the registry or a path -> an existing, well-formed params file.
+
+    A robot whose record names no params file gets one written from its record
+    (:func:`jointctl_ros.core.robot_params.node_params`) into the scratch folder.
+    """
+    try:
+        known = robots.robot_names()
+        record = robots.robot(value) if value in known else None
+    except ConfigError as exc:  # a broken record, or a bad $JOINTCTL_ROBOTS_PATH
+        raise BringupError(f"--config {value}: {exc}") from None
+    if record is not None and record.params is None:
+        return write_record_params(record)
+    path = record.params if record is not None and record.params else Path(value).expanduser()
     if not path.is_file():
-        raise BringupError(f"--config {value}: no such params file ({path})")
+        robot = f" nor a known robot ({', '.join(known)})" if "/" not in value else ""
+        raise BringupError(f"--config {value}: no such params file ({path}){robot}")
     try:
         data = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
@@ -96,6 +107,26 @@ def resolve_config(value: str) -> Path:
                 f"--config {value}: {path} has no '{node}: ros__parameters:' section"
             )
     return path.resolve()
+
+
+def write_record_params(record: robots.RobotRecord) -> Path:
+    """Both nodes' parameters of a record without a params file, as a params file that
+    goes when this process ends."""
+    try:
+        bridge, controller = node_params(record)
+    except (ConfigError, ModelError) as exc:
+        raise BringupError(f"--config {record.name}: {exc}") from None
+    doc = {
+        "sim_bridge": {"ros__parameters": bridge},
+        "joint_space_controller": {"ros__parameters": controller},
+    }
+    fd, name = tempfile.mkstemp(
+        prefix=f"jointctl-{record.name}-", suffix=".yaml", dir=scratch_root()
+    )
+    with os.fdopen(fd, "w") as f:
+        yaml.safe_dump(doc, f, sort_keys=False)
+    atexit.register(Path(name).unlink, missing_ok=True)
+    return Path(name)
 
 
 def bridge_time_step(path: Path) -> float:
@@ -115,10 +146,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--version", action="version", version=version_text())
     parser.add_argument(
         "--config",
-        default="iiwa",
-        metavar="PATH|iiwa|panda",
-        help="params file with sim_bridge and joint_space_controller sections "
-        "(default: the package's config/iiwa.yaml)",
+        default=robots.DEFAULT_ROBOT,
+        metavar="PATH|ROBOT",
+        help="params file with sim_bridge and joint_space_controller sections, or the name "
+        f"of a robot record (config/robots/<name>.yaml; more folders in "
+        f"${robots.ROBOTS_PATH_ENV}) (default: {robots.DEFAULT_ROBOT})",
     )
     parser.add_argument("--mode", choices=("lockstep", "realtime"), help="bridge stepping mode")
     parser.add_argument(

@@ -30,6 +30,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import SetBool, Trigger
 
+from jointctl_ros.core import robots
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.core.model import RobotModel
@@ -342,10 +343,9 @@ def lockstep_run(
         probe = Probe(client)
         first = probe.wait_states(1)[0]
         cfg = yaml.safe_load(PANDA_YAML.read_text())["sim_bridge"]["ros__parameters"]
+        # The fingers: locked where the panda's record locks them, as the bridge does.
         model = RobotModel.from_urdf(
-            urdf_path("panda"),
-            cfg["joints"],
-            dict(zip(cfg["locked_joints"], cfg["locked_positions"], strict=True)),
+            urdf_path("panda"), cfg["joints"], robots.robot("panda").locked_positions
         )
         probe.controller = controller_of(model)
         probe.send(probe.controller(first))

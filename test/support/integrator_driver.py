@@ -85,12 +85,9 @@ class IntegratorDriver(Node):
     def __init__(self, args: argparse.Namespace) -> None:
         super().__init__("integrator_driver")
         joints = tuple(args.joints or robots.default_joints(args.robot))
-        locked = {"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02}
-        model = RobotModel.from_urdf(
-            robots.urdf_path(args.robot),
-            joints,
-            locked_positions=locked if args.robot == "panda" else None,
-        )
+        record = robots.robot(args.robot)
+        locked = {name: x for name, x in record.locked if name not in joints}
+        model = RobotModel.from_urdf(record.urdf_path, joints, locked_positions=locked)
         q0 = (
             np.zeros(model.n)
             if args.initial_positions is None

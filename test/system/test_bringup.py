@@ -22,8 +22,10 @@ from pathlib import Path
 
 import pytest
 
+from jointctl_ros.core.robots import ROBOTS_PATH_ENV
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.tools.processes import ros_env
+from test.support.third_robot import add_robot
 
 STARTED = re.compile(r"bringup: started (\w+) \(pid (\d+)\)")
 SUMMARY = re.compile(r"\[demo\] t_sim=\s*([\d.]+) s .* max_e=([\d.e+-]+) rad .* state=(\w+)")
@@ -32,11 +34,11 @@ SUMMARY = re.compile(r"\[demo\] t_sim=\s*([\d.]+) s .* max_e=([\d.e+-]+) rad .* 
 class Bringup:
     """A running ``python -m jointctl_ros.tools.bringup`` whose output lines are queued."""
 
-    def __init__(self, args: list[str], domain: int | None) -> None:
+    def __init__(self, args: list[str], domain: int | None, **env: str) -> None:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "jointctl_ros.tools.bringup", *args],
             cwd=SOURCE_ROOT,
-            env=ros_env(domain),
+            env={**ros_env(domain), **env},
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
@@ -92,9 +94,9 @@ def group_alive(pgid: int) -> bool:
 
 
 @contextmanager
-def bringup(args: list[str], domain: int | None) -> Iterator[Bringup]:
+def bringup(args: list[str], domain: int | None, **env: str) -> Iterator[Bringup]:
     """Run bringup; whatever happens, nothing it started survives the block."""
-    run = Bringup(args, domain)
+    run = Bringup(args, domain, **env)
     try:
         yield run
     finally:
@@ -155,9 +157,23 @@ def wait_both_nodes_up(run: Bringup) -> None:
     run.wait_line(both, 90, "start-up lines of both nodes")
 
 
-def test_sigterm_stops_everything(ros_domain: int) -> None:
-    with bringup(["--domain-id", str(ros_domain)], ros_domain) as run:
-        wait_both_nodes_up(run)
+def test_sigterm_stops_everything_on_a_third_robot_added_by_one_file(
+    ros_domain: int, tmp_path: Path
+) -> None:
+    """The robot is the xArm 6 of a record in a folder of $JOINTCTL_ROBOTS_PATH, without a
+    params file: bringup writes both nodes' parameters from the record, the nodes find
+    the robot by its name, and the loop tracks the demo before SIGTERM stops it all."""
+    add_robot(tmp_path)
+    args = ["--config", "xarm6", "--demo", "--domain-id", str(ros_domain)]
+    with bringup(args, ros_domain, **{ROBOTS_PATH_ENV: str(tmp_path)}) as run:
+
+        def tracking(line: str) -> bool:
+            m = SUMMARY.search(line)
+            return bool(m and m[3] == "running" and float(m[1]) > 1.5 and "goals=0" not in line)
+
+        line = run.wait_line(tracking, 90, "a demo summary of the running xArm")
+        match = SUMMARY.search(line)
+        assert match and float(match[2]) < 0.05, run.text()
         children = run.children()
         assert all(group_alive(pid) for pid in children.values())
         run.proc.send_signal(signal.SIGTERM)

@@ -142,13 +142,14 @@ def test_installed_bringup_finds_the_share_config(
         [
             sys.executable,
             "-c",
-            "from jointctl_ros.tools.bringup import config_dir; print(config_dir())",
+            "from jointctl_ros.tools.bringup import config_dir; from jointctl_ros.core import "
+            "robots; print(config_dir()); print(robots.robot('iiwa').params)",
         ],
     )
     assert result.returncode == 0, result.stderr
-    assert (
-        Path(result.stdout.strip()).resolve() == (prefix / "share" / PACKAGE / "config").resolve()
-    )
+    config, params = result.stdout.split()
+    assert Path(config).resolve() == (prefix / "share" / PACKAGE / "config").resolve()
+    assert Path(params) == (prefix / "share" / PACKAGE / "config" / "iiwa.yaml").resolve()
 
 
 def imported_top_level_modules() -> set[str]:

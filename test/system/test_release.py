@@ -144,3 +144,13 @@ def test_wheel_installs_into_a_fresh_venv_and_runs(dist: Path, tmp_path: Path) -
     )
     assert Path(config.strip()).resolve() == (venv / "share" / PACKAGE / "config").resolve()
     assert (venv / "share" / PACKAGE / "config" / "iiwa.yaml").is_file()
+    # So do the robot records, and the registry reads them there.
+    params = run(
+        [
+            str(py),
+            "-c",
+            "from jointctl_ros.core import robots; print(robots.robot('panda').params)",
+        ],
+        tmp_path,
+    )
+    assert Path(params.strip()) == (venv / "share" / PACKAGE / "config" / "panda.yaml").resolve()

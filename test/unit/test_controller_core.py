@@ -341,7 +341,7 @@ def test_commands_stay_finite_and_within_limits_for_wild_states() -> None:
         ({"state_decimation": -1}, "state_decimation: must be >= 0"),
         ({"fault_damping": -1.0}, "fault_damping: entry 0 must be ≥ 0"),
         ({"max_torque_rate": "fast"}, "max_torque_rate: must be a number or a list of numbers"),
-        ({"locked_joint_names": ["panda_finger_joint1"]}, "locked_joint_positions: needs one"),
+        ({"locked_joints": ["panda_finger_joint1"]}, "locked_positions: needs one"),
         ({"kp": 1.0}, "kp: is not a parameter of the controller"),
     ],
 )

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from jointctl_ros.core import robots
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.reference import Reference
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectorySampler
@@ -22,10 +23,6 @@ from jointctl_ros.experiments.session import ExperimentError, Session
 #: arrive before its start_time, whatever the load of the machine.
 LEAD = 0.15
 
-#: a bent, singularity-free iiwa pose [rad]: the goal of the regulation and damping runs
-IIWA_HOME = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
-PANDA_HOME = np.array([0.0, -0.5, 0.0, -2.0, 0.0, 1.6, 0.8])
-
 
 def law_table(name: str, title: str, case: str, measures: list[str], note: str) -> Table:
     """A table with one row per (case, law): the case column, the law, ``measures``, and
@@ -34,7 +31,8 @@ def law_table(name: str, title: str, case: str, measures: list[str], note: str) 
 
 
 def home(robot: str) -> np.ndarray:
-    return (PANDA_HOME if robot == "panda" else IIWA_HOME).copy()
+    """The robot record's home pose [rad]: the goal of the regulation and damping runs."""
+    return np.array(robots.robot(robot).home)
 
 
 def set_law(session: Session, law: str, gains: Mapping[str, Any]) -> None:
