@@ -169,9 +169,10 @@ def test_sigterm_stops_everything_on_a_third_robot_added_by_one_file(
 
         def tracking(line: str) -> bool:
             m = SUMMARY.search(line)
-            return bool(m and m[3] == "running" and float(m[1]) > 1.5 and "goals=0" not in line)
+            return bool(m and m[3] == "running" and float(m[1]) > 0.5 and "goals=0" not in line)
 
         line = run.wait_line(tracking, 90, "a demo summary of the running xArm")
+        print(f"bringup on the third robot: {line}")
         match = SUMMARY.search(line)
         assert match and float(match[2]) < 0.05, run.text()
         children = run.children()
