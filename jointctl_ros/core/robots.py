@@ -8,7 +8,7 @@ import math
 import os
 import re
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -42,7 +42,8 @@ class RobotRecord:
     urdf_file: Path | None
     #: controlled joints, in command order
     joints: tuple[str, ...]
-    #: the home pose [rad or m], one per joint: the bridge's start and the experiments' goal
+    #: the home pose [rad or m], one per joint: the experiments' goal, and the bridge's
+    #: start when the record names no params file
     home: tuple[float, ...]
     #: the link at the end of the controlled chain (where a push is applied)
     end_effector: str
@@ -224,7 +225,10 @@ def _finite(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def _names(value: Any, field: str, refuse: Any) -> list[str]:
+_Refuse = Callable[[str, Any, str], ConfigError]
+
+
+def _names(value: Any, field: str, refuse: _Refuse) -> list[str]:
     if not isinstance(value, list) or not all(isinstance(x, str) and x for x in value):
         raise refuse(field, value, "must be a list of joint names")
     if len(set(value)) != len(value):
@@ -232,7 +236,7 @@ def _names(value: Any, field: str, refuse: Any) -> list[str]:
     return value
 
 
-def _urdf(value: Any, path: Path, refuse: Any) -> tuple[str | None, Path | None]:
+def _urdf(value: Any, path: Path, refuse: _Refuse) -> tuple[str | None, Path | None]:
     """(path inside pybullet_data, None) or (None, file) from the record's ``urdf``."""
     rule = "must be {pybullet_data: <path inside it>} or {file: <path, relative to the record>}"
     if not isinstance(value, dict) or len(value) != 1:
