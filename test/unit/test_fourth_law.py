@@ -67,8 +67,10 @@ class PDFeedforward(ControlLaw):
 
 
 @pytest.fixture
-def fourth() -> Iterator[type[ControlLaw]]:
+def fourth(monkeypatch: pytest.MonkeyPatch) -> Iterator[type[ControlLaw]]:
     with registered(PDFeedforward):
+        # What importing config does for a shipped law: its gains join the node's table.
+        monkeypatch.setattr(config, "PARAMETERS", {**config.PARAMETERS, **config._gain_specs()})
         yield PDFeedforward
     assert NAME not in LAWS
 
