@@ -38,10 +38,10 @@ setup(
         "console_scripts": [
             "controller = jointctl_ros.controller_node:main",
             "sim_bridge = sim_bridge.node:main",
-            "bringup = jointctl_ros.tools.bringup:main",
+            "bringup = jointctl_ros.apps.bringup:main",
             "dashboard = jointctl_ros.dashboard.node:main",
             "jointctl-experiment = jointctl_ros.experiments.cli:main",
-            "jointctl-core-demo = jointctl_ros.tools.core_demo:main",
+            "jointctl-core-demo = jointctl_ros.apps.core_demo:main",
         ],
     },
 )

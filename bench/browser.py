@@ -14,7 +14,7 @@ import tempfile
 import weakref
 from typing import Any
 
-from jointctl_ros.tools.processes import scratch_root
+from jointctl_ros.ros.processes import scratch_root
 
 CHROMIUM = os.environ.get("JOINTCTL_CHROMIUM", "/usr/bin/chromium")
 CHROMEDRIVER = os.environ.get("JOINTCTL_CHROMEDRIVER", "/usr/bin/chromedriver")

@@ -33,7 +33,7 @@ from bench.browser import headless_chromium
 from bench.demo_monitor import READY
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.background_node import BackgroundNode
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
+from jointctl_ros.ros.processes import NodeProcess, node_command, ros_env, scratch_root
 
 CONFIG = SOURCE_ROOT / "config" / "iiwa.yaml"
 BRIDGE = "/sim_bridge"

@@ -16,7 +16,7 @@ import signal
 import sys
 import threading
 
-from jointctl_ros.tools.bringup import Demo
+from jointctl_ros.apps.bringup import Demo
 
 READY = "demo monitor running"
 

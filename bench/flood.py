@@ -30,8 +30,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from jointctl_ros.core import robots
 from jointctl_ros.ros.background_node import BackgroundNode
+from jointctl_ros.ros.processes import NodeProcess, node_command, ros_env, scratch_root
 from jointctl_ros.ros.qos import LATCHED, io_qos
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
 
 JOINTS = robots.default_joints("iiwa")
 HOME = (0.0, 0.5, 0.0, -1.0, 0.0, 0.6, 0.0)

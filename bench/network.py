@@ -36,9 +36,9 @@ import numpy as np
 
 from jointctl_ros.core import robots
 from jointctl_ros.core.model import RobotModel
+from jointctl_ros.harness import netlab
 from jointctl_ros.paths import SOURCE_ROOT as REPO
-from jointctl_ros.tools import netlab
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.ros.processes import NodeProcess, node_command, ros_env
 
 JOINTS = robots.default_joints("iiwa")
 Q0 = (0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0)  # config/iiwa.yaml's initial pose [rad]

@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 
 from jointctl_ros.experiments.motions import move, via_points
+from jointctl_ros.harness import netlab
+from jointctl_ros.harness.recorder import Recorder
 from jointctl_ros.ros.background_node import BackgroundNode
 from jointctl_ros.ros.messages import trajectory_to_msg
-from jointctl_ros.tools import netlab
-from jointctl_ros.tools.recorder import Recorder
 
 
 class _Node(BackgroundNode):

@@ -23,7 +23,7 @@ from rclpy.node import Node
 
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from jointctl_ros.ros.discovery import keep_dds_local
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.ros.processes import NodeProcess, node_command, ros_env
 
 # DDS stays on this machine, in the probe (this process) as in every child.
 keep_dds_local()

@@ -33,7 +33,7 @@ from bench.events_executor_check import check as check_events_executor
 from bench.ros_io import REPO
 from bench.stats import rounded
 from bench.subjects import SCALING
-from jointctl_ros.tools.processes import scratch_root
+from jointctl_ros.ros.processes import scratch_root
 
 #: section 6's rows: result key -> bench/dashboard_cost.py observer
 OBSERVED = {"demo monitor": "demo", "node": "dashboard", "node + local browser": "browser"}

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from jointctl_ros.tools.processes import LOG_DIR_ENV
+from jointctl_ros.ros.processes import LOG_DIR_ENV
 from test.support.domains import claim_domain
 
 # DDS must never leave this machine, in any process the tests start.

@@ -594,7 +594,7 @@ class Dashboard(Node):
 
     def demo_motion(self) -> None:
         """bringup's demo swing around the current reference."""
-        from jointctl_ros.tools.bringup import demo_waypoints
+        from jointctl_ros.apps.bringup import demo_waypoints
 
         snap = self.model.snapshot()
         joints, urdf = self._joints, self._urdf

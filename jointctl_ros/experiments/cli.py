@@ -26,7 +26,7 @@ from jointctl_ros.core.laws import LAWS
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.params import parse_overrides
 from jointctl_ros.experiments.results import ScenarioResult
-from jointctl_ros.tools.domains import process_domain
+from jointctl_ros.ros.domains import process_domain
 
 
 def parser() -> argparse.ArgumentParser:

@@ -16,8 +16,8 @@ from jointctl_ros.core.laws import LAWS
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.experiments.params import NodeParams, law_gains, load_params
 from jointctl_ros.experiments.session import Session
-from jointctl_ros.tools.domains import process_domain
-from jointctl_ros.tools.processes import scratch_root
+from jointctl_ros.ros.domains import process_domain
+from jointctl_ros.ros.processes import scratch_root
 
 #: the control period of every experiment [s] (the bridge's time_step, lockstep)
 DT = 0.001

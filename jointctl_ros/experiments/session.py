@@ -21,19 +21,19 @@ from std_srvs.srv import SetBool, Trigger
 from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments.params import BRIDGE, CONTROLLER, NodeParams
 from jointctl_ros.experiments.recording import Recording
+from jointctl_ros.harness import recorder
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.background_node import BackgroundNode
 from jointctl_ros.ros.messages import trajectory_to_msg
 from jointctl_ros.ros.parameter_msgs import set_parameters_request
-from jointctl_ros.ros.stamps import to_time
-from jointctl_ros.tools import recorder
-from jointctl_ros.tools.processes import (
+from jointctl_ros.ros.processes import (
     NodeProcess,
     Started,
     node_command,
     ros_env,
     scratch_root,
 )
+from jointctl_ros.ros.stamps import to_time
 
 T = TypeVar("T")
 

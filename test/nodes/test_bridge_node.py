@@ -35,8 +35,8 @@ from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.robots import default_joints, urdf_path
 from jointctl_ros.paths import SOURCE_ROOT
+from jointctl_ros.ros.processes import NodeProcess
 from jointctl_ros.ros.stamps import seconds_of, to_time
-from jointctl_ros.tools.processes import NodeProcess
 from sim_bridge.config import PARAMETERS, BridgeConfig
 from sim_bridge.stepping import CATCH_UP_STEPS
 from test.support.client import RosClient

@@ -32,10 +32,10 @@ from jointctl_ros.controller_node import (
     RejectionLog,
 )
 from jointctl_ros.core.exceptions import REASON_LIMIT
+from jointctl_ros.harness.recorder import pair_lyapunov
 from jointctl_ros.paths import SOURCE_ROOT
+from jointctl_ros.ros.processes import NodeProcess, node_command, ros_env
 from jointctl_ros.ros.stamps import seconds_of, to_time
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
-from jointctl_ros.tools.recorder import pair_lyapunov
 from test.support.client import RosClient
 from test.support.driver import FakeDriver
 from test.support.models import iiwa

@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from jointctl_ros.tools.processes import NodeProcess
+from jointctl_ros.ros.processes import NodeProcess
 from test.support.commands import node_cmd
 from test.support.dashboard_client import (
     http_status,

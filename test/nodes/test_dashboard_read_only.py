@@ -114,7 +114,7 @@ def test_bringup_passes_read_only_and_its_token_to_the_dashboard(
     cmd = [
         sys.executable,
         "-m",
-        "jointctl_ros.tools.bringup",
+        "jointctl_ros.apps.bringup",
         *("--web", "--web-read-only", "--web-port", str(port)),
         *("--domain-id", str(ros_domain), "--log-dir", str(tmp_path)),
     ]

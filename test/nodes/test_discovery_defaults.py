@@ -17,7 +17,7 @@ import pytest
 
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.discovery import LOCAL_RANGE, RANGE_ENV, confine_discovery
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.ros.processes import NodeProcess, node_command, ros_env
 from test.support.commands import bridge_cmd, controller_cmd
 from test.support.processes import wait_output
 from test.support.sockets import discovery_multicast_port, discovery_unicast_ports, udp_ports

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from jointctl_ros.tools.netlab import Capture, Datagram, rtps_domain
+from jointctl_ros.harness.netlab import Capture, Datagram, rtps_domain
 from test.support.client import RosClient
 from test.support.commands import bridge_cmd, controller_cmd
 from test.support.processes import managed

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from jointctl_ros.paths import SOURCE_ROOT
-from jointctl_ros.tools.processes import node_command
+from jointctl_ros.ros.processes import node_command
 from test.support.names import HOME, JOINTS, Q0, URDF
 
 SHIPPED_PARAMS = SOURCE_ROOT / "config" / "iiwa.yaml"

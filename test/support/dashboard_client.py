@@ -15,7 +15,7 @@ from contextlib import contextmanager
 from typing import Any
 from urllib.parse import urlsplit
 
-from jointctl_ros.tools.processes import NodeProcess
+from jointctl_ros.ros.processes import NodeProcess
 from test.support.processes import wait_output
 
 #: the page's URL, its port and its path (the token; a dashboard without one has "/")

@@ -7,7 +7,7 @@ import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from jointctl_ros.tools.domains import TEST_DOMAINS, claimed_domain
+from jointctl_ros.ros.domains import TEST_DOMAINS, claimed_domain
 
 #: ids each xdist worker starts its search from apart, so workers rarely probe a held id
 _WORKER_STRIDE = 50

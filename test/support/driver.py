@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 from sensor_msgs.msg import JointState
 
+from jointctl_ros.ros.processes import NodeProcess
 from jointctl_ros.ros.stamps import to_time
-from jointctl_ros.tools.processes import NodeProcess
 from test.support.client import RosClient
 from test.support.commands import controller_cmd
 from test.support.names import HOME, JOINTS

@@ -11,8 +11,8 @@ import numpy as np
 import numpy.typing as npt
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from jointctl_ros.ros.processes import NodeProcess
 from jointctl_ros.ros.stamps import to_duration
-from jointctl_ros.tools.processes import NodeProcess
 from test.support.client import RosClient
 from test.support.names import JOINTS
 from test.support.processes import managed

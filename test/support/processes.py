@@ -20,7 +20,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from jointctl_ros.paths import SOURCE_ROOT
-from jointctl_ros.tools.processes import NodeProcess, ros_env, scratch_root
+from jointctl_ros.ros.processes import NodeProcess, ros_env, scratch_root
 
 #: how long a publish to a subscriber that was just SIGKILLed can block in Fast DDS's
 #: shared-memory transport: 1.00 s in 3 of 21 kills measured here, which the publishing

@@ -8,15 +8,15 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 
-from jointctl_ros.ros.qos import deep
-from jointctl_ros.tools import recorder
-from jointctl_ros.tools.recorder import (
+from jointctl_ros.harness import recorder
+from jointctl_ros.harness.recorder import (
     ControlArrays,
     ControllerSample,
     LoopTrace,
     StateSample,
     Status,
 )
+from jointctl_ros.ros.qos import deep
 from test.support.client import RosClient
 from test.support.names import CONTROLLER, JOINTS
 

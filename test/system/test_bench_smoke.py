@@ -20,7 +20,7 @@ from bench.stats import interleaved, summary
 from bench.synthetic_chain import chain_urdf, joint_names
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.paths import SOURCE_ROOT as REPO
-from jointctl_ros.tools.processes import ros_env
+from jointctl_ros.ros.processes import ros_env
 
 
 def test_synthetic_chain_is_a_30_dof_model_with_coupled_dynamics() -> None:

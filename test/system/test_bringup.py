@@ -23,18 +23,18 @@ from pathlib import Path
 import pytest
 
 from jointctl_ros.paths import SOURCE_ROOT
-from jointctl_ros.tools.processes import ros_env
+from jointctl_ros.ros.processes import ros_env
 
 STARTED = re.compile(r"bringup: started (\w+) \(pid (\d+)\)")
 SUMMARY = re.compile(r"\[demo\] t_sim=\s*([\d.]+) s .* max_e=([\d.e+-]+) rad .* state=(\w+)")
 
 
 class Bringup:
-    """A running ``python -m jointctl_ros.tools.bringup`` whose output lines are queued."""
+    """A running ``python -m jointctl_ros.apps.bringup`` whose output lines are queued."""
 
     def __init__(self, args: list[str], domain: int | None) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "jointctl_ros.tools.bringup", *args],
+            [sys.executable, "-m", "jointctl_ros.apps.bringup", *args],
             cwd=SOURCE_ROOT,
             env=ros_env(domain),
             stdout=subprocess.PIPE,
@@ -201,7 +201,7 @@ def test_bad_config_is_a_clear_error(
     if content is not None:
         config.write_text(content)
     result = subprocess.run(
-        [sys.executable, "-m", "jointctl_ros.tools.bringup", "--config", str(config)],
+        [sys.executable, "-m", "jointctl_ros.apps.bringup", "--config", str(config)],
         cwd=SOURCE_ROOT,
         env=ros_env(ros_domain),
         capture_output=True,

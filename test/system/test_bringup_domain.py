@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from jointctl_ros.tools.domains import try_lock
+from jointctl_ros.ros.domains import try_lock
 from test.support.client import RosClient
 from test.support.recorder import Recorder
 from test.system.test_bringup import STARTED, Bringup, bringup, wait_both_nodes_up

@@ -26,7 +26,7 @@ import pytest
 
 from bench.browser import CHROMEDRIVER, CHROMIUM, headless_chromium
 from jointctl_ros.paths import SOURCE_ROOT as REPO
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.ros.processes import NodeProcess, node_command, ros_env
 from test.support.client import RosClient
 from test.support.domains import claim_domain
 

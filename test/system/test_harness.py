@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from jointctl_ros.paths import SOURCE_ROOT
-from jointctl_ros.tools.processes import LOG_DIR_ENV
+from jointctl_ros.ros.processes import LOG_DIR_ENV
 
 SAMPLE = """
 def test_fails_after_writing(tmp_path):

@@ -30,7 +30,7 @@ import subprocess
 import pytest
 
 from bench import network
-from jointctl_ros.tools import netlab
+from jointctl_ros.harness import netlab
 
 RTF = 0.1
 SESSION = network.Session(

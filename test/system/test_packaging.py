@@ -142,7 +142,7 @@ def test_installed_bringup_finds_the_share_config(
         [
             sys.executable,
             "-c",
-            "from jointctl_ros.tools.bringup import config_dir; print(config_dir())",
+            "from jointctl_ros.apps.bringup import config_dir; print(config_dir())",
         ],
     )
     assert result.returncode == 0, result.stderr

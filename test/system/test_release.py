@@ -139,7 +139,7 @@ def test_wheel_installs_into_a_fresh_venv_and_runs(dist: Path, tmp_path: Path) -
         assert out.strip().splitlines()[-1] == f"jointctl_ros {version}"
     # The configs come with the wheel and bringup finds them in the venv's share/.
     config = run(
-        [str(py), "-c", "from jointctl_ros.tools.bringup import config_dir; print(config_dir())"],
+        [str(py), "-c", "from jointctl_ros.apps.bringup import config_dir; print(config_dir())"],
         tmp_path,
     )
     assert Path(config.strip()).resolve() == (venv / "share" / PACKAGE / "config").resolve()

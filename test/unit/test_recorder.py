@@ -11,6 +11,12 @@ import numpy as np
 import pytest
 
 from jointctl_ros.core.lockstep import answer_tag
+from jointctl_ros.harness.recorder import (
+    ControllerSample,
+    LyapunovSample,
+    Recorder,
+    pair_lyapunov,
+)
 from jointctl_ros.ros.background_node import BackgroundNode
 from jointctl_ros.ros.codec import (
     ControllerStateEncoder,
@@ -20,12 +26,6 @@ from jointctl_ros.ros.codec import (
     encode_joint_state,
 )
 from jointctl_ros.ros.wait_loop import MessageInfo, message_info
-from jointctl_ros.tools.recorder import (
-    ControllerSample,
-    LyapunovSample,
-    Recorder,
-    pair_lyapunov,
-)
 
 JOINTS = ("a", "b", "c")
 

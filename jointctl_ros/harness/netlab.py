@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from jointctl_ros.tools.processes import Started
+from jointctl_ros.ros.processes import Started
 
 PREFIX = "jcn"
 LINK = "link0"
@@ -247,7 +247,7 @@ class Netlab(Started):
 
     def _start_forwarder(self) -> None:
         self.control_file.write_text(json.dumps({"delay": self.delay, "jitter": self.jitter}))
-        cmd = [sys.executable, "-m", "jointctl_ros.tools.netlab", "forward"]
+        cmd = [sys.executable, "-m", "jointctl_ros.harness.netlab", "forward"]
         cmd += ["--ns", self.ns_a, self.ns_b, "--control", str(self.control_file)]
         cmd += ["--stats", str(self.stats_file)]
         with open(self.workdir / "forwarder.log", "w") as log:  # type: ignore[operator]
@@ -739,7 +739,7 @@ def round_trip(lab: Netlab, count: int = 200, size: int = 200) -> dict[str, floa
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m jointctl_ros.tools.netlab")
+    parser = argparse.ArgumentParser(prog="python -m jointctl_ros.harness.netlab")
     sub = parser.add_subparsers(dest="command", required=True)
     fwd = sub.add_parser("forward", help="the delay line between two TAP devices")
     fwd.add_argument("--ns", nargs=2, required=True, metavar=("NS_A", "NS_B"))

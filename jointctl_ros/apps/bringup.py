@@ -40,8 +40,8 @@ from jointctl_ros.core.nanoseconds import seconds_from
 from jointctl_ros.paths import PACKAGE, SOURCE_ROOT, is_source_checkout
 from jointctl_ros.ros.codec import ControllerStateDecoder, ControllerStateFields
 from jointctl_ros.ros.discovery import RANGE_ENV, keep_dds_local
-from jointctl_ros.tools.domains import MAX_DOMAIN, RUN_DOMAINS, process_domain
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env, scratch_root
+from jointctl_ros.ros.domains import MAX_DOMAIN, RUN_DOMAINS, process_domain
+from jointctl_ros.ros.processes import NodeProcess, node_command, ros_env, scratch_root
 
 ROBOT_CONFIGS = ("iiwa", "panda")
 CONTROLLER = "/joint_space_controller"
