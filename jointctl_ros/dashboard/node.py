@@ -33,6 +33,7 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from jointctl_ros.core.demo_motion import demo_waypoints
 from jointctl_ros.core.exceptions import ConfigError, StateError
 from jointctl_ros.core.laws import LAWS
 from jointctl_ros.core.nanoseconds import seconds_from
@@ -594,8 +595,6 @@ class Dashboard(Node):
 
     def demo_motion(self) -> None:
         """bringup's demo swing around the current reference."""
-        from jointctl_ros.apps.bringup import demo_waypoints
-
         snap = self.model.snapshot()
         joints, urdf = self._joints, self._urdf
         if joints is None or urdf is None or snap.q_d is None or not all_finite(snap.q_d):

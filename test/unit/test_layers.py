@@ -2,7 +2,8 @@
 
 ``jointctl_ros/core`` imports neither rclpy (nor any ROS message package) nor pybullet,
 and nothing of the package outside ``core``; ``jointctl_ros/ros`` imports only ``core``
-and itself; the simulator side of ``sim_bridge`` runs without ROS. The README's module
+and itself; the simulator side of ``sim_bridge`` runs without ROS; every part of the
+product has a layer (``LAYERS``) and imports only parts below it. The README's module
 table names every module, and every path it names exists.
 """
 
@@ -119,6 +120,75 @@ def test_importing_the_core_loads_no_ros_and_no_pybullet() -> None:
         check=True,
     )
     assert out.stdout.strip() == "", f"importing the core loaded: {out.stdout.strip()}"
+
+
+# ---------------------------------------------------------------------- layer order
+#: every part of the product and its layer: a file may import its own part and parts of a
+#: lower layer only, never one beside it or above it
+LAYERS = {
+    "jointctl_ros/__init__.py": 0,
+    "jointctl_ros/paths.py": 0,
+    "jointctl_ros/core": 0,
+    "jointctl_ros/analysis": 1,
+    "jointctl_ros/ros": 1,
+    "jointctl_ros/controller_node.py": 2,
+    "jointctl_ros/dashboard": 2,
+    "sim_bridge": 2,
+    "jointctl_ros/harness": 3,
+    "jointctl_ros/experiments": 4,
+    "jointctl_ros/apps": 4,
+}
+#: the project's own top-level names outside the product (never imported by it)
+NOT_PRODUCT = {"bench", "test", "interfaces"}
+
+
+def part_of(module: str) -> str | None:
+    """The LAYERS key of a module of the project; None for a third-party module."""
+    parts = module.split(".")
+    if parts[0] in NOT_PRODUCT:
+        return parts[0]
+    if parts[0] == "sim_bridge":
+        return "sim_bridge"
+    if parts[0] != "jointctl_ros":
+        return None
+    if len(parts) == 1:
+        return "jointctl_ros/__init__.py"
+    folder = SOURCE_ROOT / "jointctl_ros" / parts[1]
+    return f"jointctl_ros/{parts[1]}" if folder.is_dir() else f"jointctl_ros/{parts[1]}.py"
+
+
+def product_files() -> list[Path]:
+    return sorted(
+        p for top in ("jointctl_ros", "sim_bridge") for p in (SOURCE_ROOT / top).rglob("*.py")
+    )
+
+
+def module_of(path: Path) -> str:
+    return ".".join(path.relative_to(SOURCE_ROOT).with_suffix("").parts)
+
+
+def test_every_part_of_the_product_has_a_layer() -> None:
+    parts = {part for p in product_files() if (part := part_of(module_of(p)))}
+    assert parts == set(LAYERS), (
+        f"without a layer: {sorted(parts - set(LAYERS))}; "
+        f"listed but gone: {sorted(set(LAYERS) - parts)}"
+    )
+
+
+@pytest.mark.parametrize("path", product_files(), ids=lambda p: str(p.relative_to(SOURCE_ROOT)))
+def test_no_import_runs_back_up_the_layers(path: Path) -> None:
+    """Also the imports inside functions: a lazy import is an arrow all the same."""
+    own = part_of(module_of(path))
+    assert own is not None
+    for name in imported_modules(path):
+        target = part_of(name)
+        if target is None or target == own:
+            continue
+        assert target in LAYERS, f"{path.name} imports {name}, which is no part of the product"
+        assert LAYERS[target] < LAYERS[own], (
+            f"{path.relative_to(SOURCE_ROOT)} (layer {LAYERS[own]}) imports {name} "
+            f"({target}, layer {LAYERS[target]}): an import may only run down the layers"
+        )
 
 
 # ---------------------------------------------------------------------- README table
