@@ -16,7 +16,7 @@ import signal
 import sys
 import threading
 
-from jointctl_ros.apps.bringup import Demo
+from jointctl_ros.apps.demo import Demo
 
 READY = "demo monitor running"
 
