@@ -28,7 +28,8 @@ import numpy as np
 
 from jointctl_ros.experiments.motions import move, via_points
 from jointctl_ros.harness import netlab
-from jointctl_ros.harness.recorder import Recorder
+from jointctl_ros.harness.commander import Commander
+from jointctl_ros.harness.recorder import TopicRecorder
 from jointctl_ros.ros.background_node import BackgroundNode
 from jointctl_ros.ros.messages import trajectory_to_msg
 
@@ -37,7 +38,7 @@ class _Node(BackgroundNode):
     timeout_error = RuntimeError
 
 
-class Probe(Recorder):
+class Probe(TopicRecorder):
     """Records the loop in the recorder's reader threads; the plan runs in the main thread."""
 
     def __init__(self, domain: int, joints: list[str]) -> None:
@@ -77,6 +78,7 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
     lab = plan["netlab"]
     motion = plan["motion"]
     probe = Probe(int(plan["domain"]), list(plan["joints"]))
+    commander = Commander(probe)
     phases_out: list[dict[str, Any]] = []
     error = ""
     pause = threading.Event()
@@ -100,7 +102,9 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
                 # After a fault (or a partition) the arm is elsewhere, and a goal from there
                 # may leave the joint limits: a rest-to-rest move home first, unrecorded.
                 back = probe.sim_time + float(plan.get("lead", 0.3))
-                probe.trajectory_pub.publish(trajectory_to_msg(move(plan["joints"], q0, back, 1.0)))
+                commander.trajectory_pub.publish(
+                    trajectory_to_msg(move(plan["joints"], q0, back, 1.0))
+                )
                 probe.wait_sim_time(back + 1.2, timeout=60.0)
             start = probe.sim_time + float(plan.get("lead", 0.3))
             duration = float(motion["duration"])
@@ -109,7 +113,7 @@ def run_plan(plan: dict[str, Any]) -> dict[str, Any]:
             record: dict[str, Any] = {**phase, "start": start, "end": start + duration}
             record["attempt"] = attempt
             record["wall_start"] = time.monotonic()
-            probe.trajectory_pub.publish(trajectory_to_msg(traj))
+            commander.trajectory_pub.publish(trajectory_to_msg(traj))
             margin = 30.0 + 20.0 * (duration + 1.0)  # wall per simulated second, busy machine
             if phase.get("partition"):
                 probe.wait_sim_time(start + float(phase["partition_at"]), timeout=margin)

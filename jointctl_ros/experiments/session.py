@@ -16,12 +16,14 @@ from typing import Any, TypeVar
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.srv import SetParameters
 from rclpy.duration import Duration as RclpyDuration
+from rclpy.publisher import Publisher
 from std_srvs.srv import SetBool, Trigger
 
 from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments.params import BRIDGE, CONTROLLER, NodeParams
 from jointctl_ros.experiments.recording import Recording
-from jointctl_ros.harness import recorder
+from jointctl_ros.harness.commander import Commander
+from jointctl_ros.harness.recorder import TopicRecorder
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.background_node import BackgroundNode
 from jointctl_ros.ros.messages import trajectory_to_msg
@@ -46,9 +48,9 @@ class _Node(BackgroundNode):
     timeout_error = ExperimentError
 
 
-class Recorder(recorder.Recorder):
-    """The experiment's own rclpy node and its recorder: states, controller states and V
-    are kept between :meth:`start_recording` and :meth:`stop_recording`."""
+class RunRecorder(TopicRecorder):
+    """The experiment's own rclpy node and its recorder of one run: states, controller
+    states and V are kept between :meth:`start_recording` and :meth:`stop_recording`."""
 
     def __init__(self, domain_id: int, joint_names: Sequence[str]) -> None:
         # The readers' own history: ~7 s of a 1.5 kHz lockstep loop, so a recorder that a
@@ -57,7 +59,6 @@ class Recorder(recorder.Recorder):
         self.recording = False
         self.listen_states().listen_controller_state().listen_lyapunov()
         self.listen_status().listen_diagnostics()
-        self.wrench_pub = self.node.create_publisher(WrenchStamped, f"/{BRIDGE}/apply_wrench", 10)
 
     @property
     def lockstep_misses(self) -> int:
@@ -145,7 +146,9 @@ class Session(Started):
         self.joint_names: tuple[str, ...] = tuple(params.controller["joints"])
         self.bridge: NodeProcess | None = None
         self.controller: NodeProcess | None = None
-        self.recorder: Recorder | None = None
+        self.recorder: RunRecorder | None = None
+        self.commander: Commander | None = None
+        self._wrench_pub: Publisher | None = None
         self.lockstep_misses = 0  # after start, as the bridge last reported them
         self._misses_at_start = 0
 
@@ -161,7 +164,11 @@ class Session(Started):
 
         self.bridge = start("sim_bridge", "bridge")
         self.controller = start("controller", "controller")
-        self.recorder = Recorder(self.domain_id, self.joint_names)
+        self.recorder = RunRecorder(self.domain_id, self.joint_names)
+        self.commander = Commander(self.recorder)
+        self._wrench_pub = self.recorder.node.create_publisher(
+            WrenchStamped, f"/{BRIDGE}/apply_wrench", 10
+        )
         # Running = the loop is closed: states arrive and the controller answers them.
         self.wait_for(
             lambda: self.rec.status.get("state") == "running" and self.rec.states_seen > 2,
@@ -179,6 +186,7 @@ class Session(Started):
             self.lockstep_misses = self.recorder.lockstep_misses - self._misses_at_start
             self.recorder.close()
             self.recorder = None
+            self.commander = self._wrench_pub = None
         for proc in (self.controller, self.bridge):
             if proc is not None:
                 proc.stop()
@@ -187,7 +195,7 @@ class Session(Started):
             self._tmp = None
 
     @property
-    def rec(self) -> Recorder:
+    def rec(self) -> RunRecorder:
         if self.recorder is None:
             raise ExperimentError("the session is not running")
         return self.recorder
@@ -252,7 +260,9 @@ class Session(Started):
     # ------------------------------------------------------------------ commands
     def send_trajectory(self, traj: JointTrajectory) -> None:
         msg = trajectory_to_msg(traj)
-        self._publish_acked(self.rec.trajectory_pub, msg, "trajectory")
+        if self.commander is None:
+            raise ExperimentError("the session is not running")
+        self._publish_acked(self.commander.trajectory_pub, msg, "trajectory")
 
     def rejected_trajectories(self) -> int:
         return int(self.rec.status.get("rejected_trajectories", 0))
@@ -292,7 +302,9 @@ class Session(Started):
         msg.header.stamp = to_time(max(self.now, 0.0))
         msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(f) for f in force)
         msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(t) for t in torque)
-        self._publish_acked(self.rec.wrench_pub, msg, "wrench")
+        if self._wrench_pub is None:
+            raise ExperimentError("the session is not running")
+        self._publish_acked(self._wrench_pub, msg, "wrench")
 
     def _publish_acked(self, pub: Any, msg: Any, what: str, timeout: float = 30.0) -> None:
         """Publish to a node that must get it, and wait until its reader acknowledged it.

@@ -1,6 +1,5 @@
 """The one recorder of what the nodes publish, for the tests, the experiments and the
-network probe; it also sends what a user asks the controller for (goals, hold,
-parameter changes).
+network probe (what is sent to the controller goes through ``harness/commander.py``).
 
 It lives on a :class:`~jointctl_ros.ros.background_node.BackgroundNode` and listens to
 whichever streams its user asks for: the driver's ``joint_states`` (mapped by name into
@@ -11,7 +10,7 @@ controller's), the controller's commands (with the answer tag of each), its
 ``/diagnostics``. Every stream is read at full rate by a lean reader thread of its own
 (:class:`~jointctl_ros.ros.wait_loop.TopicReader`) with a deep reliable history, and
 every sample keeps its wall (monotonic) receive time. The reader threads append; other
-threads read, and :meth:`Recorder.clear` empties the lists in place (list appends,
+threads read, and :meth:`TopicRecorder.clear` empties the lists in place (list appends,
 ``len`` and slice deletion are atomic in CPython).
 
 ``~/lyapunov`` is a bare Float64: which cycle a value belongs to is found from when the
@@ -25,23 +24,18 @@ import contextlib
 import json
 import math
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from typing import Any, NamedTuple, Self, TypeVar
 
 import numpy as np
 from control_msgs.msg import JointTrajectoryControllerState
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import SetParametersResult
-from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
-from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, String
-from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory
 
 from jointctl_ros.core.lockstep import answered_stamp
 from jointctl_ros.core.nanoseconds import seconds_from
@@ -53,7 +47,6 @@ from jointctl_ros.ros.codec import (
     decode_joint_state,
     joint_index,
 )
-from jointctl_ros.ros.parameter_msgs import set_parameters_request
 from jointctl_ros.ros.qos import LATCHED, deep
 from jointctl_ros.ros.wait_loop import MessageInfo
 
@@ -180,8 +173,9 @@ def pair_lyapunov(
 
 
 # ---------------------------------------------------------------------- the recorder
-class Recorder:
-    """Keeps what the nodes publish, with the wall time of arrival; sends goals and calls.
+class TopicRecorder:
+    """Keeps what the nodes publish, with the wall time of arrival (a
+    :class:`~jointctl_ros.harness.commander.Commander` sends goals and calls).
 
     Args:
         client: the node the readers and publishers live on (failures raise its
@@ -224,7 +218,6 @@ class Recorder:
         self.diagnostics: list[tuple[float, dict[str, str]]] = []
         self._orders: dict[str, tuple[list[str], list[int]]] = {}
         self._state_decoder = ControllerStateDecoder()  # used by the controller_state reader
-        self._trajectory_pub: Publisher | None = None
         self.states: list[StateSample] = []
         self.commands: list[CommandSample] = []
         #: the stamp [s] each tagged command answers (jointctl_ros.core.lockstep), in order
@@ -546,53 +539,3 @@ class Recorder:
             f"simulated time {t:.3f} s (at {self.sim_time:.3f} s)",
         )
         return self.sim_time
-
-    # ---------------------------------------------------------------- commanding
-    @property
-    def trajectory_pub(self) -> Publisher:
-        """The publisher of goals (created on first use: most users send none)."""
-        if self._trajectory_pub is None:
-            self._trajectory_pub = self.node.create_publisher(
-                JointTrajectory, f"{self.controller}/joint_trajectory", 10
-            )
-        return self._trajectory_pub
-
-    def wait_for_subscriber(self, timeout: float = 10.0) -> None:
-        pub = self.trajectory_pub
-        self.wait_for(
-            lambda: pub.get_subscription_count() > 0,
-            timeout,
-            "the controller's joint_trajectory subscription",
-        )
-
-    def send(self, msg: JointTrajectory, accepted: bool = True) -> float:
-        """Publish a goal; returns when it started [s, simulated].
-
-        For a goal the controller is expected to accept, that is the ``goal_start`` its
-        status reports: on a busy machine a reliable message can be lost on the way and
-        repaired seconds later, and a stamp-0 goal then starts long after it was sent.
-        For a goal meant to be refused: the simulated time at which it was sent.
-        """
-        self.wait_for_subscriber()
-        before = self.accepted()
-        now = self.sim_time
-        self.trajectory_pub.publish(msg)
-        if not accepted:
-            return now
-        status = self.wait_for(
-            lambda: self.status if self.accepted() > before else None,
-            30.0,
-            f"the controller to accept the goal (status {self.status})",
-        )
-        return float(status["goal_start"])
-
-    def hold(self) -> None:
-        reply = self.client.call(Trigger, f"{self.controller}/hold", Trigger.Request())
-        if not reply.success:
-            raise self.error(f"the controller's hold failed: {reply.message}")
-
-    def set_parameters(self, values: Mapping[str, Any]) -> list[SetParametersResult]:
-        """SetParameters on the controller; returns the per-parameter results."""
-        request = set_parameters_request(values)
-        reply = self.client.call(SetParameters, f"{self.controller}/set_parameters", request)
-        return list(reply.results)

@@ -37,7 +37,7 @@ from test.support.processes import (
     run_to_exit,
     wait_output,
 )
-from test.support.recorder import RECORD_QOS, Recorder
+from test.support.recorder import RECORD_QOS, Commander, TopicRecorder, record_topics
 
 # ====================================================================== joint states
 # (name, how the bad message differs from a good one, what its log line must contain)
@@ -300,7 +300,7 @@ def test_bad_trajectories_are_rejected_and_motion_continues(ros_domain: int) -> 
         assert not unlogged, "rejected trajectories without their log line:\n" + "\n".join(unlogged)
 
 
-def _moving(rec: Recorder) -> bool:
+def _moving(rec: TopicRecorder) -> bool:
     return bool(rec.controller_states) and rec.controller_states[-1].q_d[0] > HOME[0] + 1e-6
 
 
@@ -331,10 +331,11 @@ def test_bad_parameters_are_refused_with_a_reason(ros_domain: int) -> None:
     with driven_controller(ros_domain) as (ctl, rec, driver):
         driver.prime()
         driver.drain()
+        commander = Commander(rec)
         law = rec.wait_status(lambda s: "law" in s, 5.0, "law")["law"]
         before = driver.step()
         for name, value, pattern in BAD_PARAMETERS:
-            result = rec.set_parameters({name: value})[0]
+            result = commander.set_parameters({name: value})[0]
             assert not result.successful, f"{name}={value} was accepted"
             assert lines_matching(result.reason, pattern), f"{name}: reason {result.reason!r}"
             # Unaffected: same law, same torque for the same state.
@@ -344,7 +345,7 @@ def test_bad_parameters_are_refused_with_a_reason(ros_domain: int) -> None:
         assert values[0].string_value == law
         assert rec.wait_status(lambda s: "law" in s, 5.0, "law")["law"] == law
         # A valid change goes through (so the refusals above were about the values).
-        assert rec.set_parameters({"pd_gravity.kp": [50.0] * N})[0].successful
+        assert commander.set_parameters({"pd_gravity.kp": [50.0] * N})[0].successful
         assert ctl.alive()
         assert_no_traceback(ctl)
 
@@ -358,7 +359,7 @@ def test_bad_commands_to_the_bridge(ros_domain: int) -> None:
         managed(bridge_cmd(command_timeout=30.0), ros_domain, "bridge") as bridge,
         RosClient(ros_domain) as client,
     ):
-        rec = Recorder(client).listen_states()
+        rec = record_topics(client).listen_states()
         diagnostics: list[DiagnosticArray] = []
         client.node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
         pub = client.node.create_publisher(Float64MultiArray, COMMANDS, RECORD_QOS)

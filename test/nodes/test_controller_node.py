@@ -41,7 +41,7 @@ from test.support.driver import FakeDriver
 from test.support.models import iiwa
 from test.support.names import JOINTS, PD_GAINS, URDF
 from test.support.processes import managed
-from test.support.recorder import RECORD_QOS, ControllerSample, Recorder, Status
+from test.support.recorder import RECORD_QOS, Commander, ControllerSample, Status, record_topics
 
 # A namespace of its own too: other test sessions on this machine may share the domain id.
 NS = f"/controller_test_{os.getpid()}"
@@ -66,7 +66,7 @@ def running_controller(domain: int, **params: Any) -> Iterator[tuple[NodeProcess
         ) as p,
         RosClient(domain) as client,
     ):
-        rec = Recorder(client, ns=NS).listen_commands().listen_status()
+        rec = record_topics(client, ns=NS).listen_commands().listen_status()
         rec.listen_controller_state().listen_lyapunov()
         drv = FakeDriver(client, rec, order=JOINTS[::-1], extra={"gripper_joint": 0.04})
         drv.connect()
@@ -80,7 +80,7 @@ def status_where(drv: FakeDriver, predicate: Callable[[Status], bool], what: str
 
 
 def set_parameter(drv: FakeDriver, name: str, value: Any) -> SetParametersResult:
-    return drv.recorder.set_parameters({name: value})[0]
+    return Commander(drv.recorder).set_parameters({name: value})[0]
 
 
 def last_command(drv: FakeDriver) -> np.ndarray:

@@ -29,7 +29,7 @@ from jointctl_ros.harness.netlab import Capture, Datagram, rtps_domain
 from test.support.client import RosClient
 from test.support.commands import bridge_cmd, controller_cmd
 from test.support.processes import managed
-from test.support.recorder import Recorder
+from test.support.recorder import record_topics
 from test.support.sockets import socket_inodes, udp_sockets
 
 SIOCGIFADDR = 0x8915
@@ -156,7 +156,7 @@ def test_dds_traffic_stays_on_loopback(ros_domain: int) -> None:
             managed(controller_cmd(), ros_domain, "controller") as ctl,
             RosClient(ros_domain) as client,
         ):
-            rec = Recorder(client).listen_commands().listen_status()
+            rec = record_topics(client).listen_commands().listen_status()
             rec.wait_status(lambda s: s["state"] == "running", 60.0, "running")
             rec.wait_commands(len(rec.commands) + 500, 60.0)  # seconds of DDS traffic
             sockets = {"bridge": udp_sockets(bridge.pid), "controller": udp_sockets(ctl.pid)}

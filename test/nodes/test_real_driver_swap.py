@@ -61,7 +61,7 @@ def test_controller_holds_and_tracks_on_a_non_pybullet_driver(ros_domain: int) -
         goal = np.array(Q0) + np.array([0.3, -0.2, 0.3, 0.2, -0.3, 0.2, 0.3])
         via = (np.array(Q0) + goal) / 2 + 0.05
         msg = trajectory_msg(JOINTS, [1.0, 2.0], [via, goal], [(goal - Q0) / 2, np.zeros(7)])
-        sent = rec.send(msg)
+        sent = loop.commander.send(msg)
         end = rec.wait_sim_time(sent + 2.3)
         motion = rec.trace(sent, sent + 2.0)
         _t, q = rec.joint_states(end - 0.2, end)  # best effort: some may be dropped

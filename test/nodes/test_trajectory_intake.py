@@ -37,7 +37,7 @@ from test.support.commands import controller_cmd, python_module_cmd
 from test.support.loop import trajectory_msg
 from test.support.names import CONTROLLER, HOME, JOINTS
 from test.support.processes import managed
-from test.support.recorder import Recorder
+from test.support.recorder import Commander, TopicRecorder, record_topics
 
 #: the bound the issue states: no answer later than this after the state it is owed to
 MAX_ANSWER_DELAY = 0.020  # [s]
@@ -94,7 +94,7 @@ def answer_delays(record: Any, begin_ns: int, end_ns: int) -> tuple[np.ndarray, 
 
 
 @pytest.fixture
-def driven(ros_domain: int, tmp_path: Path) -> Iterator[tuple[Recorder, Any, Path]]:
+def driven(ros_domain: int, tmp_path: Path) -> Iterator[tuple[TopicRecorder, Any, Path]]:
     """The controller on the iiwa driven by the pace driver; a recorder on its status."""
     record = tmp_path / "pace.npz"
     driver_cmd = python_module_cmd(
@@ -106,7 +106,7 @@ def driven(ros_domain: int, tmp_path: Path) -> Iterator[tuple[Recorder, Any, Pat
         managed(driver_cmd, ros_domain, "pace_driver") as driver,
         RosClient(ros_domain) as client,
     ):
-        rec = Recorder(client).listen_status()
+        rec = record_topics(client).listen_status()
         rec.wait_status("running", 60.0)
         yield rec, driver, record
         assert ctl.alive(), f"the controller died:\n{ctl.output()[-3000:]}"
@@ -114,7 +114,7 @@ def driven(ros_domain: int, tmp_path: Path) -> Iterator[tuple[Recorder, Any, Pat
 
 
 def test_no_answer_waits_over_20_ms_while_goals_of_any_size_come_in(
-    driven: tuple[Recorder, Any, Path],
+    driven: tuple[TopicRecorder, Any, Path],
 ) -> None:
     rec, driver, record = driven
     client = rec.client
@@ -122,7 +122,8 @@ def test_no_answer_waits_over_20_ms_while_goals_of_any_size_come_in(
         client.node, FollowJointTrajectory, f"{CONTROLLER}/follow_joint_trajectory"
     )
     client.wait_for(action.server_is_ready, 30.0, "the action server")
-    rec.wait_for_subscriber()
+    commander = Commander(rec)
+    commander.wait_for_subscriber()
     cases = {
         "valid, 20 000 points": slow_motion(20_000),
         "the seven names 1 500 times": repeated_names(1500),
@@ -135,7 +136,7 @@ def test_no_answer_waits_over_20_ms_while_goals_of_any_size_come_in(
     for what, msg in cases.items():
         # The topic: refused or accepted, the status counts it.
         before = taken(rec.status)
-        rec.trajectory_pub.publish(msg)
+        commander.trajectory_pub.publish(msg)
         rec.wait_for(
             lambda: taken(rec.status) > before,  # noqa: B023  (called in this turn only)
             60.0,

@@ -17,7 +17,7 @@ from test.support.client import RosClient
 from test.support.commands import controller_cmd
 from test.support.names import HOME, JOINTS
 from test.support.processes import managed
-from test.support.recorder import RECORD_QOS, Recorder
+from test.support.recorder import RECORD_QOS, TopicRecorder, record_topics
 
 
 class FakeDriver:
@@ -34,7 +34,7 @@ class FakeDriver:
     def __init__(
         self,
         client: RosClient,
-        recorder: Recorder,
+        recorder: TopicRecorder,
         order: Sequence[str] = JOINTS,
         extra: Mapping[str, float] | None = None,
     ) -> None:
@@ -140,14 +140,14 @@ class FakeDriver:
 @contextmanager
 def driven_controller(
     domain: int, **params: Any
-) -> Iterator[tuple[NodeProcess, Recorder, FakeDriver]]:
+) -> Iterator[tuple[NodeProcess, TopicRecorder, FakeDriver]]:
     """The controller on the iiwa (``params`` override) with the test as its driver:
     matched both ways, its commands and status recorded."""
     with (
         managed(controller_cmd(**params), domain, "controller") as ctl,
         RosClient(domain) as client,
     ):
-        rec = Recorder(client).listen_commands().listen_status()
+        rec = record_topics(client).listen_commands().listen_status()
         driver = FakeDriver(client, rec)
         driver.connect()
         yield ctl, rec, driver

@@ -16,7 +16,7 @@ from jointctl_ros.ros.stamps import to_duration
 from test.support.client import RosClient
 from test.support.names import JOINTS
 from test.support.processes import managed
-from test.support.recorder import LoopTrace, Recorder
+from test.support.recorder import Commander, LoopTrace, TopicRecorder, record_topics
 
 
 @dataclass
@@ -25,7 +25,8 @@ class Loop:
 
     domain: int
     client: RosClient
-    recorder: Recorder
+    recorder: TopicRecorder
+    commander: Commander  # goals, hold and parameter changes, judged by ``recorder``
     t_running: float  # simulated time at which the controller reported "running" [s]
     processes: list[NodeProcess]
 
@@ -48,7 +49,7 @@ def running_loop(
         driver = stack.enter_context(managed(driver_cmd, domain, driver_name))
         controller = stack.enter_context(managed(controller_cmd, domain, "controller"))
         client = stack.enter_context(RosClient(domain))
-        recorder = Recorder(client, joints).listen_loop()
+        recorder = record_topics(client, joints).listen_loop()
         try:
             recorder.wait_status("running", startup_timeout)
             client.wait_for(lambda: recorder.sim_time >= 0, 30.0, "a first controller_state")
@@ -58,7 +59,9 @@ def running_loop(
                 if not proc.alive():
                     raise AssertionError(f"{proc.name} exited:\n{proc.output()[-3000:]}") from None
             raise
-        yield Loop(domain, client, recorder, recorder.sim_time, [driver, controller])
+        yield Loop(
+            domain, client, recorder, Commander(recorder), recorder.sim_time, [driver, controller]
+        )
 
 
 def assert_continuous(trace: LoopTrace, max_speed: float, what: str = "q_d") -> float:

@@ -1,5 +1,5 @@
-"""The topic-level tests' recorder: :class:`jointctl_ros.tools.recorder.Recorder` on the
-test's :class:`~test.support.client.RosClient` (a failed wait or call is an
+"""The topic-level tests' recorder: :class:`jointctl_ros.harness.recorder.TopicRecorder` on
+the test's :class:`~test.support.client.RosClient` (a failed wait or call is an
 AssertionError), with the iiwa's names and the tests' history depth and time allowance.
 """
 
@@ -8,13 +8,14 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 
-from jointctl_ros.harness import recorder
+from jointctl_ros.harness.commander import Commander
 from jointctl_ros.harness.recorder import (
     ControlArrays,
     ControllerSample,
     LoopTrace,
     StateSample,
     Status,
+    TopicRecorder,
 )
 from jointctl_ros.ros.qos import deep
 from test.support.client import RosClient
@@ -23,12 +24,14 @@ from test.support.names import CONTROLLER, JOINTS
 __all__ = [
     "RECORD_QOS",
     "WALL_PER_SIM",
+    "Commander",
     "ControlArrays",
     "ControllerSample",
     "LoopTrace",
-    "Recorder",
     "StateSample",
     "Status",
+    "TopicRecorder",
+    "record_topics",
 ]
 
 #: the recorder's history: reliable, deep enough that a test reading at its own pace loses
@@ -41,8 +44,13 @@ RECORD_QOS = deep(DEPTH)
 WALL_PER_SIM = float(os.environ.get("JOINTCTL_TEST_WALL_PER_SIM", "40"))
 
 
-class Recorder(recorder.Recorder):
-    """Keeps what the nodes publish on a test's client; sends goals and calls.
+def record_topics(
+    client: RosClient,
+    joints: Sequence[str] = JOINTS,
+    controller: str = CONTROLLER,
+    ns: str = "",
+) -> TopicRecorder:
+    """A recorder of what the nodes publish, on a test's client.
 
     Args:
         client: the test's node the readers live on.
@@ -50,12 +58,4 @@ class Recorder(recorder.Recorder):
         controller: the controller's node name.
         ns: the namespace of the driver's topics and the controller (``""``: the root).
     """
-
-    def __init__(
-        self,
-        client: RosClient,
-        joints: Sequence[str] = JOINTS,
-        controller: str = CONTROLLER,
-        ns: str = "",
-    ) -> None:
-        super().__init__(client, joints, controller, ns, depth=DEPTH, wall_per_sim=WALL_PER_SIM)
+    return TopicRecorder(client, joints, controller, ns, depth=DEPTH, wall_per_sim=WALL_PER_SIM)

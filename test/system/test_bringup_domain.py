@@ -12,7 +12,7 @@ import pytest
 
 from jointctl_ros.ros.domains import try_lock
 from test.support.client import RosClient
-from test.support.recorder import Recorder
+from test.support.recorder import record_topics
 from test.system.test_bringup import STARTED, Bringup, bringup, wait_both_nodes_up
 
 EXPORT = re.compile(r"^\s*export ROS_DOMAIN_ID=(\d+) ROS_AUTOMATIC_DISCOVERY_RANGE=(\S+)$")
@@ -52,7 +52,7 @@ def test_without_a_domain_bringup_claims_a_free_one_and_prints_the_export(
             assert env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST", name
         # What the export line is for: a client in that domain reaches the controller.
         with RosClient(domain) as client:
-            rec = Recorder(client).listen_status()
+            rec = record_topics(client).listen_status()
             rec.wait_status(lambda s: s["state"] == "running", 60.0, "running")
 
 

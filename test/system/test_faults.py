@@ -35,7 +35,12 @@ from test.support.processes import (
     managed,
     wait_output,
 )
-from test.support.recorder import RECORD_QOS, ControllerSample, Recorder, StateSample
+from test.support.recorder import (
+    RECORD_QOS,
+    ControllerSample,
+    StateSample,
+    record_topics,
+)
 
 RATE = 1000.0  # [Nm/s] max_torque_rate used below (the controller's default)
 STEP = 0.001  # [s] bridge time step = control period
@@ -64,7 +69,7 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
         managed(bridge_cmd(), ros_domain, "bridge1", **crash_victim_env()) as bridge1,
         RosClient(ros_domain) as client,
     ):
-        rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
+        rec = record_topics(client).listen_commands().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         pub = trajectory_publisher(client)
         goal = np.array(HOME) + np.array([0.5, 0.3, 0.0, 0.3, 0.0, 0.0, 0.0])
@@ -154,7 +159,7 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
         ) as ctl1,
         RosClient(ros_domain) as client,
     ):
-        rec = Recorder(client).listen_commands().listen_states().listen_status()
+        rec = record_topics(client).listen_commands().listen_states().listen_status()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         rec.wait_commands(300, 30.0)
         # The states come from another process: matched later on a busy machine.
@@ -245,7 +250,7 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
         managed(ctl_cmd, ros_domain, "controller") as ctl,
         RosClient(ros_domain) as client,
     ):
-        rec = Recorder(client).listen_status().listen_controller_state()
+        rec = record_topics(client).listen_status().listen_controller_state()
         wrench = client.node.create_publisher(WrenchStamped, f"/{BRIDGE}/apply_wrench", 10)
         client.wait_for(lambda: wrench.get_subscription_count() > 0, 20.0, "apply_wrench")
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
@@ -349,7 +354,7 @@ def test_reference_jump_is_rate_and_torque_limited(ros_domain: int) -> None:
         managed(ctl_cmd, ros_domain, "controller") as ctl,
         RosClient(ros_domain) as client,
     ):
-        rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
+        rec = record_topics(client).listen_commands().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         pub = trajectory_publisher(client)
         client.wait_for(lambda: len(rec.controller_states) > 20, 30.0, "cycles")
@@ -393,7 +398,7 @@ def test_lockstep_applies_each_answer_to_the_next_step(ros_domain: int) -> None:
         managed(controller_cmd(), ros_domain, "controller") as ctl,
         RosClient(ros_domain) as client,
     ):
-        rec = Recorder(client).listen_states().listen_status().listen_controller_state()
+        rec = record_topics(client).listen_states().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         trajectory_publisher(client).publish(trajectory_msg(JOINTS, [2.0], [np.array(HOME) + 0.3]))
 

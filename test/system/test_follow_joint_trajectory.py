@@ -142,7 +142,7 @@ def loop() -> Iterator[Loop]:
 
 @pytest.fixture
 def client(loop: Loop) -> Client:
-    loop.recorder.hold()
+    loop.commander.hold()
     return Client(loop)
 
 
@@ -391,10 +391,10 @@ def test_topic_and_action_goals_preempt_each_other_the_later_wins(
     handle = client.send(goal_msg(0.1, 1.0))
     rec.wait_sim_time(rec.sim_time + 0.1)
     topic_goal = goal_msg(-0.05, 0.4).trajectory
-    rec.send(topic_goal)
+    loop.commander.send(topic_goal)
     status, result = client.result(handle, 0.5)
     assert (status, result.error_string) == (GoalStatus.STATUS_ABORTED, "preempted by a newer goal")
-    assert rec.status is not None  # rec.send waited for the status that accepts it
+    assert rec.status is not None  # send waited for the status that accepts it
     topic_id = int(rec.status["goal"]["id"])
     # The topic goal's own outcome (JTC's tolerances, default ones) appears in ~/status.
     final = loop.client.wait_for(
@@ -410,7 +410,7 @@ def test_topic_and_action_goals_preempt_each_other_the_later_wins(
         "error_string": "",
     }
     # And an action goal preempts a running topic goal.
-    rec.send(goal_msg(0.05, 1.0).trajectory)
+    loop.commander.send(goal_msg(0.05, 1.0).trajectory)
     status, _result = client.run(goal_msg(0.0, 0.4))
     assert status == GoalStatus.STATUS_SUCCEEDED
     assert rec.status is not None and rec.status["goal"]["id"] == topic_id + 2

@@ -94,7 +94,7 @@ def run_goal(
 ) -> tuple[float, float]:
     """Send a goal, wait until it has run plus ``settle`` [s]; returns (sent, end) sim time."""
     rec = loop.recorder
-    sent = rec.send(msg)
+    sent = loop.commander.send(msg)
     end = rec.wait_sim_time(sent + duration + settle)
     # controller_state comes on its own topic and may trail joint_states in the recorder
     rec.client.wait_for(lambda: rec.sim_time >= end, 30.0, "controller_state at the end")
@@ -112,7 +112,7 @@ def test_holds_at_start(loop: Loop) -> None:
 def test_tracks_multipoint_trajectory(loop: Loop, request: pytest.FixtureRequest) -> None:
     law = request.node.callspec.params["loop"]
     rec = loop.recorder
-    rec.hold()
+    loop.commander.hold()
     goal, msg = multipoint_goal(+1.0)
     sent, end = run_goal(loop, msg, MULTI_TIMES[-1], settle=0.5)
     motion = rec.trace(sent, sent + MULTI_TIMES[-1])
@@ -142,7 +142,7 @@ def test_tracks_multipoint_trajectory(loop: Loop, request: pytest.FixtureRequest
 def test_inverse_dynamics_tracks_sinusoid(loop: Loop) -> None:
     """Dense 0.5 Hz sinusoid with positions, velocities and accelerations: RMS ≤ 1e-3 rad."""
     rec = loop.recorder
-    rec.hold()
+    loop.commander.hold()
     center = rec.trace(rec.sim_time - 0.3).q_d[-1]
     amplitude, frequency, period = 0.1, 0.5, 2.0
     t, q, dq, ddq = sinusoid_points(center, amplitude, frequency, period, spacing=0.02)
@@ -173,14 +173,14 @@ def test_inverse_dynamics_tracks_sinusoid(loop: Loop) -> None:
 def test_trajectory_replacement(loop: Loop) -> None:
     """A new goal mid-motion takes over without a reference jump; the old one is dropped."""
     rec = loop.recorder
-    rec.hold()
+    loop.commander.hold()
     goal_a = Q0_ARR + 0.3
     goal_b = Q0_ARR - 0.15
     # Slow: the replacement is sent a wall-clock while later and must land long before
     # goal A's end.
-    sent = rec.send(trajectory_msg(JOINTS, [10.0], [goal_a], [np.zeros(7)]))
+    sent = loop.commander.send(trajectory_msg(JOINTS, [10.0], [goal_a], [np.zeros(7)]))
     rec.wait_sim_time(sent + 0.6)
-    replaced = rec.send(trajectory_msg(JOINTS, [1.2], [goal_b], [np.zeros(7)]))
+    replaced = loop.commander.send(trajectory_msg(JOINTS, [1.2], [goal_b], [np.zeros(7)]))
     end = rec.wait_sim_time(replaced + 1.5)
     trace = rec.trace(sent, end)
     assert_continuous(trace, max_speed=1.0)
@@ -192,7 +192,7 @@ def test_trajectory_replacement(loop: Loop) -> None:
 @by_law("inverse_dynamics")
 def test_partial_goal_moves_only_named_joints(loop: Loop) -> None:
     rec = loop.recorder
-    rec.hold()
+    loop.commander.hold()
     named = [JOINTS[1], JOINTS[3]]
     start = rec.trace(rec.sim_time - 0.3).q_d[-1]
     goal = [Q0[1] + 0.2, Q0[3] + 0.2]
@@ -207,15 +207,15 @@ def test_partial_goal_moves_only_named_joints(loop: Loop) -> None:
 @by_law("inverse_dynamics")
 def test_rejected_trajectory_leaves_motion_unaffected(loop: Loop) -> None:
     rec = loop.recorder
-    rec.hold()
+    loop.commander.hold()
     before = rec.wait_status("running")["rejected_trajectories"]
     goal = Q0_ARR - 0.2
-    sent = rec.send(trajectory_msg(JOINTS, [1.5], [goal], [np.zeros(7)]))
+    sent = loop.commander.send(trajectory_msg(JOINTS, [1.5], [goal], [np.zeros(7)]))
     rec.wait_sim_time(sent + 0.5)
     beyond = goal.copy()
     beyond[0] = 10.0  # outside lbr_iiwa_joint_1's ±2.97 rad
-    rec.send(trajectory_msg(JOINTS, [1.0], [beyond], [np.zeros(7)]), accepted=False)
-    rec.send(trajectory_msg(["no_such_joint"], [1.0], [[0.0]]), accepted=False)
+    loop.commander.send(trajectory_msg(JOINTS, [1.0], [beyond], [np.zeros(7)]), accepted=False)
+    loop.commander.send(trajectory_msg(["no_such_joint"], [1.0], [[0.0]]), accepted=False)
     rec.client.wait_for(
         lambda: rec.status.get("rejected_trajectories", 0) >= before + 2,
         20.0,
@@ -232,10 +232,10 @@ def test_rejected_trajectory_leaves_motion_unaffected(loop: Loop) -> None:
 @by_law("inverse_dynamics")
 def test_invalid_parameter_is_refused(loop: Loop) -> None:
     rec = loop.recorder
-    [omega] = rec.set_parameters({"inverse_dynamics.omega": -5.0})
+    [omega] = loop.commander.set_parameters({"inverse_dynamics.omega": -5.0})
     assert not omega.successful
     assert "inverse_dynamics.omega" in omega.reason
-    [law] = rec.set_parameters({"law": "no_such_law"})
+    [law] = loop.commander.set_parameters({"law": "no_such_law"})
     assert not law.successful
     assert "law" in law.reason and "no_such_law" in law.reason
     request = GetParameters.Request(names=["inverse_dynamics.omega", "law"])
@@ -259,12 +259,12 @@ SWITCH_MOTION = 3.0
 def test_runtime_law_switch_mid_motion(loop: Loop) -> None:
     """ID -> PD+g mid-motion: the reference stays continuous, τ within the rate limit."""
     rec = loop.recorder
-    rec.hold()
+    loop.commander.hold()
     goal = Q0_ARR + 0.4
-    sent = rec.send(trajectory_msg(JOINTS, [SWITCH_MOTION], [goal], [np.zeros(7)]))
+    sent = loop.commander.send(trajectory_msg(JOINTS, [SWITCH_MOTION], [goal], [np.zeros(7)]))
     try:
         requested = rec.wait_sim_time(sent + 0.6)
-        [result] = rec.set_parameters({"law": "pd_gravity"})
+        [result] = loop.commander.set_parameters({"law": "pd_gravity"})
         assert result.successful, result.reason
         status = rec.wait_status(lambda s: s.get("law") == "pd_gravity", 10.0, "law pd_gravity")
         # The switch lands when the controller's status says so, not when it was asked for.
@@ -272,7 +272,7 @@ def test_runtime_law_switch_mid_motion(loop: Loop) -> None:
         switch_at = rec.sim_time_at(reported)
         end = rec.wait_sim_time(sent + SWITCH_MOTION + 0.5)
     finally:
-        rec.set_parameters({"law": "inverse_dynamics"})
+        loop.commander.set_parameters({"law": "inverse_dynamics"})
     trace = rec.trace(sent, end)
     assert_continuous(trace, max_speed=1.0)
     worst_rate = assert_continuous(trace, max_speed=RATE_LIMIT * (1 + 1e-9), what="tau")
@@ -294,7 +294,7 @@ def test_runtime_law_switch_mid_motion(loop: Loop) -> None:
 @by_law("pd_gravity")
 def test_pd_gravity_reaches_stationary_goal(loop: Loop) -> None:
     rec = loop.recorder
-    rec.hold()
+    loop.commander.hold()
     goal = Q0_ARR + np.array([0.2, -0.15, 0.2, 0.15, -0.2, 0.15, 0.2])
     _sent, end = run_goal(loop, trajectory_msg(JOINTS, [1.0], [goal]), 1.0, 0.8)
     trace = rec.trace(end - 0.05, end)

@@ -14,7 +14,7 @@ from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.harness.recorder import (
     ControllerSample,
     LyapunovSample,
-    Recorder,
+    TopicRecorder,
     pair_lyapunov,
 )
 from jointctl_ros.ros.background_node import BackgroundNode
@@ -30,10 +30,10 @@ from jointctl_ros.ros.wait_loop import MessageInfo, message_info
 JOINTS = ("a", "b", "c")
 
 
-def recorder() -> Recorder:
+def recorder() -> TopicRecorder:
     """A recorder whose client is never asked for anything but its error type."""
     client = cast(BackgroundNode, SimpleNamespace(timeout_error=AssertionError))
-    return Recorder(client, JOINTS)
+    return TopicRecorder(client, JOINTS)
 
 
 def control(k: int, sent_ns: int, sequence: int | None) -> ControllerSample:
