@@ -1,14 +1,5 @@
-"""ROS 2 node ``joint_space_controller``: a thin shell around :class:`Controller`.
-
-One command per accepted joint state (no timer); the state's header.stamp is the time
-base. See docs/controller.md for topics, parameters and the fault behaviour.
-
-Threads: ``joint_states`` is served by a loop thread of its own
-(:class:`~jointctl_ros.ros.wait_loop.WaitLoop`): it takes the serialized state, decodes it
-into the preallocated buffers, runs :meth:`Controller.update` and publishes the command
-as CDR bytes. The executor thread serves everything else (trajectory, parameters, hold,
-timers, status, diagnostics). Both change the controller only under ``self._lock``, so a
-goal, a parameter change or a law switch lands between two cycles, whole.
+"""ROS 2 node ``joint_space_controller``: a thin shell that decodes each joint state and runs
+:meth:`Controller.update_state` on it in its own loop thread (docs/controller.md).
 """
 
 from __future__ import annotations

@@ -1,11 +1,5 @@
-"""The per-cycle control pipeline, without ROS.
-
-    joint state (stamp, q, q̇) -> checks -> reference q_d(t) -> tracking monitor
-        -> control law (or the fault torque g(q) − d q̇) -> torque filter -> command
-
-:class:`Controller` owns the trajectory sampler, the active law, the torque filter, the
-tracking monitor and the fault / stale bookkeeping. The node only converts messages and
-calls :meth:`Controller.update` once per joint state. Time is the state's stamp [s].
+"""The per-cycle control pipeline without ROS: :class:`Controller`, whose ``update_state``
+the node runs once per joint state (checks, reference, law, safety, command).
 """
 
 from __future__ import annotations
@@ -182,7 +176,6 @@ class Controller:
         q: np.ndarray,
         dq: np.ndarray,
         wall_time: float | None = None,
-        arrays_checked: bool = False,
     ) -> np.ndarray | None:
         """One control cycle; returns the command [Nm] (an internal buffer) or None.
 
@@ -195,19 +188,16 @@ class Controller:
             dq: measured velocities [rad/s], shape (n,).
             wall_time: monotonic wall time of arrival [s] (default: now), for staleness
                 and the future-stamp check.
-            arrays_checked: q and q̇ were checked already (length, NaN/Inf); only the
-                stamp is checked here.
 
         A state that is unusable (wrong shape, NaN/Inf, stamp not after the previous or
         too far ahead of it) is
         rejected: no command, counted, the reason in :attr:`last_rejection`.
         """
-        if not arrays_checked:
-            try:
-                self._check_arrays(q, dq)
-            except StateError as exc:
-                self.reject_state(str(exc))
-                return None
+        try:
+            self._check_arrays(q, dq)
+        except StateError as exc:
+            self.reject_state(str(exc))
+            return None
         n = self.n
         self._input[:n] = q
         self._input[n:] = dq

@@ -122,21 +122,21 @@ def test_fresh_states_after_a_delayed_one_are_not_taken_for_future_ones() -> Non
     assert c.update(1000.0, Q0, np.zeros(7), wall_time=50.5) is None
 
 
-def test_decoder_checked_arrays_skip_only_the_array_checks() -> None:
-    """arrays_checked (the node's decoder checked length and finiteness) gives the same
-    commands and still refuses a stamp that does not advance."""
-    plain, trusting = make(), make()
+def test_the_nodes_cycle_on_the_checked_state_array_matches_update() -> None:
+    """update_state (the node's cycle: [q; q̇] as the decoder checked it) gives the same
+    commands as update and still refuses a stamp that does not advance."""
+    plain, node_cycle = make(), make()
     rng = np.random.default_rng(3)
     for k in range(20):
         q, dq = Q0 + 0.01 * rng.standard_normal(7), 0.1 * rng.standard_normal(7)
         expected = step(plain, k * DT, q, dq).copy()
-        got = trusting.update(k * DT, q, dq, arrays_checked=True)
+        got = node_cycle.update_state(k * DT, np.concatenate([q, dq]))
         assert got is not None
         np.testing.assert_array_equal(got, expected)
-    assert trusting.update(19 * DT, Q0, np.zeros(7), arrays_checked=True) is None
-    assert "repeated" in trusting.last_rejection
-    assert trusting.update(math.nan, Q0, np.zeros(7), arrays_checked=True) is None
-    assert "not finite" in trusting.last_rejection
+    assert node_cycle.update_state(19 * DT, np.concatenate([Q0, np.zeros(7)])) is None
+    assert "repeated" in node_cycle.last_rejection
+    assert node_cycle.update_state(math.nan, np.concatenate([Q0, np.zeros(7)])) is None
+    assert "not finite" in node_cycle.last_rejection
 
 
 def test_non_finite_or_misshaped_state_is_refused_naming_the_joint() -> None:
