@@ -20,12 +20,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from bench.stats import interleaved, summary
+from bench.typed_joint_state import JointStateReader
 from jointctl_ros.core.config import load
 from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.lockstep import answer_label
 from jointctl_ros.core.trajectory.tolerances import Tolerances
 from jointctl_ros.ros.codec import CommandEncoder, ControllerStateEncoder, JointStateDecoder
-from jointctl_ros.ros.messages import JointStateReader, doubles
+from jointctl_ros.ros.messages import doubles
 
 
 def _batch(fn: Callable[[], Any], calls: int) -> Callable[[], float]:

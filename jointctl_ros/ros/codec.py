@@ -291,8 +291,8 @@ def _fits(raw: bytes, lay: _Layout) -> bool:
 class JointStateDecoder:
     """JointState bytes -> stamp, q [rad], q̇ [rad/s] in the controller's joint order.
 
-    The same checks as jointctl_ros.ros.messages.JointStateReader (missing or repeated
-    names, field lengths, NaN/Inf), plus malformed bytes. The joint-name block is kept
+    Checks missing or repeated names, field lengths, NaN/Inf and malformed bytes (the
+    typed path of bench/typed_joint_state.py checks the same). The joint-name block is kept
     as bytes: the index is rebuilt only when a message's names differ from the last.
 
     Args:

@@ -1,30 +1,19 @@
-"""Conversions between ROS messages and the core's plain types.
-
-Joint states are mapped by name through an index cached per incoming name list, so a
-driver that publishes its joints in another order, or extra joints, costs nothing per
-cycle. Outgoing messages are built once and filled in place.
-
-Trajectories come in as message objects (the action's goals) or as CDR bytes (the
-``~/joint_trajectory`` topic, taken raw): :func:`packed_from_cdr` reads the bytes into
-arrays with a few numpy gathers and no Python object per point, after checking the caps
-from the counts at the front of the message.
+"""Trajectory messages and the core's trajectories, both ways: message objects, or the
+topic's CDR bytes read into arrays with the caps checked first (:func:`packed_from_cdr`).
 """
 
 from __future__ import annotations
 
 from array import array
-from collections.abc import Sequence
 from operator import attrgetter
 from typing import Any, NamedTuple
 
 import numpy as np
-from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.core.exceptions import StateError, TrajectoryError
 from jointctl_ros.core.nanoseconds import seconds_from
-from jointctl_ros.core.safety import all_finite
 from jointctl_ros.core.trajectory import (
     JointTrajectory,
     PackedTrajectory,
@@ -33,66 +22,13 @@ from jointctl_ros.core.trajectory import (
     check_caps,
     pack,
 )
-from jointctl_ros.ros.codec import _open, check_finite_state, joint_index
+from jointctl_ros.ros.codec import _open
 from jointctl_ros.ros.stamps import seconds_of, to_duration, to_time
-
-
-def _as_array(values: Sequence[float]) -> np.ndarray:
-    # rclpy hands float64[] fields over as array('d'): view it without copying.
-    if isinstance(values, array):
-        return np.frombuffer(values, dtype=float) if len(values) else np.zeros(0)
-    return np.asarray(values, dtype=float)
 
 
 def doubles(values: np.ndarray) -> array:
     """A float64 array as array('d'), the fastest form rclpy takes for float64[] fields."""
     return array("d", values.tobytes())
-
-
-class JointStateReader:
-    """sensor_msgs/JointState -> q [rad], q̇ [rad/s] in the controller's joint order.
-
-    Args:
-        joint_names: the controlled joints, in the controller's order.
-    """
-
-    def __init__(self, joint_names: Sequence[str]) -> None:
-        self.joint_names = tuple(joint_names)
-        self.n = len(self.joint_names)
-        self._names: list[str] | None = None  # the incoming name list the index is for
-        self._index = np.zeros(self.n, dtype=np.intp)
-        self.q = np.zeros(self.n)
-        self.dq = np.zeros(self.n)
-
-    def read(self, msg: JointState) -> tuple[np.ndarray, np.ndarray]:
-        """Fill and return (q, q̇), shape (n,) each (reused buffers).
-
-        Raises:
-            StateError: a controlled joint is missing, a field has the wrong length, or a
-                value is NaN/Inf; the message names the joint or the field.
-        """
-        names = msg.name
-        if names != self._names:
-            self._rebuild(names)
-        m = len(names)
-        position, velocity = _as_array(msg.position), _as_array(msg.velocity)
-        if position.shape[0] != m:
-            raise StateError(f"joint_states: position has {position.shape[0]} values for {m} names")
-        if velocity.shape[0] != m:
-            raise StateError(
-                f"joint_states: velocity has {velocity.shape[0]} values for {m} names "
-                "(the controller needs velocities)"
-            )
-        np.take(position, self._index, out=self.q)
-        np.take(velocity, self._index, out=self.dq)
-        if not (all_finite(self.q) and all_finite(self.dq)):
-            check_finite_state(self.joint_names, self.q, self.dq)
-        return self.q, self.dq
-
-    def _rebuild(self, names: Sequence[str]) -> None:
-        self._names = None  # until the new names pass the checks
-        self._index[:] = joint_index(self.joint_names, names)
-        self._names = list(names)
 
 
 def trajectory_from_msg(msg: JointTrajectoryMsg) -> JointTrajectory:

@@ -12,17 +12,16 @@ import math
 import numpy as np
 import pytest
 import yaml
-from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.core.config import PARAMETERS, load, usage
 from jointctl_ros.core.controller import Controller
-from jointctl_ros.core.exceptions import ConfigError, StateError, TrajectoryError
+from jointctl_ros.core.exceptions import ConfigError, TrajectoryError
 from jointctl_ros.core.laws import make_law
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
 from jointctl_ros.paths import SOURCE_ROOT as REPO
-from jointctl_ros.ros.messages import JointStateReader, trajectory_from_msg, trajectory_to_msg
+from jointctl_ros.ros.messages import trajectory_from_msg, trajectory_to_msg
 from test.support.names import PD_GAINS
 
 Q0 = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
@@ -399,28 +398,6 @@ def test_uniform_pd_gains_would_trip_the_fault_on_the_light_iiwa_wrist() -> None
 
 
 # ---------------------------------------------------------------------- messages
-def _joint_state(names: list[str], q: list[float], dq: list[float]) -> JointState:
-    msg = JointState()
-    msg.name, msg.position, msg.velocity = names, q, dq
-    return msg
-
-
-def test_joint_state_reader_maps_by_name_and_ignores_extra_joints() -> None:
-    names = [f"j{i}" for i in range(3)]
-    reader = JointStateReader(names)
-    q, dq = reader.read(
-        _joint_state(["extra", "j2", "j0", "j1"], [9.0, 2.0, 0.0, 1.0], [0.0, 0.2, 0.0, 0.1])
-    )
-    np.testing.assert_array_equal(q, [0.0, 1.0, 2.0])
-    np.testing.assert_array_equal(dq, [0.0, 0.1, 0.2])
-    with pytest.raises(StateError, match="'j1' missing"):
-        reader.read(_joint_state(["j0", "j2"], [0.0, 0.0], [0.0, 0.0]))
-    with pytest.raises(StateError, match="velocity has 2 values for 3 names"):
-        reader.read(_joint_state(["j0", "j1", "j2"], [0.0] * 3, [0.0] * 2))
-    with pytest.raises(StateError, match="position of joint 'j2' is not finite"):
-        reader.read(_joint_state(["j2", "j1", "j0"], [np.nan, 0.0, 0.0], [0.0] * 3))
-
-
 def test_trajectory_message_conversion_keeps_times_and_fields() -> None:
     msg = JointTrajectoryMsg()
     msg.header.stamp.sec, msg.header.stamp.nanosec = 3, 500_000_000
