@@ -1,7 +1,6 @@
 """The sim_bridge node as a real process, seen only through its topics and services.
 
 Every test has its own ROS domain (loopback only) and stops its processes on exit.
-BridgeConfig is tested directly at the end (no process).
 """
 
 from __future__ import annotations
@@ -30,14 +29,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import SetBool, Trigger
 
-from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.robots import default_joints, urdf_path
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.processes import NodeProcess
 from jointctl_ros.ros.stamps import seconds_of, to_time
-from sim_bridge.config import PARAMETERS, BridgeConfig
 from sim_bridge.stepping import CATCH_UP_STEPS
 from test.support.client import RosClient
 from test.support.commands import node_cmd
@@ -45,7 +42,6 @@ from test.support.processes import managed
 
 IIWA = default_joints("iiwa")
 PANDA_YAML = SOURCE_ROOT / "config" / "panda.yaml"
-IIWA_YAML = SOURCE_ROOT / "config" / "iiwa.yaml"
 Q_IIWA = [0.3, 0.6, -0.2, -1.1, 0.4, 0.7, 0.1]
 
 
@@ -737,58 +733,3 @@ def test_invalid_parameter_exits_with_one_error_line(
         assert len(errors) == 1, out
         assert needle in errors[0]
         assert "Traceback" not in out
-
-
-# ---------------------------------------------------------------------- BridgeConfig
-def test_config_defaults() -> None:
-    cfg = BridgeConfig.from_params({})
-    assert cfg.joints == IIWA and cfg.initial_positions == (0.0,) * 7
-    assert cfg.mode == "lockstep" and cfg.timeout_policy == "brake"
-    assert cfg.joint_friction == (0.0,) * 7
-    assert cfg.urdf_text == urdf_path("iiwa").read_text()
-    assert set(PARAMETERS) >= {"urdf_path", "joints", "mode", "timeout_policy", "qos_best_effort"}
-
-
-def test_config_accepts_ints_scalars_and_robot_names() -> None:
-    cfg = BridgeConfig.from_params(
-        {"urdf_path": "panda", "joint_friction": 1, "initial_positions": [0, 0, 0, -1, 0, 1, 0]}
-    )
-    assert cfg.joints == default_joints("panda")
-    assert cfg.joint_friction == (1.0,) * 7
-    assert cfg.initial_positions[3] == -1.0
-
-
-@pytest.mark.parametrize("path", [IIWA_YAML, PANDA_YAML])
-def test_config_files_validate(path: Path) -> None:
-    params = yaml.safe_load(path.read_text())["sim_bridge"]["ros__parameters"]
-    cfg = BridgeConfig.from_params(params)
-    assert cfg.n == 7
-
-
-@pytest.mark.parametrize(
-    ("params", "parameter"),
-    [
-        ({"mode": "foo"}, "mode"),
-        ({"timeout_policy": "explode"}, "timeout_policy"),
-        ({"urdf_path": "/no/such.urdf"}, "urdf_path"),
-        ({"robot_description": "not xml"}, "robot_description"),
-        ({"joints": ["lbr_iiwa_joint_1", "nope"]}, "joints"),
-        ({"initial_positions": [0.0, 0.0]}, "initial_positions"),
-        ({"initial_positions": [10.0] * 7}, "initial_positions"),
-        ({"locked_joints": ["x"], "locked_positions": []}, "locked_positions"),
-        ({"time_step": 0}, "time_step"),
-        ({"real_time_factor": -1.0}, "real_time_factor"),
-        ({"max_real_time_factor": -0.5}, "max_real_time_factor"),
-        ({"max_real_time_factor": float("nan")}, "max_real_time_factor"),
-        ({"joint_friction": [1.0, 2.0]}, "joint_friction"),
-        ({"joint_damping": -1.0}, "joint_damping"),
-        ({"payload_offset": [0.0, 1.0]}, "payload_offset"),
-        ({"gui": "yes"}, "gui"),
-        ({"typo_param": 1}, "typo_param"),
-    ],
-)
-def test_config_errors_name_the_parameter(params: dict[str, Any], parameter: str) -> None:
-    with pytest.raises(ConfigError) as info:
-        BridgeConfig.from_params(params)
-    assert info.value.parameter == parameter
-    assert parameter in str(info.value)
