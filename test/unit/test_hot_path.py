@@ -29,8 +29,8 @@ from jointctl_ros.core.exceptions import TrajectoryError
 from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.ros.codec import CommandEncoder, encode_joint_state
 from jointctl_ros.ros.stamps import to_time
-from test.nodes.test_fuzz import context  # noqa: F401  (the in-process node's context)
 from test.support.names import HOME, JOINTS, URDF, N
+from test.unit.test_fuzz import context  # noqa: F401  (the in-process node's context)
 
 STATES = 1500
 #: states between two points where the driver lets a change round in
