@@ -7,106 +7,20 @@ that no process of their process groups is left.
 
 from __future__ import annotations
 
-import contextlib
 import os
-import queue
 import re
 import signal
 import subprocess
 import sys
-import threading
-import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
 
 from jointctl_ros.paths import SOURCE_ROOT
 from jointctl_ros.ros.processes import ros_env
+from test.support.bringup import bringup, group_alive, wait_both_nodes_up
 
-STARTED = re.compile(r"bringup: started (\w+) \(pid (\d+)\)")
 SUMMARY = re.compile(r"\[demo\] t_sim=\s*([\d.]+) s .* max_e=([\d.e+-]+) rad .* state=(\w+)")
-
-
-class Bringup:
-    """A running ``python -m jointctl_ros.apps.bringup`` whose output lines are queued."""
-
-    def __init__(self, args: list[str], domain: int | None) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "jointctl_ros.apps.bringup", *args],
-            cwd=SOURCE_ROOT,
-            env=ros_env(domain),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            start_new_session=True,
-        )
-        self.lines: list[str] = []
-        self._queue: queue.Queue[str | None] = queue.Queue()
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self._queue.put(line.rstrip("\n"))
-        self._queue.put(None)
-
-    def wait_line(self, predicate: Callable[[str], bool], timeout: float, what: str) -> str:
-        """Consume output until a line satisfies ``predicate``, for at most ``timeout`` s."""
-        deadline = time.monotonic() + timeout
-        while True:
-            try:
-                line = self._queue.get(timeout=max(deadline - time.monotonic(), 0.0))
-            except queue.Empty:
-                raise AssertionError(f"no {what} within {timeout} s:\n" + self.text()) from None
-            if line is None:
-                raise AssertionError(f"bringup ended before {what}:\n" + self.text())
-            self.lines.append(line)
-            if predicate(line):
-                return line
-
-    def finish(self, timeout: float) -> int:
-        """Wait for the exit and the end of the output; returns the exit code."""
-        code = self.proc.wait(timeout)
-        with contextlib.suppress(AssertionError):
-            self.wait_line(lambda _line: False, 10.0, "end of output")
-        return code
-
-    def text(self) -> str:
-        return "\n".join(self.lines)
-
-    def children(self) -> dict[str, int]:
-        return {m[1]: int(m[2]) for m in map(STARTED.search, self.lines) if m}
-
-
-def group_alive(pgid: int) -> bool:
-    """Whether any process of the process group ``pgid`` still exists."""
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-@contextmanager
-def bringup(args: list[str], domain: int | None) -> Iterator[Bringup]:
-    """Run bringup; whatever happens, nothing it started survives the block."""
-    run = Bringup(args, domain)
-    try:
-        yield run
-    finally:
-        if run.proc.poll() is None:
-            os.killpg(run.proc.pid, signal.SIGINT)
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                run.proc.wait(20)
-        for pgid in [run.proc.pid, *run.children().values()]:
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(pgid, signal.SIGKILL)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            run.proc.wait(5)
 
 
 def test_demo_run_exits_cleanly_and_tracks(ros_domain: int, tmp_path: Path) -> None:
@@ -141,18 +55,6 @@ def log_folder(out: str) -> Path:
     match = re.search(r"logs in (\S+)", out)
     assert match, out
     return Path(match[1])
-
-
-def wait_both_nodes_up(run: Bringup) -> None:
-    """Wait for the start-up lines of both nodes, in whichever order they come."""
-    ready = {"[sim_bridge] ": "simulating", "[controller] ": "controlling"}
-    seen: set[str] = set()
-
-    def both(line: str) -> bool:
-        seen.update(p for p, word in ready.items() if line.startswith(p) and word in line)
-        return len(seen) == len(ready)
-
-    run.wait_line(both, 90, "start-up lines of both nodes")
 
 
 def test_sigterm_stops_everything(ros_domain: int) -> None:

@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 from jointctl_ros.ros.domains import try_lock
+from test.support.bringup import STARTED, Bringup, bringup, wait_both_nodes_up
 from test.support.client import RosClient
 from test.support.recorder import record_topics
-from test.system.test_bringup import STARTED, Bringup, bringup, wait_both_nodes_up
 
 EXPORT = re.compile(r"^\s*export ROS_DOMAIN_ID=(\d+) ROS_AUTOMATIC_DISCOVERY_RANGE=(\S+)$")
 

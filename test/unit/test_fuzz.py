@@ -8,12 +8,10 @@ from __future__ import annotations
 
 import math
 import tracemalloc
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-import pytest
-import rclpy
 from builtin_interfaces.msg import Duration, Time
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -96,16 +94,6 @@ def trajectories(draw: st.DrawFn) -> JointTrajectory:
 
 
 # ---------------------------------------------------------------------- in-process nodes
-@pytest.fixture
-def context(ros_domain: int) -> Iterator[Context]:
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
-    try:
-        yield ctx
-    finally:
-        rclpy.shutdown(context=ctx)
-
-
 #: topics the nodes publish as CDR bytes from their loop threads: the publishing attribute
 RAW_PUBLISHED = {
     "/effort_controller/commands": ("_publish_command", Float64MultiArray),

@@ -30,7 +30,6 @@ from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.ros.codec import CommandEncoder, encode_joint_state
 from jointctl_ros.ros.stamps import to_time
 from test.support.names import HOME, JOINTS, URDF, N
-from test.unit.test_fuzz import context  # noqa: F401  (the in-process node's context)
 
 STATES = 1500
 #: states between two points where the driver lets a change round in
@@ -64,7 +63,7 @@ def goal(k: int) -> JointTrajectory:
     return msg
 
 
-def controller(context: Context) -> JointSpaceController:  # noqa: F811
+def controller(context: Context) -> JointSpaceController:
     """The node in this process, never stale (its states come from this test)."""
     return JointSpaceController(
         context=context,
@@ -76,7 +75,7 @@ def controller(context: Context) -> JointSpaceController:  # noqa: F811
     )
 
 
-def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F811
+def test_changes_land_between_cycles_whole(context: Context) -> None:
     node = controller(context)
     log: list[tuple[str, Any]] = []  # appended under the node's lock, in applied order
     ctl = node.controller
@@ -185,7 +184,7 @@ def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F
     assert len({raw[-8 * N :] for raw in sent}) > STATES // 2  # the commands did vary
 
 
-def test_the_goal_monitor_ticks_only_while_a_goal_is_to_report(context: Context) -> None:  # noqa: F811
+def test_the_goal_monitor_ticks_only_while_a_goal_is_to_report(context: Context) -> None:
     """An idle controller's executor has no 20 Hz timer to serve (each of its wake-ups
     competes with the joint-state loop): the action monitor runs from a goal's start
     until its end is reported, and staleness is judged in the loop thread."""
@@ -215,7 +214,7 @@ def test_the_goal_monitor_ticks_only_while_a_goal_is_to_report(context: Context)
 
 
 def test_the_cycle_yields_the_cpu_between_the_command_and_the_observers(
-    context: Context,  # noqa: F811
+    context: Context,
     monkeypatch: Any,
 ) -> None:
     """Per state: the command is published, then the CPU is offered to what the publish

@@ -191,6 +191,22 @@ def test_no_import_runs_back_up_the_layers(path: Path) -> None:
         )
 
 
+# ---------------------------------------------------------------------- the tests' own layout
+def all_test_files() -> list[Path]:
+    return sorted((SOURCE_ROOT / "test").rglob("test_*.py"))
+
+
+@pytest.mark.parametrize("path", all_test_files(), ids=lambda p: str(p.relative_to(SOURCE_ROOT)))
+def test_no_test_module_imports_another(path: Path) -> None:
+    """What tests share is a fixture in a conftest.py or a helper in test/support."""
+    for name in imported_modules(path):
+        parts = name.split(".")
+        assert not (parts[0] == "test" and any(p.startswith("test_") for p in parts)), (
+            f"{path.relative_to(SOURCE_ROOT)} imports {name}: move what it takes into a "
+            "conftest.py (a fixture) or test/support (a helper)"
+        )
+
+
 # ---------------------------------------------------------------------- README table
 def readme_table_paths() -> list[str]:
     text = (SOURCE_ROOT / "README.md").read_text()

@@ -7,7 +7,6 @@ import time
 from collections.abc import Iterator
 
 import pytest
-import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 from std_msgs.msg import Float64
@@ -18,15 +17,12 @@ from jointctl_ros.ros.wait_loop import TopicReader, WaitLoop, raw_publisher
 
 
 @pytest.fixture
-def node(ros_domain: int) -> Iterator[Node]:
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
-    n = Node("wait_loop_test", context=ctx)
+def node(context: Context) -> Iterator[Node]:
+    n = Node("wait_loop_test", context=context)
     try:
         yield n
     finally:
         n.destroy_node()
-        rclpy.shutdown(context=ctx)
 
 
 def test_wait_releases_the_gil_and_stop_wakes_it(node: Node) -> None:
