@@ -1,1 +1,1 @@
-"""Process tools: the bringup entry script, child-process management and the core demo."""
+"""The entry points: the bringup script, its demo node and the ROS-free core demo."""
