@@ -27,6 +27,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from jointctl_ros.controller_node import JointSpaceController
 from jointctl_ros.ros.stamps import to_time
 from sim_bridge.node import SimBridge
+from test.support.in_process import controller_node
 from test.support.models import iiwa
 from test.support.names import HOME, JOINTS, URDF, N
 
@@ -135,17 +136,6 @@ def callback(node: Node, topic: str) -> Callable[[Any], object]:
     return next(s for s in node.subscriptions if s.topic_name == topic).callback
 
 
-def controller(context: Context) -> JointSpaceController:
-    return JointSpaceController(
-        context=context,
-        parameter_overrides=[
-            Parameter("urdf_path", value=URDF),
-            Parameter("joints", value=list(JOINTS)),
-            Parameter("state_timeout", value=3600.0),
-        ],
-    )
-
-
 def assert_safe_commands(sent: list[Float64MultiArray]) -> None:
     for msg in sent:
         tau = np.asarray(msg.data, dtype=float)
@@ -165,7 +155,7 @@ def good_state(t: float, q: Any = HOME) -> JointState:
 
 # ---------------------------------------------------------------------- controller
 def test_controller_survives_random_joint_states_and_trajectories(context: Context) -> None:
-    node = controller(context)
+    node = controller_node(context)
     try:
         sent = capture(node, "/effort_controller/commands")
         on_state = callback(node, "/joint_states")
@@ -204,7 +194,7 @@ def test_controller_survives_random_joint_states_and_trajectories(context: Conte
 
 
 def test_controller_refuses_random_parameter_values(context: Context) -> None:
-    node = controller(context)
+    node = controller_node(context)
     try:
         runtime = [
             "law",
@@ -253,7 +243,7 @@ def test_controller_memory_is_bounded(context: Context) -> None:
     """Batches of 1000 mixed good and bad states: no growth between the 2nd and 3rd
     batch (the node's 1 Hz status timer, which reports and clears the cycle times, is
     called every 500 states, as it would run at 500 Hz or faster)."""
-    node = controller(context)
+    node = controller_node(context)
     try:
         on_state = callback(node, "/joint_states")
         rng = np.random.default_rng(7)

@@ -23,13 +23,13 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from jointctl_ros.controller_node import JointSpaceController
 from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.exceptions import TrajectoryError
 from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.ros.codec import CommandEncoder, encode_joint_state
 from jointctl_ros.ros.stamps import to_time
-from test.support.names import HOME, JOINTS, URDF, N
+from test.support.in_process import controller_node
+from test.support.names import HOME, JOINTS, N
 
 STATES = 1500
 #: states between two points where the driver lets a change round in
@@ -63,20 +63,8 @@ def goal(k: int) -> JointTrajectory:
     return msg
 
 
-def controller(context: Context) -> JointSpaceController:
-    """The node in this process, never stale (its states come from this test)."""
-    return JointSpaceController(
-        context=context,
-        parameter_overrides=[
-            Parameter("urdf_path", value=URDF),
-            Parameter("joints", value=list(JOINTS)),
-            Parameter("state_timeout", value=3600.0),
-        ],
-    )
-
-
 def test_changes_land_between_cycles_whole(context: Context) -> None:
-    node = controller(context)
+    node = controller_node(context)
     log: list[tuple[str, Any]] = []  # appended under the node's lock, in applied order
     ctl = node.controller
     first_config = node.config
@@ -188,7 +176,7 @@ def test_the_goal_monitor_ticks_only_while_a_goal_is_to_report(context: Context)
     """An idle controller's executor has no 20 Hz timer to serve (each of its wake-ups
     competes with the joint-state loop): the action monitor runs from a goal's start
     until its end is reported, and staleness is judged in the loop thread."""
-    node = controller(context)
+    node = controller_node(context)
     action = node.trajectory_action
     try:
         ticking = [t.timer_period_ns for t in node.timers if not t.is_canceled()]
@@ -220,7 +208,7 @@ def test_the_cycle_yields_the_cpu_between_the_command_and_the_observers(
     """Per state: the command is published, then the CPU is offered to what the publish
     woke (the driver waiting for it), and only then ``~/controller_state`` is sent; a
     refused state neither publishes nor yields."""
-    node = controller(context)
+    node = controller_node(context)
     events: list[str] = []
     monkeypatch.setattr("jointctl_ros.ros.wait_loop.yield_cpu", lambda: events.append("yield"))
     monkeypatch.setattr(node, "_publish_command", lambda raw: events.append("command"))
