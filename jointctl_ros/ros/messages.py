@@ -18,7 +18,6 @@ from jointctl_ros.core.trajectory import (
     JointTrajectory,
     PackedTrajectory,
     TrajectoryLimits,
-    TrajectoryPoint,
     check_caps,
     pack,
 )
@@ -29,20 +28,6 @@ from jointctl_ros.ros.stamps import seconds_of, to_duration, to_time
 def doubles(values: np.ndarray) -> array:
     """A float64 array as array('d'), the fastest form rclpy takes for float64[] fields."""
     return array("d", values.tobytes())
-
-
-def trajectory_from_msg(msg: JointTrajectoryMsg) -> JointTrajectory:
-    """trajectory_msgs/JointTrajectory -> core JointTrajectory (stamp 0 = start now)."""
-    points = tuple(
-        TrajectoryPoint(
-            time_from_start=seconds_of(p.time_from_start),
-            positions=tuple(p.positions),
-            velocities=tuple(p.velocities),
-            accelerations=tuple(p.accelerations),
-        )
-        for p in msg.points
-    )
-    return JointTrajectory(tuple(msg.joint_names), points, seconds_of(msg.header.stamp))
 
 
 _FIELDS = tuple(attrgetter(f) for f in ("positions", "velocities", "accelerations"))

@@ -11,8 +11,10 @@ import numpy as np
 import numpy.typing as npt
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from jointctl_ros.core.trajectory import JointTrajectory as CoreTrajectory
+from jointctl_ros.core.trajectory import TrajectoryPoint
 from jointctl_ros.ros.processes import NodeProcess
-from jointctl_ros.ros.stamps import to_duration
+from jointctl_ros.ros.stamps import seconds_of, to_duration
 from test.support.client import RosClient
 from test.support.names import JOINTS
 from test.support.processes import managed
@@ -132,6 +134,21 @@ def trajectory_msg(
             )
         )
     return msg
+
+
+def trajectory_from_msg(msg: JointTrajectory) -> CoreTrajectory:
+    """trajectory_msgs/JointTrajectory -> the core's trajectory (stamp 0 = start now), the
+    goal as the tests expect the controller to read it."""
+    points = tuple(
+        TrajectoryPoint(
+            time_from_start=seconds_of(p.time_from_start),
+            positions=tuple(p.positions),
+            velocities=tuple(p.velocities),
+            accelerations=tuple(p.accelerations),
+        )
+        for p in msg.points
+    )
+    return CoreTrajectory(tuple(msg.joint_names), points, seconds_of(msg.header.stamp))
 
 
 def sinusoid_points(

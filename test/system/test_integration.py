@@ -17,7 +17,6 @@ from rcl_interfaces.srv import GetParameters
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 
 from jointctl_ros.experiments.scenarios import common
-from jointctl_ros.ros.messages import trajectory_from_msg
 from test.support.commands import loop_bridge_cmd, loop_controller_cmd
 from test.support.domains import claim_domain
 from test.support.loop import (
@@ -26,6 +25,7 @@ from test.support.loop import (
     running_loop,
     sinusoid_points,
     sinusoid_reference,
+    trajectory_from_msg,
     trajectory_msg,
 )
 from test.support.models import iiwa

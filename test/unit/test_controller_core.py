@@ -21,7 +21,8 @@ from jointctl_ros.core.exceptions import ConfigError, TrajectoryError
 from jointctl_ros.core.laws import make_law
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
 from jointctl_ros.paths import SOURCE_ROOT as REPO
-from jointctl_ros.ros.messages import trajectory_from_msg, trajectory_to_msg
+from jointctl_ros.ros.messages import trajectory_to_msg
+from test.support.loop import trajectory_from_msg
 from test.support.names import PD_GAINS
 
 Q0 = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
