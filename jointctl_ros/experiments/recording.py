@@ -11,8 +11,7 @@ Two streams share the simulated time base (the bridge's ``joint_states`` stamps)
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
-from pathlib import Path
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -81,17 +80,6 @@ class Recording:
             return 0
         inner = self.t_c[edge : max(self.t_c.size - edge, edge)]
         return int(np.count_nonzero(~np.isin(inner, self.t_v)))
-
-    def save(self, path: str | Path) -> None:
-        """Write every array to an ``.npz`` file (reload with :meth:`load`)."""
-        arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "joint_names"}
-        np.savez_compressed(path, joint_names=np.array(self.joint_names), **arrays)
-
-    @classmethod
-    def load(cls, path: str | Path) -> Recording:
-        with np.load(path) as data:
-            kwargs = {f.name: data[f.name] for f in fields(cls) if f.name != "joint_names"}
-            return cls(joint_names=tuple(str(x) for x in data["joint_names"]), **kwargs)
 
     @classmethod
     def empty(cls, joint_names: tuple[str, ...]) -> Recording:

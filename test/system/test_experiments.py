@@ -120,7 +120,7 @@ def test_expected_reference_matches_the_sampler_used_by_the_controller() -> None
     np.testing.assert_allclose(got[2:], np.tile(Q_HOME + 0.1, (2, 1)), atol=1e-12)
 
 
-def test_recording_window_and_npz_round_trip(tmp_path: Path) -> None:
+def test_recording_window_and_gaps() -> None:
     law = make_law("inverse_dynamics", iiwa(), {"omega": 10.0, "zeta": 1.0})
     ref = lambda t: Reference.hold(Q_HOME)  # noqa: E731
     trace = simulate(iiwa(), law, ref, Q_HOME + 0.1, t_end=0.05, dt=DT)
@@ -128,10 +128,6 @@ def test_recording_window_and_npz_round_trip(tmp_path: Path) -> None:
     part = rec.window(0.01, 0.02)
     assert part.t_c[0] == pytest.approx(0.01) and part.t_c[-1] == pytest.approx(0.02)
     assert part.e.shape == (11, 7)
-    rec.save(tmp_path / "r.npz")
-    back = Recording.load(tmp_path / "r.npz")
-    assert back.joint_names == NAMES
-    np.testing.assert_array_equal(back.e, rec.e)
     assert rec.gaps(DT) == 0
     assert rec.window(0.0, 0.01).gaps(DT) == 0
 
