@@ -13,10 +13,8 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator, Sequence
 
-import pytest
-
 from jointctl_ros.paths import SOURCE_ROOT
-from jointctl_ros.ros.discovery import LOCAL_RANGE, RANGE_ENV, confine_discovery
+from jointctl_ros.ros.discovery import RANGE_ENV
 from jointctl_ros.ros.processes import NodeProcess, node_command, ros_env
 from test.support.commands import bridge_cmd, controller_cmd
 from test.support.processes import wait_output
@@ -80,13 +78,3 @@ def test_a_discovery_range_the_user_set_is_kept(ros_domain: int) -> None:
         unicast, multicast = discovery_ports(proc, ros_domain)
         assert unicast, proc.output()
         assert multicast, f"the user's {RANGE_ENV}=SUBNET was replaced: no multicast discovery"
-
-
-@pytest.mark.parametrize(
-    ("given", "used"),
-    [(None, LOCAL_RANGE), ("", LOCAL_RANGE), ("SUBNET", "SUBNET"), ("OFF", "OFF")],
-)
-def test_the_loopback_rule_fills_in_only_an_unset_range(given: str | None, used: str) -> None:
-    env = {} if given is None else {RANGE_ENV: given}
-    assert confine_discovery(env) == used
-    assert env[RANGE_ENV] == used

@@ -1,4 +1,4 @@
-"""The benchmarks cannot rot: the smoke run of bench.run_all, plus its small pure parts.
+"""The benchmarks cannot rot: the smoke run of bench.run_all (its pure parts: test/unit).
 
 Timings on the shared CI machine are not asserted (they are what `make bench` reports);
 the smoke run must finish, measure every section and produce sane numbers.
@@ -10,44 +10,11 @@ import json
 import math
 import subprocess
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 from bench import report
-from bench.stats import interleaved, summary
-from bench.synthetic_chain import chain_urdf, joint_names
-from jointctl_ros.core.model import RobotModel
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from jointctl_ros.ros.processes import ros_env
-
-
-def test_synthetic_chain_is_a_30_dof_model_with_coupled_dynamics() -> None:
-    model = RobotModel.from_urdf(chain_urdf(30))
-    assert model.n == 30
-    assert model.joint_names == tuple(joint_names(30))
-    B = model.B(np.full(30, 0.3))
-    assert np.all(np.linalg.eigvalsh(B) > 0)
-    assert abs(B[0, 1]) > 1e-6  # neighbouring joints are coupled
-
-
-def test_interleaved_rotates_the_order_and_summary_reports_the_tail() -> None:
-    calls: list[str] = []
-
-    def timed(name: str) -> Callable[[], float]:
-        def run() -> float:
-            calls.append(name)
-            return 1.0
-
-        return run
-
-    samples = interleaved({n: timed(n) for n in "abc"}, 3)
-    assert calls == ["a", "b", "c", "b", "c", "a", "c", "a", "b"]
-    assert samples == {"a": [1.0] * 3, "b": [1.0] * 3, "c": [1.0] * 3}
-    s = summary(list(range(1, 101)))
-    assert (s["median"], s["max"]) == (50.5, 100.0)
-    assert 99.0 < s["p99"] < 100.0
 
 
 def test_smoke_run_measures_every_section(ros_domain: int, tmp_path: Path) -> None:
