@@ -175,6 +175,17 @@ def test_every_part_of_the_product_has_a_layer() -> None:
     )
 
 
+def test_contributing_states_the_same_layers() -> None:
+    stated: dict[str, int] = {}
+    for line in (SOURCE_ROOT / "CONTRIBUTING.md").read_text().splitlines():
+        cells = [c.strip() for c in line.split("|")]
+        if len(cells) > 3 and cells[1].isdigit():
+            for folder in re.findall(r"`([^`]+)`", cells[2]):
+                stated[folder.rstrip("/")] = int(cells[1])
+    assert stated, "CONTRIBUTING.md's layer table is missing"
+    assert stated == {k: v for k, v in LAYERS.items() if k != "jointctl_ros/__init__.py"}
+
+
 @pytest.mark.parametrize("path", product_files(), ids=lambda p: str(p.relative_to(SOURCE_ROOT)))
 def test_no_import_runs_back_up_the_layers(path: Path) -> None:
     """Also the imports inside functions: a lazy import is an arrow all the same."""
