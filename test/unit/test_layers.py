@@ -167,6 +167,18 @@ def module_of(path: Path) -> str:
     return ".".join(path.relative_to(SOURCE_ROOT).with_suffix("").parts)
 
 
+def imported_parts(path: Path) -> set[str]:
+    """:func:`imported_modules`, plus the submodules ``from package import submodule`` names."""
+    names = imported_modules(path)
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            for alias in node.names:
+                where = SOURCE_ROOT.joinpath(*node.module.split("."), alias.name)
+                if where.is_dir() or where.with_suffix(".py").is_file():
+                    names.add(f"{node.module}.{alias.name}")
+    return names
+
+
 def test_every_part_of_the_product_has_a_layer() -> None:
     parts = {part for p in product_files() if (part := part_of(module_of(p)))}
     assert parts == set(LAYERS), (
@@ -191,7 +203,7 @@ def test_no_import_runs_back_up_the_layers(path: Path) -> None:
     """Also the imports inside functions: a lazy import is an arrow all the same."""
     own = part_of(module_of(path))
     assert own is not None
-    for name in imported_modules(path):
+    for name in imported_parts(path):
         target = part_of(name)
         if target is None or target == own:
             continue
