@@ -55,7 +55,7 @@ lint: $(STAMP)
 # The parameter tables of docs/controller.md, bridge.md and dashboard.md, written from the
 # PARAMETERS declarations; test/unit/test_param_docs.py fails when they differ.
 params-docs: $(STAMP)
-	$(BIN)/python -m jointctl_ros.param_docs
+	$(BIN)/python -m jointctl_ros.apps.param_docs
 
 # Git runs the checks of `lint` before each commit (.pre-commit-config.yaml).
 hooks: $(STAMP)

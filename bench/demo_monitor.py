@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 
-from jointctl_ros.tools.bringup import Demo
+from jointctl_ros.apps.demo import Demo
 
 READY = "demo monitor running"
 
@@ -18,7 +18,7 @@ def main(argv: list[str] | None = None) -> int:
 
         python -m bench.demo_monitor [--time-step 0.001] [--goals]
 
-    Runs :class:`jointctl_ros.tools.bringup.Demo` (it reads every ``~/controller_state``
+    Runs :class:`jointctl_ros.apps.demo.Demo` (it reads every ``~/controller_state``
     with the lean reader and prints a summary line a second; with ``--goals`` it also sends
     the demo's motion) in the domain of ``ROS_DOMAIN_ID`` until SIGINT or SIGTERM, as
     ``bringup --demo`` runs it.

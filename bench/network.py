@@ -21,13 +21,13 @@ import numpy as np
 
 from jointctl_ros.core import robots
 from jointctl_ros.core.model import RobotModel
+from jointctl_ros.harness import netlab
 from jointctl_ros.paths import SOURCE_ROOT as REPO
-from jointctl_ros.tools import netlab
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.ros.processes import NodeProcess, node_command, ros_env
 
 # ``python -m bench.network --output bench/network.json`` (``make network``; root needed)
 # runs the bridge (real time) in one network namespace and the controller in another, joined
-# by the link of :mod:`jointctl_ros.tools.netlab`, and drives the same inverse-dynamics
+# by the link of :mod:`jointctl_ros.harness.netlab`, and drives the same inverse-dynamics
 # motion under each condition of the table: no impairment (the delay line at zero delay),
 # one-way delay, delay with jitter, loss with reliable and with best-effort QoS, a 1 s
 # partition. Each session (one rate, one QoS) starts its three processes once; its phases

@@ -17,9 +17,9 @@ from rclpy.node import Node
 
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from jointctl_ros.ros.discovery import keep_dds_local
-from jointctl_ros.tools.processes import NodeProcess, node_command, ros_env
+from jointctl_ros.ros.processes import NodeProcess, node_command, ros_env
 
-# Every child runs in its own process group (jointctl_ros.tools.processes.NodeProcess) and
+# Every child runs in its own process group (jointctl_ros.ros.processes.NodeProcess) and
 # is stopped when the ``with Fleet(...)`` block ends, also on an error. The measuring node
 # lives in its own rclpy Context and is spun by the measuring loop itself (no background
 # thread): a sample's clock starts and stops in the same thread that spins.

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from jointctl_ros.tools.processes import LOG_DIR_ENV
+from jointctl_ros.ros.processes import LOG_DIR_ENV
 from test.support.domains import claim_domain
 
 # The run folder is made by the xdist controller (or the only process) before any worker

@@ -24,7 +24,7 @@ T = TypeVar("T")
 class BackgroundNode:
     """``self.node`` in its own context and ``domain``; spun until :meth:`close`.
 
-    The recorder (jointctl_ros.tools.recorder), the flood script and the tests all need the
+    The recorder (jointctl_ros.harness.recorder), the flood script and the tests all need the
     same thing: a node in a private context and domain, callbacks served while the caller's
     code runs, and a way to wait for a condition with a timeout instead of sleeping.
 

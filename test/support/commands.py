@@ -1,5 +1,5 @@
 """The command lines tests start the nodes with, all built by
-:func:`jointctl_ros.tools.processes.node_command` (the one the product tools use)."""
+:func:`jointctl_ros.ros.processes.node_command` (the one the product tools use)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from jointctl_ros.paths import SOURCE_ROOT
-from jointctl_ros.tools.processes import node_command
+from jointctl_ros.ros.processes import node_command
 from test.support.names import HOME, JOINTS, Q0, URDF
 
 # Two set-ups: the iiwa from explicit parameters (:func:`controller_cmd`,

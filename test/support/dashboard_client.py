@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from typing import Any
 from urllib.parse import urlsplit
 
-from jointctl_ros.tools.processes import NodeProcess
+from jointctl_ros.ros.processes import NodeProcess
 from test.support.processes import wait_output
 
 # Only 127.0.0.1 is ever connected to; foreign names appear only in the headers sent. The

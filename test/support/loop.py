@@ -11,12 +11,14 @@ import numpy as np
 import numpy.typing as npt
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from jointctl_ros.ros.stamps import to_duration
-from jointctl_ros.tools.processes import NodeProcess
+from jointctl_ros.core.trajectory import JointTrajectory as CoreTrajectory
+from jointctl_ros.core.trajectory import TrajectoryPoint
+from jointctl_ros.ros.processes import NodeProcess
+from jointctl_ros.ros.stamps import seconds_of, to_duration
 from test.support.client import RosClient
 from test.support.names import JOINTS
 from test.support.processes import managed
-from test.support.recorder import LoopTrace, Recorder
+from test.support.recorder import Commander, LoopTrace, TopicRecorder, record_topics
 
 
 @dataclass
@@ -25,7 +27,8 @@ class Loop:
 
     domain: int
     client: RosClient
-    recorder: Recorder
+    recorder: TopicRecorder
+    commander: Commander  # goals, hold and parameter changes, judged by ``recorder``
     t_running: float  # simulated time at which the controller reported "running" [s]
     processes: list[NodeProcess]
 
@@ -48,7 +51,7 @@ def running_loop(
         driver = stack.enter_context(managed(driver_cmd, domain, driver_name))
         controller = stack.enter_context(managed(controller_cmd, domain, "controller"))
         client = stack.enter_context(RosClient(domain))
-        recorder = Recorder(client, joints).listen_loop()
+        recorder = record_topics(client, joints).listen_loop()
         try:
             recorder.wait_status("running", startup_timeout)
             client.wait_for(lambda: recorder.sim_time >= 0, 30.0, "a first controller_state")
@@ -58,7 +61,9 @@ def running_loop(
                 if not proc.alive():
                     raise AssertionError(f"{proc.name} exited:\n{proc.output()[-3000:]}") from None
             raise
-        yield Loop(domain, client, recorder, recorder.sim_time, [driver, controller])
+        yield Loop(
+            domain, client, recorder, Commander(recorder), recorder.sim_time, [driver, controller]
+        )
 
 
 def assert_continuous(trace: LoopTrace, max_speed: float, what: str = "q_d") -> float:
@@ -128,6 +133,21 @@ def trajectory_msg(
             )
         )
     return msg
+
+
+def trajectory_from_msg(msg: JointTrajectory) -> CoreTrajectory:
+    """trajectory_msgs/JointTrajectory -> the core's trajectory (stamp 0 = start now), the
+    goal as the tests expect the controller to read it."""
+    points = tuple(
+        TrajectoryPoint(
+            time_from_start=seconds_of(p.time_from_start),
+            positions=tuple(p.positions),
+            velocities=tuple(p.velocities),
+            accelerations=tuple(p.accelerations),
+        )
+        for p in msg.points
+    )
+    return CoreTrajectory(tuple(msg.joint_names), points, seconds_of(msg.header.stamp))
 
 
 def sinusoid_points(

@@ -14,7 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from jointctl_ros.paths import SOURCE_ROOT
-from jointctl_ros.tools.processes import NodeProcess, ros_env, scratch_root
+from jointctl_ros.ros.processes import NodeProcess, ros_env, scratch_root
 
 #: how long a publish to a subscriber that was just SIGKILLed can block in Fast DDS's
 #: shared-memory transport: about 1 s, which the publishing process spends doing nothing
@@ -50,7 +50,7 @@ def managed(cmd: Sequence[str], domain: int, name: str, **env: str) -> Iterator[
 
     Every process is in its own process group and is stopped (SIGINT, then SIGKILL) when the
     ``with`` block of :func:`managed` ends, also when the test fails (see
-    jointctl_ros.tools.processes). Its log goes where ``JOINTCTL_LOG_DIR`` says (the per-run
+    jointctl_ros.ros.processes). Its log goes where ``JOINTCTL_LOG_DIR`` says (the per-run
     folder test/conftest.py makes).
     """
     proc = start(cmd, domain, name, **env)

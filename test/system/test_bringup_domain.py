@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from jointctl_ros.tools.domains import try_lock
+from jointctl_ros.ros.domains import try_lock
+from test.support.bringup import STARTED, Bringup, bringup, wait_both_nodes_up
 from test.support.client import RosClient
-from test.support.recorder import Recorder
-from test.system.test_bringup import STARTED, Bringup, bringup, wait_both_nodes_up
+from test.support.recorder import record_topics
 
 # Never 0, every ROS program's default. What the children really got is read from their
 # environment in /proc once they run, and a client in the printed domain reaches them.
@@ -53,7 +53,7 @@ def test_without_a_domain_bringup_claims_a_free_one_and_prints_the_export(
             assert env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST", name
         # What the export line is for: a client in that domain reaches the controller.
         with RosClient(domain) as client:
-            rec = Recorder(client).listen_status()
+            rec = record_topics(client).listen_status()
             rec.wait_status(lambda s: s["state"] == "running", 60.0, "running")
 
 

@@ -24,7 +24,12 @@ from test.support.processes import (
     managed,
     wait_output,
 )
-from test.support.recorder import RECORD_QOS, ControllerSample, Recorder, StateSample
+from test.support.recorder import (
+    RECORD_QOS,
+    ControllerSample,
+    StateSample,
+    record_topics,
+)
 
 # * the bridge (the driver) dies mid-motion: the controller goes stale, logs it once,
 #   commands nothing, and resumes on a new bridge by holding the measured pose, with the
@@ -63,7 +68,7 @@ def test_bridge_killed_mid_motion_controller_stops_then_resumes(ros_domain: int)
         managed(bridge_cmd(), ros_domain, "bridge1", **crash_victim_env()) as bridge1,
         RosClient(ros_domain) as client,
     ):
-        rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
+        rec = record_topics(client).listen_commands().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         pub = trajectory_publisher(client)
         goal = np.array(HOME) + np.array([0.5, 0.3, 0.0, 0.3, 0.0, 0.0, 0.0])
@@ -153,7 +158,7 @@ def test_controller_killed_bridge_brakes_then_new_controller_resumes(ros_domain:
         ) as ctl1,
         RosClient(ros_domain) as client,
     ):
-        rec = Recorder(client).listen_commands().listen_states().listen_status()
+        rec = record_topics(client).listen_commands().listen_states().listen_status()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         rec.wait_commands(300, 30.0)
         # The states come from another process: matched later on a busy machine.
@@ -244,7 +249,7 @@ def test_tracking_fault_latches_until_hold_or_new_trajectory(ros_domain: int) ->
         managed(ctl_cmd, ros_domain, "controller") as ctl,
         RosClient(ros_domain) as client,
     ):
-        rec = Recorder(client).listen_status().listen_controller_state()
+        rec = record_topics(client).listen_status().listen_controller_state()
         wrench = client.node.create_publisher(WrenchStamped, f"/{BRIDGE}/apply_wrench", 10)
         client.wait_for(lambda: wrench.get_subscription_count() > 0, 20.0, "apply_wrench")
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
@@ -348,7 +353,7 @@ def test_reference_jump_is_rate_and_torque_limited(ros_domain: int) -> None:
         managed(ctl_cmd, ros_domain, "controller") as ctl,
         RosClient(ros_domain) as client,
     ):
-        rec = Recorder(client).listen_commands().listen_status().listen_controller_state()
+        rec = record_topics(client).listen_commands().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         pub = trajectory_publisher(client)
         client.wait_for(lambda: len(rec.controller_states) > 20, 30.0, "cycles")
@@ -392,7 +397,7 @@ def test_lockstep_applies_each_answer_to_the_next_step(ros_domain: int) -> None:
         managed(controller_cmd(), ros_domain, "controller") as ctl,
         RosClient(ros_domain) as client,
     ):
-        rec = Recorder(client).listen_states().listen_status().listen_controller_state()
+        rec = record_topics(client).listen_states().listen_status().listen_controller_state()
         rec.wait_status(lambda s: s["state"] == "running", 30.0, "running")
         trajectory_publisher(client).publish(trajectory_msg(JOINTS, [2.0], [np.array(HOME) + 0.3]))
 

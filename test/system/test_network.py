@@ -8,7 +8,7 @@ import subprocess
 import pytest
 
 from bench import network
-from jointctl_ros.tools import netlab
+from jointctl_ros.harness import netlab
 
 RTF = 0.1
 SESSION = network.Session(
@@ -39,7 +39,7 @@ def require_root_tools() -> None:
 
 
 def test_loop_over_a_link_with_delay_loss_and_partition(ros_domain: int) -> None:
-    """Two network namespaces made by the test (jointctl_ros.tools.netlab) stand for the
+    """Two network namespaces made by the test (jointctl_ros.harness.netlab) stand for the
     robot's PC (the bridge, real time) and the controller's PC (the controller and
     bench/network_probe.py, which sets the link's condition and records). One session runs
     the inverse-dynamics motion with no impairment, with 1 ms one-way delay and with 5 %

@@ -141,7 +141,7 @@ def test_installed_bringup_finds_the_share_config(
         [
             sys.executable,
             "-c",
-            "from jointctl_ros.tools.bringup import config_dir; from jointctl_ros.core import "
+            "from jointctl_ros.apps.bringup import config_dir; from jointctl_ros.core import "
             "robots; print(config_dir()); print(robots.robot('iiwa').params)",
         ],
     )

@@ -7,17 +7,17 @@ import math
 import numpy as np
 import pytest
 import yaml
-from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMsg
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 from jointctl_ros.core.config import PARAMETERS, load, usage
 from jointctl_ros.core.controller import Controller
-from jointctl_ros.core.exceptions import ConfigError, StateError, TrajectoryError
+from jointctl_ros.core.exceptions import ConfigError, TrajectoryError
 from jointctl_ros.core.laws import make_law
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
 from jointctl_ros.paths import SOURCE_ROOT as REPO
-from jointctl_ros.ros.messages import JointStateReader, trajectory_from_msg, trajectory_to_msg
+from jointctl_ros.ros.messages import trajectory_to_msg
+from test.support.loop import trajectory_from_msg
 from test.support.names import PD_GAINS
 
 # References are independent of the pipeline: g(q) from the model, the fault torque formula,
@@ -121,21 +121,21 @@ def test_fresh_states_after_a_delayed_one_are_not_taken_for_future_ones() -> Non
     assert c.update(1000.0, Q0, np.zeros(7), wall_time=50.5) is None
 
 
-def test_decoder_checked_arrays_skip_only_the_array_checks() -> None:
-    """arrays_checked (the node's decoder checked length and finiteness) gives the same
-    commands and still refuses a stamp that does not advance."""
-    plain, trusting = make(), make()
+def test_the_nodes_cycle_on_the_checked_state_array_matches_update() -> None:
+    """update_state (the node's cycle: [q; q̇] as the decoder checked it) gives the same
+    commands as update and still refuses a stamp that does not advance."""
+    plain, node_cycle = make(), make()
     rng = np.random.default_rng(3)
     for k in range(20):
         q, dq = Q0 + 0.01 * rng.standard_normal(7), 0.1 * rng.standard_normal(7)
         expected = step(plain, k * DT, q, dq).copy()
-        got = trusting.update(k * DT, q, dq, arrays_checked=True)
+        got = node_cycle.update_state(k * DT, np.concatenate([q, dq]))
         assert got is not None
         np.testing.assert_array_equal(got, expected)
-    assert trusting.update(19 * DT, Q0, np.zeros(7), arrays_checked=True) is None
-    assert "repeated" in trusting.last_rejection
-    assert trusting.update(math.nan, Q0, np.zeros(7), arrays_checked=True) is None
-    assert "not finite" in trusting.last_rejection
+    assert node_cycle.update_state(19 * DT, np.concatenate([Q0, np.zeros(7)])) is None
+    assert "repeated" in node_cycle.last_rejection
+    assert node_cycle.update_state(math.nan, np.concatenate([Q0, np.zeros(7)])) is None
+    assert "not finite" in node_cycle.last_rejection
 
 
 def test_non_finite_or_misshaped_state_is_refused_naming_the_joint() -> None:
@@ -398,28 +398,6 @@ def test_uniform_pd_gains_would_trip_the_fault_on_the_light_iiwa_wrist() -> None
 
 
 # ---------------------------------------------------------------------- messages
-def _joint_state(names: list[str], q: list[float], dq: list[float]) -> JointState:
-    msg = JointState()
-    msg.name, msg.position, msg.velocity = names, q, dq
-    return msg
-
-
-def test_joint_state_reader_maps_by_name_and_ignores_extra_joints() -> None:
-    names = [f"j{i}" for i in range(3)]
-    reader = JointStateReader(names)
-    q, dq = reader.read(
-        _joint_state(["extra", "j2", "j0", "j1"], [9.0, 2.0, 0.0, 1.0], [0.0, 0.2, 0.0, 0.1])
-    )
-    np.testing.assert_array_equal(q, [0.0, 1.0, 2.0])
-    np.testing.assert_array_equal(dq, [0.0, 0.1, 0.2])
-    with pytest.raises(StateError, match="'j1' missing"):
-        reader.read(_joint_state(["j0", "j2"], [0.0, 0.0], [0.0, 0.0]))
-    with pytest.raises(StateError, match="velocity has 2 values for 3 names"):
-        reader.read(_joint_state(["j0", "j1", "j2"], [0.0] * 3, [0.0] * 2))
-    with pytest.raises(StateError, match="position of joint 'j2' is not finite"):
-        reader.read(_joint_state(["j2", "j1", "j0"], [np.nan, 0.0, 0.0], [0.0] * 3))
-
-
 def test_trajectory_message_conversion_keeps_times_and_fields() -> None:
     msg = JointTrajectoryMsg()
     msg.header.stamp.sec, msg.header.stamp.nanosec = 3, 500_000_000

@@ -11,9 +11,6 @@ from jointctl_ros.paths import SOURCE_ROOT
 
 FOLDERS = ("jointctl_ros", "sim_bridge", "bench", "test")
 MAX_LINES = 2
-#: modules whose docstring a parallel change of issue 23 rewrites; once one keeps the
-#: rule the test below says so, and its entry goes
-PENDING = {"jointctl_ros/controller_node.py", "jointctl_ros/core/controller.py"}
 
 
 def modules() -> list[Path]:
@@ -40,12 +37,8 @@ def problem(path: Path) -> str | None:
 
 @pytest.mark.parametrize("path", modules(), ids=lambda p: str(p.relative_to(SOURCE_ROOT)))
 def test_module_docstring_is_one_or_two_lines(path: Path) -> None:
-    name = str(path.relative_to(SOURCE_ROOT))
     found = problem(path)
-    if name in PENDING:
-        assert found, f"{name} keeps the rule now: drop it from PENDING"
-        return
-    assert found is None, f"{name} {found}"
+    assert found is None, f"{path.relative_to(SOURCE_ROOT)} {found}"
 
 
 def test_the_rule_itself(tmp_path: Path) -> None:

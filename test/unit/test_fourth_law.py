@@ -12,6 +12,7 @@ import pytest
 from numpy import add
 
 from bench import law_compute
+from jointctl_ros.apps import bringup, core_demo
 from jointctl_ros.core import config
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.gains import joint_vector
@@ -23,7 +24,6 @@ from jointctl_ros.experiments import cli, plots
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.params import parse_overrides
 from jointctl_ros.experiments.scenarios import gain_sets
-from jointctl_ros.tools import bringup, core_demo
 from test.support.models import iiwa
 
 NAME = "pd_feedforward"

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from jointctl_ros import param_docs
+from jointctl_ros.apps import param_docs
 from jointctl_ros.core import config as controller_config
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.laws import LAWS
@@ -32,7 +32,7 @@ def doc_text(table: param_docs.Table) -> str:
 
 def test_the_generator_runs_without_ros() -> None:
     code = (
-        "import sys, jointctl_ros.param_docs\n"
+        "import sys, jointctl_ros.apps.param_docs\n"
         "ros = sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'pybullet'))\n"
         "assert not ros, ros"
     )

@@ -11,6 +11,12 @@ import numpy as np
 import pytest
 
 from jointctl_ros.core.lockstep import answer_tag
+from jointctl_ros.harness.recorder import (
+    ControllerSample,
+    LyapunovSample,
+    TopicRecorder,
+    pair_lyapunov,
+)
 from jointctl_ros.ros.background_node import BackgroundNode
 from jointctl_ros.ros.codec import (
     ControllerStateEncoder,
@@ -20,20 +26,14 @@ from jointctl_ros.ros.codec import (
     encode_joint_state,
 )
 from jointctl_ros.ros.wait_loop import MessageInfo, message_info
-from jointctl_ros.tools.recorder import (
-    ControllerSample,
-    LyapunovSample,
-    Recorder,
-    pair_lyapunov,
-)
 
 JOINTS = ("a", "b", "c")
 
 
-def recorder() -> Recorder:
+def recorder() -> TopicRecorder:
     """A recorder whose client is never asked for anything but its error type."""
     client = cast(BackgroundNode, SimpleNamespace(timeout_error=AssertionError))
-    return Recorder(client, JOINTS)
+    return TopicRecorder(client, JOINTS)
 
 
 def control(k: int, sent_ns: int, sequence: int | None) -> ControllerSample:

@@ -1,5 +1,6 @@
 """The robot registry: one record per robot, read by both nodes, bringup and the
 experiments; a third robot added by one record file (test.support.third_robot)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
+from jointctl_ros.apps.bringup import BringupError, resolve_config
 from jointctl_ros.core import robot_params, robots
 from jointctl_ros.core.config import load
 from jointctl_ros.core.controller import Controller
@@ -17,7 +19,6 @@ from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.params import load_params
 from jointctl_ros.experiments.scenarios import common
-from jointctl_ros.tools.bringup import BringupError, resolve_config
 from sim_bridge.config import BridgeConfig
 from sim_bridge.simulator import Simulator
 from test.support.third_robot import RECORD as XARM6

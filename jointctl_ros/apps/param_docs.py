@@ -215,7 +215,7 @@ def drift(table: Table, text: str) -> list[str]:
 
 def main(argv: Sequence[str] | None = None, root: Path = SOURCE_ROOT) -> int:
     """Rewrite every doc's parameter table, or with ``--check`` report drift (exit 1)."""
-    parser = argparse.ArgumentParser(prog="python -m jointctl_ros.param_docs")
+    parser = argparse.ArgumentParser(prog="python -m jointctl_ros.apps.param_docs")
     parser.add_argument("--check", action="store_true", help="report drift, write nothing")
     args = parser.parse_args(argv)
     problems: list[str] = []

@@ -14,14 +14,13 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from jointctl_ros.controller_node import JointSpaceController
 from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.exceptions import TrajectoryError
 from jointctl_ros.core.lockstep import answer_tag
 from jointctl_ros.ros.codec import CommandEncoder, encode_joint_state
 from jointctl_ros.ros.stamps import to_time
-from test.nodes.test_fuzz import context  # noqa: F401  (the in-process node's context)
-from test.support.names import HOME, JOINTS, URDF, N
+from test.support.in_process import controller_node
+from test.support.names import HOME, JOINTS, N
 
 STATES = 1500
 #: states between two points where the driver lets a change round in
@@ -55,19 +54,7 @@ def goal(k: int) -> JointTrajectory:
     return msg
 
 
-def controller(context: Context) -> JointSpaceController:  # noqa: F811
-    """The node in this process, never stale (its states come from this test)."""
-    return JointSpaceController(
-        context=context,
-        parameter_overrides=[
-            Parameter("urdf_path", value=URDF),
-            Parameter("joints", value=list(JOINTS)),
-            Parameter("state_timeout", value=3600.0),
-        ],
-    )
-
-
-def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F811
+def test_changes_land_between_cycles_whole(context: Context) -> None:
     """A driver thread feeds serialized joint states to the node's cycle (``handle_state``,
     the code its loop thread runs) back to back, while this thread hammers it with parameter
     changes (gain sets and law switches, several parameters at once) and goals. Every
@@ -76,7 +63,7 @@ def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F
     change applied in the middle of a cycle (half a gain set, a goal half set) would give a
     command that no whole-change order produces.
     """
-    node = controller(context)
+    node = controller_node(context)
     log: list[tuple[str, Any]] = []  # appended under the node's lock, in applied order
     ctl = node.controller
     first_config = node.config
@@ -184,11 +171,11 @@ def test_changes_land_between_cycles_whole(context: Context) -> None:  # noqa: F
     assert len({raw[-8 * N :] for raw in sent}) > STATES // 2  # the commands did vary
 
 
-def test_the_goal_monitor_ticks_only_while_a_goal_is_to_report(context: Context) -> None:  # noqa: F811
+def test_the_goal_monitor_ticks_only_while_a_goal_is_to_report(context: Context) -> None:
     """An idle controller's executor has no 20 Hz timer to serve (each of its wake-ups
     competes with the joint-state loop): the action monitor runs from a goal's start
     until its end is reported, and staleness is judged in the loop thread."""
-    node = controller(context)
+    node = controller_node(context)
     action = node.trajectory_action
     try:
         ticking = [t.timer_period_ns for t in node.timers if not t.is_canceled()]
@@ -214,13 +201,13 @@ def test_the_goal_monitor_ticks_only_while_a_goal_is_to_report(context: Context)
 
 
 def test_the_cycle_yields_the_cpu_between_the_command_and_the_observers(
-    context: Context,  # noqa: F811
+    context: Context,
     monkeypatch: Any,
 ) -> None:
     """Per state: the command is published, then the CPU is offered to what the publish
     woke (the driver waiting for it), and only then ``~/controller_state`` is sent; a
     refused state neither publishes nor yields."""
-    node = controller(context)
+    node = controller_node(context)
     events: list[str] = []
     monkeypatch.setattr("jointctl_ros.ros.wait_loop.yield_cpu", lambda: events.append("yield"))
     monkeypatch.setattr(node, "_publish_command", lambda raw: events.append("command"))

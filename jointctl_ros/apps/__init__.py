@@ -1,0 +1,1 @@
+"""The entry points: the bringup script, its demo node and the ROS-free core demo."""
