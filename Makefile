@@ -69,8 +69,11 @@ bench: $(STAMP)
 bench-smoke: $(STAMP)
 	$(BIN)/python -m bench.run_all --smoke --output $(VENV)/bench-smoke.json
 
+# The run's CSV files in docs/experiments/, then the tables of docs/experiments.md from them.
 experiments: $(STAMP)
 	$(BIN)/jointctl-experiment all --output docs/experiments
+	$(BIN)/python -m jointctl_ros.experiments.doc_tables --results docs/experiments \
+		--docs docs/experiments.md
 
 soak: $(STAMP)
 	$(BIN)/python -m bench.soak --output bench/soak.json

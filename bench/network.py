@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from jointctl_ros import doc_blocks
 from jointctl_ros.core import robots
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.paths import SOURCE_ROOT as REPO
@@ -466,7 +467,8 @@ def markdown(rows: list[dict[str, Any]], baseline: dict[tuple[str, str, str], fl
     return head + "\n".join(lines) + "\n"
 
 
-BEGIN, END = "<!-- bench.network: begin -->", "<!-- bench.network: end -->"
+#: the generated block of docs/reliability.md ("Over a network link")
+BLOCK = "bench.network"
 
 
 def machine_load(loads: list[float], cores: int) -> str:
@@ -562,11 +564,8 @@ def render(out: dict[str, Any]) -> str:
 
 
 def write_docs(out: dict[str, Any], path: Path) -> None:
-    """Replace the measured part of ``path`` (between the BEGIN and END markers)."""
-    text = path.read_text()
-    head, rest = text.split(BEGIN, 1)
-    _old, tail = rest.split(END, 1)
-    path.write_text(f"{head}{BEGIN}\n{render(out)}{END}{tail}")
+    """Replace the measured block of ``path``; the rest stays as it is."""
+    doc_blocks.write(path, BLOCK, render(out))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

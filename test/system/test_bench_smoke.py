@@ -18,6 +18,7 @@ import numpy as np
 from bench import report
 from bench.stats import interleaved, summary
 from bench.synthetic_chain import chain_urdf, joint_names
+from jointctl_ros import doc_blocks
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from jointctl_ros.tools.processes import ros_env
@@ -52,7 +53,8 @@ def test_interleaved_rotates_the_order_and_summary_reports_the_tail() -> None:
 
 def test_smoke_run_measures_every_section(ros_domain: int, tmp_path: Path) -> None:
     out, docs = tmp_path / "smoke.json", tmp_path / "performance.md"
-    docs.write_text(f"stale\n{report.NOTES_MARKER}\nhand-written: kept\n")
+    begin, end = doc_blocks.markers(report.BLOCK)
+    docs.write_text(f"# head: kept\n{begin}\nstale\n{end}\nhand-written: kept\n")
     proc = subprocess.run(
         [
             sys.executable,
@@ -96,5 +98,5 @@ def test_smoke_run_measures_every_section(ros_domain: int, tmp_path: Path) -> No
     assert r["pairs"]["1"]["per_pair_median"] > 0
     assert r["targets"] and all(isinstance(t["met"], bool) for t in r["targets"])
     text = docs.read_text()
-    assert "## 2. Node latency" in text and "hand-written: kept" in text
-    assert "stale" not in text.split(report.NOTES_MARKER)[0]
+    assert "## 2. Node latency" in doc_blocks.read(docs, report.BLOCK)
+    assert "# head: kept" in text and "hand-written: kept" in text and "stale" not in text
