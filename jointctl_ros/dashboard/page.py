@@ -200,8 +200,11 @@ class DashboardPage:
         scene.configure_default_lights(cast_shadow=False)
         scene.add_light_hemisphere("/sky", sky_color=(255, 255, 255), ground_color=(120, 120, 130))
         scene.add_grid("/ground", width=2.0, height=2.0, cell_size=0.1, section_size=0.5)
+        # The arm at its home pose (it leans towards +x) fills the height of the canvas
+        # between the panels; viser's default 75° field of view leaves it small.
         self.server.initial_camera.position = (1.7, -1.35, 1.15)
-        self.server.initial_camera.look_at = (0.0, 0.0, 0.5)
+        self.server.initial_camera.look_at = (0.2, 0.0, 0.45)
+        self.server.initial_camera.fov = math.radians(55.0)
 
         # Left: what the robot is doing. Right (the main panel): what to make it do.
         self.monitor = gui.add_panel()
@@ -211,6 +214,10 @@ class DashboardPage:
             self.plots_anchor = gui.add_folder("plots")
         self.monitor.dock_left()
         self.monitor.set_width(430)
+        # Docked, not floating: the canvas then spans only the space between the two
+        # panels, and the camera's look-at point sits in the middle of what is visible.
+        gui.main_panel.dock_right()
+        gui.main_panel.set_width(340)
 
         off = self.read_only
         self.action_md = gui.add_markdown(

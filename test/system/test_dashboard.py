@@ -256,14 +256,12 @@ def error_plot_rect(driver: Any) -> tuple[int, int, int, int]:
 
 
 def scene_region(driver: Any) -> tuple[int, int, int, int]:
-    """The part of the 3D canvas between the two panels (where the arm is drawn)."""
+    """The 3D canvas (where the arm is drawn): both panels are docked beside it."""
     from selenium.webdriver.common.by import By
 
     canvases = driver.find_elements(By.TAG_NAME, "canvas")
     canvas = max(canvases, key=lambda c: c.size["width"] * c.size["height"])
-    x0, y0, x1, y1 = rect(driver, canvas)
-    # The monitor panel is docked left (430 px); the control panel floats on the right.
-    return x0 + 440, y0 + 160, x1 - 330, y1
+    return rect(driver, canvas)
 
 
 def crop(image: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
@@ -329,6 +327,34 @@ def test_canvas_shows_the_arm(stack: Stack) -> None:
     dark = np.mean(np.min(region, axis=2) < 0.85)
     levels = len(np.unique(np.round(region.reshape(-1, 3) * 32), axis=0))
     assert dark > 0.01 and levels > 50, f"canvas looks blank: {dark:.3%} dark, {levels} colours"
+
+
+def test_no_panel_covers_the_3d_view(stack: Stack) -> None:
+    # The camera frames the arm in the middle of the canvas: that middle must be visible,
+    # so no panel may lie over the canvas (a floating control panel covered half of it).
+    open_page(stack)
+    dismiss_notifications(stack.driver)
+    # A point is covered when the element there, or one around it, shows text and does
+    # not enclose the whole canvas: a panel (viser's own overlays are empty or span it).
+    covered = stack.driver.execute_script(
+        "const area = c => { const r = c.getBoundingClientRect(); return r.width * r.height; };"
+        "const c = [...document.querySelectorAll('canvas')].reduce("
+        "  (a, b) => (area(a) >= area(b) ? a : b));"
+        "const r = c.getBoundingClientRect(); const out = [];"
+        "const encloses = a => a.left <= r.left + 1 && a.top <= r.top + 1"
+        "  && a.right >= r.right - 1 && a.bottom >= r.bottom - 1;"
+        "for (let i = 1; i < 10; i++) for (let j = 1; j < 10; j++) {"
+        "  const x = r.left + (r.width * i) / 10, y = r.top + (r.height * j) / 10;"
+        "  let over = null;"
+        "  for (let a = document.elementFromPoint(x, y); a && !over; a = a.parentElement)"
+        "    if (a.innerText && a.innerText.trim() && !encloses(a.getBoundingClientRect()))"
+        "      over = a;"
+        "  if (over)"
+        "    out.push(`(${Math.round(x)}, ${Math.round(y)}): ${over.innerText.slice(0, 30)}`);"
+        "}"
+        "return out;"
+    )
+    assert not covered, "the 3D view is covered at " + "; ".join(covered)
 
 
 def test_a_push_shows_in_the_error_plot(stack: Stack) -> None:
