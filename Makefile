@@ -17,7 +17,8 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 PYTEST_WORKERS ?= 2
 DURATION ?= 12
 
-.PHONY: run test lint unit bench bench-smoke experiments soak network venv lock clean hooks
+.PHONY: run test lint unit bench bench-smoke experiments soak network screenshot venv lock clean \
+	hooks
 
 venv: $(STAMP)
 
@@ -85,6 +86,11 @@ RTF ?= 1
 network: $(STAMP)
 	$(BIN)/python -m bench.network --real-time-factor $(RTF) --output bench/network.json \
 		--docs docs/reliability.md
+
+# The README's picture (docs/dashboard.md, "Tests"): the demo in real time and a headless
+# Chromium at the lowest CPU priority; take it on a quiet machine.
+screenshot: $(STAMP)
+	$(BIN)/python -m bench.screenshot --output docs/dashboard.png
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info
