@@ -226,6 +226,20 @@ def test_a_generated_block_is_its_results_file_rendered(
     )
 
 
+REPORTS = ("docs/performance.md", "docs/experiments.md", "docs/reliability.md")
+
+
+def test_the_readmes_headline_figures_are_the_reports_figures() -> None:
+    # The README may quote a figure or two ("2.13× real time"); each must be one of the
+    # reports' own, so that a new run cannot leave it behind unnoticed.
+    readme = "\n".join(line.text for line in prose_lines((SOURCE_ROOT / "README.md").read_text()))
+    quoted = re.findall(r"(\d+(?:\.\d+)?) ?×", _CODE_SPAN.sub("", readme))
+    reports = "\n".join((SOURCE_ROOT / p).read_text() for p in REPORTS)
+    assert len(quoted) <= 2, f"more than a headline figure or two in the README: {quoted}"
+    missing = [q for q in quoted if not re.search(rf"(?<![\d.]){re.escape(q)}(?![\d])", reports)]
+    assert not missing, f"README figures found in no report ({', '.join(REPORTS)}): {missing}"
+
+
 def test_a_block_is_replaced_and_the_rest_kept(tmp_path: Path) -> None:
     doc = tmp_path / "d.md"
     begin, end = doc_blocks.markers("x")
