@@ -77,7 +77,7 @@ experiments: $(STAMP)
 		--docs docs/experiments.md
 
 soak: $(STAMP)
-	$(BIN)/python -m bench.soak --output bench/soak.json
+	$(BIN)/python -m bench.soak --output bench/soak.json --docs docs/performance.md
 
 # Controller and robot on two hosts (network namespaces, root): the table in
 # docs/reliability.md ("Over a network link"), about 1.5 minutes at full speed on a quiet

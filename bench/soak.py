@@ -6,8 +6,9 @@ and then every ``--every`` seconds; the bridge's counters (/diagnostics) give th
 lockstep misses (lockstep) or the steps without a fresh command (realtime), the
 stepping overruns and the watchdog steps. Target: growth < 5 MB per node over 10 min.
 
-    make soak                      # 10 minutes, lockstep
+    make soak                      # 10 minutes, lockstep; the table in docs/performance.md
     python -m bench.soak --minutes 2 --mode realtime --output soak.json
+    python -m bench.soak --from-json bench/soak.json --docs docs/performance.md
 """
 
 from __future__ import annotations
@@ -16,14 +17,18 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from bench.bridge_watch import BridgeWatch
 from bench.closed_loop import bridge_params, controller_params
 from bench.ros_io import Fleet, bridge_command, controller_command, probe
 from bench.stats import rounded
+from jointctl_ros import doc_blocks
 
 GROWTH_TARGET_MB = 5.0
+#: the generated block of docs/performance.md ("Memory")
+BLOCK = "bench.soak"
 
 
 def rss_mb(pid: int) -> float:
@@ -87,6 +92,28 @@ def soak(
     }
 
 
+def render(result: dict[str, Any]) -> str:
+    """The soak's table for docs/performance.md, from one ``--output`` JSON."""
+    nodes = ("bridge", "controller")
+    missed = "lockstep_misses" if result["mode"] == "lockstep" else "late_steps"
+    lines = [
+        f"`make soak`: {result['minutes']:g} minutes in {result['mode']} at a "
+        f"{result['rate_hz']:g} Hz time step, {result['steps']:.0f} steps "
+        f"({result['achieved_steps_per_s']:g} per second), {missed.replace('_', ' ')} "
+        f"{result[missed]:g}, overruns {result['overruns']:g}, watchdog steps "
+        f"{result['timeout_steps']:g} (bench/soak.json).",
+        "",
+        "| node | RSS at start [MB] | RSS at end [MB] | growth [MB] | bound [MB] |",
+        "|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {n} | {result['rss_start_mb'][n]:g} | {result['rss_end_mb'][n]:g} "
+        f"| {result['growth_mb'][n]:+.2f} | {GROWTH_TARGET_MB:g} |"
+        for n in nodes
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=10.0)
@@ -94,7 +121,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--domain", type=int, default=98, help="private ROS_DOMAIN_ID")
     parser.add_argument("--output", help="write the result as JSON here")
+    parser.add_argument("--docs", type=Path, help="rewrite this file's soak block")
+    parser.add_argument("--from-json", type=Path, help="only render an earlier --output")
     args = parser.parse_args(argv)
+    if args.from_json is not None:
+        stored = json.loads(args.from_json.read_text())
+        if args.docs is not None:
+            doc_blocks.write(args.docs, BLOCK, render(stored))
+        print(render(stored))
+        return 0
     if args.minutes <= 0 or args.every <= 0:
         parser.error("--minutes and --every must be > 0")
     result = rounded(soak(args.domain, args.minutes, args.every, args.mode))
@@ -102,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.output:
         with open(args.output, "w") as f:
             f.write(text + "\n")
+    if args.docs is not None:
+        doc_blocks.write(args.docs, BLOCK, render(result))
     summary = {k: v for k, v in result.items() if k != "samples"}
     print(json.dumps(summary, indent=1))
     return 0 if result["growth_target_met"] else 1

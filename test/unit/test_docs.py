@@ -7,7 +7,8 @@ without the rule is a table cut off by a blank line. A relative link names a fil
 tree and, with ``#anchor``, a heading of that file (GitHub's slugs); an http(s) link is
 only checked to be well-formed (no network). The measured blocks of performance.md,
 reliability.md and experiments.md are rendered again from bench/results.json,
-bench/network.json and docs/experiments/*.csv and must be what the doc holds.
+bench/soak.json, bench/network.json and docs/experiments/*.csv and must be what the doc
+holds.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from urllib.parse import unquote, urlsplit
 
 import pytest
 
-from bench import network, report
+from bench import network, report, soak
 from jointctl_ros import doc_blocks
 from jointctl_ros.experiments import doc_tables
 from jointctl_ros.paths import SOURCE_ROOT
@@ -195,6 +196,12 @@ GENERATED: list[tuple[str, str, Callable[[], str], str]] = [
         report.BLOCK,
         lambda: report.render(_stored("bench/results.json")),
         "python -m bench.report",
+    ),
+    (
+        "docs/performance.md",
+        soak.BLOCK,
+        lambda: soak.render(_stored("bench/soak.json")),
+        "python -m bench.soak --from-json bench/soak.json --docs docs/performance.md",
     ),
     (
         "docs/reliability.md",
