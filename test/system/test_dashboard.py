@@ -385,13 +385,7 @@ def test_a_push_shows_in_the_error_plot(stack: Stack) -> None:
         f"the push in the error plot (the controller's peak: {node_peak():.2f} mrad, "
         f"the plot's at rest: {quiet:.3f} mrad)",
     )
-    full = screenshot(stack.driver)
-    after = crop(full, error_plot_rect(stack.driver))
-    keep = os.environ.get("JOINTCTL_DASHBOARD_SCREENSHOT")
-    if keep:  # the README's picture: JOINTCTL_DASHBOARD_SCREENSHOT=docs/dashboard.png
-        import matplotlib.image
-
-        matplotlib.image.imsave(keep, full)
+    after = crop(screenshot(stack.driver), error_plot_rect(stack.driver))
     changed = (
         np.mean(np.any(np.abs(after - before) > 0.1, axis=2)) if after.shape == before.shape else 1
     )
