@@ -16,8 +16,9 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from bench.browser import headless_chromium
 
@@ -29,7 +30,7 @@ RTF = re.compile(r"rtf ([\d.]+)")
 ROBOT_TIME = re.compile(r"t = ([\d.]+) s")
 
 
-class Demo:
+class DemoRun:
     """``bringup --demo --web`` in real time, its output collected in a thread."""
 
     def __init__(self, duration: float, log_dir: Path, mode: str) -> None:
@@ -73,14 +74,14 @@ class Demo:
         return self.proc.returncode
 
 
-def page_text(driver: object) -> str:
-    return str(driver.execute_script("return document.body.innerText"))  # type: ignore[attr-defined]
+def page_text(driver: Any) -> str:
+    return str(driver.execute_script("return document.body.innerText"))
 
 
-def wait_for(predicate: object, timeout: float, what: str) -> None:
+def wait_for(predicate: Callable[[], object], timeout: float, what: str) -> None:
     """Poll the page (a browser has no event to wait on) until ``predicate()`` holds."""
     deadline = time.monotonic() + timeout
-    while not predicate():  # type: ignore[operator]
+    while not predicate():
         if time.monotonic() > deadline:
             raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
         time.sleep(0.5)
@@ -92,7 +93,7 @@ def shoot(
     """Take the picture; returns the page's status lines at that moment, and whether the
     bridge stayed below real speed until ``timeout`` (a busy machine)."""
     log_dir = Path(tempfile.mkdtemp(prefix="jointctl-screenshot-"))
-    demo = Demo(settle + timeout + 120, log_dir, mode)
+    demo = DemoRun(settle + timeout + 120, log_dir, mode)
     driver = None
     try:
         try:
@@ -167,10 +168,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--timeout", type=float, default=60.0, help="seconds to wait then for rtf >= 0.98"
     )
     args = parser.parse_args(argv)
-    width, _, height = args.window.partition("x")
-    status, slow = shoot(
-        args.output, (int(width), int(height)), args.mode, args.settle, args.timeout
-    )
+    size = re.fullmatch(r"([1-9]\d*)x([1-9]\d*)", args.window)
+    if size is None:
+        parser.error(
+            f"--window must be WIDTHxHEIGHT in pixels, e.g. 1280x800 (got {args.window!r})"
+        )
+    if not (args.settle > 0 and args.timeout > 0):
+        parser.error(f"--settle and --timeout must be > 0 s (got {args.settle}, {args.timeout})")
+    window = (int(size[1]), int(size[2]))
+    status, slow = shoot(args.output, window, args.mode, args.settle, args.timeout)
     print(f"{args.output}:", *status, sep="\n")
     if slow:
         print("the bridge stayed below real speed or the controller was not running (a busy")
