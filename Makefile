@@ -17,8 +17,8 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 PYTEST_WORKERS ?= 2
 DURATION ?= 12
 
-.PHONY: run test lint unit bench bench-smoke experiments soak network venv lock clean hooks \
-	params-docs
+.PHONY: run test lint unit bench bench-smoke experiments soak network screenshot venv lock clean \
+	hooks params-docs
 
 venv: $(STAMP)
 
@@ -75,11 +75,14 @@ bench: $(STAMP)
 bench-smoke: $(STAMP)
 	$(BIN)/python -m bench.run_all --smoke --output $(VENV)/bench-smoke.json
 
+# The run's CSV files in docs/experiments/, then the tables of docs/experiments.md from them.
 experiments: $(STAMP)
 	$(BIN)/jointctl-experiment all --output docs/experiments
+	$(BIN)/python -m jointctl_ros.experiments.doc_tables --results docs/experiments \
+		--docs docs/experiments.md
 
 soak: $(STAMP)
-	$(BIN)/python -m bench.soak --output bench/soak.json
+	$(BIN)/python -m bench.soak --output bench/soak.json --docs docs/performance.md
 
 # Controller and robot on two hosts (network namespaces, root): the table in
 # docs/reliability.md ("Over a network link"), about 1.5 minutes at full speed on a quiet
@@ -88,6 +91,11 @@ RTF ?= 1
 network: $(STAMP)
 	$(BIN)/python -m bench.network --real-time-factor $(RTF) --output bench/network.json \
 		--docs docs/reliability.md
+
+# The README's picture (docs/dashboard.md, "Tests"): the demo in real time and a headless
+# Chromium at the lowest CPU priority; take it on a quiet machine.
+screenshot: $(STAMP)
+	$(BIN)/python -m bench.screenshot --output docs/dashboard.png
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from bench import report
+from jointctl_ros import doc_blocks
 from jointctl_ros.paths import SOURCE_ROOT as REPO
 from jointctl_ros.ros.processes import ros_env
 
@@ -18,7 +19,8 @@ def test_smoke_run_measures_every_section(ros_domain: int, tmp_path: Path) -> No
     reports); the smoke run must finish, measure every section and produce sane numbers.
     """
     out, docs = tmp_path / "smoke.json", tmp_path / "performance.md"
-    docs.write_text(f"stale\n{report.NOTES_MARKER}\nhand-written: kept\n")
+    begin, end = doc_blocks.markers(report.BLOCK)
+    docs.write_text(f"# head: kept\n{begin}\nstale\n{end}\nhand-written: kept\n")
     proc = subprocess.run(
         [
             sys.executable,
@@ -62,5 +64,5 @@ def test_smoke_run_measures_every_section(ros_domain: int, tmp_path: Path) -> No
     assert r["pairs"]["1"]["per_pair_median"] > 0
     assert r["targets"] and all(isinstance(t["met"], bool) for t in r["targets"])
     text = docs.read_text()
-    assert "## 2. Node latency" in text and "hand-written: kept" in text
-    assert "stale" not in text.split(report.NOTES_MARKER)[0]
+    assert "## 2. Node latency" in doc_blocks.read(docs, report.BLOCK)
+    assert "# head: kept" in text and "hand-written: kept" in text and "stale" not in text

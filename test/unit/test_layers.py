@@ -127,6 +127,7 @@ def test_importing_the_core_loads_no_ros_and_no_pybullet() -> None:
 LAYERS = {
     "jointctl_ros/__init__.py": 0,
     "jointctl_ros/paths.py": 0,
+    "jointctl_ros/doc_blocks.py": 0,
     "jointctl_ros/core": 0,
     "jointctl_ros/analysis": 1,
     "jointctl_ros/ros": 1,
