@@ -391,7 +391,9 @@ class JointStateDecoder:
             offset += _pad(offset, 4)
             count_at.append(offset)
             effort = _U32.unpack_from(raw, offset)[0]
-            if effort and effort > (len(raw) - offset - 4) // 8:
+            # The efforts start 8-aligned after their count, as the checked path reads them.
+            effort_at = offset + 4 + _pad(offset + 4, 8)
+            if effort and effort > (len(raw) - effort_at) // 8:
                 return None
         except (struct.error, ValueError):
             return None

@@ -357,3 +357,19 @@ def test_decoder_fast_path_equals_the_checked_path(data: st.DataObject) -> None:
         assert outcomes[0] == outcomes[1]
         if not isinstance(outcomes[0], str):
             assert outcomes[0][0] == [p[order.index(j)] for j in JOINTS]
+
+
+def test_a_message_cut_inside_its_efforts_is_refused_by_both_paths() -> None:
+    """The efforts start 8-aligned after their count: a message cut inside them is refused
+    the same way whether the decoder has a cached layout or not."""
+    full = codec.encode_joint_state(1, 0, JOINTS, [0.0] * 3, [0.0] * 3, [1.0] * 3, "")
+    for cut in range(1, 25):
+        raw = full[: len(full) - cut]
+        warm = codec.JointStateDecoder(JOINTS)
+        warm.decode(full)
+        outcomes = []
+        for decoder in (warm, codec.JointStateDecoder(JOINTS)):
+            with pytest.raises(StateError) as caught:
+                decoder.decode(raw)
+            outcomes.append(str(caught.value))
+        assert outcomes[0] == outcomes[1], cut
