@@ -34,6 +34,7 @@ class PDFeedforward(ControlLaw):
     feedforward; on an exact model B ë + D ė + K e = 0."""
 
     name: ClassVar[str] = NAME
+    order: ClassVar[int] = 40
     label: ClassVar[str] = "PD + feedforward"
     color: ClassVar[str] = "#9467bd"
     parameters: ClassVar[Mapping[str, tuple[float, str]]] = {
@@ -192,3 +193,44 @@ def test_the_law_cost_benchmark_times_it_without_a_seed_form(fourth: type[Contro
 def test_the_command_lines_offer_it(fourth: type[ControlLaw]) -> None:
     assert bringup.parse_args(["--law", NAME]).law == NAME
     assert cli.parser().parse_args(["tracking", "--law", NAME]).law == [NAME]
+
+
+LAW_MODULE = """
+from typing import ClassVar
+
+from jointctl_ros.core.laws.impedance import Impedance
+
+
+class Stiff(Impedance):
+    name: ClassVar[str] = "stiff_impedance"
+    order: ClassVar[int] = 15
+    label: ClassVar[str] = "stiff impedance"
+    color: ClassVar[str] = "#8c564b"
+"""
+
+
+def test_a_law_is_one_new_module_of_the_package(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The shipped package's modules plus one file in a second folder of the same package
+    # path: discover() finds its law, placed by its order, with no other file changed.
+    from jointctl_ros.core import laws
+
+    extra = tmp_path / "more_laws"
+    extra.mkdir()
+    (extra / "stiff.py").write_text(LAW_MODULE)
+    monkeypatch.setattr(laws, "__path__", [*laws.__path__, str(extra)])
+    found = laws.discover(laws.__name__, laws.__path__)
+    assert list(found) == ["pd_gravity", "stiff_impedance", "inverse_dynamics", "impedance"]
+    assert found["stiff_impedance"].preset(np.eye(7), 10.0, 1.0)["stiffness"] == 100.0
+    # A second module using a shipped law's name is refused, naming both modules.
+    (extra / "clash.py").write_text(LAW_MODULE.replace("stiff_impedance", "impedance"))
+    with pytest.raises(
+        TypeError, match=r"law name 'impedance' is used by .*clash and .*laws.impedance"
+    ):
+        laws.discover(laws.__name__, laws.__path__)
+    # One that declares too little is refused by name.
+    (extra / "clash.py").unlink()
+    (extra / "unordered.py").write_text(LAW_MODULE.replace("= 15", '= "first"  # type: ignore'))
+    with pytest.raises(TypeError, match=r"Stiff\.order = 'first': must be an integer"):
+        laws.discover(laws.__name__, laws.__path__)

@@ -1,10 +1,13 @@
-"""Control-law registry. A new law is one module plus one line in ``LAWS``."""
+"""Control-law registry: ``LAWS`` holds the law of every module of this package, so a new
+law is one new module."""
 
 from __future__ import annotations
 
+import importlib
 import inspect
+import pkgutil
 import re
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
 
@@ -15,11 +18,32 @@ from jointctl_ros.core.laws.inverse_dynamics import InverseDynamics
 from jointctl_ros.core.laws.pd_gravity import PDGravity
 from jointctl_ros.core.model import RobotModel
 
-LAWS: dict[str, type[ControlLaw]] = {
-    PDGravity.name: PDGravity,
-    InverseDynamics.name: InverseDynamics,
-    Impedance.name: Impedance,
-}
+
+def discover(
+    package: str = __name__, path: Iterable[str] = __path__
+) -> dict[str, type[ControlLaw]]:
+    """The laws defined in the modules of ``package`` (one or more ControlLaw subclasses
+    each), keyed by name, in their ``order``; TypeError naming a law that declares too
+    little or a name used twice."""
+    found: dict[str, type[ControlLaw]] = {}
+    for info in sorted(pkgutil.iter_modules(path), key=lambda m: m.name):
+        module = importlib.import_module(f"{package}.{info.name}")
+        for cls in vars(module).values():
+            if not (
+                isinstance(cls, type)
+                and issubclass(cls, ControlLaw)
+                and cls.__module__ == module.__name__
+                and not inspect.isabstract(cls)
+            ):
+                continue
+            check_law_class(cls)
+            if cls.name in found:
+                raise TypeError(
+                    f"law name {cls.name!r} is used by {found[cls.name].__module__} and "
+                    f"{module.__name__}"
+                )
+            found[cls.name] = cls
+    return dict(sorted(found.items(), key=lambda item: (item[1].order, item[0])))
 
 
 #: what a law's ``name`` may be: it is a ROS parameter value and the prefix of its gains
@@ -42,6 +66,9 @@ def check_law_class(cls: type) -> None:
         value = getattr(cls, attribute, None)
         if not isinstance(value, str) or not value:
             raise TypeError(f"{where}.{attribute} = {value!r}: must be a non-empty text")
+    order = getattr(cls, "order", None)
+    if not isinstance(order, int) or isinstance(order, bool):
+        raise TypeError(f"{where}.order = {order!r}: must be an integer (its place in LAWS)")
     color = getattr(cls, "color", None)
     if not isinstance(color, str) or not _COLOR.fullmatch(color):
         raise TypeError(f"{where}.color = {color!r}: must look like #rrggbb")
@@ -64,20 +91,13 @@ def check_law_class(cls: type) -> None:
             raise TypeError(f"{where}.{attribute} = {gain!r}: must name one of its parameters")
 
 
-def _check_registry() -> None:
-    for key, cls in LAWS.items():
-        check_law_class(cls)
-        if cls.name != key:
-            raise TypeError(f"LAWS[{key!r}] is {cls.__name__}, whose name is {cls.name!r}")
-
-
-_check_registry()
+LAWS: dict[str, type[ControlLaw]] = discover()
 
 
 @contextmanager
 def registered(*classes: type[ControlLaw]) -> Iterator[None]:
     """``LAWS`` with ``classes`` added for the ``with`` block, in this process only (a
-    test's throwaway law); a shipped law is a line in ``LAWS`` instead."""
+    test's throwaway law); a shipped law is a module of this package instead."""
     for cls in classes:
         check_law_class(cls)
         if cls.name in LAWS:

@@ -26,6 +26,8 @@ class ControlLaw(ABC):
     """
 
     name: ClassVar[str]
+    #: the law's place in ``LAWS`` (menus, tables, the experiments' order), lowest first
+    order: ClassVar[int]
     #: how plots, tables' notes and the dashboard name the law, e.g. "PD + gravity"
     label: ClassVar[str]
     #: the law's colour in plots and on the dashboard, "#rrggbb"

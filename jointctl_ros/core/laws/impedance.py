@@ -15,6 +15,7 @@ from jointctl_ros.core.model import RobotModel
 
 class Impedance(AccelerationLaw):
     name: ClassVar[str] = "impedance"
+    order: ClassVar[int] = 30
     label: ClassVar[str] = "impedance"
     color: ClassVar[str] = "#2ca02c"
     parameters: ClassVar[Mapping[str, tuple[float, str]]] = {

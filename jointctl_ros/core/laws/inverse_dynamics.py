@@ -13,6 +13,7 @@ from jointctl_ros.core.laws.base import AccelerationLaw
 
 class InverseDynamics(AccelerationLaw):
     name: ClassVar[str] = "inverse_dynamics"
+    order: ClassVar[int] = 20
     label: ClassVar[str] = "inverse dynamics"
     color: ClassVar[str] = "#1f77b4"
     parameters: ClassVar[Mapping[str, tuple[float, str]]] = {

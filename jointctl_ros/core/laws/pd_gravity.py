@@ -16,6 +16,7 @@ from jointctl_ros.core.reference import Reference
 
 class PDGravity(ControlLaw):
     name: ClassVar[str] = "pd_gravity"
+    order: ClassVar[int] = 10
     label: ClassVar[str] = "PD + gravity"
     color: ClassVar[str] = "#d62728"
     parameters: ClassVar[Mapping[str, tuple[float, str]]] = {
