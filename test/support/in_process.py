@@ -1,12 +1,16 @@
-"""The controller node built in the test's own process, for the in-process node tests."""
+"""The controller and bridge nodes built in the test's own process, for the in-process
+node tests."""
 
 from __future__ import annotations
+
+from typing import Any
 
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 
 from jointctl_ros.controller_node import JointSpaceController
-from test.support.names import JOINTS, URDF
+from sim_bridge.node import SimBridge
+from test.support.names import HOME, JOINTS, URDF
 
 
 def controller_node(context: Context) -> JointSpaceController:
@@ -18,4 +22,14 @@ def controller_node(context: Context) -> JointSpaceController:
             Parameter("joints", value=list(JOINTS)),
             Parameter("state_timeout", value=3600.0),
         ],
+    )
+
+
+def bridge_node(context: Context, **overrides: Any) -> SimBridge:
+    """The bridge on the iiwa at its home pose in this process, with ``overrides``."""
+    values = {"urdf_path": URDF, "joints": list(JOINTS), "initial_positions": list(HOME)}
+    values.update(overrides)
+    return SimBridge(
+        context=context,
+        parameter_overrides=[Parameter(name, value=value) for name, value in values.items()],
     )

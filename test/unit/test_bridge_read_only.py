@@ -7,8 +7,7 @@ from rclpy.context import Context
 from rclpy.parameter import Parameter
 
 from sim_bridge.config import PARAMETERS, READ_ONLY
-from sim_bridge.node import SimBridge
-from test.support.names import HOME, JOINTS, URDF
+from test.support.in_process import bridge_node
 
 
 def test_every_bridge_parameter_is_read_only_while_running(ros_domain: int) -> None:
@@ -16,14 +15,7 @@ def test_every_bridge_parameter_is_read_only_while_running(ros_domain: int) -> N
     context = Context()
     rclpy.init(context=context, domain_id=ros_domain)
     try:
-        node = SimBridge(
-            context=context,
-            parameter_overrides=[
-                Parameter("urdf_path", value=URDF),
-                Parameter("joints", value=list(JOINTS)),
-                Parameter("initial_positions", value=list(HOME)),
-            ],
-        )
+        node = bridge_node(context)
         try:
             [result] = node.set_parameters([Parameter("time_step", value=0.002)])
             assert not result.successful and "read-only" in result.reason, result

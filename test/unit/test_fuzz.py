@@ -24,9 +24,9 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from jointctl_ros.controller_node import JointSpaceController
 from jointctl_ros.ros.stamps import to_time
 from sim_bridge.node import SimBridge
-from test.support.in_process import controller_node
+from test.support.in_process import bridge_node, controller_node
 from test.support.models import iiwa
-from test.support.names import HOME, JOINTS, URDF, N
+from test.support.names import HOME, JOINTS, N
 
 # The node objects are built in this process, in a private context and domain, and the
 # messages go straight into their callbacks, thousands of them per test.
@@ -293,15 +293,7 @@ def test_controller_memory_is_bounded(context: Context) -> None:
 
 # ---------------------------------------------------------------------- bridge
 def test_bridge_survives_random_commands(context: Context) -> None:
-    node = SimBridge(
-        context=context,
-        parameter_overrides=[
-            Parameter("urdf_path", value=URDF),
-            Parameter("joints", value=list(JOINTS)),
-            Parameter("initial_positions", value=list(HOME)),
-            Parameter("lockstep_timeout", value=60.0),
-        ],
-    )
+    node = bridge_node(context, lockstep_timeout=60.0)
     try:
         states = capture(node, "/joint_states")
         on_command = callback(node, "/effort_controller/commands")
