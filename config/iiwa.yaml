@@ -33,7 +33,7 @@ joint_space_controller:
     urdf_path: iiwa              # must describe the same robot as the bridge's
     joints: [lbr_iiwa_joint_1, lbr_iiwa_joint_2, lbr_iiwa_joint_3, lbr_iiwa_joint_4,
              lbr_iiwa_joint_5, lbr_iiwa_joint_6, lbr_iiwa_joint_7]
-    law: inverse_dynamics        # pd_gravity | inverse_dynamics | impedance (changeable at runtime)
+    law: inverse_dynamics        # pd_gravity | inverse_dynamics | impedance | hand_guiding (runtime)
     # PD + gravity: inertia-scaled, kp_i = B_ii(q0) ω², kd_i = 2ζω B_ii(q0) from
     # gains.inertia_scaled_pd_gains(model.B(q0), ω=20 rad/s, ζ=1) at the bridge's
     # initial_positions q0 = [0, 0.5, 0, -1.2, 0, 0.8, 0]. Uniform gains are unstable at
@@ -51,6 +51,9 @@ joint_space_controller:
     # torque_limits not set: the URDF effort limits (300 Nm each) apply.
     max_torque_rate: 1000.0        # [Nm/s] = 1 Nm per 1 ms step; ~20x the rates seen tracking
     max_tracking_error: 0.3        # [rad] beyond it: fault, hold with damping
+    # Hand guiding: τ = g(q) − D·q̇, D_i = 5 s⁻¹ · B_ii(q0): a joint let go slows with a
+    # 0.2 s time constant, a push of τ turns it at τ / D_i.
+    hand_guiding.damping: [7.75, 12.9, 2.47, 2.68, 0.0632, 0.0438, 0.005]   # [Nm s/rad]
     # Fault damping d_i = 20 s⁻¹ · B_ii(q0): a 50 ms velocity decay on every joint, and
     # d·Δt/B_ii = 0.02 ≪ 1, stable at 1 kHz even on the light wrist.
     fault_damping: [31.0, 51.7, 9.88, 10.7, 0.253, 0.175, 0.02]   # [Nm s/rad]

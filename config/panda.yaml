@@ -37,7 +37,7 @@ joint_space_controller:
     joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4,
              panda_joint5, panda_joint6, panda_joint7]
     # The fingers: locked where the record locks them for the bridge too, so both models agree.
-    law: inverse_dynamics        # pd_gravity | inverse_dynamics | impedance (changeable at runtime)
+    law: inverse_dynamics        # pd_gravity | inverse_dynamics | impedance | hand_guiding (runtime)
     # PD + gravity: inertia-scaled, kp_i = B_ii(q0) ω², kd_i = 2ζω B_ii(q0) from
     # gains.inertia_scaled_pd_gains(model.B(q0), ω=20 rad/s, ζ=1) at the bridge's
     # initial_positions q0 = [0, -0.4, 0, -2.2, 0, 1.9, 0.8].
@@ -53,6 +53,9 @@ joint_space_controller:
     # torque_limits not set: the URDF effort limits (87 Nm joints 1-4, 12 Nm joints 5-7).
     max_torque_rate: 1000.0        # [Nm/s] = 1 Nm per 1 ms step
     max_tracking_error: 0.3        # [rad] beyond it: fault, hold with damping
+    # Hand guiding: τ = g(q) − D·q̇, D_i = 5 s⁻¹ · B_ii(q0): a joint let go slows with a
+    # 0.2 s time constant, a push of τ turns it at τ / D_i.
+    hand_guiding.damping: [9.16, 13.1, 9.88, 8.49, 4.10, 3.69, 3.00]   # [Nm s/rad]
     # Fault damping d_i = 20 s⁻¹ · B_ii(q0): a 50 ms velocity decay, d·Δt/B_ii = 0.02.
     fault_damping: [36.6, 52.4, 39.5, 33.9, 16.4, 14.7, 12.0]   # [Nm s/rad]
     state_timeout: 0.5             # [s wall]

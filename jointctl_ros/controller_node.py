@@ -147,14 +147,17 @@ class JointSpaceController(Node):
             return SetParametersResult(successful=True)
         try:
             config = self.config.with_changes(changes, self.model)
+            # A new payload's model is built here, in the executor's thread: the loop
+            # only waits for the swap.
+            model = self.controller.model_for(config)
             with self._lock:
-                self.controller.apply_config(config)
+                self.controller.apply_config(config, model)
         except JointCtlError as exc:
             reason = bounded(str(exc))
             self.get_logger().warning(f"parameter change refused: {reason}")
             return SetParametersResult(successful=False, reason=reason)
         previous_law = self.config.law
-        self.config = config
+        self.config, self.model = config, model
         if config.law != previous_law:
             self.get_logger().info(f"law switched from {previous_law} to {config.law}")
         self.get_logger().info(
@@ -339,6 +342,7 @@ class JointSpaceController(Node):
             status["rejected_trajectories"],
             status["accepted_trajectories"],  # a client learns when its goal started
             _kind(status["last_rejection"]),
+            str(status["payload"]),
             str(status["goal"]),  # a topic goal's outcome, for clients without the action
         )
         if not force and key == self._last_status:

@@ -1,4 +1,4 @@
-"""ROS-free demo of the core: the three laws on the iiwa, closed loop on the rigid-body model."""
+"""ROS-free demo of the core: the tracking laws on the iiwa, closed loop on the rigid-body model."""
 
 # ``jointctl-core-demo`` integrates each law with
 # :func:`jointctl_ros.analysis.numeric_sim.simulate` (RK4, no physics engine, exact model)
@@ -24,7 +24,7 @@ import numpy as np
 from jointctl_ros import version_text
 from jointctl_ros.analysis.numeric_sim import simulate
 from jointctl_ros.core import robots
-from jointctl_ros.core.laws import LAWS, law_class, make_law
+from jointctl_ros.core.laws import law_class, make_law, tracking_laws
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.reference import Reference
 
@@ -105,14 +105,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(header)
     print("-" * len(header))
     start = time.perf_counter()
+    laws = tracking_laws()  # a law without stiffness has no error to regulate
     for scenario in ("regulation", "tracking"):
-        for law in LAWS:
+        for law in laws:
             r = run_case(model, law, scenario, args.duration, args.dt)
             print(
                 f"{scenario:<11} {law:<17} {r['rms']:>12.2e} {r['max']:>14.2e} "
                 f"{r['final']:>16.2e} {r['tau']:>13.1f}"
             )
-    print(f"\n{2 * len(LAWS)} cases in {time.perf_counter() - start:.1f} s")
+    print(f"\n{2 * len(laws)} cases in {time.perf_counter() - start:.1f} s")
     return 0
 
 

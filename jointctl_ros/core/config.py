@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from jointctl_ros.core import robots
+from jointctl_ros.core import payload, robots
 from jointctl_ros.core.exceptions import ConfigError, ModelError
 from jointctl_ros.core.gains import (
     STABILITY_LIMIT,
@@ -29,6 +29,7 @@ from jointctl_ros.core.param_types import (
     require_unique_joints,
     typed,
 )
+from jointctl_ros.core.payload import Payload
 from jointctl_ros.core.trajectory.sampler import TrajectoryLimits
 from jointctl_ros.core.trajectory.tolerances import Tolerances
 
@@ -193,6 +194,7 @@ PARAMETERS: dict[str, ParamSpec] = {
         "serves joint_states (needs CAP_SYS_NICE or an rtprio limit; where refused: a "
         "warning and normal scheduling).",
     ),
+    **payload.PARAMETERS,
 }
 
 #: per-joint parameters constraints.<joint>.trajectory / .goal (declared once the joints
@@ -256,6 +258,8 @@ class ControllerConfig:
     #: caps on a trajectory's points, joint names and start (the trajectory.* parameters)
     trajectory_limits: TrajectoryLimits
     acceleration_limits: np.ndarray  # [rad/s²], +inf = not checked
+    #: the load the model carries (the payload.* parameters), None without one
+    payload: Payload | None
     #: the typed parameter values this config was built from (for runtime updates)
     values: Mapping[str, Any]
 
@@ -343,7 +347,9 @@ def load(params: Mapping[str, Any] | None = None) -> tuple[ControllerConfig, Rob
     for name, spec in joint_constraint_parameters(model.joint_names).items():
         values[name] = typed(name, per_joint.get(name, spec.default), spec.kind)
     floor = inertia_floor(model.B, model.position_lower, model.position_upper)
-    return _build(values, model, floor, locked), model
+    # A load only adds to B(q): the floor of the unloaded arm bounds every loaded one.
+    config = _build(values, model, floor, locked)
+    return config, model if config.payload is None else model.with_payload(config.payload)
 
 
 def _check_joint_constraint(name: str, value: Any, joints: Sequence[str]) -> None:
@@ -372,7 +378,9 @@ def _model(values: Mapping[str, Any]) -> tuple[RobotModel, dict[str, float]]:
     joints = values["joints"] or urdf_src.default_joints()
     try:
         locked = _locked(values, urdf_src, joints)
-        return RobotModel.from_urdf(urdf, joints, locked), locked
+        record = urdf_src.record
+        tip = record.end_effector if record is not None else None
+        return RobotModel.from_urdf(urdf, joints, locked, tip=tip), locked
     except ModelError as exc:
         text = str(exc)
         if "locked" in text:
@@ -490,6 +498,7 @@ def _build(
         action_monitor_rate=float(monitor_rate),
         trajectory_limits=trajectory_limits,
         acceleration_limits=acceleration_limits,
+        payload=payload.from_values(values, model.has_frame, model.tip),
         values=MappingProxyType(dict(values)),
     )
 

@@ -16,6 +16,7 @@ from jointctl_ros.core.exceptions import StateError, TrajectoryError, bounded
 from jointctl_ros.core.laws import ControlLaw, law_class, make_law
 from jointctl_ros.core.laws.pd_gravity import PDGravity, lyapunov
 from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.payload import payload_status
 from jointctl_ros.core.reference import Reference
 from jointctl_ros.core.safety import TorqueFilter, TrackingMonitor, all_finite, check_finite
 from jointctl_ros.core.trajectory import (
@@ -56,6 +57,8 @@ class Controller:
     def __init__(self, config: ControllerConfig, model: RobotModel) -> None:
         if tuple(config.joints) != tuple(model.joint_names):
             raise ValueError("config and model disagree on the joints")
+        if model.payload != config.payload:
+            model = model.with_payload(config.payload)
         self.model = model
         self.n = n = model.n
         self.joint_names = model.joint_names
@@ -139,6 +142,7 @@ class Controller:
             "goal_start": self.goal_start,
             "last_rejection": bounded(self.last_rejection),
             "goal": self._goal_status(),
+            "payload": payload_status(self.model.payload),
         }
 
     def _goal_status(self) -> dict[str, Any] | None:
@@ -231,7 +235,8 @@ class Controller:
         ref = self.sampler.sample(stamp, self.ref)
         np.subtract(self._ref_state, self._state, out=self._errors)
         tau = self._tau
-        if self.monitor.fault or self.monitor.check(self.e):
+        # A law without stiffness (hand guiding) leaves the reference behind on purpose.
+        if self.monitor.fault or (self.law.tracks_reference and self.monitor.check(self.e)):
             if self.goal_monitor.active:
                 reason = f"tracking fault: {self.monitor.reason}"
                 self._end_goal(Outcome(PATH_TOLERANCE_VIOLATED, reason, "aborted"))
@@ -354,6 +359,10 @@ class Controller:
         try:
             if self.last_stamp is None:
                 raise TrajectoryError("no joint state received yet")
+            if not self.law.tracks_reference:
+                raise TrajectoryError(
+                    f"law {self.law.name} follows no trajectory; switch to another law first"
+                )
             return self.sampler.prepare(traj, self.last_stamp if now is None else now)
         except TrajectoryError as exc:
             self.refuse_trajectory(exc)
@@ -477,22 +486,47 @@ class Controller:
         merged.update(gains)
         return self.switch_law(self.law.name, merged)
 
-    def apply_config(self, config: ControllerConfig) -> None:
-        """Adopt a validated runtime config: law, gains, limits, monitor, damping, timeout.
+    def model_for(self, config: ControllerConfig) -> RobotModel:
+        """The model ``config`` needs: the current one, or a new one with its payload.
 
-        Everything is built before anything changes; the torque filter continues from the
-        last command so the rate limit still holds across the change.
+        A rebuild takes about a millisecond: a node calls this outside its loop's lock
+        and hands the result to :meth:`apply_config`.
         """
-        law = self._make_law(config, config.law)
+        if config.payload == self.model.payload:
+            return self.model
+        return self.model.with_payload(config.payload)
+
+    def apply_config(self, config: ControllerConfig, model: RobotModel | None = None) -> None:
+        """Adopt a validated runtime config: law, gains, limits, monitor, damping, timeout,
+        payload (``model``: from :meth:`model_for`, else built here).
+
+        Everything is built before anything changes, from the new model; the torque filter
+        continues from the last command so the rate limit still holds across the change.
+        """
+        model = self.model_for(config) if model is None else model
+        law = make_law(
+            config.law, model, config.gains[config.law], config.gravity_compensated_by_driver
+        )
         filt = TorqueFilter(config.torque_limits, config.max_torque_rate)
         if self.commands:
             filt.reset(self.filter.last)
         monitor = TrackingMonitor(config.max_tracking_error, self.joint_names)
         monitor.fault, monitor.reason = self.monitor.fault, self.monitor.reason
-        self.law, self.filter, self.monitor = law, filt, monitor
+        self._reference_for(law)
+        self.model, self.law, self.filter, self.monitor = model, law, filt, monitor
         self._fault_damping = np.array(config.fault_damping)
         self._max_future = config.max_state_future
         self.config = config
+
+    def _reference_for(self, law: ControlLaw) -> None:
+        """Before ``law`` replaces the active law: a law without stiffness ends the goal;
+        a law with stiffness after one holds where the arm is, not where it was left."""
+        if law.tracks_reference == self.law.tracks_reference:
+            return
+        if not law.tracks_reference and self.goal_monitor.active:
+            self._end_goal(Outcome(SUCCESSFUL, f"canceled: law {law.name}", "canceled"))
+        if law.tracks_reference and self.last_stamp is not None and not self._restart:
+            self.sampler.hold(self.q)
 
     def _make_law(self, config: ControllerConfig, name: str) -> ControlLaw:
         return make_law(name, self.model, config.gains[name], config.gravity_compensated_by_driver)

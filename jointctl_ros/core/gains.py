@@ -189,7 +189,8 @@ def discrete_stability_problem(
     does) has the characteristic polynomial z² − (2 − a − b) z + (1 − b), stable exactly
     when 0 < b and a + 2b < 4; a real arm under a zero-order-hold torque has
     z² − (2 − a/2 − b) z + (1 − b + a/2), stable exactly when a/2 < b < 2. Both hold when
-    a/2 < b < 2 − a/2.
+    a/2 < b < 2 − a/2. Without stiffness (a = 0) b = 0 passes too: the free joint, whose
+    double root z = 1 keeps the velocity it has.
     """
     a = stiffness_rate * dt * dt
     b = damping_rate * dt
@@ -198,7 +199,9 @@ def discrete_stability_problem(
         if not b[i] < upper:
             text = f"d·Δt + k·Δt²/2 = {b[i] + 0.5 * a[i]:.4g} must be < {STABILITY_LIMIT:g}"
             return StabilityProblem(i, text, float(upper / b[i]), True)
-        if not b[i] > 0.5 * a[i]:
+        # Without stiffness (a = 0) nothing restores the error, and b = 0 is the free
+        # joint: it keeps its velocity, which is what a law with no stiffness asks for.
+        if a[i] > 0.0 and not b[i] > 0.5 * a[i]:
             text = f"d·Δt = {b[i]:.4g} must be > k·Δt²/2 = {0.5 * a[i]:.4g} (too little damping)"
             return StabilityProblem(i, text, float(0.5 * a[i] / b[i]), False)
     return None

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -11,26 +10,12 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from jointctl_ros.core.exceptions import ModelError
+from jointctl_ros.core.payload import Payload
 
 #: f(q, q̇, y, out) -> out: B(q) y + C(q, q̇) q̇ [+ g(q)] written into out [Nm]
 RneaInto = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 #: f(q, out) -> out: g(q) written into out [Nm]
 GravityInto = Callable[[np.ndarray, np.ndarray], np.ndarray]
-
-
-@dataclass(frozen=True)
-class Payload:
-    """A point mass rigidly attached to a frame (a tool, a grasped object).
-
-    Attributes:
-        mass: [kg], > 0.
-        frame: name of a frame (link) of the URDF.
-        offset: position of the mass in that frame [m], shape (3,).
-    """
-
-    mass: float
-    frame: str
-    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 def _read_only(a: npt.ArrayLike) -> np.ndarray:
@@ -67,8 +52,19 @@ class RobotModel:
     path.
     """
 
-    def __init__(self, model: pin.Model, joint_names: Sequence[str]) -> None:
+    def __init__(
+        self,
+        model: pin.Model,
+        joint_names: Sequence[str],
+        tip: str | None = None,
+        unloaded: pin.Model | None = None,
+        payload: Payload | None = None,
+    ) -> None:
         self._model = model
+        #: the model without :attr:`payload`, which :meth:`with_payload` starts from
+        self._unloaded = model if unloaded is None else unloaded
+        #: the load included in the dynamics, None without one
+        self.payload = payload
         self._data = model.createData()
         # A zero-gravity twin gives B y + C q̇ in one RNEA call when a driver adds g(q).
         self._model_ng = pin.Model(model)
@@ -92,6 +88,20 @@ class RobotModel:
         self._rnea_g = self.rnea_function(gravity=True)
         self._rnea_ng = self.rnea_function(gravity=False)
         self._gravity = self.gravity_function()
+        #: where a tool sits by default: the robot record's end effector, or the child
+        #: link of the last controlled joint
+        self.tip: str = self._chain_tip() if tip is None else tip
+        if not model.existFrame(self.tip):
+            raise ModelError(f"end effector {self.tip!r} is not a frame of the model")
+
+    def _chain_tip(self) -> str:
+        """The first link attached to the deepest controlled joint."""
+        model = self._model
+        last = max(model.getJointId(name) for name in self.joint_names)
+        for frame in model.frames:
+            if frame.type == pin.FrameType.BODY and frame.parentJoint == last:
+                return str(frame.name)
+        return str(model.names[last])  # a joint with no link after it: its joint frame
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -101,6 +111,7 @@ class RobotModel:
         joints: Sequence[str] | None = None,
         locked_positions: Mapping[str, float] | None = None,
         payload: Payload | None = None,
+        tip: str | None = None,
     ) -> RobotModel:
         """Build the model from a URDF file path or a URDF XML string.
 
@@ -110,7 +121,9 @@ class RobotModel:
                 every movable joint in URDF order.
             locked_positions: position of each locked joint [rad]/[m]; a locked joint not
                 named here is locked at 0 clipped into its limits.
-            payload: optional point mass added to a frame.
+            payload: optional load fixed to a frame.
+            tip: the end effector (:attr:`tip`); default: the child link of the last
+                controlled joint.
         """
         full = _load_full_model(urdf)
         movable = [full.names[i] for i in range(1, full.njoints)]
@@ -171,23 +184,36 @@ class RobotModel:
             reduced = pin.buildReducedModel(full, [full.getJointId(n) for n in locked], q_ref)
         else:
             reduced = full
+        unloaded = cls(reduced, joints, tip)
+        return unloaded if payload is None else unloaded.with_payload(payload)
+
+    def with_payload(self, payload: Payload | None) -> RobotModel:
+        """A new model of the same robot carrying ``payload`` instead of :attr:`payload`
+        (None: no load). Costs a model copy (≈ 1 ms): build it outside the control loop."""
+        model = pin.Model(self._unloaded)
         if payload is not None:
-            cls._add_payload(reduced, payload)
-        return cls(reduced, joints)
+            self._add_payload(model, payload)
+        return RobotModel(model, self.joint_names, self.tip, self._unloaded, payload)
 
     @staticmethod
     def _add_payload(model: pin.Model, payload: Payload) -> None:
         if not (np.isfinite(payload.mass) and payload.mass > 0):
             raise ModelError(f"payload mass must be finite and > 0 kg, got {payload.mass}")
-        offset = np.asarray(payload.offset, dtype=float)
-        if offset.shape != (3,) or not np.all(np.isfinite(offset)):
-            raise ModelError(f"payload offset must be 3 finite numbers, got {payload.offset}")
+        com = np.asarray(payload.com, dtype=float)
+        if com.shape != (3,) or not np.all(np.isfinite(com)):
+            raise ModelError(f"payload com must be 3 finite numbers, got {payload.com}")
+        inertia = payload.inertia_matrix()
+        if not np.all(np.isfinite(inertia)):
+            raise ModelError(f"payload inertia must be 6 finite numbers, got {payload.inertia}")
         if not model.existFrame(payload.frame):
             raise ModelError(f"payload frame {payload.frame!r} is not a frame of the model")
         frame = model.frames[model.getFrameId(payload.frame)]
-        # The point mass is expressed in its parent joint's frame.
-        com = frame.placement.act(offset)
-        model.inertias[frame.parentJoint] += pin.Inertia(payload.mass, com, np.zeros((3, 3)))
+        # Expressed in the parent joint's frame: the CoM moved, the inertia's axes rotated.
+        placement = frame.placement
+        R = placement.rotation
+        model.inertias[frame.parentJoint] += pin.Inertia(
+            payload.mass, placement.act(com), R @ inertia @ R.T
+        )
 
     # ------------------------------------------------------------------ ordering
     def _to_pin(self, x: npt.ArrayLike, buf: np.ndarray | None = None) -> np.ndarray:

@@ -18,6 +18,9 @@ ZETA = 1.0
 #: fault damping d_i = FAULT_DECAY · B_ii(home) [1/s]: a 50 ms velocity decay on every
 #: joint, far inside the discrete stability bound at 1 kHz
 FAULT_DECAY = 20.0
+#: hand-guiding damping D_i = GUIDING_DECAY · B_ii(home) [1/s]: a joint let go slows with a
+#: 0.2 s time constant whatever its inertia, and a push of τ turns it at τ / D_i
+GUIDING_DECAY = 5.0
 
 
 def record_model(record: RobotRecord) -> RobotModel:
@@ -87,5 +90,6 @@ def node_params(record: RobotRecord) -> tuple[dict[str, Any], dict[str, Any]]:
         "pd_gravity.kp": kp.tolist(),
         "pd_gravity.kd": kd.tolist(),
         "fault_damping": (FAULT_DECAY * np.diag(B)).tolist(),
+        "hand_guiding.damping": (GUIDING_DECAY * np.diag(B)).tolist(),
     }
     return bridge, controller

@@ -50,6 +50,10 @@ class Status:
     accepted_trajectories: int = 0
     rejected_trajectories: int = 0
     rejected_states: int = 0
+    #: the controller's load: mass [kg] (0: none), centre of mass [m], frame (clipped)
+    payload_mass: float = 0.0
+    payload_com: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    payload_frame: str = ""
 
 
 _STATUS_TEXTS = ("state", "law", "fault_reason", "last_rejection")
@@ -79,7 +83,35 @@ def parse_status(data: str) -> Status:
                 f"~/status field {name!r} must be an integer >= 0 (got {_kind(value)})"
             )
         fields[name] = value
+    fields.update(_payload(obj.get("payload")))
     return Status(**fields)
+
+
+def _payload(value: Any) -> dict[str, Any]:
+    """The ``payload`` object of ``~/status`` ({mass, com, frame}; absent: no load) as
+    :class:`Status` fields; InputError naming the field otherwise."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise InputError(f"~/status field 'payload' must be an object (got {_kind(value)})")
+    mass, com, frame = value.get("mass", 0.0), value.get("com", [0.0] * 3), value.get("frame", "")
+    if not _number(mass) or mass < 0:
+        raise InputError(f"~/status field 'payload.mass' must be a number >= 0 (got {_kind(mass)})")
+    if not (isinstance(com, list) and len(com) == 3 and all(_number(x) for x in com)):
+        raise InputError(
+            f"~/status field 'payload.com' must be 3 finite numbers (got {_kind(com)})"
+        )
+    if not isinstance(frame, str):
+        raise InputError(f"~/status field 'payload.frame' must be a string (got {_kind(frame)})")
+    return {
+        "payload_mass": float(mass),
+        "payload_com": tuple(float(x) for x in com),
+        "payload_frame": clip(frame),
+    }
+
+
+def _number(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
 def parse_diagnostics(entries: Iterable[Any], name: str) -> dict[str, str] | None:

@@ -547,6 +547,20 @@ class DashboardPage:
             )
             if status.last_rejection:
                 lines.append(md("last rejection: {}", status.last_rejection))
+            if status.payload_mass > 0:
+                x, y, z = status.payload_com
+                lines.append(
+                    md(
+                        "payload {:.3g} kg on {} at ({:.3g}, {:.3g}, {:.3g}) m",
+                        status.payload_mass,
+                        status.payload_frame,
+                        x,
+                        y,
+                        z,
+                    )
+                )
+            else:
+                lines.append(md("payload: none"))
             text = "  \n".join(lines)
             if text != self.status_md.content:
                 self.status_md.content = text

@@ -15,7 +15,7 @@ from pathlib import Path
 from jointctl_ros import version_text
 from jointctl_ros.core import robots
 from jointctl_ros.core.exceptions import JointCtlError
-from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.laws import tracking_laws
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.params import parse_overrides
 from jointctl_ros.experiments.results import ScenarioResult
@@ -34,8 +34,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--law",
         action="append",
-        choices=list(LAWS),
-        help="restrict to this law (repeatable; default: every law)",
+        choices=list(tracking_laws()),
+        help="restrict to this law (repeatable; default: every law that tracks a reference)",
     )
     p.add_argument("--robot", choices=list(robots.robot_names()), default="iiwa")
     p.add_argument(
@@ -91,7 +91,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             robot=args.robot,
             config=args.config,
             overrides=overrides,
-            laws=tuple(args.law) if args.law else tuple(LAWS),
+            laws=tuple(args.law) if args.law else tracking_laws(),
             fast=args.fast,
             domain_id=process_domain() if args.domain_id is None else args.domain_id,
         )

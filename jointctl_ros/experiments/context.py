@@ -15,7 +15,7 @@ import numpy as np
 
 from jointctl_ros.core import robots
 from jointctl_ros.core.config import load as load_controller_config
-from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.laws import tracking_laws
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.experiments.params import NodeParams, law_gains, load_params
 from jointctl_ros.experiments.session import Session
@@ -34,7 +34,7 @@ class ExperimentContext:
     robot: str = "iiwa"
     config: Path | None = None
     overrides: dict[str, Any] = field(default_factory=dict)
-    laws: tuple[str, ...] = tuple(LAWS)
+    laws: tuple[str, ...] = tracking_laws()  # a law without stiffness has no tracking
     fast: bool = False
     domain_id: int = field(default_factory=process_domain)
     stream: IO[str] | None = field(default_factory=lambda: sys.stdout)

@@ -16,7 +16,7 @@ from jointctl_ros.apps import bringup, core_demo
 from jointctl_ros.core import config
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.gains import joint_vector
-from jointctl_ros.core.laws import LAWS, ControlLaw, make_law, registered
+from jointctl_ros.core.laws import LAWS, ControlLaw, make_law, registered, tracking_laws
 from jointctl_ros.core.reference import Reference
 from jointctl_ros.dashboard.commands import CommandLimits
 from jointctl_ros.dashboard.gain_panel import gain_panel, read_gains
@@ -93,7 +93,8 @@ def test_the_experiments_choose_its_gains_from_its_preset(
 ) -> None:
     model, q0 = iiwa(), core_demo.Q0
     gains = gain_sets.comparable(model, q0)
-    assert list(gains) == list(LAWS)
+    assert list(gains) == list(tracking_laws())  # hand guiding has no (ω, ζ) to match
+    assert NAME in gains
     b = np.diag(model.B(q0))
     np.testing.assert_allclose(gains[NAME]["k"], b * gain_sets.OMEGA**2)
     # The (ω, ζ) its gains give, read back through the law's own error rates.
@@ -111,7 +112,7 @@ def test_the_experiments_choose_its_gains_from_its_preset(
     )
     chosen, omega, zeta = gain_sets.following(ctx, q0)
     assert (omega, zeta) == pytest.approx((15.0, gain_sets.ZETA))
-    for law in LAWS:
+    for law in tracking_laws():
         assert gain_sets.omega_zeta(ctx.model, q0, law, chosen[law]) == pytest.approx((15.0, 1.0))
     # Its own gains overridden: they are kept, and set (ω, ζ) for the others.
     ctx.overrides = parse_overrides([f"{NAME}.d=[{', '.join(str(4 * x) for x in b)}]"])
@@ -138,7 +139,7 @@ def test_the_core_demo_runs_it_on_its_preset(
         ["regulation", NAME],
         ["tracking", NAME],
     ]
-    assert f"{2 * len(LAWS)} cases" in lines[-1]
+    assert f"{2 * len(tracking_laws())} cases" in lines[-1]
 
 
 def test_the_dashboard_builds_its_gain_folder(fourth: type[ControlLaw]) -> None:
@@ -186,7 +187,7 @@ def test_the_controller_declares_and_checks_its_gains(
 def test_the_law_cost_benchmark_times_it_without_a_seed_form(fourth: type[ControlLaw]) -> None:
     result = law_compute.measure_subject("iiwa", rounds=2, laws=tuple(LAWS), repeat=1)
     assert set(result["ratio_vs_rnea"]) == set(LAWS)
-    assert set(result["speedup_vs_seed"]) == set(LAWS) - {NAME}
+    assert set(result["speedup_vs_seed"]) == set(LAWS) - {NAME, "hand_guiding"}
 
 
 def test_the_command_lines_offer_it(fourth: type[ControlLaw]) -> None:

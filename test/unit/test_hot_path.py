@@ -78,9 +78,9 @@ def test_changes_land_between_cycles_whole(context: Context) -> None:
         log.append(("update", (stamp, state[:N].copy(), state[N:].copy(), wall)))
         return update_state(stamp, state, wall)
 
-    def logged_apply(config: Any) -> None:
+    def logged_apply(config: Any, model: Any = None) -> None:
         log.append(("config", config))
-        apply_config(config)
+        apply_config(config, model)
 
     def logged_trajectory(traj: Any, now: float | None = None, tolerances: Any = None) -> int:
         log.append(("goal", (traj, tolerances)))

@@ -17,6 +17,7 @@ from jointctl_ros.core.laws import (
     check_law_class,
     make_law,
     registered,
+    tracking_laws,
 )
 from jointctl_ros.core.laws.impedance import static_deflection
 from jointctl_ros.core.model import RobotModel
@@ -184,7 +185,8 @@ def test_static_deflection_formula() -> None:
         (
             "computed_torque",
             {},
-            "law: must be one of pd_gravity, inverse_dynamics, impedance (got 'computed_torque')",
+            "law: must be one of pd_gravity, inverse_dynamics, impedance, hand_guiding (got "
+            "'computed_torque')",
         ),
     ],
 )
@@ -200,7 +202,7 @@ def test_gains_are_read_only() -> None:
         law.gains()["kp"][0] = 1.0
 
 
-@pytest.mark.parametrize("name", sorted(LAWS))
+@pytest.mark.parametrize("name", sorted(tracking_laws()))
 def test_each_preset_gives_the_error_dynamics_it_promises(model: RobotModel, name: str) -> None:
     """ë + 2ζω ė + ω² e = 0 around q0, read from the law's own error rates."""
     q0 = model.random_configuration(np.random.default_rng(3))
@@ -226,10 +228,15 @@ def test_the_presets_of_the_shipped_laws() -> None:
 @pytest.mark.parametrize("name", sorted(LAWS))
 def test_each_gain_states_the_rule_the_law_enforces(name: str) -> None:
     for gain, (default, doc) in LAWS[name].parameters.items():
-        assert doc.endswith(", > 0"), doc
         make_law(name, ROBOTS["iiwa"](), {gain: default})
-        with pytest.raises(ConfigError, match=re.escape(f"{name}.{gain}: entry 0 must be > 0")):
+        if doc.endswith(", ≥ 0"):
             make_law(name, ROBOTS["iiwa"](), {gain: 0.0})
+            refused, rule = -1.0, "≥ 0"
+        else:
+            assert doc.endswith(", > 0"), doc
+            refused, rule = 0.0, "> 0"
+        with pytest.raises(ConfigError, match=re.escape(f"{name}.{gain}: entry 0 must be {rule}")):
+            make_law(name, ROBOTS["iiwa"](), {gain: refused})
 
 
 def test_labels_and_colours_tell_the_laws_apart() -> None:
@@ -260,7 +267,7 @@ def test_a_law_that_declares_too_little_is_not_registered(
     cls = type("_Incomplete", (_Incomplete,), changes)
     with pytest.raises(TypeError, match=re.escape(message)), registered(cls):
         pass
-    assert set(LAWS) == {"pd_gravity", "inverse_dynamics", "impedance"}
+    assert set(LAWS) == {"pd_gravity", "inverse_dynamics", "impedance", "hand_guiding"}
 
 
 def test_a_law_without_presets_is_not_registered() -> None:

@@ -7,7 +7,8 @@ import pytest
 
 from jointctl_ros.core import robots
 from jointctl_ros.core.exceptions import ModelError
-from jointctl_ros.core.model import Payload, RobotModel
+from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.payload import Payload
 from test.support.models import ROBOTS
 
 SEEDS = range(5)
@@ -189,7 +190,7 @@ def _skew(v: np.ndarray) -> np.ndarray:
         ({"payload": Payload(1.0, "no_such_link")}, "payload frame 'no_such_link' is not a frame"),
         (
             {"payload": Payload(1.0, "lbr_iiwa_link_7", (0, 0, np.nan))},
-            "payload offset must be 3 finite",
+            "payload com must be 3 finite",
         ),
     ],
 )

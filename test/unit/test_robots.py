@@ -14,7 +14,7 @@ from jointctl_ros.core import robot_params, robots
 from jointctl_ros.core.config import load
 from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.exceptions import ConfigError, ModelError
-from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.laws import LAWS, tracking_laws
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.params import load_params
@@ -185,7 +185,7 @@ def test_a_third_robot_is_one_file(xarm6: robots.RobotRecord, tmp_path: Path) ->
     assert model.B(home)[5, 5] < 1e-4  # the light wrist the computed gains must respect
 
 
-@pytest.mark.parametrize("law", list(LAWS))
+@pytest.mark.parametrize("law", tracking_laws())  # hand guiding follows no move
 def test_the_third_robot_tracks_a_move_in_pybullet_with_the_gains_from_its_record(
     xarm6: robots.RobotRecord, law: str
 ) -> None:

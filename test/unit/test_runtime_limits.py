@@ -14,7 +14,7 @@ from jointctl_ros.core.config import TIGHTEN_ONLY, load
 from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.gains import discrete_stability_problem, inertia_floor, search_ranges
-from jointctl_ros.core.laws import make_law
+from jointctl_ros.core.laws import LAWS, make_law
 from jointctl_ros.core.reference import Reference
 from jointctl_ros.paths import SOURCE_ROOT
 from test.support.models import ROBOTS
@@ -235,7 +235,7 @@ def test_an_inactive_laws_gains_are_checked_when_it_becomes_active() -> None:
 def test_the_shipped_configs_pass_the_check_for_every_law(robot: str) -> None:
     text = yaml.safe_load((SOURCE_ROOT / "config" / f"{robot}.yaml").read_text())
     params = text["joint_space_controller"]["ros__parameters"]
-    for law in ("pd_gravity", "inverse_dynamics", "impedance"):
+    for law in LAWS:
         config, _ = load({**params, "law": law})
         assert config.law == law and config.control_period == DT
 

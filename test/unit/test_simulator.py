@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from jointctl_ros.core.exceptions import ConfigError
-from jointctl_ros.core.model import Payload, RobotModel
+from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.payload import Payload
 from jointctl_ros.core.robots import default_joints, urdf_path
 from sim_bridge.config import DEFAULT_EFFORT_LIMIT, BridgeConfig
 from sim_bridge.simulator import Simulator, SimulatorError

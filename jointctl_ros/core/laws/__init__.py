@@ -10,6 +10,7 @@ from typing import Any
 
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.laws.base import ControlLaw
+from jointctl_ros.core.laws.hand_guiding import HandGuiding
 from jointctl_ros.core.laws.impedance import Impedance
 from jointctl_ros.core.laws.inverse_dynamics import InverseDynamics
 from jointctl_ros.core.laws.pd_gravity import PDGravity
@@ -19,6 +20,7 @@ LAWS: dict[str, type[ControlLaw]] = {
     PDGravity.name: PDGravity,
     InverseDynamics.name: InverseDynamics,
     Impedance.name: Impedance,
+    HandGuiding.name: HandGuiding,
 }
 
 
@@ -60,6 +62,8 @@ def check_law_class(cls: type) -> None:
             raise TypeError(f"{where}.parameters[{gain!r}] = {entry!r}: must be (default, text)")
     for attribute in ("stiffness_gain", "damping_gain"):
         gain = getattr(cls, attribute, None)
+        if gain is None and attribute == "stiffness_gain" and not cls.tracks_reference:
+            continue  # no stiffness: nothing for the stability check to name
         if gain not in parameters:
             raise TypeError(f"{where}.{attribute} = {gain!r}: must name one of its parameters")
 
@@ -93,6 +97,12 @@ def registered(*classes: type[ControlLaw]) -> Iterator[None]:
             del LAWS[name]
 
 
+def tracking_laws() -> tuple[str, ...]:
+    """The registered laws that hold the arm on a reference (``tracks_reference``): the
+    ones the experiments compare on (ω, ζ)."""
+    return tuple(name for name, cls in LAWS.items() if cls.tracks_reference)
+
+
 def law_class(name: str) -> type[ControlLaw]:
     """The law registered as ``name``; ConfigError listing the known laws otherwise."""
     if name not in LAWS:
@@ -121,6 +131,7 @@ def make_law(
 __all__ = [
     "LAWS",
     "ControlLaw",
+    "HandGuiding",
     "Impedance",
     "InverseDynamics",
     "PDGravity",
@@ -128,4 +139,5 @@ __all__ = [
     "law_class",
     "make_law",
     "registered",
+    "tracking_laws",
 ]

@@ -39,9 +39,13 @@ class ControlLaw(ABC):
     #: ``<name>.<gain>``.
     parameters: ClassVar[Mapping[str, tuple[float, str]]]
     #: the gains that set the error's stiffness and its damping (the discrete stability
-    #: check names them): e.g. "kp" and "kd"
-    stiffness_gain: ClassVar[str]
+    #: check names them): e.g. "kp" and "kd"; None for a law with no stiffness
+    stiffness_gain: ClassVar[str | None]
     damping_gain: ClassVar[str]
+    #: whether the law holds the arm on the reference (a stiffness on q_d − q). A law
+    #: that does not (hand guiding) takes no trajectory, has no tracking error to watch
+    #: and no (ω, ζ) to compare in the experiments.
+    tracks_reference: ClassVar[bool] = True
 
     def __init__(
         self,

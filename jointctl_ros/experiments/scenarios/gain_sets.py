@@ -1,4 +1,4 @@
-"""The gains the scenarios use, chosen so the three laws are comparable."""
+"""The gains the scenarios use, chosen so the laws that track a reference compare."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from jointctl_ros.core.laws import LAWS, make_law
+from jointctl_ros.core.laws import LAWS, make_law, tracking_laws
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.experiments.context import ExperimentContext
 
@@ -30,9 +30,10 @@ def comparable(
     zeta: float = ZETA,
     inertia: float = INERTIA,
 ) -> dict[str, dict[str, Any]]:
-    """Gains of every registered law with the same (ω, ζ) around ``q0``: each law's preset."""
+    """Gains of every registered law that tracks a reference, with the same (ω, ζ)
+    around ``q0``: each law's preset. A law without stiffness has no (ω, ζ) to match."""
     B_q0 = model.B(q0)
-    return {name: cls.preset(B_q0, omega, zeta, inertia) for name, cls in LAWS.items()}
+    return {name: LAWS[name].preset(B_q0, omega, zeta, inertia) for name in tracking_laws()}
 
 
 def omega_zeta(
@@ -52,7 +53,7 @@ def following(
     not set follow the (ω, ζ) of the first law, in ``LAWS`` order, whose gains were.
     Returns (gains by law, ω, ζ)."""
     gains = {law: ctx.gains(law, g) for law, g in comparable(ctx.model, q0).items()}
-    chosen = [law for law in LAWS if any(k.startswith(f"{law}.") for k in ctx.overrides)]
+    chosen = [law for law in tracking_laws() if any(k.startswith(f"{law}.") for k in ctx.overrides)]
     if not chosen:
         return gains, OMEGA, ZETA
     omega, zeta = omega_zeta(ctx.model, q0, chosen[0], gains[chosen[0]])
@@ -67,6 +68,7 @@ def note(omega: float, zeta: float | None, inertia: float = INERTIA) -> str:
     None: "as listed")."""
     z = "as listed" if zeta is None else f"= {zeta:g}"
     rules = "; ".join(
-        f"{cls.label}: {cls.preset_rule.format(inertia=inertia)}" for cls in LAWS.values()
+        f"{LAWS[law].label}: {LAWS[law].preset_rule.format(inertia=inertia)}"
+        for law in tracking_laws()
     )
     return f"Gains of comparable stiffness, ω = {omega:g} rad/s, ζ {z}: {rules}."
