@@ -477,6 +477,7 @@ class Controller:
             self.config.gains[name] if gains is None else gains,
             self.config.gravity_compensated_by_driver,
         )
+        self._reference_for(law)
         self.law = law
         return law
 

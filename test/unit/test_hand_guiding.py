@@ -7,12 +7,16 @@ import numpy as np
 import pytest
 
 from jointctl_ros.analysis.numeric_sim import simulate
+from jointctl_ros.apps import bringup
 from jointctl_ros.core.config import load
 from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.exceptions import ConfigError, TrajectoryError
 from jointctl_ros.core.laws import LAWS, HandGuiding, make_law, tracking_laws
 from jointctl_ros.core.reference import Reference
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
+from jointctl_ros.dashboard.gain_panel import gain_panel
+from jointctl_ros.experiments import cli
+from jointctl_ros.experiments.scenarios import gain_sets
 from test.support.models import iiwa
 
 Q0 = np.array([0.3, 0.5, -0.2, -1.2, 0.4, 0.8, 0.6])
@@ -96,3 +100,13 @@ def test_the_controller_watches_no_tracking_error_and_takes_no_goal_under_it() -
     command = c.update(0.02, moved, zeros)
     np.testing.assert_allclose(c.ref.q, moved)
     np.testing.assert_allclose(command, model.g(moved), atol=1e-9)  # type: ignore[arg-type]
+
+
+def test_bringup_and_the_gain_panel_offer_it_and_the_experiments_leave_it_out() -> None:
+    assert bringup.parse_args(["--law", "hand_guiding"]).law == "hand_guiding"
+    folders = {folder.law: folder for folder in gain_panel(["1", "2", "3"])}
+    assert [row.parameter for row in folders["hand_guiding"].rows] == ["hand_guiding.damping"]
+    assert "hand_guiding" not in gain_sets.comparable(iiwa(), Q0)
+    assert "hand guiding" not in gain_sets.note(gain_sets.OMEGA, None)
+    with pytest.raises(SystemExit):
+        cli.parser().parse_args(["tracking", "--law", "hand_guiding"])
