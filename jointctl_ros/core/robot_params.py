@@ -9,6 +9,7 @@ import numpy as np
 from jointctl_ros.core.exceptions import ConfigError, ModelError
 from jointctl_ros.core.gains import inertia_scaled_pd_gains
 from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.payload import inertia_problem
 from jointctl_ros.core.robots import RobotRecord
 
 #: natural frequency [rad/s] and damping ratio [-] the PD + gravity gains are scaled to at
@@ -59,8 +60,8 @@ def _check_inertias(record: RobotRecord, model: RobotModel) -> None:
         body = pin_model.inertias[i]
         if body.mass <= 0.0:
             continue
-        a, b, c = np.linalg.eigvalsh(body.inertia)
-        if a < 0.0 or a + b < c * (1.0 - 1e-9):
+        if inertia_problem(body.inertia) is not None:
+            a, b, c = np.linalg.eigvalsh(body.inertia)
             raise ConfigError(
                 f"{record.source}: urdf",
                 str(record.urdf_path),
