@@ -9,6 +9,7 @@ import numpy as np
 from jointctl_ros.core.exceptions import ConfigError, ModelError
 from jointctl_ros.core.gains import inertia_scaled_pd_gains
 from jointctl_ros.core.model import RobotModel
+from jointctl_ros.core.payload import inertia_problem
 from jointctl_ros.core.robots import RobotRecord
 
 #: natural frequency [rad/s] and damping ratio [-] the PD + gravity gains are scaled to at
@@ -18,6 +19,9 @@ ZETA = 1.0
 #: fault damping d_i = FAULT_DECAY · B_ii(home) [1/s]: a 50 ms velocity decay on every
 #: joint, far inside the discrete stability bound at 1 kHz
 FAULT_DECAY = 20.0
+#: hand-guiding damping D_i = GUIDING_DECAY · B_ii(home) [1/s]: a joint let go slows with a
+#: 0.2 s time constant whatever its inertia, and a push of τ turns it at τ / D_i
+GUIDING_DECAY = 5.0
 
 
 def record_model(record: RobotRecord) -> RobotModel:
@@ -56,8 +60,8 @@ def _check_inertias(record: RobotRecord, model: RobotModel) -> None:
         body = pin_model.inertias[i]
         if body.mass <= 0.0:
             continue
-        a, b, c = np.linalg.eigvalsh(body.inertia)
-        if a < 0.0 or a + b < c * (1.0 - 1e-9):
+        if inertia_problem(body.inertia) is not None:
+            a, b, c = np.linalg.eigvalsh(body.inertia)
             raise ConfigError(
                 f"{record.source}: urdf",
                 str(record.urdf_path),
@@ -87,5 +91,6 @@ def node_params(record: RobotRecord) -> tuple[dict[str, Any], dict[str, Any]]:
         "pd_gravity.kp": kp.tolist(),
         "pd_gravity.kd": kd.tolist(),
         "fault_damping": (FAULT_DECAY * np.diag(B)).tolist(),
+        "hand_guiding.damping": (GUIDING_DECAY * np.diag(B)).tolist(),
     }
     return bridge, controller

@@ -16,7 +16,7 @@ from jointctl_ros.apps import bringup, core_demo
 from jointctl_ros.core import config
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.gains import joint_vector
-from jointctl_ros.core.laws import LAWS, ControlLaw, make_law, registered
+from jointctl_ros.core.laws import LAWS, ControlLaw, make_law, registered, tracking_laws
 from jointctl_ros.core.reference import Reference
 from jointctl_ros.dashboard.commands import CommandLimits
 from jointctl_ros.dashboard.gain_panel import gain_panel, read_gains
@@ -34,7 +34,7 @@ class PDFeedforward(ControlLaw):
     feedforward; on an exact model B ë + D ė + K e = 0."""
 
     name: ClassVar[str] = NAME
-    order: ClassVar[int] = 40
+    order: ClassVar[int] = 50
     label: ClassVar[str] = "PD + feedforward"
     color: ClassVar[str] = "#9467bd"
     parameters: ClassVar[Mapping[str, tuple[float, str]]] = {
@@ -94,7 +94,8 @@ def test_the_experiments_choose_its_gains_from_its_preset(
 ) -> None:
     model, q0 = iiwa(), core_demo.Q0
     gains = gain_sets.comparable(model, q0)
-    assert list(gains) == list(LAWS)
+    assert list(gains) == list(tracking_laws())  # hand guiding has no (ω, ζ) to match
+    assert NAME in gains
     b = np.diag(model.B(q0))
     np.testing.assert_allclose(gains[NAME]["k"], b * gain_sets.OMEGA**2)
     # The (ω, ζ) its gains give, read back through the law's own error rates.
@@ -112,7 +113,7 @@ def test_the_experiments_choose_its_gains_from_its_preset(
     )
     chosen, omega, zeta = gain_sets.following(ctx, q0)
     assert (omega, zeta) == pytest.approx((15.0, gain_sets.ZETA))
-    for law in LAWS:
+    for law in tracking_laws():
         assert gain_sets.omega_zeta(ctx.model, q0, law, chosen[law]) == pytest.approx((15.0, 1.0))
     # Its own gains overridden: they are kept, and set (ω, ζ) for the others.
     ctx.overrides = parse_overrides([f"{NAME}.d=[{', '.join(str(4 * x) for x in b)}]"])
@@ -139,7 +140,7 @@ def test_the_core_demo_runs_it_on_its_preset(
         ["regulation", NAME],
         ["tracking", NAME],
     ]
-    assert f"{2 * len(LAWS)} cases" in lines[-1]
+    assert f"{2 * len(tracking_laws())} cases" in lines[-1]
 
 
 def test_the_dashboard_builds_its_gain_folder(fourth: type[ControlLaw]) -> None:
@@ -187,7 +188,7 @@ def test_the_controller_declares_and_checks_its_gains(
 def test_the_law_cost_benchmark_times_it_without_a_seed_form(fourth: type[ControlLaw]) -> None:
     result = law_compute.measure_subject("iiwa", rounds=2, laws=tuple(LAWS), repeat=1)
     assert set(result["ratio_vs_rnea"]) == set(LAWS)
-    assert set(result["speedup_vs_seed"]) == set(LAWS) - {NAME}
+    assert set(result["speedup_vs_seed"]) == set(LAWS) - {NAME, "hand_guiding"}
 
 
 def test_the_command_lines_offer_it(fourth: type[ControlLaw]) -> None:
@@ -221,7 +222,13 @@ def test_a_law_is_one_new_module_of_the_package(
     (extra / "stiff.py").write_text(LAW_MODULE)
     monkeypatch.setattr(laws, "__path__", [*laws.__path__, str(extra)])
     found = laws.discover(laws.__name__, laws.__path__)
-    assert list(found) == ["pd_gravity", "stiff_impedance", "inverse_dynamics", "impedance"]
+    assert list(found) == [
+        "pd_gravity",
+        "stiff_impedance",
+        "inverse_dynamics",
+        "impedance",
+        "hand_guiding",
+    ]
     assert found["stiff_impedance"].preset(np.eye(7), 10.0, 1.0)["stiffness"] == 100.0
     # A second module using a shipped law's name is refused, naming both modules.
     (extra / "clash.py").write_text(LAW_MODULE.replace("stiff_impedance", "impedance"))
