@@ -88,7 +88,19 @@ def test_a_runtime_payload_removes_the_offset_and_hand_guiding_floats() -> None:
         [result] = loop.commander.set_parameters({"law": "inverse_dynamics"})
         assert result.successful, result.reason
         rec.wait_status(lambda s: s.get("law") == "inverse_dynamics", 10.0, "law back")
-        back = rec.sim_time
+        # The hold starts at the cycle the switch took effect: the first whose reference
+        # is no longer the one hand guiding left standing. The recorder's clock may lag
+        # that cycle on a busy machine, so it is found in the samples, not from it.
+        stale = let_go.q_d[-1]
+
+        def switched() -> float | None:
+            after = rec.trace(released, allow_empty=True)
+            moved_on = np.flatnonzero(np.any(after.q_d != stale, axis=1))
+            return float(after.t[moved_on[0]]) if moved_on.size else None
+
+        client.wait_for(lambda: switched() is not None, 10.0, "the hold's new reference")
+        back = switched()
+        assert back is not None
         held = rec.trace(back, rec.wait_sim_time(back + 0.5))
         loop.assert_alive()
     print(
