@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from jointctl_ros.core import robots
+from jointctl_ros.core import integral, robots, soft_limits
 from jointctl_ros.core.exceptions import ConfigError, ModelError
 from jointctl_ros.core.gains import (
     STABILITY_LIMIT,
@@ -19,6 +19,7 @@ from jointctl_ros.core.gains import (
     inertia_floor,
     joint_vector,
 )
+from jointctl_ros.core.integral import IntegralSettings
 from jointctl_ros.core.laws import LAWS, ControlLaw, law_class, make_law
 from jointctl_ros.core.laws.base import AccelerationLaw
 from jointctl_ros.core.model import RobotModel
@@ -29,6 +30,7 @@ from jointctl_ros.core.param_types import (
     require_unique_joints,
     typed,
 )
+from jointctl_ros.core.soft_limits import SoftLimitSettings
 from jointctl_ros.core.trajectory.sampler import TrajectoryLimits
 from jointctl_ros.core.trajectory.tolerances import Tolerances
 
@@ -79,6 +81,8 @@ PARAMETERS: dict[str, ParamSpec] = {
     ),
     "law": ParamSpec(DEFAULT_LAW, "str", f"Control law, one of: {', '.join(LAWS)}.", runtime=True),
     **_gain_specs(),
+    **soft_limits.PARAMETERS,
+    **integral.PARAMETERS,
     "torque_limits": ParamSpec(
         [],
         "float_or_list",
@@ -256,6 +260,9 @@ class ControllerConfig:
     #: caps on a trajectory's points, joint names and start (the trajectory.* parameters)
     trajectory_limits: TrajectoryLimits
     acceleration_limits: np.ndarray  # [rad/s²], +inf = not checked
+    #: the extra torque terms (core/soft_limits.py, core/integral.py); None: off
+    soft_limits: SoftLimitSettings | None
+    integral: IntegralSettings | None
     #: the typed parameter values this config was built from (for runtime updates)
     values: Mapping[str, Any]
 
@@ -415,6 +422,7 @@ def _build(
         built = make_law(law_name, model, raw, gbd)
         gains[law_name] = MappingProxyType(dict(built.gains()))
         if law_name == law:
+            active = built
             _check_stable(built, floor, period)
 
     urdf_limits = np.asarray(model.effort_limit, dtype=float)
@@ -490,6 +498,8 @@ def _build(
         action_monitor_rate=float(monitor_rate),
         trajectory_limits=trajectory_limits,
         acceleration_limits=acceleration_limits,
+        soft_limits=soft_limits.settings(values, model, active, floor, period),
+        integral=integral.settings(values, model, active, floor),
         values=MappingProxyType(dict(values)),
     )
 

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from jointctl_ros.core import integral, soft_limits
 from jointctl_ros.core.config import ControllerConfig
 from jointctl_ros.core.exceptions import StateError, TrajectoryError, bounded
 from jointctl_ros.core.laws import ControlLaw, law_class, make_law
@@ -71,6 +72,10 @@ class Controller:
         self.law: ControlLaw = self._make_law(config, config.law)
         self.filter = TorqueFilter(config.torque_limits, config.max_torque_rate)
         self.monitor = TrackingMonitor(config.max_tracking_error, model.joint_names)
+        self.soft_limits, self.integral = (
+            soft_limits.build(config, model),
+            integral.build(config, model),
+        )
         self._fault_damping = np.array(config.fault_damping)
         self._max_future = config.max_state_future
         # Buffers of the hot path (no allocation per cycle). The measured state, the
@@ -247,6 +252,10 @@ class Controller:
                         ref = self.sampler.sample(stamp, self.ref)
                         np.subtract(self._ref_state, self._state, out=self._errors)
             self.law.compute_into(self.q, self.dq, ref, tau, self._errors)
+            if self.soft_limits is not None:
+                self.soft_limits.add(self.q, ref.q, self.de, tau)
+            if self.integral is not None:
+                tau = self.integral.add(tau, self.e, dt, self.filter)
         # The filter's own buffer: its last command, which is this cycle's.
         self.command = self.filter.apply(tau, dt)
         self.last_stamp = stamp
@@ -308,6 +317,7 @@ class Controller:
         # τ at q with q̇ = 0 and a resting reference at q: g(q), or 0 when the driver adds it.
         self.law.compute_into(self.q, self._zeros, self._rest, self._tau)
         self.filter.reset(self._tau)
+        self._reset_integral()
         self._restart = False
         self._stale = False
 
@@ -393,6 +403,7 @@ class Controller:
             self.refuse_trajectory(exc)
             raise
         self.monitor.clear()
+        self._reset_integral()
         self.accepted_trajectories += 1
         self.goal_start = now if traj.start_time == 0.0 else traj.start_time
         if self.goal_monitor.active:
@@ -448,6 +459,7 @@ class Controller:
             return "no current joint state (stale): the next state will be held"
         if self.goal_monitor.active:
             self._end_goal(Outcome(SUCCESSFUL, "stopped by ~/hold", "canceled"))
+        self._reset_integral()
         if self.monitor.fault:
             self.sampler.hold(self.q)
             self.monitor.clear()
@@ -468,6 +480,8 @@ class Controller:
             self.config.gains[name] if gains is None else gains,
             self.config.gravity_compensated_by_driver,
         )
+        if name != self.law.name:
+            self._reset_integral()
         self.law = law
         return law
 
@@ -489,10 +503,19 @@ class Controller:
             filt.reset(self.filter.last)
         monitor = TrackingMonitor(config.max_tracking_error, self.joint_names)
         monitor.fault, monitor.reason = self.monitor.fault, self.monitor.reason
+        soft = soft_limits.build(config, self.model)
+        kept = integral.build(
+            config, self.model, self.integral if law.name == self.law.name else None
+        )
         self.law, self.filter, self.monitor = law, filt, monitor
+        self.soft_limits, self.integral = soft, kept
         self._fault_damping = np.array(config.fault_damping)
         self._max_future = config.max_state_future
         self.config = config
+
+    def _reset_integral(self) -> None:
+        if self.integral is not None:
+            self.integral.reset()
 
     def _make_law(self, config: ControllerConfig, name: str) -> ControlLaw:
         return make_law(name, self.model, config.gains[name], config.gravity_compensated_by_driver)

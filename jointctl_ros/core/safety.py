@@ -82,6 +82,9 @@ class TorqueFilter:
         self._raw_copy = np.zeros(n)
         self._raw = self._raw_copy  # the last input (non-finite entries replaced)
         self._applied = self._rate_applied = False
+        self._saturated = np.zeros(n, dtype=bool)
+        self._saturated_view = self._saturated.view()
+        self._saturated_view.flags.writeable = False
         #: counter for diagnostics
         self.nonfinite_count = 0
 
@@ -95,6 +98,17 @@ class TorqueFilter:
         """True if the rate limit changed the last command."""
         clamped = np.clip(self._raw, self._neg_limit, self.effort_limit)
         return self._rate_applied and not np.array_equal(clamped, self._last)
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """Per joint, shape (n,), read-only: True where the last command is not its input
+        (an effort limit or the rate limit changed it); all False before the first. Read
+        before the caller rewrites the input's buffer (see :meth:`apply`)."""
+        if self._applied:
+            np.not_equal(self._raw, self._last, out=self._saturated)
+        else:
+            self._saturated.fill(False)
+        return self._saturated_view
 
     @property
     def last(self) -> np.ndarray:
