@@ -105,6 +105,39 @@ def tracking(
     return _save(fig, path)
 
 
+def limit_approach(
+    path: Path,
+    title: str,
+    runs: Mapping[str, tuple[Recording, float]],
+    joint: int,
+    limit: float,
+    edge: float,
+) -> Path:
+    """q_d and q of one joint per run against its limit and the margin's edge (top), the
+    commanded torque of that joint (bottom)."""
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    for label, (rec, t0) in runs.items():
+        t = rec.t_c - t0
+        (line,) = axes[0].plot(t, rec.q_fb[:, joint], lw=1.2, label=label)
+        axes[0].plot(t, rec.q_d[:, joint], color=line.get_color(), ls="--", lw=0.8)
+        axes[1].plot(t, rec.tau_cmd[:, joint], color=line.get_color(), lw=1)
+    axes[0].axhline(limit, color="k", lw=1.5, label="URDF limit")
+    axes[0].axhspan(limit, edge, color="0.85", label="margin")
+    axes[0].set_ylabel(f"{rec_name(runs, joint)}: q (solid), q_d (dashed) [rad]")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(title)
+    axes[1].set_ylabel("commanded τ [Nm]")
+    axes[1].set_xlabel("time since the move started [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def rec_name(runs: Mapping[str, tuple[Recording, float]], joint: int) -> str:
+    """The name of ``joint`` in the runs' recordings ("" without runs)."""
+    return next(iter(runs.values()))[0].joint_names[joint] if runs else ""
+
+
 def damping(
     path: Path,
     omega: float,

@@ -10,11 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jointctl_ros.core.gains import inertia_floor
 from jointctl_ros.experiments import cli, metrics
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.results import ScenarioResult
 from jointctl_ros.experiments.scenarios import (
     compliance,
+    limits,
     mismatch,
     regulation,
     tracking,
@@ -88,3 +90,39 @@ def test_mismatch_payload_grows_the_error(tmp_path: Path, ros_domain: int) -> No
     result = mismatch.run(context(tmp_path, ros_domain, "inverse_dynamics"))
     assert_checks(result)
     assert result.values["growth/payload 0.5 kg/inverse_dynamics"] > 2.0
+
+
+def test_limits_cut_the_overshoot_into_the_margin(tmp_path: Path, ros_domain: int) -> None:
+    result = limits.run(context(tmp_path, ros_domain))
+    assert_checks(result)
+    depth = {k.split("/", 1)[1]: v for k, v in result.values.items() if k.startswith("depth/")}
+    off, on = (
+        depth["to the margin's edge, soft limits off"],
+        depth["to the margin's edge, soft limits on"],
+    )
+    assert on < 0.75 * off
+    assert (tmp_path / "limits.png").stat().st_size > 10_000
+
+
+def test_integral_removes_the_offset_an_unmodelled_payload_leaves(
+    tmp_path: Path, ros_domain: int
+) -> None:
+    ctx = context(tmp_path, ros_domain)
+    model = ctx.model
+    floor = inertia_floor(model.B, model.position_lower, model.position_upper)
+    # A fifth of the Routh-Hurwitz bound of inverse dynamics (ω = 20 rad/s, ζ = 1, the iiwa
+    # params) on the smallest inertia, k_i < 2ζω³·B_ii: the unknown payload makes the
+    # wrist heavier than the model, which eats into the bound (at half of it the wrist
+    # keeps oscillating).
+    gain = (0.2 * 2.0 * 20.0**3 * floor).tolist()
+    params = ctx.base_params.with_bridge(initial_positions=ctx.home.tolist(), **mismatch.PAYLOAD)
+    with ctx.session(params, "integral") as session:
+        session.set_parameters({"law": "inverse_dynamics", "integral.gain": gain})
+        session.wait_until(session.now + 0.6)  # the payload bends the held arm, then rests
+        before = np.abs(session.run_for(0.3).e.mean(axis=0)).max()
+        session.set_parameters({"integral.limit": 20.0, "integral.enabled": True})
+        session.wait_until(session.now + 2.0)
+        after = np.abs(session.run_for(0.3).e).max()
+    print(f"static offset of inverse dynamics: {before:.4g} rad off, {after:.4g} rad on")
+    assert before > 5e-3  # the payload really left an offset
+    assert after < 1e-3

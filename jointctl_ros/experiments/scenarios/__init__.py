@@ -6,7 +6,14 @@ from collections.abc import Callable
 
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.results import ScenarioResult
-from jointctl_ros.experiments.scenarios import compliance, damping, mismatch, regulation, tracking
+from jointctl_ros.experiments.scenarios import (
+    compliance,
+    damping,
+    limits,
+    mismatch,
+    regulation,
+    tracking,
+)
 
 SCENARIOS: dict[str, Callable[[ExperimentContext], ScenarioResult]] = {
     regulation.NAME: regulation.run,
@@ -14,4 +21,5 @@ SCENARIOS: dict[str, Callable[[ExperimentContext], ScenarioResult]] = {
     damping.NAME: damping.run,
     compliance.NAME: compliance.run,
     mismatch.NAME: mismatch.run,
+    limits.NAME: limits.run,
 }
