@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy import add, maximum, minimum, multiply, negative, subtract
+from numpy import add, divide, maximum, minimum, multiply, negative, subtract
 
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.gains import discrete_stability_problem, joint_vector
@@ -49,6 +49,10 @@ PARAMETERS: dict[str, ParamSpec] = {
 }
 
 
+#: where a side without a finite position limit is put [rad or m]
+FAR = 1e300
+
+
 @dataclass(frozen=True)
 class SoftLimitSettings:
     """Validated soft-limit parameters, per joint, shape (n,), read-only."""
@@ -84,13 +88,14 @@ def settings(
             )
     if not values["soft_limits.enabled"]:
         return None  # checked all the same: a bad value is refused before it is switched on
-    # The term is a spring of at most stiffness(1) = 2·max_torque/margin (the quadratic
-    # ramp's slope at full depth) and a damper, on top of the law: the sum must pass the
-    # rule the law's gains pass. On a torque law every rate scales with 1/B_ii, on an
-    # acceleration law only the term's: both are worst at the smallest B_ii.
+    # The term is a spring of at most stiffness 4·max_torque/margin (the quadratic ramp's
+    # slope at full depth over its narrowest width, margin/2) and a damper, on top of the
+    # law: the sum must pass the rule the law's gains pass. On a torque law every rate
+    # scales with 1/B_ii, on an acceleration law only the term's: both are worst at the
+    # smallest B_ii.
     stiffness, rate = law.error_rates(floor)
     problem = discrete_stability_problem(
-        stiffness + 2.0 * peak / margin / floor, rate + damping / floor, dt
+        stiffness + 4.0 * peak / margin / floor, rate + damping / floor, dt
     )
     if problem is not None:
         joint = model.joint_names[problem.joint]
@@ -99,7 +104,7 @@ def settings(
             values["soft_limits.max_torque"],
             f"with soft_limits.margin and soft_limits.damping makes joint {joint!r} "
             f"unstable under {law.name} at control_period {dt:g} s ({problem.text}, the "
-            f"term's stiffness 2·max_torque/margin and damping on B_ii ≥ "
+            f"term's stiffness 4·max_torque/margin and damping on B_ii ≥ "
             f"{floor[problem.joint]:.4g}): lower max_torque, widen the margin or change "
             "the damping",
         )
@@ -109,11 +114,12 @@ def settings(
 class SoftLimits:
     """τ_s = τ_max·(s_lo − s_hi) + d·(s_lo + s_hi)·(q̇_d − q̇), added to a torque.
 
-    s = min(p, 1)² with the penetration depth p = (q − max(edge, q_d)) / margin beyond the
-    upper edge (upper − margin), mirrored at the lower one: zero with zero slope at the
-    edge, τ_max at full depth. Measured from the reference where the reference itself is
-    inside the margin, so the term never pushes against a position the reference asks for,
-    only against the motion beyond it.
+    s = min(p, 1)² with the penetration depth p = (q − a) / w beyond a = max(edge, q_d),
+    the upper edge (upper − margin) or the reference where the reference itself is inside
+    the margin, over w = max(upper − a, margin/2); mirrored at the lower limit. Zero with
+    zero slope at a, τ_max at the limit (or margin/2 beyond a, if that is further): the
+    term never pushes against a position the reference asks for, only against the motion
+    beyond it, and still reaches full strength at the limit.
     """
 
     def __init__(self, settings: SoftLimitSettings, model: RobotModel) -> None:
@@ -122,9 +128,14 @@ class SoftLimits:
         upper = np.asarray(model.position_upper, dtype=float)
         lower = np.asarray(model.position_lower, dtype=float)
         # Both sides as one flat array [upper side; lower side mirrored], so one ufunc
-        # serves both: the lower side works on −q against −(lower + margin).
-        self._edge = np.concatenate([upper - margin, -(lower + margin)])
-        self._inverse = np.concatenate([1.0 / margin, 1.0 / margin])
+        # serves both: the lower side works on −q against −(lower + margin). A side
+        # without a finite limit sits far away (its depth stays 0, never NaN).
+        limit = np.concatenate([upper, -lower])
+        limit[~np.isfinite(limit)] = FAR
+        self._limit = limit
+        self._edge = limit - np.concatenate([margin, margin])
+        self._narrowest = 0.5 * np.concatenate([margin, margin])
+        self._width = np.zeros(2 * n)
         self._peak = settings.max_torque
         self._damping = settings.damping
         self._depth = np.zeros(2 * n)
@@ -141,8 +152,10 @@ class SoftLimits:
         start[:n] = q_d
         negative(q_d, start[n:])
         maximum(start, self._edge, out=start)
+        width = self._width
+        maximum(subtract(self._limit, start, width), self._narrowest, out=width)
         subtract(depth, start, depth)
-        multiply(depth, self._inverse, depth)
+        divide(depth, width, depth)
         minimum(maximum(depth, 0.0, out=depth), 1.0, out=depth)
         multiply(depth, depth, depth)
         upper, lower = depth[:n], depth[n:]

@@ -83,6 +83,7 @@ TABLES: dict[str, Callable[[Path], str]] = {
     "experiments.damping": lambda r: _whole(r, "damping"),
     "experiments.compliance": lambda r: _whole(r, "compliance"),
     "experiments.mismatch": mismatch_gist,
+    "experiments.limits": lambda r: _whole(r, "limits"),
 }
 
 

@@ -59,13 +59,18 @@ def test_zero_torque_and_zero_slope_at_the_edge_and_outside() -> None:
 def test_a_reference_inside_the_margin_is_not_fought_only_the_motion_beyond_it() -> None:
     model = iiwa()
     soft = term()
-    q_d = model.position_upper - 0.5 * MARGIN
+    upper, lower = model.position_upper, model.position_lower
+    q_d = upper - 0.8 * MARGIN
     assert not torque(soft, q_d, q_d).any()  # the arm where the reference asks: no torque
-    assert not torque(soft, q_d - 0.3 * MARGIN, q_d).any()  # behind it, still inside
-    beyond = torque(soft, q_d + 0.25 * MARGIN, q_d)
-    np.testing.assert_allclose(beyond, -PEAK * 0.25**2, rtol=1e-12)
-    low_d = model.position_lower + 0.5 * MARGIN
-    np.testing.assert_allclose(torque(soft, low_d - 0.25 * MARGIN, low_d), PEAK * 0.25**2)
+    assert not torque(soft, q_d - 0.1 * MARGIN, q_d).any()  # behind it, still inside
+    # The ramp spans what is left from the reference to the limit: full torque at the limit.
+    np.testing.assert_allclose(torque(soft, q_d + 0.4 * MARGIN, q_d), -PEAK * 0.25, rtol=1e-12)
+    np.testing.assert_allclose(torque(soft, upper, q_d), -PEAK, rtol=1e-12)
+    # ... but never over less than half the margin (the stiffness the check allows for).
+    deep = upper - 0.1 * MARGIN
+    np.testing.assert_allclose(torque(soft, deep + 0.25 * MARGIN, deep), -PEAK * 0.25)
+    low_d = lower + 0.5 * MARGIN
+    np.testing.assert_allclose(torque(soft, low_d - 0.25 * MARGIN, low_d), PEAK * 0.25)
 
 
 def test_damping_acts_on_the_velocity_error_weighted_like_the_torque() -> None:
