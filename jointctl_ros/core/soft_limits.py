@@ -49,6 +49,8 @@ PARAMETERS: dict[str, ParamSpec] = {
 }
 
 
+_largest = np.maximum.reduce
+
 #: where a side without a finite position limit is put [rad or m]
 FAR = 1e300
 
@@ -152,9 +154,11 @@ class SoftLimits:
         start[:n] = q_d
         negative(q_d, start[n:])
         maximum(start, self._edge, out=start)
+        subtract(depth, start, depth)
+        if _largest(depth) <= 0.0:
+            return tau  # no joint in its margin beyond the reference: the common case
         width = self._width
         maximum(subtract(self._limit, start, width), self._narrowest, out=width)
-        subtract(depth, start, depth)
         divide(depth, width, depth)
         minimum(maximum(depth, 0.0, out=depth), 1.0, out=depth)
         multiply(depth, depth, depth)

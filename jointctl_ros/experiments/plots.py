@@ -95,7 +95,7 @@ def tracking(
         axes[1].semilogy(
             t, np.maximum(np.linalg.norm(rec.e, axis=1), 1e-8), color=color, label=label
         )
-    axes[0].set_ylabel(f"{runs and next(iter(runs.values()))[0].joint_names[joint]} [rad]")
+    axes[0].set_ylabel(f"{_joint_name(runs, joint)} [rad]")
     axes[0].legend(fontsize=8)
     axes[0].set_title(title)
     axes[1].set_ylabel("‖e‖ = ‖q_d − q‖ [rad]")
@@ -123,7 +123,7 @@ def limit_approach(
         axes[1].plot(t, rec.tau_cmd[:, joint], color=line.get_color(), lw=1)
     axes[0].axhline(limit, color="k", lw=1.5, label="URDF limit")
     axes[0].axhspan(limit, edge, color="0.85", label="margin")
-    axes[0].set_ylabel(f"{rec_name(runs, joint)}: q (solid), q_d (dashed) [rad]")
+    axes[0].set_ylabel(f"{_joint_name(runs, joint)}: q (solid), q_d (dashed) [rad]")
     axes[0].legend(fontsize=8)
     axes[0].set_title(title)
     axes[1].set_ylabel("commanded τ [Nm]")
@@ -133,7 +133,7 @@ def limit_approach(
     return _save(fig, path)
 
 
-def rec_name(runs: Mapping[str, tuple[Recording, float]], joint: int) -> str:
+def _joint_name(runs: Mapping[str, tuple[Recording, float]], joint: int) -> str:
     """The name of ``joint`` in the runs' recordings ("" without runs)."""
     return next(iter(runs.values()))[0].joint_names[joint] if runs else ""
 
