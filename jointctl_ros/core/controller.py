@@ -72,10 +72,8 @@ class Controller:
         self.law: ControlLaw = self._make_law(config, config.law)
         self.filter = TorqueFilter(config.torque_limits, config.max_torque_rate)
         self.monitor = TrackingMonitor(config.max_tracking_error, model.joint_names)
-        self.soft_limits, self.integral = (
-            soft_limits.build(config, model),
-            integral.build(config, model),
-        )
+        self.soft_limits = soft_limits.build(config, model)
+        self.integral = integral.build(config, model)
         self._fault_damping = np.array(config.fault_damping)
         self._max_future = config.max_state_future
         # Buffers of the hot path (no allocation per cycle). The measured state, the
