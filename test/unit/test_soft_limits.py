@@ -167,6 +167,13 @@ def test_bad_values_are_refused_naming_the_rule(params: dict[str, object], needl
     assert needle in str(info.value)
 
 
+def test_the_defaults_pass_and_need_their_damping() -> None:
+    config, _model = load({"soft_limits.enabled": True})  # inverse dynamics, ω = 20 rad/s
+    assert config.soft_limits is not None
+    with pytest.raises(ConfigError, match=r"lbr_iiwa_joint_7.*too little damping"):
+        load({"soft_limits.enabled": True, "soft_limits.damping": 0.0})
+
+
 def test_the_check_follows_a_runtime_law_switch() -> None:
     c = make(**soft_params())
     with pytest.raises(ConfigError, match="unstable under inverse_dynamics"):
