@@ -33,8 +33,8 @@ PARAMETERS: dict[str, ParamSpec] = {
     "integral.gain": ParamSpec(
         1.0,
         "float_or_list",
-        "Integral gain k_i [Nm/(rad·s)], finite, ≥ 0; k_i < k_P·k_D/B_ii in torque units "
-        "(checked at the smallest B_ii, docs/controller.md).",
+        "Integral gain k_i [Nm/(rad·s)], finite, ≥ 0; when on, k_i < k·d·B_ii with the "
+        "active law's error rates k, d (checked at the smallest B_ii, docs/controller.md).",
         True,
     ),
     "integral.limit": ParamSpec(

@@ -36,7 +36,7 @@ PARAMETERS: dict[str, ParamSpec] = {
     "soft_limits.max_torque": ParamSpec(
         10.0,
         "float_or_list",
-        "Repulsive torque [Nm] at the full margin depth, finite, > 0; with the damping it "
+        "Repulsive torque [Nm] reached at the position limit, finite, > 0; with the damping it "
         "must keep every joint stable at control_period (docs/controller.md).",
         True,
     ),
