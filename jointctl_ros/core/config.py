@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from jointctl_ros.core import payload, robots
+from jointctl_ros.core import integral, payload, robots, soft_limits
 from jointctl_ros.core.exceptions import ConfigError, ModelError
 from jointctl_ros.core.gains import (
     STABILITY_LIMIT,
@@ -19,6 +19,7 @@ from jointctl_ros.core.gains import (
     inertia_floor,
     joint_vector,
 )
+from jointctl_ros.core.integral import IntegralSettings
 from jointctl_ros.core.laws import LAWS, ControlLaw, law_class, make_law
 from jointctl_ros.core.laws.base import AccelerationLaw
 from jointctl_ros.core.model import RobotModel
@@ -30,6 +31,7 @@ from jointctl_ros.core.param_types import (
     typed,
 )
 from jointctl_ros.core.payload import Payload
+from jointctl_ros.core.soft_limits import SoftLimitSettings
 from jointctl_ros.core.trajectory.sampler import TrajectoryLimits
 from jointctl_ros.core.trajectory.tolerances import Tolerances
 
@@ -80,6 +82,8 @@ PARAMETERS: dict[str, ParamSpec] = {
     ),
     "law": ParamSpec(DEFAULT_LAW, "str", f"Control law, one of: {', '.join(LAWS)}.", runtime=True),
     **_gain_specs(),
+    **soft_limits.PARAMETERS,
+    **integral.PARAMETERS,
     "torque_limits": ParamSpec(
         [],
         "float_or_list",
@@ -260,6 +264,9 @@ class ControllerConfig:
     acceleration_limits: np.ndarray  # [rad/s²], +inf = not checked
     #: the load the model carries (the payload.* parameters), None without one
     payload: Payload | None
+    #: the extra torque terms (core/soft_limits.py, core/integral.py); None: off
+    soft_limits: SoftLimitSettings | None
+    integral: IntegralSettings | None
     #: the typed parameter values this config was built from (for runtime updates)
     values: Mapping[str, Any]
 
@@ -423,6 +430,7 @@ def _build(
         built = make_law(law_name, model, raw, gbd)
         gains[law_name] = MappingProxyType(dict(built.gains()))
         if law_name == law:
+            active = built
             _check_stable(built, floor, period)
 
     urdf_limits = np.asarray(model.effort_limit, dtype=float)
@@ -499,6 +507,8 @@ def _build(
         trajectory_limits=trajectory_limits,
         acceleration_limits=acceleration_limits,
         payload=payload.from_values(values, model.has_frame, model.tip),
+        soft_limits=soft_limits.settings(values, model, active, floor, period),
+        integral=integral.settings(values, model, active, floor),
         values=MappingProxyType(dict(values)),
     )
 

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from jointctl_ros.core import integral, soft_limits
 from jointctl_ros.core.config import ControllerConfig
 from jointctl_ros.core.exceptions import StateError, TrajectoryError, bounded
 from jointctl_ros.core.laws import ControlLaw, law_class, make_law
@@ -74,6 +75,8 @@ class Controller:
         self.law: ControlLaw = self._make_law(config, config.law)
         self.filter = TorqueFilter(config.torque_limits, config.max_torque_rate)
         self.monitor = TrackingMonitor(config.max_tracking_error, model.joint_names)
+        self.soft_limits = soft_limits.build(config, model)
+        self.integral = integral.build(config, model)
         self._fault_damping = np.array(config.fault_damping)
         self._max_future = config.max_state_future
         # Buffers of the hot path (no allocation per cycle). The measured state, the
@@ -252,6 +255,11 @@ class Controller:
                         ref = self.sampler.sample(stamp, self.ref)
                         np.subtract(self._ref_state, self._state, out=self._errors)
             self.law.compute_into(self.q, self.dq, ref, tau, self._errors)
+            if self.soft_limits is not None:
+                self.soft_limits.add(self.q, ref.q, self.de, tau)
+            # Under a law without stiffness the error grows on purpose: nothing to integrate.
+            if self.integral is not None and self.law.tracks_reference:
+                tau = self.integral.add(tau, self.e, dt, self.filter)
         # The filter's own buffer: its last command, which is this cycle's.
         self.command = self.filter.apply(tau, dt)
         self.last_stamp = stamp
@@ -313,6 +321,7 @@ class Controller:
         # τ at q with q̇ = 0 and a resting reference at q: g(q), or 0 when the driver adds it.
         self.law.compute_into(self.q, self._zeros, self._rest, self._tau)
         self.filter.reset(self._tau)
+        self._reset_integral()
         self._restart = False
         self._stale = False
 
@@ -402,6 +411,7 @@ class Controller:
             self.refuse_trajectory(exc)
             raise
         self.monitor.clear()
+        self._reset_integral()
         self.accepted_trajectories += 1
         self.goal_start = now if traj.start_time == 0.0 else traj.start_time
         if self.goal_monitor.active:
@@ -457,6 +467,7 @@ class Controller:
             return "no current joint state (stale): the next state will be held"
         if self.goal_monitor.active:
             self._end_goal(Outcome(SUCCESSFUL, "stopped by ~/hold", "canceled"))
+        self._reset_integral()
         if self.monitor.fault:
             self.sampler.hold(self.q)
             self.monitor.clear()
@@ -478,6 +489,8 @@ class Controller:
             self.config.gravity_compensated_by_driver,
         )
         self._reference_for(law)
+        if name != self.law.name:
+            self._reset_integral()
         self.law = law
         return law
 
@@ -514,7 +527,10 @@ class Controller:
         monitor = TrackingMonitor(config.max_tracking_error, self.joint_names)
         monitor.fault, monitor.reason = self.monitor.fault, self.monitor.reason
         self._reference_for(law)
+        soft = soft_limits.build(config, model)
+        kept = integral.build(config, model, self.integral if law.name == self.law.name else None)
         self.model, self.law, self.filter, self.monitor = model, law, filt, monitor
+        self.soft_limits, self.integral = soft, kept
         self._fault_damping = np.array(config.fault_damping)
         self._max_future = config.max_state_future
         self.config = config
@@ -528,6 +544,10 @@ class Controller:
             self._end_goal(Outcome(SUCCESSFUL, f"canceled: law {law.name}", "canceled"))
         if law.tracks_reference and self.last_stamp is not None and not self._restart:
             self.sampler.hold(self.q)
+
+    def _reset_integral(self) -> None:
+        if self.integral is not None:
+            self.integral.reset()
 
     def _make_law(self, config: ControllerConfig, name: str) -> ControlLaw:
         return make_law(name, self.model, config.gains[name], config.gravity_compensated_by_driver)
