@@ -11,8 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from jointctl_ros.core import robots
+from jointctl_ros.core import friction, robots, velocity_filter
 from jointctl_ros.core.exceptions import ConfigError, ModelError
+from jointctl_ros.core.friction import FrictionSettings
 from jointctl_ros.core.gains import (
     STABILITY_LIMIT,
     discrete_stability_problem,
@@ -193,6 +194,8 @@ PARAMETERS: dict[str, ParamSpec] = {
         "serves joint_states (needs CAP_SYS_NICE or an rtprio limit; where refused: a "
         "warning and normal scheduling).",
     ),
+    **friction.PARAMETERS,
+    **velocity_filter.PARAMETERS,
 }
 
 #: per-joint parameters constraints.<joint>.trajectory / .goal (declared once the joints
@@ -256,6 +259,9 @@ class ControllerConfig:
     #: caps on a trajectory's points, joint names and start (the trajectory.* parameters)
     trajectory_limits: TrajectoryLimits
     acceleration_limits: np.ndarray  # [rad/s²], +inf = not checked
+    #: friction compensation and the q̇ low-pass (core/friction.py, core/velocity_filter.py)
+    friction: FrictionSettings
+    velocity_filter_cutoff: np.ndarray  # [Hz] per joint, 0 = unfiltered
     #: the typed parameter values this config was built from (for runtime updates)
     values: Mapping[str, Any]
 
@@ -490,6 +496,8 @@ def _build(
         action_monitor_rate=float(monitor_rate),
         trajectory_limits=trajectory_limits,
         acceleration_limits=acceleration_limits,
+        friction=friction.settings(values, n),
+        velocity_filter_cutoff=velocity_filter.cutoffs(values, n),
         values=MappingProxyType(dict(values)),
     )
 

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from jointctl_ros.core import friction, velocity_filter
 from jointctl_ros.core.config import ControllerConfig
 from jointctl_ros.core.exceptions import StateError, TrajectoryError, bounded
 from jointctl_ros.core.laws import ControlLaw, law_class, make_law
@@ -69,6 +70,8 @@ class Controller:
         )
         self.config = config
         self.law: ControlLaw = self._make_law(config, config.law)
+        self.velocity_filter = velocity_filter.build(config, model)
+        self.friction = friction.build(config, model)
         self.filter = TorqueFilter(config.torque_limits, config.max_torque_rate)
         self.monitor = TrackingMonitor(config.max_tracking_error, model.joint_names)
         self._fault_damping = np.array(config.fault_damping)
@@ -226,6 +229,8 @@ class Controller:
         dt = 0.0 if self._restart or last is None else stamp - last
         self._track_lead(stamp - wall, wall, self._restart or last is None)
         self._state[...] = state
+        if self.velocity_filter is not None:
+            self.velocity_filter.apply(self.dq, dt)
         if self._restart:
             self._start_holding()
         ref = self.sampler.sample(stamp, self.ref)
@@ -247,6 +252,8 @@ class Controller:
                         ref = self.sampler.sample(stamp, self.ref)
                         np.subtract(self._ref_state, self._state, out=self._errors)
             self.law.compute_into(self.q, self.dq, ref, tau, self._errors)
+            if self.friction is not None:
+                self.friction.add_into(tau, self.dq, ref.dq)
         # The filter's own buffer: its last command, which is this cycle's.
         self.command = self.filter.apply(tau, dt)
         self.last_stamp = stamp
@@ -484,12 +491,17 @@ class Controller:
         last command so the rate limit still holds across the change.
         """
         law = self._make_law(config, config.law)
+        vfilter = velocity_filter.build(config, self.model)
+        fric = friction.build(config, self.model)
+        if vfilter is not None:
+            vfilter.continue_from(self.velocity_filter)
         filt = TorqueFilter(config.torque_limits, config.max_torque_rate)
         if self.commands:
             filt.reset(self.filter.last)
         monitor = TrackingMonitor(config.max_tracking_error, self.joint_names)
         monitor.fault, monitor.reason = self.monitor.fault, self.monitor.reason
         self.law, self.filter, self.monitor = law, filt, monitor
+        self.velocity_filter, self.friction = vfilter, fric
         self._fault_damping = np.array(config.fault_damping)
         self._max_future = config.max_state_future
         self.config = config
