@@ -55,7 +55,9 @@ def mismatch_gist(results: Path) -> str:
     conditions = list(dict.fromkeys(r[at["condition"]] for r in rows))
 
     def pair(condition: str, law: str, column: str) -> str:
-        return " / ".join(fmt(cell[condition, law, z][at[column]]) for z in GIST_ZETAS)
+        # a row run at one damping only (the compensated ones) shows "—" for the other
+        values = (cell.get((condition, law, z)) for z in GIST_ZETAS)
+        return " / ".join("—" if r is None else fmt(r[at[column]]) for r in values)
 
     zetas = " / ".join(f"{z:g}" for z in GIST_ZETAS)
     body = [

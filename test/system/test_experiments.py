@@ -84,7 +84,12 @@ def test_compliance_deflection_matches_the_prediction(tmp_path: Path, ros_domain
     assert stiff == pytest.approx(soft / 4.0, rel=0.1)
 
 
-def test_mismatch_payload_grows_the_error(tmp_path: Path, ros_domain: int) -> None:
+def test_mismatch_grows_the_error_and_compensation_removes_it(
+    tmp_path: Path, ros_domain: int
+) -> None:
     result = mismatch.run(context(tmp_path, ros_domain, "inverse_dynamics"))
     assert_checks(result)
     assert result.values["growth/payload 0.5 kg/inverse_dynamics"] > 2.0
+    # friction compensated with the bridge's own coefficients: back near the exact model
+    assert result.values["growth/friction/inverse_dynamics"] > 100.0
+    assert result.values["ratio/friction, compensation on/inverse_dynamics"] < 2.0

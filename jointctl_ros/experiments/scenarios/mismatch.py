@@ -1,13 +1,15 @@
-"""Mismatch: an unmodelled payload and unmodelled joint friction in the bridge."""
+"""Mismatch: an unmodelled payload and joint friction in the bridge, and their compensation."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
 
 import numpy as np
 
+from jointctl_ros.core.config import PARAMETERS
 from jointctl_ros.core.laws import LAWS
 from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments import metrics, motions, plots
@@ -15,6 +17,7 @@ from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.results import ScenarioResult, Table
 from jointctl_ros.experiments.scenarios import common, gain_sets
 from jointctl_ros.experiments.scenarios.tracking import VIA_OFFSETS
+from jointctl_ros.experiments.session import Session
 
 NAME = "mismatch"
 ZETA_BASE = 0.7
@@ -23,20 +26,111 @@ ZETA_HIGH = 2.0
 #: soft (B_66 ω² ≈ 0.9 Nm/rad at ω = 10 rad/s), so even 0.5 kg bends the wrist visibly
 PAYLOAD = {"payload_mass": 0.5, "payload_offset": [0.0, 0.0, 0.05]}  # [kg], [m]
 #: Coulomb friction per joint [Nm], roughly in proportion to the joints' size
-FRICTION = {"joint_friction": [1.0, 1.0, 0.5, 0.5, 0.2, 0.2, 0.1]}
+COULOMB = [1.0, 1.0, 0.5, 0.5, 0.2, 0.2, 0.1]
+FRICTION = {"joint_friction": COULOMB}
+#: ε [rad/s] of the compensation's tanh: the reference velocity is clean, so it can be
+#: small (the bridge's friction is a true sign with stiction; at 0.01 the RMS error of
+#: inverse dynamics is about 4x that of 0.002, the deficit while |q̇_d| < ε)
+EPSILON = 0.002
+#: the velocity filter's cutoff [Hz] of the filter rows
+CUTOFF = 50.0
+
+
+def compensation(scale: float = 1.0) -> dict[str, Any]:
+    """Controller parameters compensating :data:`COULOMB` times ``scale``."""
+    return {
+        "friction.enabled": True,
+        "friction.coulomb": [scale * f for f in COULOMB],
+        "friction.epsilon": EPSILON,
+    }
+
+
+FILTER = {"velocity_filter.cutoff": CUTOFF}
 
 
 @dataclass(frozen=True)
 class Condition:
+    """One row group of the table: what the bridge's arm has that the model lacks, and
+    what the controller is told (its parameters, set at runtime before the row).
+
+    ``controller``: node parameters by full name; ``law_params``: parameters of the law
+    under test by the name after ``<law>.`` (e.g. an integral gain). Conditions with the
+    same ``bridge`` share one session, in the order they are listed.
+    """
+
     label: str
-    bridge: dict[str, Any]
+    bridge: Mapping[str, Any] = field(default_factory=dict)
+    controller: Mapping[str, Any] = field(default_factory=dict)
+    law_params: Mapping[str, Any] = field(default_factory=dict)
+    #: damping ratios run: the compensated rows only at the baseline
+    zetas: tuple[float, ...] = (ZETA_BASE, ZETA_HIGH)
+    fast: bool = False  # part of the fast version (the system test)
+
+    @property
+    def compensated(self) -> bool:
+        return bool(self.controller or self.law_params)
 
 
 CONDITIONS = (
-    Condition("exact model", {}),
-    Condition("payload 0.5 kg", PAYLOAD),
-    Condition("friction", FRICTION),
+    Condition("exact model", fast=True),
+    Condition("payload 0.5 kg", PAYLOAD, fast=True),
+    Condition("friction", FRICTION, fast=True),
+    Condition("friction, compensation on", FRICTION, compensation(), zetas=(ZETA_BASE,), fast=True),
+    Condition(
+        "friction, compensation on, coefficients 20 % low",
+        FRICTION,
+        compensation(0.8),
+        zetas=(ZETA_BASE,),
+    ),
+    Condition(
+        "friction, compensation on, coefficients 20 % high",
+        FRICTION,
+        compensation(1.2),
+        zetas=(ZETA_BASE,),
+    ),
+    Condition(f"exact model, filter {CUTOFF:g} Hz", {}, FILTER, zetas=(ZETA_BASE,)),
+    Condition(
+        f"friction, compensation on, filter {CUTOFF:g} Hz",
+        FRICTION,
+        {**compensation(), **FILTER},
+        zetas=(ZETA_BASE,),
+    ),
 )
+
+
+def sessions(conditions: Sequence[Condition]) -> list[list[Condition]]:
+    """The conditions grouped by their bridge parameters, in order of first appearance."""
+    groups: dict[str, list[Condition]] = {}
+    for cond in conditions:
+        groups.setdefault(repr(sorted(cond.bridge.items())), []).append(cond)
+    return list(groups.values())
+
+
+def _base(ctx: ExperimentContext, name: str) -> Any:
+    """A controller parameter's value when no condition sets it (the config's, else the
+    declared default), to undo the previous condition's change."""
+    if name in ctx.base_params.controller:
+        return ctx.base_params.controller[name]
+    return PARAMETERS[name].default
+
+
+def _switch(
+    ctx: ExperimentContext, session: Session, before: Condition | None, cond: Condition
+) -> None:
+    """Set ``cond``'s controller parameters, and those ``before`` set back."""
+    names = dict.fromkeys([*(before.controller if before else ()), *cond.controller])
+    values = {name: cond.controller.get(name, _base(ctx, name)) for name in names}
+    if values:
+        session.set_parameters(values)
+
+
+def _law_params(
+    ctx: ExperimentContext, law: str, before: Condition | None, cond: Condition
+) -> dict:
+    """``cond``'s parameters of ``law`` (by the name after ``<law>.``), and those of
+    ``before`` set back."""
+    names = dict.fromkeys([*(before.law_params if before else ()), *cond.law_params])
+    return {n: cond.law_params.get(n, _base(ctx, f"{law}.{n}")) for n in names}
 
 
 def run(ctx: ExperimentContext) -> ScenarioResult:
@@ -44,7 +138,8 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
     payload the controller does not know about, or its joints have friction, the tracking
     error grows. The seed's design note suggests robust terms such as higher damping when
     the model is uncertain: each law is run with its baseline damping ratio and with a
-    higher one.
+    higher one. The compensated rows tell the controller the friction (exactly, or 20 %
+    off) or filter its q̇, and measure how close that brings it to the exact model.
     """
     q0 = common.home(ctx.robot)
 
@@ -53,13 +148,14 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
 
     result = ScenarioResult(NAME)
     laws = [law for law in LAWS if ctx.wants(law)]
-    conditions = CONDITIONS[:2] if ctx.fast else CONDITIONS
-    zetas = (ZETA_BASE,) if ctx.fast else (ZETA_BASE, ZETA_HIGH)
+    conditions = [c for c in CONDITIONS if c.fast] if ctx.fast else list(CONDITIONS)
+    zetas_of = {c.label: (ZETA_BASE,) if ctx.fast else c.zetas for c in conditions}
     via_times = [0.6, 1.2, 1.8] if ctx.fast else [1.0, 2.0, 3.0]
     hold = 0.5 if ctx.fast else 1.0
     table = Table(
         NAME,
-        "Mismatch: tracking the quintic via-point trajectory with an unmodelled payload / friction",
+        "Mismatch: tracking the quintic via-point trajectory with an unmodelled payload / "
+        "friction, and with the friction compensated",
         [
             "condition",
             "law",
@@ -71,70 +167,96 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
         ],
         note=f"{gain_sets.note(gain_sets.OMEGA, None)} Payload: "
         f"{PAYLOAD['payload_mass']} kg at {PAYLOAD['payload_offset']} m in the last link; "
-        f"friction: {FRICTION['joint_friction']} Nm. Final error: mean over the last 0.3 s "
-        f"of a {hold:g} s hold after the trajectory.",
+        f"friction: {COULOMB} Nm (Coulomb, the bridge's joint_friction). Compensation: "
+        f"friction.coulomb the same (or 20 % lower / higher), ε = {EPSILON:g} rad/s, v = "
+        f"the reference velocity; filter: velocity_filter.cutoff = {CUTOFF:g} Hz. "
+        f"Final error: mean over the last 0.3 s of a {hold:g} s hold after the trajectory.",
     )
     rms: dict[tuple[str, str, float], float] = {}
     final: dict[tuple[str, str, float], float] = {}
-    total = len(conditions) * len(laws) * len(zetas)
+    rows: dict[tuple[str, str, float], list[Any]] = {}
+    total = sum(len(laws) * len(zetas_of[c.label]) for c in conditions)
     count = 0
-    for cond in conditions:
-        params = ctx.base_params.with_bridge(initial_positions=q0.tolist(), **cond.bridge)
+    for group in sessions(conditions):
+        params = ctx.base_params.with_bridge(initial_positions=q0.tolist(), **group[0].bridge)
         with ctx.session(params, NAME) as session:
-            for law in laws:
-                for zeta in zetas:
-                    count += 1
-                    ctx.progress(NAME, law, f"run {count}/{total}: {cond.label}, ζ = {zeta:g}")
-                    gains = gain_sets.comparable(ctx.model, q0, gain_sets.OMEGA, zeta)[law]
-                    common.set_law(session, law, ctx.gains(law, gains))
-                    common.wait_at_rest(session, limit=1.0)
-                    rec, t0, t_end = common.record_trajectory(
-                        session, partial(via, via_times=via_times), hold, ctx.model
-                    )
-                    moving = rec.window(t0, t_end)
-                    rest = rec.window(t_end + hold - 0.3)
-                    key = (cond.label, law, zeta)
-                    rms[key] = metrics.rms_norm(moving.e)
-                    offset = np.abs(rest.e.mean(axis=0))
-                    final[key] = float(np.max(offset))
-                    worst = ctx.joint_names[int(np.argmax(offset))]
-                    table.add(
-                        cond.label,
-                        law,
-                        zeta,
-                        rms[key],
-                        float(np.max(metrics.max_abs(moving.e))),
-                        final[key],
-                        worst,
-                    )
+            before: Condition | None = None
+            for cond in group:
+                _switch(ctx, session, before, cond)
+                for law in laws:
+                    extra = _law_params(ctx, law, before, cond)
+                    for zeta in zetas_of[cond.label]:
+                        count += 1
+                        ctx.progress(NAME, law, f"run {count}/{total}: {cond.label}, ζ = {zeta:g}")
+                        gains = gain_sets.comparable(ctx.model, q0, gain_sets.OMEGA, zeta)[law]
+                        common.set_law(session, law, {**ctx.gains(law, gains), **extra})
+                        # Every run from the same start: the arm on the held reference q0 at
+                        # rest (under friction stiction would keep the last run's offset).
+                        session.reset_bridge()
+                        common.wait_at_rest(session, limit=1.0)
+                        rec, t0, t_end = common.record_trajectory(
+                            session, partial(via, via_times=via_times), hold, ctx.model
+                        )
+                        moving = rec.window(t0, t_end)
+                        rest = rec.window(t_end + hold - 0.3)
+                        key = (cond.label, law, zeta)
+                        rms[key] = metrics.rms_norm(moving.e)
+                        offset = np.abs(rest.e.mean(axis=0))
+                        final[key] = float(np.max(offset))
+                        worst = ctx.joint_names[int(np.argmax(offset))]
+                        peak = float(np.max(metrics.max_abs(moving.e)))
+                        rows[key] = [cond.label, law, zeta, rms[key], peak, final[key], worst]
+                before = cond
+    for cond in conditions:
+        for law in laws:
+            for zeta in zetas_of[cond.label]:
+                table.add(*rows[(cond.label, law, zeta)])
     result.tables.append(table)
     nominal = conditions[0].label
     for cond in conditions[1:]:
         for law in laws:
-            growth = rms[(cond.label, law, ZETA_BASE)] / rms[(nominal, law, ZETA_BASE)]
-            result.values[f"growth/{cond.label}/{law}"] = growth
-            result.check(
-                f"{cond.label}: {law} RMS error grows (ratio to the exact model)", growth, 1.0, ">="
-            )
-    if len(zetas) > 1:
-        for cond in conditions[1:]:
+            key, exact = (cond.label, law, ZETA_BASE), (nominal, law, ZETA_BASE)
+            growth = rms[key] / rms[exact]
+            if not cond.compensated:
+                result.values[f"growth/{cond.label}/{law}"] = growth
+                result.check(
+                    f"{cond.label}: {law} RMS error grows (ratio to the exact model)",
+                    growth,
+                    1.0,
+                    ">=",
+                )
+                continue
+            # the issue's target: within 2x of the exact model's RMS and final error
+            result.values[f"ratio/{cond.label}/{law}"] = growth
+            result.values[f"final_ratio/{cond.label}/{law}"] = final[key] / final[exact]
+            plain = (cond.label.split(",")[0], law, ZETA_BASE)
+            if plain in rms and plain[0] != cond.label and plain[0] != nominal:
+                result.check(
+                    f"{cond.label}: {law} RMS error below the uncompensated one's",
+                    rms[key] / rms[plain],
+                    1.0,
+                    "<=",
+                )
+    for cond in conditions[1:]:
+        if len(zetas_of[cond.label]) > 1:
             for law in laws:
                 gain = rms[(cond.label, law, ZETA_HIGH)] / rms[(cond.label, law, ZETA_BASE)]
                 result.values[f"damping/{cond.label}/{law}"] = gain
     result.values["rms"] = rms
     result.values["final"] = final
-    groups = [f"{c.label}\nζ = {z:g}" for c in conditions for z in zetas]
-    series = {law: [rms[(c.label, law, z)] for c in conditions for z in zetas] for law in laws}
+    cells = [(c.label, z) for c in conditions for z in zetas_of[c.label]]
+    groups = [f"{label}\nζ = {z:g}" for label, z in cells]
+    series = {law: [rms[(label, law, z)] for label, z in cells] for law in laws}
     result.figures.append(
         plots.grouped_bars(
             ctx.output / "mismatch_rms.png",
-            "Tracking error with an unmodelled payload / friction",
+            "Tracking error with an unmodelled payload / friction, and compensated",
             "RMS ‖e‖ while moving [rad]",
             groups,
             series,
         )
     )
-    series_f = {law: [final[(c.label, law, z)] for c in conditions for z in zetas] for law in laws}
+    series_f = {law: [final[(label, law, z)] for label, z in cells] for law in laws}
     result.figures.append(
         plots.grouped_bars(
             ctx.output / "mismatch_final.png",
@@ -144,7 +266,12 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
             series_f,
         )
     )
+    uncompensated = [c for c in conditions[1:] if not c.compensated]
     for law in laws:
-        worst = max(result.values[f"growth/{c.label}/{law}"] for c in conditions[1:])
+        worst = max(result.values[f"growth/{c.label}/{law}"] for c in uncompensated)
         result.summary.append(f"{law}: mismatch multiplies the RMS error by up to {worst:.1f}")
+        for c in conditions[1:]:
+            if c.compensated:
+                ratio = result.values[f"ratio/{c.label}/{law}"]
+                result.summary.append(f"{law}, {c.label}: RMS error {ratio:.2f}x the exact model's")
     return result
