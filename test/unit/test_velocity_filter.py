@@ -139,3 +139,25 @@ def test_docs_lag_table_is_the_formula() -> None:
             )
         lag1 = velocity_filter.phase_lag(fc, 1.0, DT)
         assert float(delay) == pytest.approx(1e3 * lag1 / (2 * math.pi), abs=0.0051)
+
+
+def test_switching_the_filter_at_runtime_stays_within_the_rate_limit() -> None:
+    """On noisy q̇ the filter changes the D term; switching it on or off is a torque step
+    the rate limit bounds, like any other change."""
+    rate = 20.0  # [Nm/s]
+    c = make(max_torque_rate=rate, **{"pd_gravity.kd": 1.0})
+    rng = np.random.default_rng(3)
+    previous, jumps = None, []
+    for k in range(300):
+        if k == 100:
+            c.apply_config(c.config.with_changes({"velocity_filter.cutoff": 5.0}, c.model))
+        if k == 200:
+            c.apply_config(c.config.with_changes({"velocity_filter.cutoff": 0.0}, c.model))
+        command = c.update(k * DT, Q0, rng.normal(0.0, 0.005, 7))
+        assert command is not None
+        if previous is not None:
+            jumps.append(float(np.max(np.abs(command - previous))))
+        previous = command.copy()
+    assert max(jumps) <= rate * DT * (1 + 1e-9)
+    # the unfiltered noise keeps the rate limit busy; the filtered q̇ does not
+    assert np.mean(jumps[100:199]) < 0.5 * np.mean(jumps[:99])
