@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import partial
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -245,27 +246,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
     result.values["rms"] = rms
     result.values["final"] = final
     cells = [(c.label, z) for c in conditions for z in zetas_of[c.label]]
-    groups = [f"{label}\nζ = {z:g}" for label, z in cells]
-    series = {law: [rms[(label, law, z)] for label, z in cells] for law in laws}
-    result.figures.append(
-        plots.grouped_bars(
-            ctx.output / "mismatch_rms.png",
-            "Tracking error with an unmodelled payload / friction, and compensated",
-            "RMS ‖e‖ while moving [rad]",
-            groups,
-            series,
-        )
-    )
-    series_f = {law: [final[(label, law, z)] for label, z in cells] for law in laws}
-    result.figures.append(
-        plots.grouped_bars(
-            ctx.output / "mismatch_final.png",
-            "Steady-state error after the motion",
-            "final max |e| [rad]",
-            groups,
-            series_f,
-        )
-    )
+    result.figures.extend(figures(ctx.output, cells, laws, rms, final))
     uncompensated = [c for c in conditions[1:] if not c.compensated]
     for law in laws:
         worst = max(result.values[f"growth/{c.label}/{law}"] for c in uncompensated)
@@ -275,3 +256,40 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
                 ratio = result.values[f"ratio/{c.label}/{law}"]
                 result.summary.append(f"{law}, {c.label}: RMS error {ratio:.2f}x the exact model's")
     return result
+
+
+#: words of the conditions' labels shortened under the bars
+SHORT = {
+    "compensation on": "comp.",
+    "coefficients ": "",
+    "exact model": "exact",
+    "payload 0.5 kg": "payload",
+}
+
+
+def figures(
+    output: Path,
+    cells: Sequence[tuple[str, float]],
+    laws: Sequence[str],
+    rms: Mapping[tuple[str, str, float], float],
+    final: Mapping[tuple[str, str, float], float],
+) -> list[Path]:
+    """The RMS and the final error per (condition, ζ) cell and law, as bar charts."""
+
+    def short(label: str, zeta: float) -> str:
+        for long, brief in SHORT.items():
+            label = label.replace(long, brief)
+        return "\n".join([*label.split(", "), f"ζ = {zeta:g}"])
+
+    groups = [short(label, z) for label, z in cells]
+    out = []
+    for values, name, title, ylabel in (
+        (rms, "rms", "Tracking error with an unmodelled payload / friction, and compensated",
+         "RMS ‖e‖ while moving [rad]"),
+        (final, "final", "Steady-state error after the motion", "final max |e| [rad]"),
+    ):  # fmt: skip
+        series = {law: [values[(label, law, z)] for label, z in cells] for law in laws}
+        out.append(
+            plots.grouped_bars(output / f"mismatch_{name}.png", title, ylabel, groups, series)
+        )
+    return out
