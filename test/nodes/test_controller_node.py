@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -352,3 +353,37 @@ def test_sigterm_exits_cleanly(ros_domain: int) -> None:
         proc.proc.terminate()
         code = proc.wait(20)
         assert code == 0, f"exit code {code}: {proc.output()}"
+
+
+# ---------------------------------------------------------------------- friction, q̇ filter
+FRICTION_FC = np.array([1.0, 1.0, 0.5, 0.5, 0.2, 0.2, 0.1])  # [Nm]
+FRICTION_FV = 0.3  # [Nm·s/rad]
+FRICTION_EPS = 0.5  # [rad/s]: wide, so the tanh is far from its ±1 and a wrong v would show
+FILTER_CUTOFF = 20.0  # [Hz]
+FILTER_DQ = np.linspace(-0.4, 0.4, 7)  # the measured q̇ [rad/s], constant
+
+
+def test_filtered_velocity_reaches_the_d_term_and_friction(ros_domain: int) -> None:
+    params = {"velocity_filter.cutoff": FILTER_CUTOFF, "friction.velocity_source": "measured"}
+    with running_controller(ros_domain, **params) as (proc, drv):
+        g = iiwa().g(Q0)
+        np.testing.assert_allclose(drv.step(Q0), g, atol=1e-9)  # holds Q0, y = 0
+        for name, value in (
+            ("friction.coulomb", FRICTION_FC.tolist()),
+            ("friction.viscous", FRICTION_FV),
+            ("friction.epsilon", FRICTION_EPS),
+            ("friction.enabled", True),
+        ):
+            result = set_parameter(drv, name, value)
+            assert result.successful, (name, result.reason)
+        a = math.exp(-2.0 * math.pi * FILTER_CUTOFF * drv.dt)
+        for k in range(1, 11):
+            y = FILTER_DQ * (1.0 - a**k)  # the low-pass of a step from 0, at 1 ms
+            tau_f = FRICTION_FC * np.tanh(y / FRICTION_EPS) + FRICTION_FV * y
+            np.testing.assert_allclose(drv.step(Q0, FILTER_DQ), g - KD * y + tau_f, atol=1e-9)
+        result = set_parameter(drv, "friction.velocity_source", "encoder")
+        assert not result.successful and "friction.velocity_source" in result.reason
+        assert set_parameter(drv, "friction.enabled", False).successful
+        y = FILTER_DQ * (1.0 - a**11)
+        np.testing.assert_allclose(drv.step(Q0, FILTER_DQ), g - KD * y, atol=1e-9)
+        assert proc.alive()
