@@ -11,8 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from jointctl_ros.core import integral, payload, robots, soft_limits
+from jointctl_ros.core import friction, integral, payload, robots, soft_limits, velocity_filter
 from jointctl_ros.core.exceptions import ConfigError, ModelError
+from jointctl_ros.core.friction import FrictionSettings
 from jointctl_ros.core.gains import (
     STABILITY_LIMIT,
     discrete_stability_problem,
@@ -199,6 +200,8 @@ PARAMETERS: dict[str, ParamSpec] = {
         "warning and normal scheduling).",
     ),
     **payload.PARAMETERS,
+    **friction.PARAMETERS,
+    **velocity_filter.PARAMETERS,
 }
 
 #: per-joint parameters constraints.<joint>.trajectory / .goal (declared once the joints
@@ -267,6 +270,9 @@ class ControllerConfig:
     #: the extra torque terms (core/soft_limits.py, core/integral.py); None: off
     soft_limits: SoftLimitSettings | None
     integral: IntegralSettings | None
+    #: friction compensation and the q̇ low-pass (core/friction.py, core/velocity_filter.py)
+    friction: FrictionSettings
+    velocity_filter_cutoff: np.ndarray  # [Hz] per joint, 0 = unfiltered
     #: the typed parameter values this config was built from (for runtime updates)
     values: Mapping[str, Any]
 
@@ -509,6 +515,8 @@ def _build(
         payload=payload.from_values(values, model.has_frame, model.tip),
         soft_limits=soft_limits.settings(values, model, active, floor, period),
         integral=integral.settings(values, model, active, floor),
+        friction=friction.settings(values, n),
+        velocity_filter_cutoff=velocity_filter.cutoffs(values, n),
         values=MappingProxyType(dict(values)),
     )
 

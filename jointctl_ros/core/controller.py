@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from jointctl_ros.core import integral, soft_limits
+from jointctl_ros.core import friction, integral, soft_limits, velocity_filter
 from jointctl_ros.core.config import ControllerConfig
 from jointctl_ros.core.exceptions import StateError, TrajectoryError, bounded
 from jointctl_ros.core.laws import ControlLaw, law_class, make_law
@@ -73,6 +73,8 @@ class Controller:
         )
         self.config = config
         self.law: ControlLaw = self._make_law(config, config.law)
+        self.velocity_filter = velocity_filter.build(config, model)
+        self.friction = friction.build(config, model)
         self.filter = TorqueFilter(config.torque_limits, config.max_torque_rate)
         self.monitor = TrackingMonitor(config.max_tracking_error, model.joint_names)
         self.soft_limits = soft_limits.build(config, model)
@@ -233,6 +235,8 @@ class Controller:
         dt = 0.0 if self._restart or last is None else stamp - last
         self._track_lead(stamp - wall, wall, self._restart or last is None)
         self._state[...] = state
+        if self.velocity_filter is not None:
+            self.velocity_filter.apply(self.dq, dt)
         if self._restart:
             self._start_holding()
         ref = self.sampler.sample(stamp, self.ref)
@@ -255,6 +259,8 @@ class Controller:
                         ref = self.sampler.sample(stamp, self.ref)
                         np.subtract(self._ref_state, self._state, out=self._errors)
             self.law.compute_into(self.q, self.dq, ref, tau, self._errors)
+            if self.friction is not None:
+                self.friction.add_into(tau, self.dq, ref.dq)
             if self.soft_limits is not None:
                 self.soft_limits.add(self.q, ref.q, self.de, tau)
             # Under a law without stiffness the error grows on purpose: nothing to integrate.
@@ -521,6 +527,10 @@ class Controller:
         law = make_law(
             config.law, model, config.gains[config.law], config.gravity_compensated_by_driver
         )
+        vfilter = velocity_filter.build(config, model)
+        fric = friction.build(config, model)
+        if vfilter is not None:
+            vfilter.continue_from(self.velocity_filter)
         filt = TorqueFilter(config.torque_limits, config.max_torque_rate)
         if self.commands:
             filt.reset(self.filter.last)
@@ -531,6 +541,7 @@ class Controller:
         kept = integral.build(config, model, self.integral if law.name == self.law.name else None)
         self.model, self.law, self.filter, self.monitor = model, law, filt, monitor
         self.soft_limits, self.integral = soft, kept
+        self.velocity_filter, self.friction = vfilter, fric
         self._fault_damping = np.array(config.fault_damping)
         self._max_future = config.max_state_future
         self.config = config
