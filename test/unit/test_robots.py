@@ -14,11 +14,18 @@ from jointctl_ros.core import robot_params, robots
 from jointctl_ros.core.config import load
 from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.exceptions import ConfigError, ModelError
-from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.laws import LAWS, make_law
 from jointctl_ros.core.trajectory import JointTrajectory, TrajectoryPoint
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.params import load_params
-from jointctl_ros.experiments.scenarios import common
+from jointctl_ros.experiments.scenarios import (
+    common,
+    damping,
+    gain_sets,
+    mismatch,
+    regulation,
+    tracking,
+)
 from sim_bridge.config import BridgeConfig
 from sim_bridge.simulator import Simulator
 from test.support.third_robot import RECORD as XARM6
@@ -209,6 +216,72 @@ def test_the_third_robot_tracks_a_move_in_pybullet_with_the_gains_from_its_recor
         q, _, _ = sim.state()
     assert worst < 0.05, f"{law}: max tracking error {worst:.3g} rad"
     assert np.abs(q - np.array(target)).max() < 0.01, f"{law}: did not arrive"
+
+
+def test_the_scenarios_plan_their_motions_gains_and_goals_for_the_third_robot(
+    xarm6: robots.RobotRecord, tmp_path: Path
+) -> None:
+    ctx = ExperimentContext(tmp_path / "out", robot="xarm6", stream=None)
+    model, q_d = ctx.model, common.home("xarm6")
+
+    def inside(q: np.ndarray) -> bool:
+        return bool(np.all(q > model.position_lower) and np.all(q < model.position_upper))
+
+    # The goals: the step responses start off home on every joint, inside the limits.
+    starts = [*regulation.start_poses(ctx, q_d), damping.start_pose(ctx, q_d)]
+    assert len(starts) == len(regulation.OFFSETS) + 1
+    for q0 in starts:
+        assert q0.shape == (6,) and inside(q0) and np.all(q0 != q_d), q0
+    # xArm joint3 has 0.99 rad above home: the sine's 2A = 0.6 rad is bounded to half that.
+    amplitude = tracking.amplitude(model, q_d)
+    assert amplitude[2] == pytest.approx(common.ROOM * (model.position_upper[2] - q_d[2]) / 2)
+    np.testing.assert_array_equal(np.delete(amplitude, 2), [0.3, 0.25, 0.25, 0.3, 0.25])
+    # The motions: every trajectory passes the controller's checks and stays inside.
+    builders = tracking.trajectories(ctx, q_d)
+    assert len(builders) == 2
+    for build in builders.values():
+        traj = build(1.0)
+        t = np.arange(1.0, 1.0 + traj.points[-1].time_from_start, DT)
+        q_ref = common.expected_reference(model, traj, q_d, t)
+        assert q_ref.shape == (t.size, 6) and all(inside(q) for q in q_ref)
+    # The gains: every law's preset at home gives the scenarios' (ω, ζ).
+    for law, gains in gain_sets.comparable(model, q_d).items():
+        make_law(law, model, gains)
+        omega, zeta = gain_sets.omega_zeta(model, q_d, law, gains)
+        assert (omega, zeta) == pytest.approx((gain_sets.OMEGA, gain_sets.ZETA)), law
+    # The mismatch conditions: the bridge takes each one for six joints.
+    for cond in mismatch.CONDITIONS:
+        params = ctx.base_params.with_bridge(initial_positions=list(q_d), **cond.for_joints(6))
+        bridge = BridgeConfig.from_params(params.bridge)
+        assert len(bridge.joint_friction) in (0, 6), cond.label
+
+
+@pytest.mark.parametrize("name", ["iiwa", "panda"])
+def test_the_scenarios_keep_their_motions_on_the_7_joint_arms(name: str, tmp_path: Path) -> None:
+    """The values docs/experiments.md's runs used: no limit bound binds on these arms."""
+    ctx = ExperimentContext(tmp_path / "out", robot=name, stream=None)
+    q_d = common.home(name)
+    np.testing.assert_array_equal(
+        tracking.amplitude(ctx.model, q_d), [0.3, 0.25, 0.3, 0.25, 0.3, 0.25, 0.3]
+    )
+    np.testing.assert_array_equal(
+        tracking.via_offsets(ctx.model, q_d),
+        [
+            [0.3, 0.2, -0.2, 0.3, 0.3, -0.3, 0.4],
+            [-0.2, 0.35, 0.2, -0.1, -0.3, 0.2, -0.3],
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ],
+    )
+    offsets = [
+        [0.2, -0.2, 0.2, -0.2, 0.2, -0.2, 0.2],
+        [-0.3, 0.25, -0.2, 0.3, -0.3, 0.25, -0.3],
+        [0.1, 0.3, -0.1, 0.15, 0.3, -0.2, 0.1],
+    ]
+    starts = regulation.start_poses(ctx, q_d)
+    np.testing.assert_array_equal(starts, [q_d + np.array(d) for d in offsets])
+    np.testing.assert_array_equal(damping.start_pose(ctx, q_d), q_d + np.array(offsets[0]))
+    friction = next(c for c in mismatch.CONDITIONS if c.label == "friction").for_joints(7)
+    assert friction == {"joint_friction": [1.0, 1.0, 0.5, 0.5, 0.2, 0.2, 0.1]}
 
 
 # ---------------------------------------------------------------------- one name per concept

@@ -19,6 +19,9 @@ from jointctl_ros.experiments.recording import Recording
 from jointctl_ros.experiments.results import Table
 from jointctl_ros.experiments.session import ExperimentError, Session
 
+#: share of the room between the home pose and a joint's limit that a scenario's
+#: displacement may use: the motions stay inside the URDF limits with a margin
+ROOM = 0.5
 #: simulated lead time [s] between sending a trajectory and its start: the message must
 #: arrive before its start_time, whatever the load of the machine.
 LEAD = 0.15
@@ -33,6 +36,27 @@ def law_table(name: str, title: str, case: str, measures: list[str], note: str) 
 def home(robot: str) -> np.ndarray:
     """The robot record's home pose [rad]: the goal of the regulation and damping runs."""
     return np.array(robots.robot(robot).home)
+
+
+def per_joint(shipped: npt.ArrayLike, n: int) -> np.ndarray:
+    """``shipped`` (values along the last axis chosen for the 7-joint arms) for ``n``
+    joints: repeated from the first joint on when the robot has another count."""
+    values = np.asarray(shipped, dtype=float)
+    return np.take(values, np.arange(n) % values.shape[-1], axis=-1)
+
+
+def displacements(model: RobotModel, q0: npt.ArrayLike, shipped: npt.ArrayLike) -> np.ndarray:
+    """Displacements [rad] from ``q0`` for ``model``'s joints, shape of ``shipped`` with
+    its last axis per joint: :func:`per_joint`, each one bounded to ``ROOM`` of the room
+    between q0 and the joint's URDF limit on its side. No bound binds on the iiwa or the
+    Panda, so their displacements are the shipped ones (docs/experiments.md's runs)."""
+    d = per_joint(shipped, model.n)
+    q = np.asarray(q0, dtype=float)
+    up = ROOM * (np.asarray(model.position_upper) - q)
+    down = ROOM * (q - np.asarray(model.position_lower))
+    if np.any(up < 0) or np.any(down < 0):
+        raise ExperimentError(f"q0 = {q.tolist()} is outside the joint limits of the model")
+    return np.clip(d, -down, up)
 
 
 def set_law(session: Session, law: str, gains: Mapping[str, Any]) -> None:

@@ -14,8 +14,23 @@ from jointctl_ros.experiments.scenarios import common, gain_sets
 NAME = "damping"
 LAW = InverseDynamics.name
 ZETAS = (0.5, 1.0, 2.0)
-#: q0 − q_d [rad]: alternating signs, equal magnitude (one analytic curve per panel)
+#: q0 − q_d [rad] on a 7-joint arm: alternating signs, equal magnitude (one analytic
+#: curve per panel); any other arm: see start_pose
 OFFSET = np.array([0.2, -0.2, 0.2, -0.2, 0.2, -0.2, 0.2])
+
+
+def start_pose(ctx: ExperimentContext, q_d: np.ndarray) -> np.ndarray:
+    """The bridge's initial pose q0 [rad]: OFFSET from ``q_d``, bounded by the joint limits
+    (common.displacements)."""
+    return q_d + common.displacements(ctx.model, q_d, OFFSET)
+
+
+def e0_note(e0: np.ndarray) -> str:
+    """|e0| in the table's note: one value when the limits left every joint the same."""
+    size = np.abs(e0)
+    if float(np.ptp(size)) < 1e-9:
+        return f"e0 = {size[0]:g} rad on every joint"
+    return f"|e0| = {size.min():g} to {size.max():g} rad"
 
 
 def run(ctx: ExperimentContext) -> ScenarioResult:
@@ -33,7 +48,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
         result.summary.append(f"skipped: needs the {LAW} law")
         return result
     q_d = common.home(ctx.robot)
-    q0 = q_d + OFFSET
+    q0 = start_pose(ctx, q_d)
     base = ctx.gains(LAW, {"omega": gain_sets.OMEGA, "zeta": 1.0})
     omega = float(np.mean(base["omega"]))
     duration = 1.0 if ctx.fast else 2.0
@@ -48,7 +63,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
             "settling 2% measured [s]",
             "settling 2% analytic [s]",
         ],
-        note="Deviation: worst joint over the whole window. e0 = 0.2 rad on every joint "
+        note=f"Deviation: worst joint over the whole window. {e0_note(q0 - q_d)} "
         "(alternating signs); ė(0) = 0.",
     )
     panels = []

@@ -14,7 +14,7 @@ from jointctl_ros.experiments import metrics, motions, plots
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.results import ScenarioResult, Table
 from jointctl_ros.experiments.scenarios import common, gain_sets
-from jointctl_ros.experiments.scenarios.tracking import VIA_OFFSETS
+from jointctl_ros.experiments.scenarios.tracking import via_offsets
 
 NAME = "mismatch"
 ZETA_BASE = 0.7
@@ -30,6 +30,14 @@ FRICTION = {"joint_friction": [1.0, 1.0, 0.5, 0.5, 0.2, 0.2, 0.1]}
 class Condition:
     label: str
     bridge: dict[str, Any]
+
+    def for_joints(self, n: int) -> dict[str, Any]:
+        """The bridge's parameters for an ``n``-joint arm: FRICTION's are per joint
+        (common.per_joint)."""
+        return {
+            k: common.per_joint(v, n).tolist() if k in FRICTION else v
+            for k, v in self.bridge.items()
+        }
 
 
 CONDITIONS = (
@@ -47,9 +55,10 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
     higher one.
     """
     q0 = common.home(ctx.robot)
+    offsets, n = via_offsets(ctx.model, q0), ctx.model.n
 
     def via(start: float, via_times: list[float]) -> JointTrajectory:
-        return motions.via_points(ctx.joint_names, q0, q0 + VIA_OFFSETS, via_times, start)
+        return motions.via_points(ctx.joint_names, q0, q0 + offsets, via_times, start)
 
     result = ScenarioResult(NAME)
     laws = [law for law in LAWS if ctx.wants(law)]
@@ -71,15 +80,15 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
         ],
         note=f"{gain_sets.note(gain_sets.OMEGA, None)} Payload: "
         f"{PAYLOAD['payload_mass']} kg at {PAYLOAD['payload_offset']} m in the last link; "
-        f"friction: {FRICTION['joint_friction']} Nm. Final error: mean over the last 0.3 s "
-        f"of a {hold:g} s hold after the trajectory.",
+        f"friction: {common.per_joint(FRICTION['joint_friction'], n).tolist()} Nm. "
+        f"Final error: mean over the last 0.3 s of a {hold:g} s hold after the trajectory.",
     )
     rms: dict[tuple[str, str, float], float] = {}
     final: dict[tuple[str, str, float], float] = {}
     total = len(conditions) * len(laws) * len(zetas)
     count = 0
     for cond in conditions:
-        params = ctx.base_params.with_bridge(initial_positions=q0.tolist(), **cond.bridge)
+        params = ctx.base_params.with_bridge(initial_positions=q0.tolist(), **cond.for_joints(n))
         with ctx.session(params, NAME) as session:
             for law in laws:
                 for zeta in zetas:

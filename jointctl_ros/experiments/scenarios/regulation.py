@@ -14,12 +14,20 @@ from jointctl_ros.experiments.results import ScenarioResult
 from jointctl_ros.experiments.scenarios import common, gain_sets
 
 NAME = "regulation"
-#: offsets q0 − q_d [rad] of the starting poses (alternating signs: every joint moves)
+#: offsets q0 − q_d [rad] of the starting poses on a 7-joint arm (alternating signs:
+#: every joint moves; any other arm: see start_poses)
 OFFSETS = (
     np.array([0.2, -0.2, 0.2, -0.2, 0.2, -0.2, 0.2]),
     np.array([-0.3, 0.25, -0.2, 0.3, -0.3, 0.25, -0.3]),
     np.array([0.1, 0.3, -0.1, 0.15, 0.3, -0.2, 0.1]),
 )
+
+
+def start_poses(ctx: ExperimentContext, q_d: np.ndarray) -> list[np.ndarray]:
+    """The starting poses q0 [rad] (the first only in a fast run), OFFSETS from ``q_d``
+    bounded by the joint limits (common.displacements)."""
+    offsets = OFFSETS[:1] if ctx.fast else OFFSETS
+    return [q_d + common.displacements(ctx.model, q_d, offset) for offset in offsets]
 
 
 def lyapunov_series(model: RobotModel, rec: Recording, kp: np.ndarray) -> np.ndarray:
@@ -51,7 +59,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
     """
     result = ScenarioResult(NAME)
     q_d = common.home(ctx.robot)
-    offsets = OFFSETS[:1] if ctx.fast else OFFSETS
+    starts = start_poses(ctx, q_d)
     duration = 1.5 if ctx.fast else 3.0  # fast: PD+g settles (2%) at ~0.94 s
     gains = gain_sets.comparable(ctx.model, q_d)
     gains[Impedance.name] = dict(gain_sets.SEED_IMPEDANCE)
@@ -66,9 +74,9 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
     )
     runs: dict[tuple[int, str], tuple[Recording, float]] = {}
     lyap_checks: list[tuple[float, float]] = []
-    count, total = 0, len(offsets) * len(laws)
-    for i, offset in enumerate(offsets):
-        params = ctx.base_params.with_bridge(initial_positions=(q_d + offset).tolist())
+    count, total = 0, len(starts) * len(laws)
+    for i, q0 in enumerate(starts):
+        params = ctx.base_params.with_bridge(initial_positions=q0.tolist())
         with ctx.session(params, NAME) as session:
             for law in laws:
                 count += 1
@@ -107,7 +115,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
         # Converged = inside the 2% band of the step at the end of the window.
         worst = max(
             result.values[f"final_error/{law}/{i}"] / result.values[f"e0/{law}/{i}"]
-            for i in range(len(offsets))
+            for i in range(len(starts))
         )
         result.check(
             f"{law} converges to the stationary goal: final max |e| / max |e0|", worst, 0.02
@@ -148,10 +156,10 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
         except Exception as exc:  # optional picture: never lose the measurements for it
             result.summary.append(f"image strip skipped: {exc}")
     if "lyapunov/0" in result.values:
-        series = [result.values[f"lyapunov/{i}"] for i in range(len(offsets))]
+        series = [result.values[f"lyapunov/{i}"] for i in range(len(starts))]
         result.figures.append(plots.lyapunov(ctx.output / "regulation_lyapunov.png", series))
     slowest = {
-        law: max(result.values[f"settling/{law}/{i}"] for i in range(len(offsets))) for law in laws
+        law: max(result.values[f"settling/{law}/{i}"] for i in range(len(starts))) for law in laws
     }
     result.summary.append(
         "every law reaches the stationary goal; 2% settling: "

@@ -7,6 +7,7 @@ from collections.abc import Callable
 import numpy as np
 
 from jointctl_ros.core.laws import LAWS, InverseDynamics, PDGravity
+from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments import metrics, motions, plots
 from jointctl_ros.experiments.context import ExperimentContext
@@ -19,9 +20,11 @@ Builder = Callable[[float], JointTrajectory]
 #: time between the sinusoid's points [s]: quintic segments through exact samples of the
 #: sine reproduce it to ~1e-7 rad, and the message stays small enough to arrive promptly
 SPACING = 0.02
-#: per-joint amplitude [rad] of the sinusoid q0 + A(1 − cos 2πft)
+#: per-joint amplitude [rad] of the sinusoid q0 + A(1 − cos 2πft) on a 7-joint arm (any
+#: other: see amplitude)
 AMPLITUDE = np.array([0.3, 0.25, 0.3, 0.25, 0.3, 0.25, 0.3])
-#: offsets from the home pose [rad] of the via points of the quintic trajectory
+#: offsets from the home pose [rad] of the via points of the quintic trajectory on a
+#: 7-joint arm (any other: see via_offsets)
 VIA_OFFSETS = np.array(
     [
         [0.3, 0.2, -0.2, 0.3, 0.3, -0.3, 0.4],
@@ -31,17 +34,29 @@ VIA_OFFSETS = np.array(
 )
 
 
+def amplitude(model: RobotModel, q0: np.ndarray) -> np.ndarray:
+    """The sinusoid's amplitude [rad] per joint of ``model`` around ``q0``: the sine
+    reaches q0 + 2A, so 2A is bounded as a displacement (common.displacements)."""
+    return common.displacements(model, q0, 2.0 * AMPLITUDE) / 2.0
+
+
+def via_offsets(model: RobotModel, q0: np.ndarray) -> np.ndarray:
+    """The via points' offsets from ``q0`` [rad], shape (3, n), bounded by the limits."""
+    return common.displacements(model, q0, VIA_OFFSETS)
+
+
 def trajectories(ctx: ExperimentContext, q0: np.ndarray) -> dict[str, Builder]:
     """Builders start_time -> JointTrajectory, by trajectory name."""
     names = ctx.joint_names
+    offsets, amp = via_offsets(ctx.model, q0), amplitude(ctx.model, q0)
     via_times = [1.0, 2.0, 3.0]
     frequency, periods = (1.0, 1) if ctx.fast else (0.5, 2)
 
     def via(start: float) -> JointTrajectory:
-        return motions.via_points(names, q0, q0 + VIA_OFFSETS, via_times, start)
+        return motions.via_points(names, q0, q0 + offsets, via_times, start)
 
     def sine(start: float) -> JointTrajectory:
-        return motions.sinusoid(names, q0, AMPLITUDE, frequency, periods, start, SPACING)
+        return motions.sinusoid(names, q0, amp, frequency, periods, start, SPACING)
 
     if ctx.fast:  # the tests: one short trajectory
         return {f"sinusoid {frequency:g} Hz": sine}
