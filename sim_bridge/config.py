@@ -33,7 +33,7 @@ PARAMETERS: dict[str, ParamSpec] = {
     "urdf_path": ParamSpec(
         "",
         "str",
-        "URDF file to simulate, or a known robot name ('iiwa', 'panda') from pybullet_data. "
+        "URDF file to simulate, or the name of a robot of the registry (core/robots.py). "
         "Empty: iiwa. Ignored when robot_description is not empty. Must be a parseable "
         "URDF.",
     ),

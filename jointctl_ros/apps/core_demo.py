@@ -28,8 +28,8 @@ from jointctl_ros.core.laws import LAWS, law_class, make_law
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.reference import Reference
 
-#: a bent, singularity-free iiwa pose [rad]
-Q0 = np.array([0.0, 0.5, 0.0, -1.2, 0.0, 0.8, 0.0])
+#: the demo's robot: q0 is its record's home pose, a bent, singularity-free one
+ROBOT = "iiwa"
 AMPLITUDE = 0.2  # [rad]
 FREQUENCY = 0.5  # [Hz]
 OFFSET = 0.1  # initial regulation error [rad]
@@ -38,10 +38,15 @@ OFFSET = 0.1  # initial regulation error [rad]
 OMEGA, ZETA, INERTIA = 20.0, 1.0, 1.0  # the laws' presets [rad/s], [-], [kg m²]
 
 
+def home() -> np.ndarray:
+    """q0 [rad]: the home pose of the robot's record (the registry, core/robots.py)."""
+    return np.array(robots.robot(ROBOT).home)
+
+
 def demo_gains(model: RobotModel, law: str) -> dict[str, Any]:
-    """The law's preset for (ω, ζ) = (20 rad/s, 1) around Q0: gains that behave at 1 kHz
-    on the iiwa (a torque law's scaled by the joint inertia at Q0)."""
-    return law_class(law).preset(model.B(Q0), OMEGA, ZETA, INERTIA)
+    """The law's preset for (ω, ζ) = (20 rad/s, 1) around q0: gains that behave at 1 kHz
+    on the iiwa (a torque law's scaled by the joint inertia at q0)."""
+    return law_class(law).preset(model.B(home()), OMEGA, ZETA, INERTIA)
 
 
 def sinusoid(q0: np.ndarray, amplitude: float, frequency: float) -> Callable[[float], Reference]:
@@ -63,13 +68,14 @@ def run_case(
 ) -> dict[str, float]:
     """Tracking figures of one law on one scenario: errors [rad], torque [Nm]."""
     law = make_law(law_name, model, demo_gains(model, law_name))
+    q0 = home()
     if scenario == "regulation":
-        goal = Reference.hold(Q0)
-        trace = simulate(model, law, lambda _t: goal, Q0 - OFFSET, t_end=duration, dt=dt)
+        goal = Reference.hold(q0)
+        trace = simulate(model, law, lambda _t: goal, q0 - OFFSET, t_end=duration, dt=dt)
     else:
-        ref = sinusoid(Q0, AMPLITUDE, FREQUENCY)
+        ref = sinusoid(q0, AMPLITUDE, FREQUENCY)
         # Start on the reference (q_d(0), q̇_d(0)) so the table shows tracking, not a transient.
-        trace = simulate(model, law, ref, Q0, ref(0.0).dq, t_end=duration, dt=dt)
+        trace = simulate(model, law, ref, q0, ref(0.0).dq, t_end=duration, dt=dt)
     error = trace.q_d - trace.q
     return {
         "rms": float(np.sqrt(np.mean(error**2))),
@@ -94,9 +100,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not (math.isfinite(args.dt) and 0 < args.dt <= 0.01):
         parser.error(f"--dt must be in (0, 0.01] s (got {args.dt})")
 
-    model = RobotModel.from_urdf(robots.urdf_path("iiwa"), robots.default_joints("iiwa"))
+    model = RobotModel.from_urdf(robots.urdf_path(ROBOT), robots.default_joints(ROBOT))
     print(
-        f"iiwa, {model.n} joints, RK4 at dt = {args.dt * 1e3:g} ms, {args.duration:g} s per case\n"
+        f"{ROBOT}, {model.n} joints, RK4 at dt = {args.dt * 1e3:g} ms, "
+        f"{args.duration:g} s per case\n"
         f"regulation: start {OFFSET} rad from a stationary goal; "
         f"tracking: q0 + {AMPLITUDE} sin(2π·{FREQUENCY}·t) on every joint\n"
     )

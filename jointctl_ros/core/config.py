@@ -54,7 +54,7 @@ PARAMETERS: dict[str, ParamSpec] = {
     "urdf_path": ParamSpec(
         "",
         "str",
-        "URDF file, or a known robot name ('iiwa', 'panda'). Empty: iiwa. "
+        "URDF file, or the name of a robot of the registry (core/robots.py). Empty: iiwa. "
         "Ignored when robot_description is not empty. Must give a usable robot model.",
     ),
     "robot_description": ParamSpec(

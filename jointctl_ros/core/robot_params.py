@@ -7,14 +7,15 @@ from typing import Any
 import numpy as np
 
 from jointctl_ros.core.exceptions import ConfigError, ModelError
-from jointctl_ros.core.gains import inertia_scaled_pd_gains
+from jointctl_ros.core.laws import LAWS
 from jointctl_ros.core.model import RobotModel
 from jointctl_ros.core.robots import RobotRecord
 
-#: natural frequency [rad/s] and damping ratio [-] the PD + gravity gains are scaled to at
-#: the home pose, as in the shipped params files
+#: natural frequency [rad/s], damping ratio [-] and desired inertia [kg m²] of every law's
+#: preset at the home pose (the shipped params files' PD gains: the same ω, ζ)
 OMEGA = 20.0
 ZETA = 1.0
+INERTIA = 1.0
 #: fault damping d_i = FAULT_DECAY · B_ii(home) [1/s]: a 50 ms velocity decay on every
 #: joint, far inside the discrete stability bound at 1 kHz
 FAULT_DECAY = 20.0
@@ -69,10 +70,10 @@ def _check_inertias(record: RobotRecord, model: RobotModel) -> None:
 
 def node_params(record: RobotRecord) -> tuple[dict[str, Any], dict[str, Any]]:
     """(bridge, controller) parameters: the record's robot, joints and locked joints, the
-    bridge starting at home, and the gains that depend on the inertia computed there."""
+    bridge starting at home, and every law's gains: its preset at B(home) (:func:`law_gains`)
+    and the fault damping."""
     model = record_model(record)
     B = model.B(np.asarray(record.home))
-    kp, kd = inertia_scaled_pd_gains(B, OMEGA, ZETA)
 
     def robot() -> dict[str, Any]:  # new lists for each node: a YAML dump has no aliases
         values: dict[str, Any] = {"urdf_path": record.name, "joints": list(record.joints)}
@@ -84,8 +85,17 @@ def node_params(record: RobotRecord) -> tuple[dict[str, Any], dict[str, Any]]:
     bridge = {**robot(), "initial_positions": list(record.home)}
     controller = {
         **robot(),
-        "pd_gravity.kp": kp.tolist(),
-        "pd_gravity.kd": kd.tolist(),
+        **law_gains(B),
         "fault_damping": (FAULT_DECAY * np.diag(B)).tolist(),
     }
     return bridge, controller
+
+
+def law_gains(B_home: np.ndarray) -> dict[str, Any]:
+    """``<law>.<gain>`` of every law in ``LAWS``: the law's preset for (OMEGA, ZETA, INERTIA)
+    with the mass matrix at home ``B_home``, each value a float or a list of floats."""
+    return {
+        f"{name}.{gain}": np.asarray(value, dtype=float).tolist()
+        for name, cls in LAWS.items()
+        for gain, value in cls.preset(B_home, OMEGA, ZETA, INERTIA).items()
+    }

@@ -13,7 +13,7 @@ from numpy import add
 
 from bench import law_compute
 from jointctl_ros.apps import bringup, core_demo
-from jointctl_ros.core import config
+from jointctl_ros.core import config, robot_params, robots
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.gains import joint_vector
 from jointctl_ros.core.laws import LAWS, ControlLaw, make_law, registered
@@ -91,7 +91,7 @@ def test_the_law_is_registered_for_the_block_only() -> None:
 def test_the_experiments_choose_its_gains_from_its_preset(
     fourth: type[ControlLaw], tmp_path: Path
 ) -> None:
-    model, q0 = iiwa(), core_demo.Q0
+    model, q0 = iiwa(), core_demo.home()
     gains = gain_sets.comparable(model, q0)
     assert list(gains) == list(LAWS)
     b = np.diag(model.B(q0))
@@ -126,8 +126,9 @@ def test_the_core_demo_runs_it_on_its_preset(
     fourth: type[ControlLaw], capsys: pytest.CaptureFixture[str]
 ) -> None:
     model = iiwa()
+    np.testing.assert_array_equal(core_demo.home(), robots.robot(core_demo.ROBOT).home)
     gains = core_demo.demo_gains(model, NAME)
-    np.testing.assert_allclose(gains["k"], np.diag(model.B(core_demo.Q0)) * 20.0**2)
+    np.testing.assert_allclose(gains["k"], np.diag(model.B(core_demo.home())) * 20.0**2)
     # The full feedforward tracks the sinusoid as inverse dynamics does, PD + g lags.
     ours = core_demo.run_case(model, NAME, "tracking", 0.5, 1e-3)
     pd = core_demo.run_case(model, "pd_gravity", "tracking", 0.5, 1e-3)
@@ -139,6 +140,25 @@ def test_the_core_demo_runs_it_on_its_preset(
         ["tracking", NAME],
     ]
     assert f"{2 * len(LAWS)} cases" in lines[-1]
+
+
+def test_a_record_without_params_file_gets_its_gains_from_the_preset(
+    fourth: type[ControlLaw],
+) -> None:
+    record = robots.robot("panda")  # its params file is not read: the record's gains
+    _bridge, params = robot_params.node_params(record)
+    B = robot_params.record_model(record).B(np.array(record.home))
+    b = np.diag(B)
+    np.testing.assert_allclose(params[f"{NAME}.k"], b * robot_params.OMEGA**2)
+    np.testing.assert_allclose(
+        params[f"{NAME}.d"], 2.0 * robot_params.ZETA * robot_params.OMEGA * b
+    )
+    for law, cls in LAWS.items():  # every law's preset there, and the controller takes it
+        preset = cls.preset(B, robot_params.OMEGA, robot_params.ZETA, robot_params.INERTIA)
+        for gain, value in preset.items():
+            np.testing.assert_array_equal(params[f"{law}.{gain}"], value)
+        cfg, _model = config.load({**params, "law": law})
+        assert cfg.law == law
 
 
 def test_the_dashboard_builds_its_gain_folder(fourth: type[ControlLaw]) -> None:
@@ -177,7 +197,7 @@ def test_the_controller_declares_and_checks_its_gains(
     # Its defaults are uniform, like PD's: the stability check refuses them on the wrist.
     with pytest.raises(ConfigError, match=r"pd_feedforward\.d: makes the error of joint"):
         config.load({"law": NAME})
-    preset = PDFeedforward.preset(iiwa().B(core_demo.Q0), 20.0, 1.0)
+    preset = PDFeedforward.preset(iiwa().B(core_demo.home()), 20.0, 1.0)
     cfg, _model = config.load({"law": NAME, **{f"{NAME}.{g}": v for g, v in preset.items()}})
     assert cfg.law == NAME
     np.testing.assert_allclose(cfg.gains[NAME]["k"], preset["k"])
