@@ -150,13 +150,6 @@ class SimBridge(Node):
             step_now = self._offer(raw) or step_now
         return step_now
 
-    def handle_command(self, raw: bytes) -> None:
-        """One serialized command, as the stepping thread handles it (lockstep: it may step)."""
-        with self._lock:
-            if self._offer(raw) and not self._closing:
-                self._step(COMMAND)
-                self._deadline = time.monotonic() + self.config.lockstep_timeout
-
     def _offer(self, raw: bytes) -> bool:
         """Decode and offer one command; True if it is the lockstep answer to step with."""
         stepping = self.stepping

@@ -601,18 +601,6 @@ class Simulator:
         else:
             self._wrenches.pop(link, None)
 
-    def clear_wrench(self, link_name: str | None = None) -> None:
-        """Remove the wrench on one link, or on all links."""
-        if link_name is None:
-            self._wrenches.clear()
-        else:
-            self._wrenches.pop(self._link(link_name), None)
-
-    @property
-    def wrench_links(self) -> tuple[str, ...]:
-        names = {i: n for n, i in self._link_index.items()}
-        return tuple(names[i] for i in self._wrenches)
-
     # ------------------------------------------------------------------ for tests/tools
     def mass_matrix(self, q: npt.ArrayLike | None = None) -> np.ndarray:
         """pybullet's joint-space inertia matrix at ``q`` (default: now), ``joints`` order."""
@@ -621,10 +609,6 @@ class Simulator:
         full[self._mm_perm] = qq
         M = np.asarray(p.calculateMassMatrix(self._body, full.tolist(), physicsClientId=self._cid))
         return M[np.ix_(self._mm_perm, self._mm_perm)]
-
-    def link_position(self, link_name: str) -> np.ndarray:
-        """World position of a link's URDF frame origin [m]."""
-        return np.array(self._link_origin(self._link(link_name)))
 
     def render(
         self,

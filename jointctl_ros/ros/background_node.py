@@ -5,7 +5,6 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from contextlib import AbstractContextManager
 from typing import Any, Self, TypeVar
 
 import rclpy
@@ -44,7 +43,9 @@ class BackgroundNode:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._cond = threading.Condition()
-        self._spin_lock = threading.Lock()  # held by the spin thread around each turn
+        # Held by the spin thread around each turn: holding it keeps the executor between
+        # two turns (the tests' client sends action requests so, test/support/client.py).
+        self._spin_lock = threading.Lock()
         self._readers: list[TopicReader[None]] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
@@ -61,16 +62,6 @@ class BackgroundNode:
                 return
             with self._cond:
                 self._cond.notify_all()
-
-    def between_turns(self) -> AbstractContextManager[bool]:
-        """Hold the executor between two turns for the ``with`` block.
-
-        rclpy's ActionClient records a request's sequence number only after sending it;
-        a response taken by the spin thread in between is dropped and its future never
-        completes (ros2/rclpy#1123). Sending goals, cancels and result requests inside
-        this block closes that window.
-        """
-        return self._spin_lock
 
     def read_topic(
         self, msg_type: Any, topic: str, callback: Callable[[Any], None], qos: QoSProfile

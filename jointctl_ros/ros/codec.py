@@ -152,34 +152,6 @@ def decode_joint_state(raw: bytes) -> JointStateFields:
     return JointStateFields(sec, nanosec, frame_id, names, position, velocity, effort)
 
 
-def encode_joint_state(
-    sec: int,
-    nanosec: int,
-    name: Sequence[str],
-    position: Sequence[float] | np.ndarray,
-    velocity: Sequence[float] | np.ndarray = (),
-    effort: Sequence[float] | np.ndarray = (),
-    frame_id: str = "",
-) -> bytes:
-    """sensor_msgs/JointState CDR bytes (any field lengths; see :class:`JointStateEncoder`)."""
-    out = bytearray(ENCAPSULATION)
-    out += _STAMP.pack(sec, nanosec)
-    out += _text(frame_id)
-    out += b"\x00" * _pad(len(out), 4) + _U32.pack(len(name))
-    for item in name:
-        out += b"\x00" * _pad(len(out), 4) + _text(item)
-    for values in (position, velocity, effort):
-        _append_doubles(out, values)
-    return bytes(out)
-
-
-def _append_doubles(out: bytearray, values: Sequence[float] | np.ndarray) -> None:
-    data = np.ascontiguousarray(values, dtype="<f8")
-    out += b"\x00" * _pad(len(out), 4) + _U32.pack(data.shape[0])
-    if data.shape[0]:
-        out += b"\x00" * _pad(len(out), 8) + data.tobytes()
-
-
 class JointStateEncoder:
     """JointState bytes for fixed joint names: the bytes between the fields are built once.
 
@@ -455,20 +427,6 @@ def decode_float64_array(
     return Float64ArrayFields(dims, data_offset, r.doubles("data"))
 
 
-def encode_float64_array(
-    data: Sequence[float] | np.ndarray, dim: Sequence[Dimension] = (), data_offset: int = 0
-) -> bytes:
-    """std_msgs/Float64MultiArray CDR bytes (see :class:`CommandEncoder` for the hot path)."""
-    out = bytearray(ENCAPSULATION)
-    out += _U32.pack(len(dim))
-    for d in dim:
-        out += b"\x00" * _pad(len(out), 4) + _text(d.label)
-        out += b"\x00" * _pad(len(out), 4) + _DIM_TAIL.pack(d.size, d.stride)
-    out += b"\x00" * _pad(len(out), 4) + _U32.pack(data_offset)
-    _append_doubles(out, data)
-    return bytes(out)
-
-
 class CommandEncoder:
     """The command as Float64MultiArray bytes: one dimension (label, size n, stride n),
     data_offset 0, n doubles; what the node built as a typed message before.
@@ -547,11 +505,6 @@ class CommandDecoder:
 def encode_clock(sec: int, nanosec: int) -> bytes:
     """rosgraph_msgs/Clock CDR bytes."""
     return ENCAPSULATION + _STAMP.pack(sec, nanosec)
-
-
-def decode_clock(raw: bytes) -> tuple[int, int]:
-    """(sec, nanosec) of a rosgraph_msgs/Clock. Raises StateError if malformed."""
-    return _open(raw, "/clock").stamp("clock")
 
 
 def encode_float64(value: float) -> bytes:

@@ -301,12 +301,6 @@ class TopicReader(Generic[T]):
         with self._cond:
             return self.samples[-1][1] if self.samples else None
 
-    def take_all(self) -> list[tuple[float, T]]:
-        """The held samples, removed from the reader."""
-        with self._cond:
-            out, self.samples = self.samples, []
-            return out
-
     def wait_for(self, count: int, timeout: float) -> bool:
         """Wait until ``count`` messages were received in all; False on timeout."""
         deadline = time.monotonic() + timeout

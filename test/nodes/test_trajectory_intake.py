@@ -119,6 +119,7 @@ def test_no_answer_waits_over_20_ms_while_goals_of_any_size_come_in(
     """
     rec, driver, record = driven
     client = rec.client
+    assert isinstance(client, RosClient)  # the test's client: it sends action requests
     action = ActionClient(
         client.node, FollowJointTrajectory, f"{CONTROLLER}/follow_joint_trajectory"
     )

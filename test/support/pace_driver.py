@@ -18,10 +18,11 @@ from std_msgs.msg import Float64MultiArray
 
 from jointctl_ros.core.lockstep import answered_stamp
 from jointctl_ros.core.nanoseconds import NS_PER_S
-from jointctl_ros.ros.codec import decode_float64_array, decode_joint_state, encode_joint_state
+from jointctl_ros.ros.codec import decode_float64_array, decode_joint_state
 from jointctl_ros.ros.discovery import keep_dds_local
 from jointctl_ros.ros.qos import deep, io_qos
 from jointctl_ros.ros.wait_loop import MessageInfo, TopicReader, raw_publisher
+from test.support.messages import encode_joint_state
 from test.support.names import HOME, JOINTS
 
 #: the readers' history: a stalled reader thread must lose nothing of a few seconds' run
@@ -95,8 +96,8 @@ def run(out: str, rate: float, priority: int) -> None:
         stop.wait(max(next_ns - late, 0) / NS_PER_S)
     # The answer to the last state, if it comes.
     commands.wait_for(commands.count() + 1, 0.5)
-    sent = np.array([s for _, s in states.take_all()], dtype=np.int64).reshape(-1, 2)
-    answered = np.array([c for _, c in commands.take_all()], dtype=np.int64).reshape(-1, 2)
+    sent = np.array([s for _, s in list(states.samples)], dtype=np.int64).reshape(-1, 2)
+    answered = np.array([c for _, c in list(commands.samples)], dtype=np.int64).reshape(-1, 2)
     np.savez(
         out,
         state_sent_ns=sent[:, 0],

@@ -1,4 +1,5 @@
-"""Fixtures of the in-process tests: an rclpy context of the test's own ROS domain."""
+"""Fixtures of the in-process tests: an rclpy context of the test's own ROS domain, and
+each shipped robot's model."""
 
 from __future__ import annotations
 
@@ -7,6 +8,9 @@ from collections.abc import Iterator
 import pytest
 import rclpy
 from rclpy.context import Context
+
+from jointctl_ros.core.model import RobotModel
+from test.support.models import ROBOTS
 
 
 @pytest.fixture
@@ -18,3 +22,9 @@ def context(ros_domain: int) -> Iterator[Context]:
         yield ctx
     finally:
         rclpy.shutdown(context=ctx)
+
+
+@pytest.fixture(params=sorted(ROBOTS))
+def model(request: pytest.FixtureRequest) -> RobotModel:
+    """The model of each shipped robot in turn (iiwa, panda)."""
+    return ROBOTS[request.param]()

@@ -20,6 +20,7 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 
 from jointctl_ros.core.exceptions import StateError
 from jointctl_ros.ros import codec
+from test.support import messages
 
 # rclpy's ``serialize_message`` leaves CDR padding bytes uninitialised and returns a few
 # bytes past the end of the message; so "byte-identical" is checked as: every byte of the
@@ -78,7 +79,7 @@ def test_joint_state_both_ways(
 ) -> None:
     sec, nanosec = stamp
     msg = joint_state(sec, nanosec, frame, names, p, v, e)
-    ours = codec.encode_joint_state(sec, nanosec, names, p, v, e, frame_id=frame)
+    ours = messages.encode_joint_state(sec, nanosec, names, p, v, e, frame_id=frame)
     theirs = serialize_message(msg)
     assert_same_bytes(ours, theirs)
     assert deserialize_message(ours, JointState) == msg
@@ -99,7 +100,7 @@ def test_joint_state_encoder_is_the_message(
     q, dq, tau = (np.array(data.draw(st.lists(floats, min_size=n, max_size=n))) for _ in range(3))
     ours = codec.JointStateEncoder(names).encode(sec, nanosec, q, dq, tau)
     msg = joint_state(sec, nanosec, "", names, q, dq, tau)
-    assert ours == codec.encode_joint_state(sec, nanosec, names, q, dq, tau)
+    assert ours == messages.encode_joint_state(sec, nanosec, names, q, dq, tau)
     assert_same_bytes(ours, serialize_message(msg))
     assert deserialize_message(ours, JointState) == msg
 
@@ -120,7 +121,7 @@ def test_float64_array_both_ways(
     msg.layout.data_offset = data_offset
     msg.data = data
     dim = [codec.Dimension(*d) for d in dims]
-    ours = codec.encode_float64_array(data, dim, data_offset)
+    ours = messages.encode_float64_array(data, dim, data_offset)
     theirs = serialize_message(msg)
     assert_same_bytes(ours, theirs)
     assert deserialize_message(ours, Float64MultiArray) == msg
@@ -151,7 +152,6 @@ def test_clock_and_float64(stamp: tuple[int, int], value: float) -> None:
     clock = Clock(clock=Time(sec=stamp[0], nanosec=stamp[1]))
     assert_same_bytes(codec.encode_clock(*stamp), serialize_message(clock))
     assert deserialize_message(codec.encode_clock(*stamp), Clock) == clock
-    assert codec.decode_clock(serialize_message(clock)) == stamp
     assert codec.encode_float64(value) == serialize_message(Float64(data=value))[:12]
     assert codec.decode_float64(serialize_message(Float64(data=value))) == value
 
@@ -247,7 +247,7 @@ def state_bytes(
     sec: int = 1,
     nanosec: int = 5,
 ) -> bytes:
-    return codec.encode_joint_state(sec, nanosec, list(names), list(p), list(v))
+    return messages.encode_joint_state(sec, nanosec, list(names), list(p), list(v))
 
 
 def test_decoder_maps_by_name_and_caches_the_block() -> None:
@@ -287,7 +287,7 @@ def test_malformed_bytes_raise_state_error_only(data: st.DataObject) -> None:
     ones = np.ones(3)
     good = [
         state_bytes(),
-        codec.encode_float64_array([1.0, 2.0, 3.0], [codec.Dimension("answers:1.5", 3, 3)]),
+        messages.encode_float64_array([1.0, 2.0, 3.0], [codec.Dimension("answers:1.5", 3, 3)]),
         codec.encode_clock(3, 4),
         codec.ControllerStateEncoder(JOINTS).encode(
             1, 2, (ones, ones, ones), (ones, ones), (ones, ones), ones
@@ -305,7 +305,6 @@ def test_malformed_bytes_raise_state_error_only(data: st.DataObject) -> None:
         codec.decode_joint_state,
         codec.decode_float64_array,
         codec.CommandDecoder(3).decode,
-        codec.decode_clock,
         codec.decode_float64,
         codec.ControllerStateDecoder().decode,
     ]
@@ -320,14 +319,14 @@ def test_wrong_counts_are_named() -> None:
     raw[20:24] = (1000).to_bytes(4, "little")
     with pytest.raises(StateError, match="name claims 1000 strings"):
         codec.JointStateDecoder(JOINTS).decode(bytes(raw))
-    command = bytearray(codec.encode_float64_array([1.0, 2.0, 3.0]))
+    command = bytearray(messages.encode_float64_array([1.0, 2.0, 3.0]))
     command[12:16] = (10**6).to_bytes(4, "little")  # data count
     with pytest.raises(StateError, match="data claims 1000000 values"):
         codec.CommandDecoder(3).decode(bytes(command))
     with pytest.raises(StateError, match="2 values, expected 3"):
-        codec.CommandDecoder(3, JOINTS).decode(codec.encode_float64_array([1.0, 2.0]))
+        codec.CommandDecoder(3, JOINTS).decode(messages.encode_float64_array([1.0, 2.0]))
     with pytest.raises(StateError, match="non-finite value nan for joint j2"):
-        codec.CommandDecoder(3, JOINTS).decode(codec.encode_float64_array([1.0, math.nan, 2.0]))
+        codec.CommandDecoder(3, JOINTS).decode(messages.encode_float64_array([1.0, math.nan, 2.0]))
 
 
 @FAST
@@ -344,7 +343,7 @@ def test_decoder_fast_path_equals_the_checked_path(data: st.DataObject) -> None:
         p = data.draw(st.lists(st.one_of(finite, st.just(math.nan)), min_size=3, max_size=3))
         v = data.draw(st.lists(finite, min_size=data.draw(st.sampled_from([0, 3, 3])), max_size=3))
         e = data.draw(st.lists(finite, max_size=4))
-        raw = codec.encode_joint_state(k, 9, order, p, v, e, data.draw(st.sampled_from(frames)))
+        raw = messages.encode_joint_state(k, 9, order, p, v, e, data.draw(st.sampled_from(frames)))
         if data.draw(st.integers(0, 5)) == 0:  # now and then a truncated one
             raw = raw[: data.draw(st.integers(0, len(raw) - 1))]
         outcomes: list[Any] = []
@@ -362,7 +361,7 @@ def test_decoder_fast_path_equals_the_checked_path(data: st.DataObject) -> None:
 def test_a_message_cut_inside_its_efforts_is_refused_by_both_paths() -> None:
     """The efforts start 8-aligned after their count: a message cut inside them is refused
     the same way whether the decoder has a cached layout or not."""
-    full = codec.encode_joint_state(1, 0, JOINTS, [0.0] * 3, [0.0] * 3, [1.0] * 3, "")
+    full = messages.encode_joint_state(1, 0, JOINTS, [0.0] * 3, [0.0] * 3, [1.0] * 3, "")
     for cut in range(1, 25):
         raw = full[: len(full) - cut]
         warm = codec.JointStateDecoder(JOINTS)

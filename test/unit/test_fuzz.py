@@ -24,6 +24,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from jointctl_ros.controller_node import JointSpaceController
 from jointctl_ros.ros.stamps import to_time
 from sim_bridge.node import SimBridge
+from sim_bridge.stepping import COMMAND
 from test.support.in_process import controller_node
 from test.support.models import iiwa
 from test.support.names import HOME, JOINTS, URDF, N
@@ -126,13 +127,21 @@ def capture(node: Node, topic: str) -> list[Any]:
     return sent
 
 
+def bridge_command(node: SimBridge, raw: bytes) -> None:
+    """One serialized command as the bridge's lockstep loop takes it: offered, and a step
+    when it is the answer (the loop's own thread waits meanwhile: a long lockstep_timeout)."""
+    with node._lock:
+        if node._offer(raw) and not node._closing:
+            node._step(COMMAND)
+
+
 def callback(node: Node, topic: str) -> Callable[[Any], object]:
     """The node's handler of ``topic``; the loop threads' byte handlers take the message
     serialized, as they receive it."""
     if isinstance(node, JointSpaceController) and topic == "/joint_states":
         return lambda msg: node.handle_state(serialize_message(msg))
     if isinstance(node, SimBridge) and topic == "/effort_controller/commands":
-        return lambda msg: node.handle_command(serialize_message(msg))
+        return lambda msg: bridge_command(node, serialize_message(msg))
     return next(s for s in node.subscriptions if s.topic_name == topic).callback
 
 

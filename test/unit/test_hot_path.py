@@ -17,9 +17,10 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from jointctl_ros.core.controller import Controller
 from jointctl_ros.core.exceptions import TrajectoryError
 from jointctl_ros.core.lockstep import answer_tag
-from jointctl_ros.ros.codec import CommandEncoder, encode_joint_state
+from jointctl_ros.ros.codec import CommandEncoder
 from jointctl_ros.ros.stamps import to_time
 from test.support.in_process import controller_node
+from test.support.messages import encode_joint_state
 from test.support.names import HOME, JOINTS, N
 
 STATES = 1500

@@ -24,11 +24,6 @@ from jointctl_ros.core.reference import Reference
 from test.support.models import ROBOTS
 
 
-@pytest.fixture(params=sorted(ROBOTS))
-def model(request: pytest.FixtureRequest) -> RobotModel:
-    return ROBOTS[request.param]()
-
-
 def _case(model: RobotModel, seed: int, moving: bool = True):
     rng = np.random.default_rng(seed)
     q = model.random_configuration(rng)

@@ -13,11 +13,6 @@ from test.support.models import ROBOTS
 SEEDS = range(5)
 
 
-@pytest.fixture(params=sorted(ROBOTS))
-def model(request: pytest.FixtureRequest) -> RobotModel:
-    return ROBOTS[request.param]()
-
-
 def _state(model: RobotModel, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     return model.random_configuration(rng), rng.uniform(-1, 1, model.n), rng.uniform(-2, 2, model.n)

@@ -18,14 +18,9 @@ from jointctl_ros.harness.recorder import (
     pair_lyapunov,
 )
 from jointctl_ros.ros.background_node import BackgroundNode
-from jointctl_ros.ros.codec import (
-    ControllerStateEncoder,
-    Dimension,
-    encode_float64,
-    encode_float64_array,
-    encode_joint_state,
-)
+from jointctl_ros.ros.codec import ControllerStateEncoder, Dimension, encode_float64
 from jointctl_ros.ros.wait_loop import MessageInfo, message_info
+from test.support.messages import encode_float64_array, encode_joint_state
 
 JOINTS = ("a", "b", "c")
 

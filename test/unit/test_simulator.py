@@ -39,6 +39,11 @@ def pose(robot: str, seed: int = 3) -> np.ndarray:
     return model(robot).random_configuration(np.random.default_rng(seed), margin=0.2)
 
 
+def link_position(sim: Simulator, link_name: str) -> np.ndarray:
+    """World position of a link's URDF frame origin [m], as PyBullet has it."""
+    return np.array(sim._link_origin(sim._link(link_name)))
+
+
 def hold_with(sim: Simulator, torque_of_q: object, steps: int = HOLD_STEPS) -> float:
     """Command torque_of_q(q) each step; return the max joint drift [rad]."""
     q0 = sim.state()[0]
@@ -120,7 +125,6 @@ def test_wrench_at_link_origin_matches_pinocchio_jacobian(robot: str, link: str)
     wrench = np.array([12.0, -8.0, 15.0, 0.6, 0.4, -0.5])  # world [F; τ]
     with make(robot, initial_positions=pose(robot)) as sim:
         sim.set_wrench(link, wrench[:3].tolist(), wrench[3:].tolist())
-        assert sim.wrench_links == (link,)
         drift = hold_with(sim, lambda q: m.g(q) - m.frame_jacobian(q, link).T @ wrench)
         print(f"{robot}/{link}: drift with g − Jᵀw: {drift:.2e} rad")
         # pybullet reports link frames to ~1e-8 m (measured), so 15 N leaves ~1e-7 Nm;
@@ -130,16 +134,16 @@ def test_wrench_at_link_origin_matches_pinocchio_jacobian(robot: str, link: str)
         # Without the compensation the same wrench moves the arm.
         sim.reset(pose(robot))
         assert hold_with(sim, m.g, steps=500) > 1e-2
-        sim.clear_wrench()
+        sim.set_wrench(link)  # a zero wrench clears the link's
         sim.reset(pose(robot))
         assert hold_with(sim, m.g, steps=500) < 1e-5
 
 
 def test_zero_wrench_clears_and_unknown_link_is_refused() -> None:
-    with make("iiwa") as sim:
+    with make("iiwa", initial_positions=pose("iiwa")) as sim:
         sim.set_wrench("lbr_iiwa_link_7", (0, 0, 5), (0, 0, 0))
         sim.set_wrench("lbr_iiwa_link_7", (0, 0, 0), (0, 0, 0))
-        assert sim.wrench_links == ()
+        assert hold_with(sim, model("iiwa").g, steps=500) < 1e-5  # no force left on it
         with pytest.raises(SimulatorError, match="unknown link"):
             sim.set_wrench("no_such_link", (1, 0, 0))
 
@@ -279,10 +283,10 @@ def test_locked_fingers_stay_put() -> None:
     """The fingers are welded at their locked position (a fixed joint in the loaded URDF)."""
     with make("panda", initial_positions=pose("panda")) as sim:
         assert sim.locked_positions == FINGERS
-        before = sim.link_position("panda_leftfinger") - sim.link_position("panda_hand")
+        before = link_position(sim, "panda_leftfinger") - link_position(sim, "panda_hand")
         for _ in range(500):
             sim.step(np.zeros(7))
-        after = sim.link_position("panda_leftfinger") - sim.link_position("panda_hand")
+        after = link_position(sim, "panda_leftfinger") - link_position(sim, "panda_hand")
         np.testing.assert_allclose(np.linalg.norm(after), np.linalg.norm(before), atol=1e-6)
 
 

@@ -137,14 +137,12 @@ def test_holds_last_point_after_the_end(kind: str) -> None:
     sampler, traj = started(kind, now)
     end = now + traj.points[-1].time_from_start
     assert sampler.end_time == pytest.approx(end)
-    assert sampler.is_active(end - 1e-3)
     dirty = Reference(np.full(N, 7.0), np.full(N, 7.0), np.full(N, 7.0))  # reused buffer
     for t in (end + 1e-6, end + 0.5, end + 100.0):
         ref = sampler.sample(t, dirty)
         np.testing.assert_array_equal(ref.q, traj.points[-1].positions)
         np.testing.assert_array_equal(ref.dq, np.zeros(N))
         np.testing.assert_array_equal(ref.ddq, np.zeros(N))
-        assert not sampler.is_active(t)
 
 
 def test_holds_current_reference_until_a_future_start() -> None:
@@ -219,12 +217,10 @@ def test_stamp_in_the_past_drops_passed_points_without_a_jump() -> None:
 
 def test_first_trajectory_starts_from_measured_q() -> None:
     sampler = make_sampler()
-    assert not sampler.has_reference
     with pytest.raises(TrajectoryError, match=r"no reference yet: call hold\(\)"):
         at(sampler, 0.0)
     measured = Q0 - 0.1
     sampler.set_trajectory(waypoints("cubic"), 2.0, measured)
-    assert sampler.has_reference
     ref = at(sampler, 2.0)
     np.testing.assert_allclose(ref.q, measured, atol=1e-12)
     np.testing.assert_array_equal(ref.dq, np.zeros(N))
@@ -234,14 +230,15 @@ def test_bad_measured_q_is_refused_without_a_reference() -> None:
     sampler = make_sampler()
     with pytest.raises(TrajectoryError, match="measured_q"):
         sampler.set_trajectory(waypoints("linear"), 0.0, np.full(N, np.nan))
-    assert not sampler.has_reference
+    with pytest.raises(TrajectoryError, match="no reference yet"):
+        at(sampler, 0.0)
 
 
 def test_hold_and_hold_current() -> None:
     sampler, _ = started("quintic", 1.0)
     mid = at(sampler, 2.0)
     sampler.hold_current(2.0)
-    assert sampler.end_time is None and not sampler.is_active(2.0)
+    assert sampler.end_time is None
     for t in (2.0, 50.0):
         ref = at(sampler, t)
         np.testing.assert_array_equal(ref.q, mid.q)
@@ -409,7 +406,8 @@ def test_rejected_first_trajectory_leaves_no_reference() -> None:
     sampler = make_sampler()
     with pytest.raises(TrajectoryError):
         sampler.set_trajectory(REJECTIONS["velocity limit"][0](), 0.0, Q0)
-    assert not sampler.has_reference
+    with pytest.raises(TrajectoryError, match="no reference yet"):
+        at(sampler, 0.0)
 
 
 # ---------------------------------------------------------------------- property

@@ -68,16 +68,16 @@ def test_reader_gets_every_message_and_take_newest_counts_skips(node: Node) -> N
             publish(encode_float64(-1.0))
         assert loop.wait(5.0)
         for r in (reader, typed):
-            r.take_all()
+            r.samples.clear()
         while loop.take() is not None:
             pass
         start = reader.count(), typed.count()
         for i in range(50):
             publish(encode_float64(float(i)))
         assert reader.wait_for(start[0] + 50, 20.0) and typed.wait_for(start[1] + 50, 20.0)
-        got = [v for _, v in reader.take_all() if v >= 0]
+        got = [v for _, v in reader.samples if v >= 0]
         assert got == [float(i) for i in range(50)]
-        assert [m.data for _, m in typed.take_all() if m.data >= 0] == got
+        assert [m.data for _, m in typed.samples if m.data >= 0] == got
         assert loop.wait(5.0)
         newest, skipped = loop.take_newest()
         assert newest is not None and skipped > 0

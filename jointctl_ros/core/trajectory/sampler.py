@@ -280,17 +280,9 @@ class TrajectorySampler:
         return self._names
 
     @property
-    def has_reference(self) -> bool:
-        return self._final is not None
-
-    @property
     def end_time(self) -> float | None:
         """Absolute time [s] of the last point of the latest trajectory; None while holding."""
         return None if self._plan is None else self._plan.end
-
-    def is_active(self, now: float) -> bool:
-        """Whether a trajectory is still running at ``now`` [s]."""
-        return self._plan is not None and now < self._plan.end
 
     # ------------------------------------------------------------------ validation
 
