@@ -16,7 +16,7 @@ from jointctl_ros.apps import bringup, core_demo
 from jointctl_ros.core import config, robot_params, robots
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.gains import joint_vector
-from jointctl_ros.core.laws import LAWS, ControlLaw, make_law, registered
+from jointctl_ros.core.laws import LAWS, ControlLaw, check_law_class, make_law, registered
 from jointctl_ros.core.reference import Reference
 from jointctl_ros.dashboard.commands import CommandLimits
 from jointctl_ros.dashboard.gain_panel import gain_panel, read_gains
@@ -24,6 +24,7 @@ from jointctl_ros.experiments import cli, plots
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.params import parse_overrides
 from jointctl_ros.experiments.scenarios import gain_sets
+from jointctl_ros.paths import SOURCE_ROOT
 from test.support.models import iiwa
 
 NAME = "pd_feedforward"
@@ -212,3 +213,20 @@ def test_the_law_cost_benchmark_times_it_without_a_seed_form(fourth: type[Contro
 def test_the_command_lines_offer_it(fourth: type[ControlLaw]) -> None:
     assert bringup.parse_args(["--law", NAME]).law == NAME
     assert cli.parser().parse_args(["tracking", "--law", NAME]).law == [NAME]
+
+
+def test_contributings_steps_name_what_the_registry_checks() -> None:
+    """ "Adding a control law" names every attribute the registry refuses a law without,
+    every method a law implements, the base class of an acceleration law and the command
+    that writes the gains' docs rows."""
+    text = (SOURCE_ROOT / "CONTRIBUTING.md").read_text()
+    section = text.split("## Adding a control law", 1)[1].split("\n## ", 1)[0]
+    declared = ("name", "label", "color", "parameters", "stiffness_gain", "damping_gain")
+    for attribute in (*declared, "preset_rule"):
+        broken = type("Broken", (PDFeedforward,), {attribute: None})
+        with pytest.raises(TypeError, match=attribute):
+            check_law_class(broken)
+        assert f"`{attribute}`" in section, attribute
+    for method in sorted(ControlLaw.__abstractmethods__):
+        assert f"`{method}(" in section, method
+    assert "`AccelerationLaw`" in section and "`make params-docs`" in section
