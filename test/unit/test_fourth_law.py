@@ -13,10 +13,17 @@ from numpy import add
 
 from bench import law_compute
 from jointctl_ros.apps import bringup, core_demo
-from jointctl_ros.core import config
+from jointctl_ros.core import config, robot_params, robots
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.gains import joint_vector
-from jointctl_ros.core.laws import LAWS, ControlLaw, make_law, registered, tracking_laws
+from jointctl_ros.core.laws import (
+    LAWS,
+    ControlLaw,
+    check_law_class,
+    make_law,
+    registered,
+    tracking_laws,
+)
 from jointctl_ros.core.reference import Reference
 from jointctl_ros.dashboard.commands import CommandLimits
 from jointctl_ros.dashboard.gain_panel import gain_panel, read_gains
@@ -24,6 +31,7 @@ from jointctl_ros.experiments import cli, plots
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.params import parse_overrides
 from jointctl_ros.experiments.scenarios import gain_sets
+from jointctl_ros.paths import SOURCE_ROOT
 from test.support.models import iiwa
 
 NAME = "pd_feedforward"
@@ -92,7 +100,7 @@ def test_the_law_is_registered_for_the_block_only() -> None:
 def test_the_experiments_choose_its_gains_from_its_preset(
     fourth: type[ControlLaw], tmp_path: Path
 ) -> None:
-    model, q0 = iiwa(), core_demo.Q0
+    model, q0 = iiwa(), core_demo.home()
     gains = gain_sets.comparable(model, q0)
     assert list(gains) == list(tracking_laws())  # hand guiding has no (ω, ζ) to match
     assert NAME in gains
@@ -128,8 +136,9 @@ def test_the_core_demo_runs_it_on_its_preset(
     fourth: type[ControlLaw], capsys: pytest.CaptureFixture[str]
 ) -> None:
     model = iiwa()
+    np.testing.assert_array_equal(core_demo.home(), robots.robot(core_demo.ROBOT).home)
     gains = core_demo.demo_gains(model, NAME)
-    np.testing.assert_allclose(gains["k"], np.diag(model.B(core_demo.Q0)) * 20.0**2)
+    np.testing.assert_allclose(gains["k"], np.diag(model.B(core_demo.home())) * 20.0**2)
     # The full feedforward tracks the sinusoid as inverse dynamics does, PD + g lags.
     ours = core_demo.run_case(model, NAME, "tracking", 0.5, 1e-3)
     pd = core_demo.run_case(model, "pd_gravity", "tracking", 0.5, 1e-3)
@@ -141,6 +150,25 @@ def test_the_core_demo_runs_it_on_its_preset(
         ["tracking", NAME],
     ]
     assert f"{2 * len(tracking_laws())} cases" in lines[-1]
+
+
+def test_a_record_without_params_file_gets_its_gains_from_the_preset(
+    fourth: type[ControlLaw],
+) -> None:
+    record = robots.robot("panda")  # its params file is not read: the record's gains
+    _bridge, params = robot_params.node_params(record)
+    B = robot_params.record_model(record).B(np.array(record.home))
+    b = np.diag(B)
+    np.testing.assert_allclose(params[f"{NAME}.k"], b * robot_params.OMEGA**2)
+    np.testing.assert_allclose(
+        params[f"{NAME}.d"], 2.0 * robot_params.ZETA * robot_params.OMEGA * b
+    )
+    for law, cls in LAWS.items():  # every law's preset there, and the controller takes it
+        preset = cls.preset(B, robot_params.OMEGA, robot_params.ZETA, robot_params.INERTIA)
+        for gain, value in preset.items():
+            np.testing.assert_array_equal(params[f"{law}.{gain}"], value)
+        cfg, _model = config.load({**params, "law": law})
+        assert cfg.law == law
 
 
 def test_the_dashboard_builds_its_gain_folder(fourth: type[ControlLaw]) -> None:
@@ -179,7 +207,7 @@ def test_the_controller_declares_and_checks_its_gains(
     # Its defaults are uniform, like PD's: the stability check refuses them on the wrist.
     with pytest.raises(ConfigError, match=r"pd_feedforward\.d: makes the error of joint"):
         config.load({"law": NAME})
-    preset = PDFeedforward.preset(iiwa().B(core_demo.Q0), 20.0, 1.0)
+    preset = PDFeedforward.preset(iiwa().B(core_demo.home()), 20.0, 1.0)
     cfg, _model = config.load({"law": NAME, **{f"{NAME}.{g}": v for g, v in preset.items()}})
     assert cfg.law == NAME
     np.testing.assert_allclose(cfg.gains[NAME]["k"], preset["k"])
@@ -241,3 +269,20 @@ def test_a_law_is_one_new_module_of_the_package(
     (extra / "unordered.py").write_text(LAW_MODULE.replace("= 15", '= "first"  # type: ignore'))
     with pytest.raises(TypeError, match=r"Stiff\.order = 'first': must be an integer"):
         laws.discover(laws.__name__, laws.__path__)
+
+
+def test_contributings_steps_name_what_the_registry_checks() -> None:
+    """ "Adding a control law" names every attribute the registry refuses a law without,
+    every method a law implements, the base class of an acceleration law and the command
+    that writes the gains' docs rows."""
+    text = (SOURCE_ROOT / "CONTRIBUTING.md").read_text()
+    section = text.split("## Adding a control law", 1)[1].split("\n## ", 1)[0]
+    declared = ("name", "order", "label", "color", "parameters", "stiffness_gain", "damping_gain")
+    for attribute in (*declared, "preset_rule"):
+        broken = type("Broken", (PDFeedforward,), {attribute: None})
+        with pytest.raises(TypeError, match=attribute):
+            check_law_class(broken)
+        assert f"`{attribute}`" in section, attribute
+    for method in sorted(ControlLaw.__abstractmethods__):
+        assert f"`{method}(" in section, method
+    assert "`AccelerationLaw`" in section and "`make params-docs`" in section

@@ -16,6 +16,9 @@ from jointctl_ros.core.reference import Reference
 #: error of 0.01 Nm drifts it by 0.02 rad/s; D·Δt/B_ii < 1 at 1 kHz (no velocity sign
 #: flips) down to B_ii = 0.5 g·m², below the lightest wrist of the shipped robots
 DEFAULT_DAMPING = 0.5
+#: the preset's damping D_i = DECAY · B_ii(q0) [1/s]: a joint let go slows with a 0.2 s time
+#: constant whatever its inertia, and a push of τ turns it at τ / D_i
+DECAY = 5.0
 
 
 class HandGuiding(ControlLaw):
@@ -39,15 +42,16 @@ class HandGuiding(ControlLaw):
     stiffness_gain: ClassVar[str | None] = None
     damping_gain: ClassVar[str] = "damping"
     preset_rule: ClassVar[str] = (
-        f"D = {DEFAULT_DAMPING:g} Nm·s/rad, no stiffness (ω and ζ do not apply)"
+        f"D_i = {DECAY:g} s⁻¹·B_ii(q0), no stiffness (ω and ζ do not apply)"
     )
 
     @classmethod
     def preset(
         cls, B_q0: np.ndarray, omega: float, zeta: float, inertia: float = 1.0
     ) -> dict[str, Any]:
-        """The default damping: with no stiffness there is no (ω, ζ) to match."""
-        return {"damping": DEFAULT_DAMPING}
+        """Inertia-scaled damping: with no stiffness there is no (ω, ζ) to match, and one
+        value cannot suit a heavy shoulder and a light wrist alike."""
+        return {"damping": (DECAY * np.diag(B_q0)).tolist()}
 
     def _set_gains(self, gains: Mapping[str, Any]) -> None:
         self.damping = joint_vector(

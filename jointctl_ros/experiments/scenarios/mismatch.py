@@ -17,7 +17,7 @@ from jointctl_ros.experiments import metrics, motions, plots
 from jointctl_ros.experiments.context import ExperimentContext
 from jointctl_ros.experiments.results import ScenarioResult, Table
 from jointctl_ros.experiments.scenarios import common, gain_sets
-from jointctl_ros.experiments.scenarios.tracking import VIA_OFFSETS
+from jointctl_ros.experiments.scenarios.tracking import via_offsets
 from jointctl_ros.experiments.session import Session
 
 NAME = "mismatch"
@@ -71,6 +71,14 @@ class Condition:
     def compensated(self) -> bool:
         return bool(self.controller or self.law_params)
 
+    def for_joints(self, n: int) -> dict[str, Any]:
+        """The bridge's parameters for an ``n``-joint arm: FRICTION's are per joint
+        (common.per_joint)."""
+        return {
+            k: common.per_joint(v, n).tolist() if k in FRICTION else v
+            for k, v in self.bridge.items()
+        }
+
 
 CONDITIONS = (
     Condition("exact model", fast=True),
@@ -121,6 +129,9 @@ def _switch(
     """Set ``cond``'s controller parameters, and those ``before`` set back."""
     names = dict.fromkeys([*(before.controller if before else ()), *cond.controller])
     values = {name: cond.controller.get(name, _base(ctx, name)) for name in names}
+    n = ctx.model.n
+    if isinstance(values.get("friction.coulomb"), list):  # one per joint of this robot
+        values["friction.coulomb"] = common.per_joint(values["friction.coulomb"], n).tolist()
     if values:
         session.set_parameters(values)
 
@@ -143,9 +154,10 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
     off) or filter its q̇, and measure how close that brings it to the exact model.
     """
     q0 = common.home(ctx.robot)
+    offsets, n = via_offsets(ctx.model, q0), ctx.model.n
 
     def via(start: float, via_times: list[float]) -> JointTrajectory:
-        return motions.via_points(ctx.joint_names, q0, q0 + VIA_OFFSETS, via_times, start)
+        return motions.via_points(ctx.joint_names, q0, q0 + offsets, via_times, start)
 
     result = ScenarioResult(NAME)
     laws = [law for law in LAWS if ctx.wants(law)]
@@ -168,7 +180,8 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
         ],
         note=f"{gain_sets.note(gain_sets.OMEGA, None)} Payload: "
         f"{PAYLOAD['payload_mass']} kg at {PAYLOAD['payload_offset']} m in the last link; "
-        f"friction: {COULOMB} Nm (Coulomb, the bridge's joint_friction). Compensation: "
+        f"friction: {common.per_joint(COULOMB, n).tolist()} Nm (Coulomb, the bridge's "
+        "joint_friction). Compensation: "
         f"friction.coulomb the same (or 20 % lower / higher), ε = {EPSILON:g} rad/s, v = "
         f"the reference velocity; filter: velocity_filter.cutoff = {CUTOFF:g} Hz. "
         f"Final error: mean over the last 0.3 s of a {hold:g} s hold after the trajectory.",
@@ -179,7 +192,9 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
     total = sum(len(laws) * len(zetas_of[c.label]) for c in conditions)
     count = 0
     for group in sessions(conditions):
-        params = ctx.base_params.with_bridge(initial_positions=q0.tolist(), **group[0].bridge)
+        params = ctx.base_params.with_bridge(
+            initial_positions=q0.tolist(), **group[0].for_joints(n)
+        )
         with ctx.session(params, NAME) as session:
             before: Condition | None = None
             for cond in group:
