@@ -204,6 +204,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error(f"--max-rtf must be in [0, 100] (got {args.max_rtf})")
     if args.gui_panels and not args.gui:
         parser.error("--gui-panels needs --gui")
+    if args.demo and args.law and not LAWS[args.law].tracks_reference:
+        parser.error(f"--demo sends trajectories, which --law {args.law} does not follow")
     if not 0 <= args.web_port <= 65535:
         parser.error(f"--web-port must be in 0..65535 (got {args.web_port})")
     if not (math.isfinite(args.duration) and args.duration >= 0):

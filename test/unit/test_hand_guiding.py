@@ -104,6 +104,8 @@ def test_the_controller_watches_no_tracking_error_and_takes_no_goal_under_it() -
 
 def test_bringup_and_the_gain_panel_offer_it_and_the_experiments_leave_it_out() -> None:
     assert bringup.parse_args(["--law", "hand_guiding"]).law == "hand_guiding"
+    with pytest.raises(SystemExit):  # its demo trajectories would all be refused
+        bringup.parse_args(["--law", "hand_guiding", "--demo"])
     folders = {folder.law: folder for folder in gain_panel(["1", "2", "3"])}
     assert [row.parameter for row in folders["hand_guiding"].rows] == ["hand_guiding.damping"]
     assert "hand_guiding" not in gain_sets.comparable(iiwa(), Q0)
