@@ -90,11 +90,11 @@ class RobotModel:
         self._gravity = self.gravity_function()
         #: where a tool sits by default: the robot record's end effector, or the child
         #: link of the last controlled joint
-        self.tip: str = self._chain_tip() if tip is None else tip
+        self.tip: str = self.chain_tip() if tip is None else tip
         if not model.existFrame(self.tip):
             raise ModelError(f"end effector {self.tip!r} is not a frame of the model")
 
-    def _chain_tip(self) -> str:
+    def chain_tip(self) -> str:
         """The first link attached to the deepest controlled joint."""
         model = self._model
         last = max(model.getJointId(name) for name in self.joint_names)

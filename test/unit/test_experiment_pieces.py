@@ -16,18 +16,20 @@ from jointctl_ros.analysis.numeric_sim import Trace as SimTrace
 from jointctl_ros.analysis.numeric_sim import simulate
 from jointctl_ros.analysis.second_order import msd_response
 from jointctl_ros.core import robots
+from jointctl_ros.core.config import load
 from jointctl_ros.core.exceptions import ConfigError
 from jointctl_ros.core.laws import make_law
 from jointctl_ros.core.reference import Reference
 from jointctl_ros.core.trajectory import TrajectorySampler
 from jointctl_ros.experiments import cli, metrics, motions, report
-from jointctl_ros.experiments.context import DT
+from jointctl_ros.experiments.context import DT, ExperimentContext
 from jointctl_ros.experiments.params import parse_overrides
 from jointctl_ros.experiments.recording import Recording
 from jointctl_ros.experiments.results import ScenarioResult, Table
 from jointctl_ros.experiments.scenarios import (
     common,
     gain_sets,
+    mismatch,
     regulation,
     tracking,
 )
@@ -241,3 +243,50 @@ def test_report_writes_markdown_csv_and_checks(tmp_path: Path) -> None:
     rows = list(csv.reader((tmp_path / "demo.csv").open()))
     assert rows == [["law", "RMS [rad]"], ["inverse_dynamics", "0.0001234567"]]
     assert (tmp_path / "checks.csv").read_text().count("\n") == 3
+
+
+class ParameterNode:
+    """The controller node's parameter handling in process: each parameter of a
+    set_parameters call validated and adopted on its own, in order, as rclpy calls it."""
+
+    def __init__(self, params: dict[str, object]) -> None:
+        self.config, self.model = load(params)
+
+    def set_parameters(self, values: dict[str, object]) -> None:
+        for name, value in values.items():
+            self.config = self.config.with_changes({name: value}, self.model)
+
+
+def test_the_mismatch_runs_set_every_condition_without_a_refusal(tmp_path: Path) -> None:
+    """Every run's law, gains and condition parameters in the scenario's order, the
+    integral term's gain computed for all the laws (a refusal raises ConfigError)."""
+    ctx = ExperimentContext(tmp_path / "out", robot="iiwa", stream=None)
+    laws, n = list(ctx.laws), ctx.model.n
+    zetas_of = {c.label: c.zetas for c in mismatch.CONDITIONS}
+    k_i = mismatch.integral_gain(ctx, Q_HOME, laws, (mismatch.ZETA_BASE, mismatch.ZETA_HIGH))
+    tip = ctx.model.chain_tip()
+    assert tip == "lbr_iiwa_link_7"  # the link the bridge fixes its payload to
+    wanted = {c.label: mismatch.controller_params(c, k_i, tip, n) for c in mismatch.CONDITIONS}
+    seen = []
+    for group in mismatch.sessions(mismatch.CONDITIONS):
+        node = ParameterNode(dict(ctx.base_params.controller))
+        for before, cond, law, zeta, first in mismatch.runs(group, laws, zetas_of):
+            mismatch.prepare(ctx, node, Q_HOME, wanted, (before, cond), law, zeta, first)  # type: ignore[arg-type]
+            config = node.config
+            assert config.law == law
+            assert (config.integral is not None) == cond.integral, cond.label
+            mass = cond.controller.get("payload.mass", 0.0)
+            assert (config.payload.mass if config.payload else 0.0) == mass, cond.label
+            if config.payload is not None:
+                assert config.payload.frame == tip and config.payload.com == (0.0, 0.0, 0.05)
+            seen.append(cond.label)
+        if group[-1].integral:  # and off again, as a following condition would set it
+            mismatch._switch(ctx, node, wanted[group[-1].label], {})  # type: ignore[arg-type]
+            assert node.config.integral is None and node.config.payload is None
+    assert set(seen) == {c.label for c in mismatch.CONDITIONS}
+    # a fifth of the tightest bound: five times the gain is refused under inverse dynamics
+    node.set_parameters(
+        {"law": "inverse_dynamics", "integral.gain": (5.01 * np.array(k_i)).tolist()}
+    )
+    with pytest.raises(ConfigError, match=r"integral\.gain"):
+        node.set_parameters({"integral.enabled": True})

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 
 from jointctl_ros.core.config import PARAMETERS
-from jointctl_ros.core.laws import LAWS
+from jointctl_ros.core.gains import inertia_floor
+from jointctl_ros.core.laws import LAWS, make_law
 from jointctl_ros.core.trajectory import JointTrajectory
 from jointctl_ros.experiments import metrics, motions, plots
 from jointctl_ros.experiments.context import ExperimentContext
@@ -25,7 +26,7 @@ ZETA_BASE = 0.7
 ZETA_HIGH = 2.0
 #: small on purpose: the wrist joints are light, and gains scaled by their inertia make them
 #: soft (B_66 ω² ≈ 0.9 Nm/rad at ω = 10 rad/s), so even 0.5 kg bends the wrist visibly
-PAYLOAD = {"payload_mass": 0.5, "payload_offset": [0.0, 0.0, 0.05]}  # [kg], [m]
+PAYLOAD: dict[str, Any] = {"payload_mass": 0.5, "payload_offset": [0.0, 0.0, 0.05]}  # [kg], [m]
 #: Coulomb friction per joint [Nm], roughly in proportion to the joints' size
 COULOMB = [1.0, 1.0, 0.5, 0.5, 0.2, 0.2, 0.1]
 FRICTION = {"joint_friction": COULOMB}
@@ -47,6 +48,24 @@ def compensation(scale: float = 1.0) -> dict[str, Any]:
 
 
 FILTER = {"velocity_filter.cutoff": CUTOFF}
+#: the bridge's arm with both the payload and the friction
+BOTH = {**PAYLOAD, **FRICTION}
+#: the integral term's bound [Nm] per joint: well above the static torque of the payload
+INTEGRAL_LIMIT = 20.0
+#: k_i as a share of the smallest Routh-Hurwitz bound k·d·B_ii over the laws run
+#: (core/integral.py): at half of it an unmodelled payload kept the wrist oscillating
+#: (docs/experiments.md §9), since the heavier true arm shrinks the effective gains
+INTEGRAL_SHARE = 0.2
+
+
+def payload_compensation(scale: float = 1.0) -> dict[str, Any]:
+    """Controller parameters telling it :data:`PAYLOAD`, its mass times ``scale``; the
+    frame (the bridge's, the last link of the chain) is filled in per robot by
+    :func:`_switch`."""
+    return {
+        "payload.mass": scale * PAYLOAD["payload_mass"],
+        "payload.com": list(PAYLOAD["payload_offset"]),
+    }
 
 
 @dataclass(frozen=True)
@@ -55,7 +74,8 @@ class Condition:
     what the controller is told (its parameters, set at runtime before the row).
 
     ``controller``: node parameters by full name; ``law_params``: parameters of the law
-    under test by the name after ``<law>.`` (e.g. an integral gain). Conditions with the
+    under test by the name after ``<law>.``; ``integral``: the integral term on, its gain
+    computed per run from the laws' gains (:func:`integral_gain`). Conditions with the
     same ``bridge`` share one session, in the order they are listed.
     """
 
@@ -63,13 +83,14 @@ class Condition:
     bridge: Mapping[str, Any] = field(default_factory=dict)
     controller: Mapping[str, Any] = field(default_factory=dict)
     law_params: Mapping[str, Any] = field(default_factory=dict)
+    integral: bool = False
     #: damping ratios run: the compensated rows only at the baseline
     zetas: tuple[float, ...] = (ZETA_BASE, ZETA_HIGH)
     fast: bool = False  # part of the fast version (the system test)
 
     @property
     def compensated(self) -> bool:
-        return bool(self.controller or self.law_params)
+        return bool(self.controller or self.law_params or self.integral)
 
     def for_joints(self, n: int) -> dict[str, Any]:
         """The bridge's parameters for an ``n``-joint arm: FRICTION's are per joint
@@ -104,6 +125,36 @@ CONDITIONS = (
         {**compensation(), **FILTER},
         zetas=(ZETA_BASE,),
     ),
+    Condition(
+        "payload 0.5 kg, compensation on", PAYLOAD, payload_compensation(), zetas=(ZETA_BASE,)
+    ),
+    Condition(
+        "payload 0.5 kg, compensation 20 % low",
+        PAYLOAD,
+        payload_compensation(0.8),
+        zetas=(ZETA_BASE,),
+    ),
+    Condition("payload 0.5 kg, integral on", PAYLOAD, integral=True, zetas=(ZETA_BASE,)),
+    Condition(
+        "friction, compensation on, integral on",
+        FRICTION,
+        compensation(),
+        integral=True,
+        zetas=(ZETA_BASE,),
+    ),
+    Condition(
+        "friction and payload, both compensated",
+        BOTH,
+        {**compensation(), **payload_compensation()},
+        zetas=(ZETA_BASE,),
+    ),
+    Condition(
+        "friction and payload, both compensated, integral on",
+        BOTH,
+        {**compensation(), **payload_compensation()},
+        integral=True,
+        zetas=(ZETA_BASE,),
+    ),
 )
 
 
@@ -123,15 +174,58 @@ def _base(ctx: ExperimentContext, name: str) -> Any:
     return PARAMETERS[name].default
 
 
-def _switch(
-    ctx: ExperimentContext, session: Session, before: Condition | None, cond: Condition
-) -> None:
-    """Set ``cond``'s controller parameters, and those ``before`` set back."""
-    names = dict.fromkeys([*(before.controller if before else ()), *cond.controller])
-    values = {name: cond.controller.get(name, _base(ctx, name)) for name in names}
-    n = ctx.model.n
-    if isinstance(values.get("friction.coulomb"), list):  # one per joint of this robot
+def integral_gain(
+    ctx: ExperimentContext, q0: np.ndarray, laws: Sequence[str], zetas: Sequence[float]
+) -> list[float]:
+    """k_i [Nm/(rad·s)] per joint: :data:`INTEGRAL_SHARE` of the smallest Routh-Hurwitz
+    bound k·d·B_ii over ``laws`` at each of ``zetas`` with the gains the runs give them,
+    on the smallest B_ii as the config checks it, so no law switch with the term on is
+    refused."""
+    model = ctx.model
+    floor = inertia_floor(model.B, model.position_lower, model.position_upper)
+    bounds = []
+    for zeta in zetas:
+        presets = gain_sets.comparable(model, q0, gain_sets.OMEGA, zeta)
+        for law in laws:
+            k, d = make_law(law, model, ctx.gains(law, presets[law])).error_rates(floor)
+            bounds.append(k * d * floor)
+    return (INTEGRAL_SHARE * np.min(bounds, axis=0)).tolist()
+
+
+def controller_params(cond: Condition, gain: Sequence[float], frame: str, n: int) -> dict[str, Any]:
+    """``cond``'s controller parameters for an ``n``-joint arm: the Coulomb coefficients per
+    joint, the payload on the bridge's ``frame``, the integral term with ``gain``."""
+    values = dict(cond.controller)
+    if isinstance(values.get("friction.coulomb"), list):
         values["friction.coulomb"] = common.per_joint(values["friction.coulomb"], n).tolist()
+    if "payload.mass" in values:
+        values["payload.frame"] = frame
+    if cond.integral:
+        values.update(
+            {
+                "integral.gain": list(gain),
+                "integral.limit": INTEGRAL_LIMIT,
+                "integral.enabled": True,
+            }
+        )
+    return values
+
+
+def _switch(
+    ctx: ExperimentContext,
+    session: Session,
+    before: Mapping[str, Any] | None,
+    now: Mapping[str, Any],
+) -> None:
+    """Set the controller parameters ``now``, and those ``before`` set back."""
+    names = dict.fromkeys([*(before or ()), *now])
+    values = {name: now.get(name, _base(ctx, name)) for name in names}
+    # The parameters are set one by one, in order, and the integral gain is checked
+    # against the active law only while the term is on: switched on after its gain and
+    # bound are set, off before they go back.
+    if "integral.enabled" in values:
+        switch = {"integral.enabled": values.pop("integral.enabled")}
+        values = {**values, **switch} if switch["integral.enabled"] else {**switch, **values}
     if values:
         session.set_parameters(values)
 
@@ -143,6 +237,44 @@ def _law_params(
     ``before`` set back."""
     names = dict.fromkeys([*(before.law_params if before else ()), *cond.law_params])
     return {n: cond.law_params.get(n, _base(ctx, f"{law}.{n}")) for n in names}
+
+
+def runs(
+    group: Sequence[Condition], laws: Sequence[str], zetas_of: Mapping[str, Sequence[float]]
+) -> Iterator[tuple[Condition | None, Condition, str, float, bool]]:
+    """The runs of one session in order: (the condition before, the condition, law, ζ,
+    whether it is the condition's first run)."""
+    before: Condition | None = None
+    for cond in group:
+        first = True
+        for law in laws:
+            for zeta in zetas_of[cond.label]:
+                yield before, cond, law, zeta, first
+                first = False
+        before = cond
+
+
+def prepare(
+    ctx: ExperimentContext,
+    session: Session,
+    q0: np.ndarray,
+    wanted: Mapping[str, Mapping[str, Any]],
+    change: tuple[Condition | None, Condition],
+    law: str,
+    zeta: float,
+    first: bool,
+) -> None:
+    """Set ``law`` with the gains of ``zeta`` (and the condition's law parameters); on the
+    condition's ``first`` run, then its controller parameters ``wanted`` (by label),
+    those of the condition before set back. After the law: the integral term is checked
+    against the active law, and a session starts on the config's, whose gains no run
+    uses."""
+    before, cond = change
+    gains = gain_sets.comparable(ctx.model, q0, gain_sets.OMEGA, zeta)[law]
+    extra = _law_params(ctx, law, before, cond)
+    common.set_law(session, law, {**ctx.gains(law, gains), **extra})
+    if first:
+        _switch(ctx, session, wanted[before.label] if before else None, wanted[cond.label])
 
 
 def run(ctx: ExperimentContext) -> ScenarioResult:
@@ -165,10 +297,12 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
     zetas_of = {c.label: (ZETA_BASE,) if ctx.fast else c.zetas for c in conditions}
     via_times = [0.6, 1.2, 1.8] if ctx.fast else [1.0, 2.0, 3.0]
     hold = 0.5 if ctx.fast else 1.0
+    k_i = integral_gain(ctx, q0, laws, sorted({z for c in conditions for z in zetas_of[c.label]}))
+    frame = ctx.model.chain_tip()
     table = Table(
         NAME,
         "Mismatch: tracking the quintic via-point trajectory with an unmodelled payload / "
-        "friction, and with the friction compensated",
+        "friction, and with them compensated or the integral term on",
         [
             "condition",
             "law",
@@ -183,7 +317,10 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
         f"friction: {common.per_joint(COULOMB, n).tolist()} Nm (Coulomb, the bridge's "
         "joint_friction). Compensation: "
         f"friction.coulomb the same (or 20 % lower / higher), ε = {EPSILON:g} rad/s, v = "
-        f"the reference velocity; filter: velocity_filter.cutoff = {CUTOFF:g} Hz. "
+        f"the reference velocity; payload.mass / payload.com the bridge's (or the mass 20 % "
+        f"lower) on {frame}; integral: k_i = {INTEGRAL_SHARE:g} × the smallest k·d·B_ii of "
+        f"the laws = {[float(f'{g:.3g}') for g in k_i]} Nm/(rad·s), integral.limit = "
+        f"{INTEGRAL_LIMIT:g} Nm; filter: velocity_filter.cutoff = {CUTOFF:g} Hz. "
         f"Final error: mean over the last 0.3 s of a {hold:g} s hold after the trajectory.",
     )
     rms: dict[tuple[str, str, float], float] = {}
@@ -191,38 +328,32 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
     rows: dict[tuple[str, str, float], list[Any]] = {}
     total = sum(len(laws) * len(zetas_of[c.label]) for c in conditions)
     count = 0
+    wanted = {c.label: controller_params(c, k_i, frame, n) for c in conditions}
     for group in sessions(conditions):
         params = ctx.base_params.with_bridge(
             initial_positions=q0.tolist(), **group[0].for_joints(n)
         )
         with ctx.session(params, NAME) as session:
-            before: Condition | None = None
-            for cond in group:
-                _switch(ctx, session, before, cond)
-                for law in laws:
-                    extra = _law_params(ctx, law, before, cond)
-                    for zeta in zetas_of[cond.label]:
-                        count += 1
-                        ctx.progress(NAME, law, f"run {count}/{total}: {cond.label}, ζ = {zeta:g}")
-                        gains = gain_sets.comparable(ctx.model, q0, gain_sets.OMEGA, zeta)[law]
-                        common.set_law(session, law, {**ctx.gains(law, gains), **extra})
-                        # Every run from the same start: the arm on the held reference q0 at
-                        # rest (under friction stiction would keep the last run's offset).
-                        session.reset_bridge()
-                        common.wait_at_rest(session, limit=1.0)
-                        rec, t0, t_end = common.record_trajectory(
-                            session, partial(via, via_times=via_times), hold, ctx.model
-                        )
-                        moving = rec.window(t0, t_end)
-                        rest = rec.window(t_end + hold - 0.3)
-                        key = (cond.label, law, zeta)
-                        rms[key] = metrics.rms_norm(moving.e)
-                        offset = np.abs(rest.e.mean(axis=0))
-                        final[key] = float(np.max(offset))
-                        worst = ctx.joint_names[int(np.argmax(offset))]
-                        peak = float(np.max(metrics.max_abs(moving.e)))
-                        rows[key] = [cond.label, law, zeta, rms[key], peak, final[key], worst]
-                before = cond
+            for before, cond, law, zeta, first in runs(group, laws, zetas_of):
+                count += 1
+                ctx.progress(NAME, law, f"run {count}/{total}: {cond.label}, ζ = {zeta:g}")
+                prepare(ctx, session, q0, wanted, (before, cond), law, zeta, first)
+                # Every run from the same start: the arm on the held reference q0 at
+                # rest (under friction stiction would keep the last run's offset).
+                session.reset_bridge()
+                common.wait_at_rest(session, limit=1.0)
+                rec, t0, t_end = common.record_trajectory(
+                    session, partial(via, via_times=via_times), hold, ctx.model
+                )
+                moving = rec.window(t0, t_end)
+                rest = rec.window(t_end + hold - 0.3)
+                key = (cond.label, law, zeta)
+                rms[key] = metrics.rms_norm(moving.e)
+                offset = np.abs(rest.e.mean(axis=0))
+                final[key] = float(np.max(offset))
+                worst = ctx.joint_names[int(np.argmax(offset))]
+                peak = float(np.max(metrics.max_abs(moving.e)))
+                rows[key] = [cond.label, law, zeta, rms[key], peak, final[key], worst]
     for cond in conditions:
         for law in laws:
             for zeta in zetas_of[cond.label]:
@@ -269,16 +400,24 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
         for c in conditions[1:]:
             if c.compensated:
                 ratio = result.values[f"ratio/{c.label}/{law}"]
-                result.summary.append(f"{law}, {c.label}: RMS error {ratio:.2f}x the exact model's")
+                at_rest = result.values[f"final_ratio/{c.label}/{law}"]
+                result.summary.append(
+                    f"{law}, {c.label}: RMS error {ratio:.2f}x, final error {at_rest:.3g}x "
+                    "the exact model's"
+                )
     return result
 
 
 #: words of the conditions' labels shortened under the bars
 SHORT = {
     "compensation on": "comp.",
+    "compensation ": "comp. ",
+    "both compensated": "both comp.",
     "coefficients ": "",
     "exact model": "exact",
+    "friction and payload": "fric. + payl.",
     "payload 0.5 kg": "payload",
+    "integral on": "integral",
 }
 
 
