@@ -208,7 +208,8 @@ def grouped_bars(
 ) -> Path:
     """Bars per group (x) and series (colour), e.g. RMS error per condition and law (a
     law's series in its label and colour)."""
-    fig, ax = plt.subplots(figsize=(8, 4))
+    # wide enough for each group's label (about 0.8 in of three short lines)
+    fig, ax = plt.subplots(figsize=(max(8.0, 0.8 * len(groups)), 4))
     width = 0.8 / max(len(series), 1)
     x = np.arange(len(groups))
     for i, (key, values) in enumerate(series.items()):

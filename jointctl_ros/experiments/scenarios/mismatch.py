@@ -411,7 +411,7 @@ def run(ctx: ExperimentContext) -> ScenarioResult:
 #: words of the conditions' labels shortened under the bars
 SHORT = {
     "compensation on": "comp.",
-    "compensation ": "comp. ",
+    "compensation 20 % low": "comp., 20 % low",
     "both compensated": "both comp.",
     "coefficients ": "",
     "exact model": "exact",
